@@ -1,0 +1,3 @@
+from vf_lightning.cli import main
+
+main()

@@ -1,0 +1,107 @@
+"""Command line: ``python -m vf_lightning <command> ...`` (also the ``vf-lightning`` script).
+
+``fit | validate | test | predict`` go to :class:`VFLightningCLI` (a LightningCLI in subclass
+mode, omegaconf parser so ``${...}`` interpolation works). ``collect``, ``evaluate`` and
+``plugins`` are jsonargparse commands chosen *before* LightningCLI is built, because
+LightningCLI subcommands always expect a model.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Sequence
+
+LIGHTNING_COMMANDS = {
+    "fit": "train a model (SNA/DNA predictor, registration network, ...)",
+    "validate": "run one validation epoch of a model",
+    "test": "run one test epoch of a model",
+    "predict": "run prediction with a model",
+}
+
+#: command -> (module, function, one-line description). Each function takes ``argv``.
+OTHER_COMMANDS = {
+    "collect": ("vf_lightning.data.collect", "main", "gather unsupervised play data in the simulator"),
+    "evaluate": ("vf_lightning.evaluation.benchmark", "main", "run visual MPC on a benchmark suite"),
+    "plugins": ("vf_lightning.cli", "plugins_main", "list registered costs, samplers and optimizers"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: python -m vf_lightning <command> [options]", "", "commands:"]
+    for name, desc in LIGHTNING_COMMANDS.items():
+        lines.append(f"  {name:<10} {desc}")
+    for name, (_m, _f, desc) in OTHER_COMMANDS.items():
+        lines.append(f"  {name:<10} {desc}")
+    lines += ["", "Run 'python -m vf_lightning <command> --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def _lightning_cli_class():
+    from lightning.pytorch.cli import LightningCLI
+
+    class VFLightningCLI(LightningCLI):
+        """LightningCLI with the project's defaults (DESIGN.md §3)."""
+
+    return VFLightningCLI
+
+
+def run_lightning(argv: list[str]):
+    """Build and run the LightningCLI on ``argv`` (the command first, e.g. ``['fit', ...]``)."""
+    from lightning.pytorch import LightningDataModule, LightningModule
+
+    cli_class = _lightning_cli_class()
+    return cli_class(
+        LightningModule,
+        LightningDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        seed_everything_default=0,
+        save_config_kwargs={"overwrite": True},
+        parser_kwargs={"parser_mode": "omegaconf"},
+        args=argv,
+    )
+
+
+def plugins_main(argv: Sequence[str]) -> int:
+    """``python -m vf_lightning plugins [--group G]``: a table of registered plugins."""
+    from jsonargparse import ArgumentParser
+
+    from vf_lightning.registry import GROUPS, format_table, list_plugins
+
+    parser = ArgumentParser(prog="python -m vf_lightning plugins", description=OTHER_COMMANDS["plugins"][2])
+    parser.add_argument("--group", type=str | None, default=None, help=f"only this group, one of {sorted(GROUPS)}")
+    cfg = parser.parse_args(list(argv))
+    if cfg.group is not None and cfg.group not in GROUPS and cfg.group not in {g for g, _ in GROUPS.values()}:
+        parser.error(f"unknown group {cfg.group!r}; expected one of {sorted(GROUPS)}")
+    print(format_table(list_plugins(cfg.group)))
+    return 0
+
+
+def main(args: Sequence[str] | None = None) -> int | None:
+    """Entry point. ``args`` defaults to ``sys.argv[1:]``; tests pass a list."""
+    argv = list(sys.argv[1:] if args is None else args)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(_usage())
+        return 0
+    command = argv[0]
+    if command in LIGHTNING_COMMANDS:
+        run_lightning(argv)
+        return 0
+    if command in OTHER_COMMANDS:
+        module_name, func_name, _desc = OTHER_COMMANDS[command]
+        module = importlib.import_module(module_name)
+        rc = getattr(module, func_name)(argv[1:])
+        if args is None:
+            sys.exit(rc or 0)
+        return rc
+    import difflib
+
+    known = list(LIGHTNING_COMMANDS) + list(OTHER_COMMANDS)
+    close = difflib.get_close_matches(command, known, n=1)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    print(f"error: unknown command {command!r}; expected one of {', '.join(known)}.{hint}\n", file=sys.stderr)
+    print(_usage(), file=sys.stderr)
+    if args is None:
+        sys.exit(2)
+    return 2
