@@ -1,0 +1,230 @@
+"""CEM / iCEM / MPPI: convergence on a known quadratic, warm start, admissible range."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vf_lightning import registry
+from vf_lightning.base import OptimizationResult, Sampler
+from vf_lightning.planning.optimizers import CEM, ICEM, MPPI, colored_noise, shifted_warm_start
+
+
+def quadratic(target: torch.Tensor, calls: list | None = None):
+    """Objective ``sum (a - target)^2`` over [M, H, A]; records every batch it is given."""
+
+    def objective(actions: torch.Tensor) -> torch.Tensor:
+        if calls is not None:
+            calls.append(actions.clone())
+        return (actions - target).pow(2).sum((1, 2))
+
+    return objective
+
+
+class ConstantSampler(Sampler):
+    """A sampler whose every proposal is one fixed decision sequence (to see where iteration 0 comes from)."""
+
+    action_dim = 2
+
+    def __init__(self, value: float) -> None:
+        self.value = value
+        self.calls: list[tuple[int, int]] = []
+
+    def reset(self, seed=None):
+        pass
+
+    def act(self, state):
+        raise NotImplementedError("planning-only test sampler")
+
+    def sample(self, num_samples, horizon, state=None, generator=None):
+        self.calls.append((num_samples, horizon))
+        return torch.full((num_samples, horizon, self.action_dim), self.value)
+
+
+def test_cem_finds_quadratic_minimum_in_a_few_iterations():
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(5, 2, generator=g)
+    cem = CEM(num_samples=200, num_iterations=6, num_elites=10, action_repeat=1, initial_std=1.0)
+    res = cem.optimize(quadratic(target), horizon=5, action_dim=2, generator=g)
+    assert res.best_actions.shape == (5, 2)
+    assert torch.allclose(res.best_actions, target, atol=0.15), (res.best_actions, target)
+    assert res.best_cost < 0.05
+    # elites improve from iteration to iteration
+    elite_costs = [h["elite_mean_cost"] for h in res.history]
+    assert all(b < a for a, b in zip(elite_costs, elite_costs[1:])), elite_costs
+    # the initial cost (mean zero) is much larger
+    assert float(quadratic(target)(torch.zeros(1, 5, 2))) > 20 * res.best_cost
+
+
+def test_cem_with_action_repeat_searches_decisions_and_returns_per_step_plan():
+    g = torch.Generator().manual_seed(1)
+    decisions = torch.tensor([[0.5, -0.5], [1.0, 0.0], [-1.0, 0.3], [0.2, 0.2], [0.0, -0.8]])
+    target = decisions.repeat_interleave(3, 0)[:13]  # H=13 -> 5 decisions, last one 1 step
+    calls: list[torch.Tensor] = []
+    cem = CEM(num_samples=200, num_iterations=8, num_elites=10, action_repeat=3)
+    res = cem.optimize(quadratic(target, calls), horizon=13, action_dim=2, generator=g)
+    assert all(c.shape == (200, 13, 2) for c in calls)
+    # every evaluated sequence is piecewise constant over the repeat blocks
+    blocks = calls[0][:, :12].view(200, 4, 3, 2)
+    assert torch.equal(blocks, blocks[:, :, :1].expand_as(blocks))
+    assert torch.allclose(res.best_actions, target, atol=0.2)
+    assert res.mean.shape == res.std.shape == (13, 2)
+
+
+def test_first_iteration_comes_from_the_sampler_then_from_the_refit_gaussian():
+    calls: list[torch.Tensor] = []
+    sampler = ConstantSampler(0.25)
+    cem = CEM(num_samples=20, num_iterations=2, num_elites=5, action_repeat=3)
+    cem.optimize(quadratic(torch.zeros(7, 2), calls), 7, 2, sampler=sampler, generator=torch.Generator().manual_seed(0))
+    assert sampler.calls == [(20, 3)]  # M samples of D = ceil(7/3) decisions
+    assert torch.all(calls[0] == 0.25)
+    # iteration 1 samples around the refit mean 0.25 with the std floor (all elites equal)
+    assert torch.allclose(calls[1], torch.full_like(calls[1], 0.25), atol=1e-3)
+
+
+def test_sampler_with_wrong_shape_is_reported():
+    class Bad(ConstantSampler):
+        def sample(self, num_samples, horizon, state=None, generator=None):
+            return torch.zeros(num_samples, horizon + 1, 2)
+
+    with pytest.raises(ValueError, match=r"returned shape \(10, 3, 2\); expected \[10, 2, 2\]"):
+        CEM(num_samples=10, num_elites=2, action_repeat=3).optimize(quadratic(torch.zeros(6, 2)), 6, 2, sampler=Bad(0.0))
+
+
+def test_shifted_warm_start_shifts_and_keeps_full_variance_on_last_step():
+    plan = torch.arange(10.0).view(5, 2)
+    full = torch.tensor([0.4, 0.8])
+    mean, std = shifted_warm_start(plan, 1, full, 0.25)
+    assert torch.equal(mean[:4], plan[1:])
+    assert torch.equal(mean[4], torch.zeros(2))
+    assert torch.allclose(std[:4], 0.25 * full.expand(4, 2))
+    assert torch.equal(std[4], full)
+    mean2, std2 = shifted_warm_start(plan, 2, full, 0.25)
+    assert torch.equal(mean2[:3], plan[2:]) and torch.equal(std2[3:], full.expand(2, 2))
+
+
+def test_cem_warm_start_first_iteration_samples_the_shifted_reduced_distribution():
+    cem = CEM(num_samples=4000, num_iterations=1, num_elites=10, action_repeat=1, initial_std=[0.4, 0.8], warm_start_std_factor=0.25)
+    previous = OptimizationResult(best_actions=torch.arange(10.0).view(5, 2) / 10, best_cost=0.0, mean=torch.zeros(5, 2), std=torch.ones(5, 2))
+    mean, std = cem.warm_start(previous, shift=1)
+    calls: list[torch.Tensor] = []
+    sampler = ConstantSampler(9.0)
+    cem.optimize(quadratic(torch.zeros(5, 2), calls), 5, 2, initial_mean=mean, initial_std=std, sampler=sampler, generator=torch.Generator().manual_seed(0))
+    assert sampler.calls == []  # a warm start replaces the sampler in iteration 0
+    first = calls[0]
+    assert torch.allclose(first.mean(0)[:4], previous.best_actions[1:], atol=0.05)
+    assert torch.allclose(first.mean(0)[4], torch.zeros(2), atol=0.05)
+    emp_std = first.std(0)
+    assert torch.allclose(emp_std[:4], torch.tensor([0.1, 0.2]).expand(4, 2), rtol=0.1)
+    assert torch.allclose(emp_std[4], torch.tensor([0.4, 0.8]), rtol=0.1)
+
+
+def test_warm_start_with_action_repeat_keeps_last_decision_at_full_std():
+    cem = CEM(num_samples=10, num_elites=2, action_repeat=3, initial_std=1.0, warm_start_std_factor=0.5)
+    plan = torch.tensor([[1.0], [1.0], [1.0], [2.0], [2.0], [2.0]])
+    mean, std = cem.warm_start(OptimizationResult(plan, 0.0, plan, plan), shift=3)
+    # shifting by a whole block is exact in decision space
+    assert torch.equal(cem._reduce_mean(mean, 6), torch.tensor([[2.0], [0.0]]))
+    assert torch.equal(cem._reduce_std(std, 6), torch.tensor([[0.5], [1.0]]))
+
+
+@pytest.mark.parametrize("policy", ["resample", "reject"])
+def test_inadmissible_samples_are_never_evaluated_or_clipped(policy):
+    calls: list[torch.Tensor] = []
+    cem = CEM(num_samples=100, num_iterations=2, num_elites=5, action_repeat=1, initial_std=1.0,
+              action_low=[-0.5, -1.0], action_high=[0.5, 1.0], inadmissible=policy)
+    res = cem.optimize(quadratic(torch.full((3, 2), 2.0), calls), 3, 2, generator=torch.Generator().manual_seed(0))
+    for c in calls:
+        assert (c[..., 0].abs() <= 0.5).all() and (c[..., 1].abs() <= 1.0).all()
+        assert not (c[..., 0].abs() == 0.5).any()  # nothing was clipped onto the bound
+    if policy == "reject":
+        assert calls[0].shape[0] < 100 and res.history[0]["num_rejected"] == 100 - calls[0].shape[0]
+    else:
+        assert calls[0].shape[0] == 100
+
+
+def test_clip_only_when_configured():
+    calls: list[torch.Tensor] = []
+    cem = CEM(num_samples=100, num_iterations=1, num_elites=5, action_repeat=1, action_low=-0.1, action_high=0.1, inadmissible="clip")
+    cem.optimize(quadratic(torch.zeros(3, 2), calls), 3, 2, generator=torch.Generator().manual_seed(0))
+    assert calls[0].shape[0] == 100 and (calls[0].abs() <= 0.1).all() and (calls[0].abs() == 0.1).any()
+
+
+def test_all_rejected_raises_with_the_range():
+    cem = CEM(num_samples=10, num_elites=2, action_repeat=1, initial_std=1.0, action_low=5.0, action_high=5.1, inadmissible="reject")
+    with pytest.raises(RuntimeError, match="admissible range"):
+        cem.optimize(quadratic(torch.zeros(3, 1)), 3, 1)
+
+
+def test_reproducible_under_a_seed():
+    target = torch.ones(4, 2)
+    r1 = CEM(num_samples=30, num_elites=5).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(3))
+    r2 = CEM(num_samples=30, num_elites=5).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(r1.best_actions, r2.best_actions)
+
+
+def test_objective_with_wrong_shape_and_nan_costs():
+    cem = CEM(num_samples=10, num_elites=2, action_repeat=1)
+    with pytest.raises(ValueError, match=r"shape \[10\]; got \(10, 1\)"):
+        cem.optimize(lambda a: a.sum((1, 2)).unsqueeze(1), 3, 1)
+    # NaN costs count as +inf, never as elites
+    res = cem.optimize(lambda a: torch.where(a[:, 0, 0] > 0, torch.nan, a[:, 0, 0]), 3, 1, generator=torch.Generator().manual_seed(0))
+    assert res.best_actions[0, 0] <= 0
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"num_elites": 0}, "num_elites must be in"),
+        ({"num_samples": 0}, "num_samples must be >= 1; got 0"),
+        ({"inadmissible": "wrap"}, "got 'wrap'"),
+        ({"action_low": 1.0, "action_high": 0.0}, "action_low must be < action_high"),
+        ({"warm_start_std_factor": 0.0}, r"warm_start_std_factor must be in \(0, 1\]; got 0.0"),
+        ({"initial_std": -1.0}, "initial_std must be > 0"),
+    ],
+)
+def test_bad_config_names_the_value(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        CEM(**kwargs)
+
+
+def test_colored_noise_statistics():
+    g = torch.Generator().manual_seed(0)
+    white = colored_noise(0.0, 4000, 16, 1, g)
+    pink = colored_noise(2.0, 4000, 16, 1, g)
+    for x in (white, pink):
+        assert x.shape == (4000, 16, 1)
+        assert abs(float(x.std()) - 1.0) < 0.05 and abs(float(x.mean())) < 0.05
+
+    def lag1(x):
+        return float((x[:, 1:] * x[:, :-1]).mean() / x.var())
+
+    assert abs(lag1(white)) < 0.05 and lag1(pink) > 0.6
+    odd = colored_noise(2.5, 4000, 5, 2, g)
+    assert abs(float(odd.std()) - 1.0) < 0.05
+
+
+def test_icem_converges_decays_population_and_reuses_elites():
+    calls: list[torch.Tensor] = []
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(6, 2, generator=g).cumsum(0) * 0.3  # smooth target
+    icem = ICEM(num_samples=200, num_iterations=6, num_elites=10, action_repeat=1, initial_std=0.5,
+                noise_beta=2.0, population_decay=1.5, elite_fraction_kept=0.3)
+    res = icem.optimize(quadratic(target, calls), 6, 2, generator=g)
+    assert res.best_cost < 0.15 * float(quadratic(target)(torch.zeros(1, 6, 2)))
+    sizes = [c.shape[0] for c in calls]
+    assert sizes[0] == 200 and sizes[1] == int(200 / 1.5) + 3 and sizes[-1] == max(int(200 / 1.5**5), 20) + 3 + 1
+
+
+def test_mppi_converges_on_quadratic():
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(4, 2, generator=g) * 0.5
+    mppi = MPPI(num_samples=300, num_iterations=8, temperature=0.5, action_repeat=1, initial_std=0.5)
+    res = mppi.optimize(quadratic(target), 4, 2, generator=g)
+    assert res.best_cost < 0.15 and torch.allclose(res.best_actions, target, atol=0.3)
+
+
+def test_registry_builds_each_optimizer_by_name():
+    assert isinstance(registry.build("optimizers", {"name": "cem", "num_samples": 50, "num_elites": 5}), CEM)
+    assert isinstance(registry.build("optimizers", {"name": "icem", "noise_beta": 3.0}), ICEM)
+    assert isinstance(registry.build("optimizers", {"name": "mppi", "temperature": 2.0}), MPPI)
