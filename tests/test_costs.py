@@ -1,0 +1,138 @@
+"""Costs: each minimal at the goal, ranks a better hand-made rollout above a worse one."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vf_lightning import registry
+from vf_lightning.base import Goal, Rollout
+from vf_lightning.planning.costs import (
+    ImageMSECost,
+    PixelDistanceCost,
+    RegistrationCost,
+    expected_distance,
+    registration_weights,
+)
+from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
+
+H, W = 48, 64
+
+
+def trajectories(*paths: list[tuple[float, float]], sigma: float = 1.0) -> torch.Tensor:
+    """``[M, T, V=1, P=1, H, W]`` distributions following the given (row, col) paths."""
+    pts = torch.tensor(paths, dtype=torch.float32)  # [M, T, 2]
+    return points_to_distributions(pts, H, W, sigma)[:, :, None, None]
+
+
+def test_points_to_distributions_are_normalised_and_centred():
+    pts = torch.tensor([[10.3, 20.7], [0.0, 63.0], [47.0, 0.5]])
+    for sigma in (0.0, 1.5):
+        d = points_to_distributions(pts, H, W, sigma)
+        assert torch.allclose(d.sum((-2, -1)), torch.ones(3))
+    assert torch.allclose(distribution_mean(points_to_distributions(pts, H, W)), pts, atol=1e-5)
+    with pytest.raises(ValueError, match=r"\(row, col\); got shape \(3,\)"):
+        points_to_distributions(torch.zeros(3), H, W)
+
+
+def test_expected_distance_of_a_point_mass_is_euclidean():
+    d = points_to_distributions(torch.tensor([[[3.0, 4.0]]]), H, W)  # [V=1, P=1, H, W]
+    assert torch.allclose(expected_distance(d, torch.zeros(1, 1, 2)), torch.tensor([[5.0]]))
+
+
+def test_pixel_distance_minimal_at_goal_and_ranks_rollouts():
+    goal = Goal(goal_pixels=torch.tensor([[[30.0, 50.0]]]))
+    at_goal = [(30.0, 50.0)] * 4
+    better = [(20, 30), (24, 38), (28, 45), (30, 49)]
+    worse = [(20, 30), (19, 28), (18, 26), (17, 24)]
+    pd = trajectories(at_goal, better, worse)
+    cost = PixelDistanceCost()
+    c = cost(Rollout(actions=torch.zeros(3, 4, 2), pixel_distributions=pd), goal)
+    assert c[0] < c[1] < c[2]
+    assert c.shape == (3,)
+    # final-step weight: two rollouts with the same path sum but different end points
+    early = trajectories([(30, 50), (30, 50), (30, 50), (30, 40)], sigma=0.0)
+    late = trajectories([(30, 40), (30, 50), (30, 50), (30, 50)], sigma=0.0)
+    both = torch.cat([early, late])
+    c2 = cost(Rollout(torch.zeros(2, 4, 2), pixel_distributions=both), goal)
+    assert torch.allclose(c2, torch.tensor([100.0, 10.0]))
+    c3 = PixelDistanceCost(final_step_weight=1.0)(Rollout(torch.zeros(2, 4, 2), pixel_distributions=both), goal)
+    assert torch.allclose(c3, torch.tensor([10.0, 10.0]))
+
+
+def test_pixel_distance_multi_pixel_multi_view_with_weights():
+    goal_pixels = torch.tensor([[[10.0, 10.0], [40.0, 60.0]], [[5.0, 5.0], [20.0, 20.0]]])  # [V=2, P=2, 2]
+    at_goal = points_to_distributions(goal_pixels, H, W)[None, None]  # [1, 1, 2, 2, H, W]
+    off = points_to_distributions(goal_pixels + torch.tensor([[[0.0, 3.0], [0.0, 0.0]], [[0.0, 0.0], [4.0, 0.0]]]), H, W)[None, None]
+    pd = torch.cat([at_goal, off])
+    weights = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    c = PixelDistanceCost(final_step_weight=1.0)(Rollout(torch.zeros(2, 1, 2), pixel_distributions=pd), Goal(goal_pixels=goal_pixels, pixel_weights=weights))
+    assert torch.allclose(c, torch.tensor([0.0, 3.0 * 1.0 + 4.0 * 2.0]), atol=1e-5)
+    with pytest.raises(ValueError, match=r"pixel_weights must be \[V, P\] = \[2, 2\]; got \(2,\)"):
+        PixelDistanceCost()(Rollout(torch.zeros(2, 1, 2), pixel_distributions=pd), Goal(goal_pixels=goal_pixels, pixel_weights=torch.ones(2)))
+
+
+def test_pixel_distance_errors_name_what_is_missing():
+    cost = PixelDistanceCost()
+    with pytest.raises(ValueError, match="pixel_distributions"):
+        cost(Rollout(torch.zeros(1, 2, 2)), Goal(goal_pixels=torch.zeros(1, 1, 2)))
+    with pytest.raises(ValueError, match=r"goal_pixels must be \[V=1, P=1, 2\]"):
+        cost(Rollout(torch.zeros(1, 2, 2), pixel_distributions=trajectories([(1, 1), (2, 2)])), Goal(goal_pixels=torch.zeros(2, 1, 2)))
+    with pytest.raises(ValueError, match="final_step_weight must be >= 0; got -1"):
+        PixelDistanceCost(final_step_weight=-1)
+
+
+def test_registration_weights_follow_eq4():
+    lam = registration_weights(torch.tensor([0.1, 0.3]))
+    assert torch.allclose(lam, torch.tensor([0.75, 0.25]))
+    with pytest.raises(ValueError, match=">= 0"):
+        registration_weights(torch.tensor([-0.1, 0.3]))
+
+
+def test_registration_cost_minimal_at_goal_ranks_and_trusts_the_good_registration():
+    goal = torch.tensor([[[30.0, 50.0]]])  # [V=1, P=1, 2]
+    # S=2 estimates per pixel (registered to start / to goal), source-major on the pixel axis
+    def rollout(start_path, goal_path):
+        a = trajectories(start_path)[:, :, :, 0]  # [M, T, V, H, W]
+        b = trajectories(goal_path)[:, :, :, 0]
+        return torch.stack([a, b], 3)  # [M, T, V, 2, H, W]
+
+    at = [(30.0, 50.0)] * 3
+    good = [(25, 40), (28, 46), (30, 49)]
+    bad = [(25, 40), (22, 34), (20, 30)]
+    pd = torch.cat([rollout(at, at), rollout(good, good), rollout(bad, bad)])
+    cost = RegistrationCost()
+    lam = registration_weights(torch.tensor([[0.05, 0.5]]))
+    c = cost(Rollout(torch.zeros(3, 3, 2), pixel_distributions=pd), Goal(goal_pixels=goal, pixel_weights=lam))
+    assert c[0] < c[1] < c[2]
+    # the start-registered estimate says "good", the goal-registered one says "bad": the cost follows the low-error one
+    mixed = torch.cat([rollout(good, bad), rollout(bad, good)])
+    c2 = cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal, pixel_weights=lam))
+    assert c2[0] < c2[1]
+    # raw (unnormalised) lambdas give the same cost
+    c3 = cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal, pixel_weights=lam * 7))
+    assert torch.allclose(c2, c3)
+    with pytest.raises(ValueError, match="registration lambdas"):
+        cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal))
+    with pytest.raises(ValueError, match=r"pixel_weights must be \[V=1, S\*P=2\]"):
+        cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal, pixel_weights=torch.ones(1, 3)))
+
+
+def test_image_mse_minimal_at_goal_image_and_ranks():
+    g = torch.Generator().manual_seed(0)
+    goal_img = torch.rand(1, 3, H, W, generator=g)
+    start = torch.rand(1, 3, H, W, generator=g)
+    alphas = torch.linspace(0, 1, 4)
+    toward = torch.stack([(1 - a) * start + a * goal_img for a in alphas])  # [T, V, C, H, W]
+    away = torch.stack([start for _ in alphas])
+    imgs = torch.stack([goal_img.expand(4, 1, 3, H, W), toward, away])  # [M=3, T, V, C, H, W]
+    c = ImageMSECost()(Rollout(torch.zeros(3, 4, 2), images=imgs), Goal(goal_images=goal_img))
+    assert c[0] == 0 and c[0] < c[1] < c[2]
+    with pytest.raises(ValueError, match="must match"):
+        ImageMSECost()(Rollout(torch.zeros(3, 4, 2), images=imgs), Goal(goal_images=goal_img[:, :1]))
+
+
+def test_costs_load_through_the_registry():
+    assert isinstance(registry.build("costs", {"name": "pixel_distance", "final_step_weight": 5.0}), PixelDistanceCost)
+    assert isinstance(registry.build("costs", "registration"), RegistrationCost)
+    assert isinstance(registry.build("costs", {"class_path": "vf_lightning.planning.costs.ImageMSECost"}), ImageMSECost)

@@ -1,0 +1,196 @@
+"""Planning costs (paper §4): pure functions of a predicted :class:`Rollout` and a :class:`Goal`.
+
+* :class:`PixelDistanceCost` — eq. (2): the expected Euclidean distance of each designated
+  pixel's predicted distribution ``P_t`` to its goal pixel, summed over predicted steps (the
+  last one weighted by ``final_step_weight``, 10 in the original code), over designated pixels
+  and views, optionally weighted per pixel.
+* :class:`RegistrationCost` — §4.2: the same distance for each pixel *estimate* obtained by
+  registering the current image to the start image and to the goal image (and per view),
+  combined as ``c = sum_i lambda_i c_i`` with the weights ``lambda_i`` of eq. (4), computed by
+  :func:`registration_weights` from the registration network's photometric errors.
+* :class:`ImageMSECost` — the naive goal-image l2 distance; the paper's failure case (the arm
+  dominates the error), kept as a baseline.
+
+The classifier cost (CAML, paper §4.3) is not here: it has no issue yet.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from vf_lightning.base import Cost, Goal, Rollout
+
+__all__ = [
+    "ImageMSECost",
+    "PixelDistanceCost",
+    "RegistrationCost",
+    "expected_distance",
+    "registration_weights",
+    "step_weights",
+]
+
+
+def step_weights(horizon: int, final_step_weight: float, device=None, dtype=torch.float32) -> torch.Tensor:
+    """``[H]``: 1 for every predicted step, ``final_step_weight`` for the last."""
+    w = torch.ones(horizon, device=device, dtype=dtype)
+    w[-1] = final_step_weight
+    return w
+
+
+def expected_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
+    """``E_{d ~ P}[||d - d_g||_2]`` for every distribution map.
+
+    Args:
+        pixel_distributions: ``[..., V, P, Hh, Ww]`` non-negative maps, each summing to 1.
+        goal_pixels: ``[V, P, 2]`` ``(row, col)`` goal of each map.
+
+    Returns:
+        ``[..., V, P]`` expected distances in pixels.
+    """
+    *_, v, p, h, w = pixel_distributions.shape
+    if goal_pixels.shape != (v, p, 2):
+        raise ValueError(
+            f"goal_pixels must be [V={v}, P={p}, 2] to match pixel_distributions "
+            f"{tuple(pixel_distributions.shape)}; got {tuple(goal_pixels.shape)}"
+        )
+    dev, dt = pixel_distributions.device, pixel_distributions.dtype
+    rows = torch.arange(h, device=dev, dtype=dt).view(h, 1)
+    cols = torch.arange(w, device=dev, dtype=dt).view(1, w)
+    g = goal_pixels.to(device=dev, dtype=dt)
+    dist = ((rows - g[..., 0, None, None]).pow(2) + (cols - g[..., 1, None, None]).pow(2)).sqrt()  # [V,P,Hh,Ww]
+    return (pixel_distributions * dist).sum((-2, -1))
+
+
+def registration_weights(photometric_errors: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """Eq. (4): ``lambda_i = ||I_i(d_i) - I^_i(d_i)||^-1 / sum_j ||I_j(d_j) - I^_j(d_j)||^-1``.
+
+    Args:
+        photometric_errors: ``[...]`` non-negative photometric distances, one per pixel
+            estimate ``i`` (sources x views x designated pixels, any shape).
+        eps: floor on each error so a perfect registration gets a large, finite weight.
+
+    Returns:
+        ``[...]`` weights of the same shape, non-negative, summing to 1.
+    """
+    if (photometric_errors < 0).any():
+        raise ValueError(f"photometric errors must be >= 0; got min {float(photometric_errors.min())}")
+    inv = photometric_errors.clamp_min(eps).reciprocal()
+    return inv / inv.sum()
+
+
+def _check_distributions(rollout: Rollout, cost_name: str) -> torch.Tensor:
+    pd = rollout.pixel_distributions
+    if pd is None:
+        raise ValueError(f"{cost_name} needs rollout.pixel_distributions [M, H, V, P, Hh, Ww]; the predictor gave None")
+    if pd.dim() != 6:
+        raise ValueError(f"{cost_name}: pixel_distributions must be [M, H, V, P, Hh, Ww]; got {tuple(pd.shape)}")
+    return pd
+
+
+class PixelDistanceCost(Cost):
+    """Expected distance of the designated pixels to their goals (paper eq. 2).
+
+    ``c = sum_t w_t sum_{v,p} lambda_{v,p} E_{d ~ P_t^{v,p}} ||d - g_{v,p}||`` with
+    ``w_t = 1`` and ``w_H = final_step_weight``; ``lambda`` = ``goal.pixel_weights`` (equal
+    weights if ``None``).
+
+    Args:
+        final_step_weight: weight of the last predicted step (10 in the original code).
+    """
+
+    def __init__(self, final_step_weight: float = 10.0) -> None:
+        if final_step_weight < 0:
+            raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
+        self.final_step_weight = final_step_weight
+
+    def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
+        """``[M]`` costs. Needs ``rollout.pixel_distributions`` and ``goal.goal_pixels``."""
+        pd = _check_distributions(rollout, type(self).__name__)
+        if goal.goal_pixels is None:
+            raise ValueError(f"{type(self).__name__} needs goal.goal_pixels [V, P, 2]; got None")
+        dist = expected_distance(pd, goal.goal_pixels)  # [M, H, V, P]
+        weights = goal.pixel_weights
+        if weights is None:
+            weights = torch.ones(dist.shape[-2:], device=dist.device, dtype=dist.dtype)
+        elif weights.shape != dist.shape[-2:]:
+            raise ValueError(f"goal.pixel_weights must be [V, P] = {list(dist.shape[-2:])}; got {tuple(weights.shape)}")
+        w_t = step_weights(dist.shape[1], self.final_step_weight, dist.device, dist.dtype)
+        return torch.einsum("mhvp,h,vp->m", dist, w_t, weights.to(dist))
+
+
+class RegistrationCost(Cost):
+    """Registration-weighted pixel distance (paper §4.2, eq. 4 and the sum ``c = sum_i lambda_i c_i``).
+
+    The tracker registers the current image to the start image and to the goal image (per
+    view) and hands the predictor one designated pixel per (source, pixel); the predictor
+    returns ``S * P`` distributions per view, source-major along the pixel axis
+    (``[start_0..start_{P-1}, goal_0..goal_{P-1}]``). Every estimate of pixel ``p`` has the
+    same goal ``goal_pixels[:, p]``. ``goal.pixel_weights`` ``[V, S*P]`` hold the raw
+    ``lambda`` (from :func:`registration_weights`, or unnormalised inverse photometric
+    errors); they are normalised here to sum to 1 over all views, sources and pixels.
+
+    Args:
+        final_step_weight: weight of the last predicted step.
+    """
+
+    def __init__(self, final_step_weight: float = 10.0) -> None:
+        if final_step_weight < 0:
+            raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
+        self.final_step_weight = final_step_weight
+
+    def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
+        """``[M]`` costs. Needs pixel distributions ``[M,H,V,S*P,Hh,Ww]``, goal pixels and λ."""
+        name = type(self).__name__
+        pd = _check_distributions(rollout, name)
+        if goal.goal_pixels is None:
+            raise ValueError(f"{name} needs goal.goal_pixels [V, P, 2]; got None")
+        if goal.pixel_weights is None:
+            raise ValueError(f"{name} needs goal.pixel_weights [V, S*P] (the registration lambdas); got None")
+        v, sp = pd.shape[2], pd.shape[3]
+        p = goal.goal_pixels.shape[1]
+        if goal.goal_pixels.shape[0] != v or sp % p:
+            raise ValueError(
+                f"{name}: {sp} pixel distributions per view is not a multiple of the {p} goal pixels "
+                f"(goal_pixels {tuple(goal.goal_pixels.shape)}, distributions {tuple(pd.shape)})"
+            )
+        if goal.pixel_weights.shape != (v, sp):
+            raise ValueError(f"{name}: goal.pixel_weights must be [V={v}, S*P={sp}]; got {tuple(goal.pixel_weights.shape)}")
+        lam = goal.pixel_weights.to(pd)
+        if (lam < 0).any() or float(lam.sum()) <= 0:
+            raise ValueError(f"{name}: registration weights must be >= 0 with a positive sum; got {lam.tolist()}")
+        lam = lam / lam.sum()
+        goals = goal.goal_pixels.repeat(1, sp // p, 1)  # [V, S*P, 2], source-major
+        dist = expected_distance(pd, goals)  # [M, H, V, S*P]
+        w_t = step_weights(dist.shape[1], self.final_step_weight, dist.device, dist.dtype)
+        return torch.einsum("mhvp,h,vp->m", dist, w_t, lam)
+
+
+class ImageMSECost(Cost):
+    """Mean squared error between predicted frames and the goal image (the naive baseline).
+
+    ``c = sum_t w_t mean_{v,c,y,x} (I^_t - I_g)^2``.
+
+    Args:
+        final_step_weight: weight of the last predicted step.
+    """
+
+    def __init__(self, final_step_weight: float = 10.0) -> None:
+        if final_step_weight < 0:
+            raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
+        self.final_step_weight = final_step_weight
+
+    def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
+        """``[M]`` costs. Needs ``rollout.images`` ``[M,H,V,C,Hh,Ww]`` and ``goal.goal_images``."""
+        name = type(self).__name__
+        if rollout.images is None:
+            raise ValueError(f"{name} needs rollout.images [M, H, V, C, Hh, Ww]; the predictor gave None")
+        if goal.goal_images is None:
+            raise ValueError(f"{name} needs goal.goal_images [V, C, Hh, Ww]; got None")
+        if rollout.images.shape[2:] != goal.goal_images.shape:
+            raise ValueError(
+                f"{name}: goal_images {tuple(goal.goal_images.shape)} must match the predicted frames' "
+                f"[V, C, Hh, Ww] = {tuple(rollout.images.shape[2:])}"
+            )
+        err = (rollout.images - goal.goal_images.to(rollout.images)).pow(2).mean((2, 3, 4, 5))  # [M, H]
+        w_t = step_weights(err.shape[1], self.final_step_weight, err.device, err.dtype)
+        return err @ w_t
