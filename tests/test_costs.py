@@ -12,7 +12,6 @@ from vf_lightning.planning.costs import (
     PixelDistanceCost,
     RegistrationCost,
     expected_distance,
-    registration_weights,
 )
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 
@@ -82,13 +81,6 @@ def test_pixel_distance_errors_name_what_is_missing():
         PixelDistanceCost(final_step_weight=-1)
 
 
-def test_registration_weights_follow_eq4():
-    lam = registration_weights(torch.tensor([0.1, 0.3]))
-    assert torch.allclose(lam, torch.tensor([0.75, 0.25]))
-    with pytest.raises(ValueError, match=">= 0"):
-        registration_weights(torch.tensor([-0.1, 0.3]))
-
-
 def test_registration_cost_minimal_at_goal_ranks_and_trusts_the_good_registration():
     goal = torch.tensor([[[30.0, 50.0]]])  # [V=1, P=1, 2]
     # S=2 estimates per pixel (registered to start / to goal), source-major on the pixel axis
@@ -102,7 +94,7 @@ def test_registration_cost_minimal_at_goal_ranks_and_trusts_the_good_registratio
     bad = [(25, 40), (22, 34), (20, 30)]
     pd = torch.cat([rollout(at, at), rollout(good, good), rollout(bad, bad)])
     cost = RegistrationCost()
-    lam = registration_weights(torch.tensor([[0.05, 0.5]]))
+    lam = 1.0 / torch.tensor([[0.05, 0.5]])  # inverse photometric errors (eq. 4, unnormalised)
     c = cost(Rollout(torch.zeros(3, 3, 2), pixel_distributions=pd), Goal(goal_pixels=goal, pixel_weights=lam))
     assert c[0] < c[1] < c[2]
     # the start-registered estimate says "good", the goal-registered one says "bad": the cost follows the low-error one

@@ -76,7 +76,7 @@ def test_first_iteration_comes_from_the_sampler_then_from_the_refit_gaussian():
     sampler = ConstantSampler(0.25)
     cem = CEM(num_samples=20, num_iterations=2, num_elites=5, action_repeat=3)
     cem.optimize(quadratic(torch.zeros(7, 2), calls), 7, 2, sampler=sampler, generator=torch.Generator().manual_seed(0))
-    assert sampler.calls == [(20, 3)]  # M samples of D = ceil(7/3) decisions
+    assert sampler.calls == [(20, 7)]  # M samples of H per-step actions
     assert torch.all(calls[0] == 0.25)
     # iteration 1 samples around the refit mean 0.25 with the std floor (all elites equal)
     assert torch.allclose(calls[1], torch.full_like(calls[1], 0.25), atol=1e-3)
@@ -87,7 +87,7 @@ def test_sampler_with_wrong_shape_is_reported():
         def sample(self, num_samples, horizon, state=None, generator=None):
             return torch.zeros(num_samples, horizon + 1, 2)
 
-    with pytest.raises(ValueError, match=r"returned shape \(10, 3, 2\); expected \[10, 2, 2\]"):
+    with pytest.raises(ValueError, match=r"returned shape \(10, 7, 2\); expected \[10, 6, 2\]"):
         CEM(num_samples=10, num_elites=2, action_repeat=3).optimize(quadratic(torch.zeros(6, 2)), 6, 2, sampler=Bad(0.0))
 
 
@@ -222,6 +222,19 @@ def test_mppi_converges_on_quadratic():
     mppi = MPPI(num_samples=300, num_iterations=8, temperature=0.5, action_repeat=1, initial_std=0.5)
     res = mppi.optimize(quadratic(target), 4, 2, generator=g)
     assert res.best_cost < 0.15 and torch.allclose(res.best_actions, target, atol=0.3)
+
+
+def test_first_iteration_with_the_collection_gaussian_sampler():
+    from vf_lightning.sampling.gaussian import GaussianSampler
+
+    sampler = GaussianSampler(std=[0.05, 0.15], action_repeat=3)
+    calls: list[torch.Tensor] = []
+    CEM(num_samples=2000, num_iterations=1, num_elites=5, action_repeat=3).optimize(
+        quadratic(torch.zeros(13, 2), calls), 13, 2, sampler=sampler, generator=torch.Generator().manual_seed(0))
+    first = calls[0]
+    assert torch.allclose(first.std((0, 1)), torch.tensor([0.05, 0.15]), rtol=0.05)
+    blocks = first[:, :12].view(2000, 4, 3, 2)
+    assert torch.equal(blocks, blocks[:, :, :1].expand_as(blocks))
 
 
 def test_registry_builds_each_optimizer_by_name():

@@ -6,8 +6,8 @@
   and views, optionally weighted per pixel.
 * :class:`RegistrationCost` — §4.2: the same distance for each pixel *estimate* obtained by
   registering the current image to the start image and to the goal image (and per view),
-  combined as ``c = sum_i lambda_i c_i`` with the weights ``lambda_i`` of eq. (4), computed by
-  :func:`registration_weights` from the registration network's photometric errors.
+  combined as ``c = sum_i lambda_i c_i`` with the weights ``lambda_i`` of eq. (4) (inverse
+  photometric errors of the registration, computed by the registration tracker).
 * :class:`ImageMSECost` — the naive goal-image l2 distance; the paper's failure case (the arm
   dominates the error), kept as a baseline.
 
@@ -25,7 +25,6 @@ __all__ = [
     "PixelDistanceCost",
     "RegistrationCost",
     "expected_distance",
-    "registration_weights",
     "step_weights",
 ]
 
@@ -59,23 +58,6 @@ def expected_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tens
     g = goal_pixels.to(device=dev, dtype=dt)
     dist = ((rows - g[..., 0, None, None]).pow(2) + (cols - g[..., 1, None, None]).pow(2)).sqrt()  # [V,P,Hh,Ww]
     return (pixel_distributions * dist).sum((-2, -1))
-
-
-def registration_weights(photometric_errors: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
-    """Eq. (4): ``lambda_i = ||I_i(d_i) - I^_i(d_i)||^-1 / sum_j ||I_j(d_j) - I^_j(d_j)||^-1``.
-
-    Args:
-        photometric_errors: ``[...]`` non-negative photometric distances, one per pixel
-            estimate ``i`` (sources x views x designated pixels, any shape).
-        eps: floor on each error so a perfect registration gets a large, finite weight.
-
-    Returns:
-        ``[...]`` weights of the same shape, non-negative, summing to 1.
-    """
-    if (photometric_errors < 0).any():
-        raise ValueError(f"photometric errors must be >= 0; got min {float(photometric_errors.min())}")
-    inv = photometric_errors.clamp_min(eps).reciprocal()
-    return inv / inv.sum()
 
 
 def _check_distributions(rollout: Rollout, cost_name: str) -> torch.Tensor:
@@ -126,7 +108,7 @@ class RegistrationCost(Cost):
     returns ``S * P`` distributions per view, source-major along the pixel axis
     (``[start_0..start_{P-1}, goal_0..goal_{P-1}]``). Every estimate of pixel ``p`` has the
     same goal ``goal_pixels[:, p]``. ``goal.pixel_weights`` ``[V, S*P]`` hold the raw
-    ``lambda`` (from :func:`registration_weights`, or unnormalised inverse photometric
+    ``lambda`` of eq. (4) (or any positive multiple, e.g. unnormalised inverse photometric
     errors); they are normalised here to sum to 1 over all views, sources and pixels.
 
     Args:

@@ -328,13 +328,14 @@ class SamplingOptimizer(Optimizer):
         d = self.num_decisions(horizon)
 
         def from_sampler(k: int) -> torch.Tensor:
-            out = sampler.sample(k, d, state=state, generator=generator)
-            if out.shape != (k, d, action_dim):
+            out = sampler.sample(k, horizon, state=state, generator=generator)
+            if out.shape != (k, horizon, action_dim):
                 raise ValueError(
-                    f"sampler {type(sampler).__name__}.sample({k}, {d}) returned shape "
-                    f"{tuple(out.shape)}; expected [{k}, {d}, {action_dim}]"
+                    f"sampler {type(sampler).__name__}.sample({k}, {horizon}) returned shape "
+                    f"{tuple(out.shape)}; expected [{k}, {horizon}, {action_dim}]"
                 )
-            return out.to(torch.float32)
+            # one decision per repeat block: the block's first per-step action
+            return out[:, :: self.action_repeat].to(torch.float32)[:, :d]
 
         if sampler is not None:
             return self._draw(from_sampler, n, action_dim)
@@ -399,7 +400,9 @@ class CEM(SamplingOptimizer):
             initial_mean: ``[H, A]`` first-iteration mean (warm start), or ``None``.
             initial_std: ``[H, A]`` first-iteration std; defaults to ``initial_std`` config.
             sampler: first-iteration proposal when no ``initial_mean`` is given; called as
-                ``sampler.sample(M, D, state, generator)`` with ``D`` decision steps.
+                ``sampler.sample(M, H, state, generator)``; the first action of every repeat
+                block becomes that block's decision (exact when the sampler holds its draws
+                for ``action_repeat`` steps, as the collection samplers do).
             generator: random stream (reproducible plans).
             state: ``[S]`` robot state passed to the sampler.
 
