@@ -1,0 +1,155 @@
+"""Samplers: shapes, bounds, per-dimension std, action repeat, the grasp reflex rule, cloth."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from vf_lightning import registry
+from vf_lightning.base import Sampler
+from vf_lightning.sampling.cloth import ClothSampler
+from vf_lightning.sampling.gaussian import DEFAULT_STD, GaussianSampler
+from vf_lightning.sampling.grasp_reflex import GraspReflexSampler
+
+STATE = np.array([0.0, 0.0, 0.12, 0.0, 0.04], dtype=np.float32)
+
+
+@pytest.mark.parametrize("name, cls, dim", [("gaussian", GaussianSampler, 4), ("grasp_reflex", GraspReflexSampler, 5), ("cloth", ClothSampler, 5)])
+def test_registered_and_shapes(name, cls, dim):
+    sampler = registry.build("samplers", {"name": name})
+    assert isinstance(sampler, cls) and isinstance(sampler, Sampler)
+    assert sampler.action_dim == dim
+    sampler.reset(0)
+    action = sampler.act(STATE)
+    assert action.shape == (dim,) and action.dtype == np.float32
+    batch = sampler.sample(7, 5, torch.from_numpy(STATE), torch.Generator().manual_seed(0))
+    assert batch.shape == (7, 5, dim) and batch.dtype == torch.float32
+
+
+def test_gaussian_defaults_are_the_original_std():
+    assert GaussianSampler().std.tolist() == pytest.approx([0.05, 0.05, 0.15, math.pi / 18])
+    assert DEFAULT_STD[3] == pytest.approx(math.pi / 18)
+
+
+def test_gaussian_std_repeat_and_bounds():
+    sampler = GaussianSampler(std=[0.05, 0.2], action_repeat=3)
+    x = sampler.sample(20000, 6, generator=torch.Generator().manual_seed(1))
+    # each drawn action is held for 3 steps
+    assert torch.equal(x[:, 0], x[:, 1]) and torch.equal(x[:, 0], x[:, 2])
+    assert not torch.equal(x[:, 2], x[:, 3])
+    assert x[:, 0].std(0).tolist() == pytest.approx([0.05, 0.2], rel=0.05)
+    bounded = GaussianSampler(std=[1.0, 1.0], low=-0.1, high=[0.1, 0.3], action_repeat=1)
+    y = bounded.sample(2000, 4, generator=torch.Generator().manual_seed(2))
+    assert y.min() >= -0.1 and y[..., 0].max() <= 0.1 and y[..., 1].max() <= 0.3
+    assert (y[..., 1] == 0.3).any()  # clipping, not rejection
+    bounded.reset(3)
+    acts = np.stack([bounded.act(STATE) for _ in range(500)])
+    assert acts.min() >= -0.1 and acts[:, 1].max() <= 0.3
+
+
+def test_collection_stream_is_seeded_and_repeats():
+    a, b = GaussianSampler(action_repeat=2), GaussianSampler(action_repeat=2)
+    a.reset(5)
+    b.reset(5)
+    run_a = np.stack([a.act(STATE) for _ in range(6)])
+    run_b = np.stack([b.act(STATE) for _ in range(6)])
+    np.testing.assert_array_equal(run_a, run_b)
+    np.testing.assert_array_equal(run_a[0], run_a[1])
+    assert not np.array_equal(run_a[1], run_a[2])
+    b.reset(6)
+    assert not np.array_equal(run_a[0], b.act(STATE))
+
+
+def test_generator_makes_planning_samples_reproducible():
+    s = GraspReflexSampler()
+    state = torch.from_numpy(STATE)
+    x1 = s.sample(10, 6, state, torch.Generator().manual_seed(3))
+    x2 = s.sample(10, 6, state, torch.Generator().manual_seed(3))
+    assert torch.equal(x1, x2)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"std": [0.1, -0.1]}, r"non-negative.*-0\.1"),
+        ({"action_repeat": 0}, "action_repeat must be an integer >= 1, got 0"),
+        ({"low": 1.0, "high": 0.0}, r"low.*\[1\.0"),
+        ({"mean": [0.0, 0.0]}, "mean must be a number or a list of 4"),
+    ],
+)
+def test_gaussian_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        GaussianSampler(**kwargs)
+
+
+def test_unknown_sampler_names_the_value():
+    with pytest.raises(KeyError, match="grasp_reflx.*Did you mean 'grasp_reflex'"):
+        registry.build("samplers", {"name": "grasp_reflx"})
+
+
+def test_reflex_rule_in_collection():
+    # deterministic movement: straight down 0.05 per step, then straight up
+    sampler = GraspReflexSampler(std=[0.0, 0.0, 0.0, 0.0], mean=[0.0, 0.0, -0.05, 0.0], action_repeat=1, z_threshold=0.03, release_probability=0.0)
+    sampler.reset(0)
+    grips = []
+    z = 0.12
+    for _ in range(3):
+        a = sampler.act(np.array([0, 0, z, 0, 0.04]))
+        grips.append(a[-1])
+        z += a[2]
+    # heights moved to: 0.07, 0.02 (< 0.03 -> close), -0.03
+    assert grips == [-1.0, 1.0, 1.0]
+    sampler.mean[2] = 0.05  # lift: stays closed (hold) with release_probability 0
+    for _ in range(3):
+        a = sampler.act(np.array([0, 0, z, 0, 0.0]))
+        z += a[2]
+        assert a[-1] == 1.0
+    sampler.release_probability = 1.0  # above the threshold: released at once
+    assert sampler.act(np.array([0, 0, z, 0, 0.0]))[-1] == -1.0
+    sampler.reset(0)
+    assert sampler.closed is False
+
+
+def test_reflex_rule_on_cumulative_predicted_height():
+    s = GraspReflexSampler(std=[0.0, 0.0, 0.0, 0.0], mean=[0.0, 0.0, -0.04, 0.0], action_repeat=1, z_threshold=0.03, release_probability=0.0)
+    x = s.sample(3, 5, torch.tensor([0.0, 0.0, 0.12, 0.0, 0.04]))
+    # cumulative heights 0.08, 0.04, 0.00, -0.04, -0.08: closes from step 3 on
+    assert x[0, :, -1].tolist() == [-1.0, -1.0, 1.0, 1.0, 1.0]
+    clamped = GraspReflexSampler(std=[0.0] * 4, mean=[0.0, 0.0, -0.04, 0.0], action_repeat=1, z_threshold=0.03, release_probability=0.0, z_limits=(0.1, 0.2))
+    assert (clamped.sample(2, 5, torch.tensor([0.0, 0.0, 0.12, 0.0, 0.04]))[..., -1] == -1.0).all()
+    starting_closed = GraspReflexSampler(std=[0.0] * 4, action_repeat=1, release_probability=0.0, closed_opening_below=0.01)
+    assert (starting_closed.sample(2, 4, torch.tensor([0.0, 0.0, 0.12, 0.0, 0.005]))[..., -1] == 1.0).all()
+    assert (starting_closed.sample(2, 4, torch.tensor([0.0, 0.0, 0.12, 0.0, 0.04]))[..., -1] == -1.0).all()
+
+
+def test_reflex_release_probability_statistics():
+    s = GraspReflexSampler(std=[0.0] * 4, action_repeat=1, release_probability=0.25, closed_opening_below=0.01)
+    x = s.sample(4000, 2, torch.tensor([0.0, 0.0, 0.12, 0.0, 0.0]), torch.Generator().manual_seed(0))
+    open_after_one = (x[:, 0, -1] == -1.0).float().mean().item()
+    assert open_after_one == pytest.approx(0.25, abs=0.03)
+    # once open above the threshold it stays open
+    assert ((x[:, 0, -1] == -1.0) <= (x[:, 1, -1] == -1.0)).all()
+
+
+def test_reflex_needs_state_and_validates():
+    with pytest.raises(ValueError, match="needs the current robot state"):
+        GraspReflexSampler().sample(2, 3)
+    with pytest.raises(ValueError, match="release_probability must be in \\[0, 1\\], got 1.5"):
+        GraspReflexSampler(release_probability=1.5)
+    with pytest.raises(ValueError, match="got an array of shape \\(2,\\)"):
+        GraspReflexSampler().act(np.zeros(2))
+
+
+def test_cloth_reduces_lateral_motion_near_table():
+    s = ClothSampler(std=[0.05, 0.05, 0.0, 0.0], action_repeat=1, z_threshold=0.03, near_table_height=0.06, lateral_scale=0.2)
+    g = torch.Generator().manual_seed(0)
+    high = s.sample(5000, 1, torch.tensor([0.0, 0.0, 0.15, 0.0, 0.04]), g)
+    low = s.sample(5000, 1, torch.tensor([0.0, 0.0, 0.04, 0.0, 0.04]), g)
+    assert high[:, 0, 0].std().item() == pytest.approx(0.05, rel=0.06)
+    assert low[:, 0, 0].std().item() == pytest.approx(0.01, rel=0.06)
+    s.reset(0)
+    near = np.stack([s.act(np.array([0, 0, 0.04, 0, 0.04]))[:2] for _ in range(3000)])
+    assert near.std(0) == pytest.approx([0.01, 0.01], rel=0.08)
+    with pytest.raises(ValueError, match="near_table_height \\(0.01\\) must be >= z_threshold \\(0.03\\)"):
+        ClothSampler(near_table_height=0.01, z_threshold=0.03)
