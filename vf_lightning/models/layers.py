@@ -4,8 +4,17 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
-__all__ = ["flow_to_grid", "warp"]
+__all__ = [
+    "ConvLSTMCell",
+    "ConvNormReLU",
+    "Downsample",
+    "Upsample",
+    "flow_to_grid",
+    "tile_concat",
+    "warp",
+]
 
 
 def flow_to_grid(flow: torch.Tensor) -> torch.Tensor:
@@ -46,3 +55,144 @@ def warp(image: torch.Tensor, flow: torch.Tensor, padding_mode: str = "border") 
         )
     grid = flow_to_grid(flow)
     return F.grid_sample(image, grid, mode="bilinear", padding_mode=padding_mode, align_corners=True)
+
+
+def tile_concat(features: torch.Tensor, vector: torch.Tensor | None) -> torch.Tensor:
+    """Tile a per-sample vector over space and concatenate it to feature maps.
+
+    This is how actions (and optionally states) reach every conv and LSTM input.
+
+    Args:
+        features: ``[B, C, H, W]``.
+        vector: ``[B, D]`` or ``None`` (returns ``features`` unchanged).
+
+    Returns:
+        ``[B, C + D, H, W]``.
+    """
+    if vector is None or vector.shape[-1] == 0:
+        return features
+    if vector.dim() != 2 or vector.shape[0] != features.shape[0]:
+        raise ValueError(
+            f"tile_concat expects vector [B, D] with B = {features.shape[0]}; got {tuple(vector.shape)}"
+        )
+    b, _, h, w = features.shape
+    tiled = vector[:, :, None, None].to(features.dtype).expand(b, vector.shape[1], h, w)
+    return torch.cat((features, tiled), dim=1)
+
+
+class ConvNormReLU(nn.Module):
+    """Stride-1 convolution, instance normalisation (affine) and ReLU (SAVP conv block).
+
+    The conv has no bias: instance normalisation removes any per-channel constant.
+
+    Args:
+        in_channels: input channels ``C_in``.
+        out_channels: output channels ``C_out``.
+        kernel_size: odd square kernel size; padding keeps ``H, W``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3) -> None:
+        super().__init__()
+        if kernel_size % 2 != 1:
+            raise ValueError(f"kernel_size must be odd to keep the spatial size; got {kernel_size}")
+        self.conv = nn.Conv2d(
+            in_channels, out_channels, kernel_size, padding=kernel_size // 2, bias=False
+        )
+        self.norm = nn.InstanceNorm2d(out_channels, affine=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: [B, C_in, H, W]`` -> ``[B, C_out, H, W]``."""
+        return F.relu(self.norm(self.conv(x)))
+
+
+class Downsample(nn.Module):
+    """Average-pool by ``factor`` (the SAVP replacement for strided convolutions)."""
+
+    def __init__(self, factor: int = 2) -> None:
+        super().__init__()
+        self.factor = factor
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: [B, C, H, W]`` with ``H, W`` divisible by ``factor`` -> ``[B, C, H/f, W/f]``."""
+        if x.shape[-2] % self.factor or x.shape[-1] % self.factor:
+            raise ValueError(
+                f"Downsample by {self.factor} needs H and W divisible by {self.factor}; got "
+                f"{tuple(x.shape[-2:])}"
+            )
+        return F.avg_pool2d(x, self.factor)
+
+
+class Upsample(nn.Module):
+    """Bilinear up-sampling by ``factor`` (instead of transposed convolutions)."""
+
+    def __init__(self, factor: int = 2) -> None:
+        super().__init__()
+        self.factor = factor
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x: [B, C, H, W]`` -> ``[B, C, H*f, W*f]``."""
+        return F.interpolate(x, scale_factor=self.factor, mode="bilinear", align_corners=False)
+
+
+class ConvLSTMCell(nn.Module):
+    """Convolutional LSTM with instance-normalised pre-activations (SAVP, paper appendix A).
+
+    One convolution over ``[x, h]`` gives the input gate ``i``, the candidate ``j``, the forget
+    gate ``f`` and the output gate ``o``; each is instance-normalised (per channel, over space),
+    then ``c' = norm(sigmoid(f + forget_bias) * c + sigmoid(i) * tanh(j))`` and
+    ``h' = tanh(c') * sigmoid(o)``.
+
+    Args:
+        in_channels: channels of the input ``x`` (actions already tiled in).
+        hidden_channels: channels ``C_h`` of ``h`` and ``c``.
+        kernel_size: odd square kernel (5 in the original).
+        forget_bias: added to the forget pre-activation so the cell starts by remembering.
+    """
+
+    def __init__(
+        self, in_channels: int, hidden_channels: int, kernel_size: int = 5, forget_bias: float = 1.0
+    ) -> None:
+        super().__init__()
+        if kernel_size % 2 != 1:
+            raise ValueError(f"kernel_size must be odd to keep the spatial size; got {kernel_size}")
+        self.hidden_channels = hidden_channels
+        self.forget_bias = forget_bias
+        self.conv = nn.Conv2d(
+            in_channels + hidden_channels,
+            4 * hidden_channels,
+            kernel_size,
+            padding=kernel_size // 2,
+            bias=False,
+        )
+        # Instance norm is per channel, so one norm over the 4 stacked gates equals one per gate.
+        self.gate_norm = nn.InstanceNorm2d(4 * hidden_channels, affine=True)
+        self.cell_norm = nn.InstanceNorm2d(hidden_channels, affine=True)
+
+    def initial_state(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Zero ``(h, c)``, each ``[B, C_h, H, W]``, matching ``x: [B, C_in, H, W]``."""
+        b, _, h, w = x.shape
+        zeros = x.new_zeros(b, self.hidden_channels, h, w)
+        return zeros, zeros
+
+    def forward(
+        self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """One step.
+
+        Args:
+            x: ``[B, C_in, H, W]``.
+            state: ``(h, c)`` each ``[B, C_h, H, W]``, or ``None`` for zeros.
+
+        Returns:
+            ``h'`` ``[B, C_h, H, W]`` and the new state ``(h', c')``.
+        """
+        if state is None:
+            state = self.initial_state(x)
+        h, c = state
+        gates = self.gate_norm(self.conv(torch.cat((x, h), dim=1)))
+        i, j, f, o = gates.chunk(4, dim=1)
+        c = self.cell_norm(
+            torch.sigmoid(f + self.forget_bias) * c + torch.sigmoid(i) * torch.tanh(j)
+        )
+        h = torch.tanh(c) * torch.sigmoid(o)
+        return h, (h, c)
