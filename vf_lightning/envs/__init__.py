@@ -1,1 +1,89 @@
-"""vf_lightning.envs."""
+"""vf_lightning.envs: the dm_control tabletop (issue 3; DESIGN.md §4).
+
+Public API (stable: extended, never renamed)
+============================================
+
+Configuration
+-------------
+``TabletopConfig`` (dataclass, :mod:`vf_lightning.envs.config`): every knob typed and
+documented; buildable from YAML by jsonargparse. Main fields: ``num_objects`` (0-4),
+``num_distractors``, ``object_split`` (``"train"``/``"heldout"``), ``cloth``,
+``image_height=48``, ``image_width=64``, ``cameras=("front", "side")``, ``action_space`` in
+``{"xy", "xyz", "xyz_yaw_grasp"}``, ``max_delta_xy/z/yaw``, ``physics_timestep``,
+``substeps``, ``settle_steps=40``, ``workspace_low/high``, ``min_spacing``. ``validate()``
+raises ``ValueError`` naming impossible values (e.g. too many objects for the spacing).
+
+Environment
+-----------
+``make_env(config=None, seed=None, **overrides) -> TabletopEnv`` and
+``TabletopEnv(config, seed)``, a real ``dm_control.rl.control.Environment`` (dm_env) whose task
+is ``TabletopTask(dm_control.suite.base.Task)`` on ``TabletopPhysics(dm_control.mujoco.Physics)``.
+
+* ``env.reset(seed=None) -> TimeStep``: new random scene (seeded: same seed, same scene, same
+  images, same ground truth); the scene is settled for ``settle_steps`` control periods.
+* ``env.step(action) -> TimeStep``. ``action`` is ``[A]`` deltas, bounds in
+  ``env.action_spec()`` (a ``BoundedArray``):
+
+  - ``"xy"``: ``(dx, dy)``; gripper at ``push_height``, fingers closed (a pusher);
+  - ``"xyz"``: ``(dx, dy, dz)``; fingers closed;
+  - ``"xyz_yaw_grasp"``: ``(dx, dy, dz, dyaw, grasp)``; ``grasp > 0`` closes, ``<= 0`` opens.
+
+  Targets move linearly over ``substeps`` physics steps and are clipped to the workspace.
+  Finite out-of-bound values are clipped (``clip_actions=True``) or raise; NaN/inf or a wrong
+  shape raise ``ValueError`` naming the values.
+* ``TimeStep.observation``: ``images`` ``[V, H, W, 3]`` uint8 (V = ``len(cameras)``, in that
+  order) and ``state`` ``[5]`` float32 = ``STATE_NAMES`` = (x, y, z, yaw, opening): fingertip
+  position (m, z above the table), yaw (rad), finger gap (m). Reward is 0 for play data.
+* ``env.render() -> [V, H, W, 3]`` uint8 of the current state without stepping.
+* ``env.ground_truth() -> GroundTruth`` (never in the observation): ``object_positions``
+  ``[N, 3]`` (reference points = block body origins), ``object_quaternions`` ``[N, 4]``,
+  ``object_yaws`` ``[N]``, ``is_distractor`` ``[N]``, ``object_pixels`` ``[N, V, 2]``
+  (row, col) floats, ``object_visible`` ``[N, V]`` (in frame, not occluded),
+  ``gripper`` ``[5]``, ``camera_matrices`` ``[V, 3, 4]``, ``cloth_points/pixels/visible``.
+  ``N = num_objects + num_distractors``, task objects first. ``.as_dict()`` for storage.
+* ``env.get_sim_state() -> SimState`` / ``env.set_sim_state(state)``: exact clone/restore of
+  the simulator (for the simulator-as-model oracle); restoring and replaying the same actions
+  reproduces the same images and ground truth.
+* ``env.physics`` / ``env.task``: the dm_control objects (``task.check_action(a)`` validates).
+
+Pixel convention everywhere: ``(row, col)``, origin top-left, pixel centres at integers
+(:mod:`vf_lightning.envs.cameras`, which also has ``camera_matrix``, ``project``,
+``deproject_to_plane`` and ``triangulate``).
+
+Rendering is lean (``shadowsize="0"``, ``offsamples="0"``, one ``mujoco.Renderer`` for all
+cameras, created lazily so an env built before a fork renders in the child). ``MUJOCO_GL``
+defaults to ``egl`` in ``vf_lightning/__init__.py``: import ``vf_lightning`` before
+``mujoco``/``dm_control``.
+
+Tasks and baselines
+-------------------
+:mod:`vf_lightning.envs.tasks` (task specs with designated/goal pixels, goal images and
+success metrics for the five families) and :mod:`vf_lightning.envs.scripted` (the paper's
+calibrated-camera scripted baseline).
+"""
+
+from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig
+from vf_lightning.envs.tabletop import (
+    STATE_NAMES,
+    GroundTruth,
+    SimState,
+    TabletopEnv,
+    TabletopPhysics,
+    TabletopTask,
+    build_xml,
+    make_env,
+)
+
+__all__ = [
+    "ACTION_SPACES",
+    "CAMERA_NAMES",
+    "STATE_NAMES",
+    "GroundTruth",
+    "SimState",
+    "TabletopConfig",
+    "TabletopEnv",
+    "TabletopPhysics",
+    "TabletopTask",
+    "build_xml",
+    "make_env",
+]

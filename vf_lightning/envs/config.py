@@ -1,0 +1,237 @@
+"""Configuration of the tabletop environment: every knob, typed and documented.
+
+A :class:`TabletopConfig` is a plain dataclass so that jsonargparse / LightningCLI can build it
+from YAML (``env: {num_objects: 2, action_space: xyz_yaw_grasp}``). :meth:`TabletopConfig.validate`
+is called by the environment and raises ``ValueError`` naming the offending values.
+
+Units: metres, radians, seconds. The table top is the plane ``z = 0``; the gripper's ``z`` is
+the height of its fingertips above the table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = [
+    "ACTION_SPACES",
+    "CAMERA_NAMES",
+    "ActionSpace",
+    "ObjectSplit",
+    "TabletopConfig",
+    "action_dim",
+    "max_objects_for_spacing",
+]
+
+ActionSpace = Literal["xy", "xyz", "xyz_yaw_grasp"]
+ObjectSplit = Literal["train", "heldout"]
+
+#: Action components per action space, in order.
+ACTION_SPACES: dict[str, tuple[str, ...]] = {
+    "xy": ("dx", "dy"),
+    "xyz": ("dx", "dy", "dz"),
+    "xyz_yaw_grasp": ("dx", "dy", "dz", "dyaw", "grasp"),
+}
+
+#: Cameras the scene defines (see :mod:`vf_lightning.envs.cameras`).
+CAMERA_NAMES: tuple[str, ...] = ("front", "side", "top")
+
+
+def action_dim(action_space: str) -> int:
+    """Number of action dimensions of an action space name."""
+    return len(ACTION_SPACES[action_space])
+
+
+def max_objects_for_spacing(region_size: tuple[float, float], min_spacing: float) -> int:
+    """Upper bound on how many points fit in a rectangle with pairwise distance ``>= min_spacing``.
+
+    Disks of radius ``min_spacing / 2`` centred in the rectangle lie inside the rectangle grown
+    by ``min_spacing / 2`` on each side; hexagonal packing (density pi / sqrt(12)) bounds
+    their number. Used to refuse impossible configurations before any sampling.
+    """
+    w, h = region_size
+    if min_spacing <= 0:
+        return 10**9
+    area = (w + min_spacing) * (h + min_spacing)
+    disk = math.pi * (min_spacing / 2) ** 2
+    return int(math.floor(area * (math.pi / math.sqrt(12.0)) / disk))
+
+
+@dataclass
+class TabletopConfig:
+    """All settings of :class:`~vf_lightning.envs.tabletop.TabletopEnv`.
+
+    Attributes:
+        num_objects: task objects (L-shaped blocks), 0-4 (0 only with ``cloth``).
+        num_distractors: extra cylinders that no task refers to, 0-4.
+        object_split: ``"train"`` or ``"heldout"``: disjoint ranges of L-block sizes and
+            colours; training data must only use ``"train"`` (generalisation tests use
+            ``"heldout"``).
+        cloth: add a graspable MuJoCo ``flexcomp`` cloth sheet.
+        cloth_count: cloth grid vertices per side (``count="n n 1"``).
+        cloth_spacing: distance between neighbouring cloth vertices (m).
+        image_height: rendered image height in pixels (H).
+        image_width: rendered image width in pixels (W).
+        cameras: camera names, in the order of the ``V`` axis of ``images``; any of
+            ``"front"`` (front-top), ``"side"``, ``"top"``.
+        action_space: ``"xy"`` (push: gripper at ``push_height``, fingers closed), ``"xyz"``
+            (fingers closed), or ``"xyz_yaw_grasp"`` (``dx, dy, dz, dyaw, grasp``; grasp > 0
+            closes the fingers, <= 0 opens them).
+        max_delta_xy: bound on ``|dx|``, ``|dy|`` per step (m).
+        max_delta_z: bound on ``|dz|`` per step (m).
+        max_delta_yaw: bound on ``|dyaw|`` per step (rad).
+        clip_actions: finite actions outside the bounds are clipped (True) or raise (False).
+        physics_timestep: MuJoCo integration step (s).
+        substeps: physics steps per action; the position targets are linearly interpolated
+            over them. Control period = ``physics_timestep * substeps``.
+        settle_steps: control periods simulated after placing the objects at reset (orig: 40).
+        workspace_low: lower bound of the gripper's ``(x, y, z)`` target (m).
+        workspace_high: upper bound of the gripper's ``(x, y, z)`` target (m).
+        yaw_range: symmetric bound of the gripper yaw target (rad).
+        push_height: fingertip height in the ``"xy"`` action space (m).
+        start_height: fingertip height at reset in the ``xyz*`` action spaces (m).
+        object_margin: objects are placed at least this far inside the x/y workspace (m).
+        min_spacing: minimum distance between object centres at reset (m); the gripper's
+            start position counts as an object when it starts at ``push_height``.
+        finger_force: closing/opening force of each finger (N).
+        object_density: L-block density (kg/m^3).
+        arena_width: side of the square arena used to scale goals (m); defaults to the
+            workspace's x extent.
+        time_limit: episode length in seconds (``inf``: episodes end when the caller stops).
+    """
+
+    num_objects: int = 1
+    num_distractors: int = 0
+    object_split: ObjectSplit = "train"
+    cloth: bool = False
+    cloth_count: int = 9
+    cloth_spacing: float = 0.025
+    image_height: int = 48
+    image_width: int = 64
+    cameras: tuple[str, ...] = ("front", "side")
+    action_space: ActionSpace = "xy"
+    max_delta_xy: float = 0.05
+    max_delta_z: float = 0.05
+    max_delta_yaw: float = math.pi / 8
+    clip_actions: bool = True
+    physics_timestep: float = 0.005
+    substeps: int = 10
+    settle_steps: int = 40
+    workspace_low: tuple[float, float, float] = (-0.25, -0.25, 0.005)
+    workspace_high: tuple[float, float, float] = (0.25, 0.25, 0.2)
+    yaw_range: float = math.pi / 2
+    push_height: float = 0.01
+    start_height: float = 0.12
+    object_margin: float = 0.05
+    min_spacing: float = 0.12
+    finger_force: float = 15.0
+    object_density: float = 400.0
+    arena_width: float | None = None
+    time_limit: float = float("inf")
+
+    @property
+    def control_timestep(self) -> float:
+        """Seconds per action."""
+        return self.physics_timestep * self.substeps
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        return ACTION_SPACES[self.action_space]
+
+    @property
+    def action_dim(self) -> int:
+        return len(self.action_names)
+
+    @property
+    def num_cameras(self) -> int:
+        return len(self.cameras)
+
+    @property
+    def arena(self) -> float:
+        """Arena width used to scale goal displacements (m)."""
+        if self.arena_width is not None:
+            return float(self.arena_width)
+        return float(self.workspace_high[0] - self.workspace_low[0])
+
+    @property
+    def object_region(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """``((x_lo, y_lo), (x_hi, y_hi))`` where object centres are placed."""
+        m = self.object_margin
+        return (
+            (self.workspace_low[0] + m, self.workspace_low[1] + m),
+            (self.workspace_high[0] - m, self.workspace_high[1] - m),
+        )
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the values of an impossible configuration."""
+        if self.action_space not in ACTION_SPACES:
+            raise ValueError(
+                f"action_space={self.action_space!r} is unknown; choose one of "
+                f"{sorted(ACTION_SPACES)}"
+            )
+        if self.object_split not in ("train", "heldout"):
+            raise ValueError(
+                f"object_split={self.object_split!r} is unknown; choose 'train' or 'heldout'"
+            )
+        if not 0 <= self.num_objects <= 4:
+            raise ValueError(f"num_objects={self.num_objects} must be in 0..4")
+        if self.num_objects == 0 and not self.cloth:
+            raise ValueError("num_objects=0 needs cloth=True (an empty scene has no task)")
+        if not 0 <= self.num_distractors <= 4:
+            raise ValueError(f"num_distractors={self.num_distractors} must be in 0..4")
+        if self.image_height < 8 or self.image_width < 8:
+            raise ValueError(
+                f"image size {self.image_height}x{self.image_width} is too small (min 8x8)"
+            )
+        if not self.cameras:
+            raise ValueError("cameras=() must name at least one camera")
+        unknown = [c for c in self.cameras if c not in CAMERA_NAMES]
+        if unknown:
+            raise ValueError(
+                f"cameras={list(self.cameras)} has unknown {unknown}; known: {list(CAMERA_NAMES)}"
+            )
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError(f"cameras={list(self.cameras)} repeats a camera")
+        if self.substeps < 1 or self.physics_timestep <= 0:
+            raise ValueError(
+                f"substeps={self.substeps} and physics_timestep={self.physics_timestep} "
+                "must be positive"
+            )
+        if self.settle_steps < 0:
+            raise ValueError(f"settle_steps={self.settle_steps} must be >= 0")
+        lo, hi = self.workspace_low, self.workspace_high
+        if len(lo) != 3 or len(hi) != 3 or any(a >= b for a, b in zip(lo, hi)):
+            raise ValueError(f"workspace_low={lo} must be below workspace_high={hi} in x, y, z")
+        if lo[2] < 0:
+            raise ValueError(f"workspace_low z={lo[2]} is below the table (z=0)")
+        for name in ("push_height", "start_height"):
+            z = getattr(self, name)
+            if not lo[2] <= z <= hi[2]:
+                raise ValueError(
+                    f"{name}={z} lies outside the workspace z range [{lo[2]}, {hi[2]}]"
+                )
+        (x0, y0), (x1, y1) = self.object_region
+        if x1 <= x0 or y1 <= y0:
+            raise ValueError(
+                f"object_margin={self.object_margin} leaves no room inside the workspace "
+                f"{lo[:2]}..{hi[:2]}"
+            )
+        n_bodies = self.num_objects + self.num_distractors + (1 if self.action_space == "xy" else 0)
+        capacity = max_objects_for_spacing((x1 - x0, y1 - y0), self.min_spacing)
+        if n_bodies > capacity:
+            raise ValueError(
+                f"cannot place num_objects={self.num_objects} + num_distractors="
+                f"{self.num_distractors}"
+                + (" + the gripper (action_space='xy')" if self.action_space == "xy" else "")
+                + f" = {n_bodies} items with min_spacing={self.min_spacing} m in the "
+                f"{x1 - x0:.3f} x {y1 - y0:.3f} m object region (at most {capacity} fit); "
+                "lower min_spacing or the counts, or enlarge the workspace"
+            )
+        if self.cloth and self.cloth_count < 3:
+            raise ValueError(f"cloth_count={self.cloth_count} must be >= 3")
+        if self.finger_force <= 0:
+            raise ValueError(f"finger_force={self.finger_force} must be positive")
+        for name in ("max_delta_xy", "max_delta_z", "max_delta_yaw"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name}={getattr(self, name)} must be positive")

@@ -1,0 +1,165 @@
+"""Scene objects: L-shaped blocks, distractor cylinders and the flexcomp cloth.
+
+The model is compiled once per environment with a fixed number of object bodies; each episode
+draws new block shapes and colours and writes them into the compiled model (sizes, offsets,
+colours, mass and inertia, and the collision bounds MuJoCo derives from sizes at compile time),
+so a reset costs microseconds instead of a recompile and a new GL context.
+
+An L-block is two boxes of height ``height`` in one rigid body: the *long arm*
+(``long_length x width``) centred on the body origin along the body's x axis, and the *short
+arm* (``width x short_length``) standing at the long arm's +x end towards +y. The body origin
+(the centre of the long arm, at mid-height) is the block's **reference point**: it is always
+inside the block, and it is what ground truth projects into the images and what task goals
+move.
+
+Splits: ``train`` and ``heldout`` use disjoint ranges of long-arm length and width and disjoint
+colour regions, so a model trained on ``train`` data never saw a ``heldout`` block.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+__all__ = [
+    "CLOTH_NAME",
+    "Distractor",
+    "LBlock",
+    "SceneParams",
+    "in_heldout_colour_region",
+    "lblock_boxes",
+    "lblock_inertia",
+    "sample_distractor",
+    "sample_lblock",
+]
+
+CLOTH_NAME = "cloth"
+
+#: (low, high) ranges per split, metres.
+_LONG = {"train": (0.06, 0.09), "heldout": (0.095, 0.11)}
+_SHORT = {"train": (0.03, 0.06), "heldout": (0.03, 0.06)}
+_WIDTH = {"train": (0.025, 0.033), "heldout": (0.035, 0.040)}
+_HEIGHT = (0.03, 0.045)
+
+
+def in_heldout_colour_region(rgb: np.ndarray) -> bool:
+    """The held-out colours: a cyan-green corner of the U(0.3, 1)^3 cube (~8% of it)."""
+    r, g, _ = rgb
+    return bool(r < 0.5 and g > 0.8)
+
+
+@dataclass
+class LBlock:
+    """One L-shaped block (metres; ``rgba`` in [0, 1])."""
+
+    long_length: float
+    short_length: float
+    width: float
+    height: float
+    rgba: np.ndarray
+
+    @property
+    def radius(self) -> float:
+        """Bounding radius in the table plane around the reference point."""
+        ext_x = self.long_length / 2
+        ext_y = self.width / 2 + self.short_length
+        return float(np.hypot(ext_x, ext_y))
+
+
+@dataclass
+class Distractor:
+    """A cylinder that no task refers to."""
+
+    radius: float
+    height: float
+    rgba: np.ndarray
+
+
+@dataclass
+class SceneParams:
+    """Per-episode shapes and colours (what the compiled model is overwritten with)."""
+
+    blocks: list[LBlock] = field(default_factory=list)
+    distractors: list[Distractor] = field(default_factory=list)
+
+
+def _colour(rng: np.random.RandomState, split: str) -> np.ndarray:
+    # Colours U(0.3, 1)^3 (orig), split by region; rejection sampling keeps each split uniform.
+    for _ in range(1000):
+        rgb = rng.uniform(0.3, 1.0, size=3)
+        if in_heldout_colour_region(rgb) == (split == "heldout"):
+            return np.concatenate([rgb, [1.0]])
+    raise RuntimeError("colour rejection sampling failed")  # pragma: no cover
+
+
+def sample_lblock(rng: np.random.RandomState, split: str) -> LBlock:
+    """Draw an L-block of a split (see module docstring)."""
+    return LBlock(
+        long_length=float(rng.uniform(*_LONG[split])),
+        short_length=float(rng.uniform(*_SHORT[split])),
+        width=float(rng.uniform(*_WIDTH[split])),
+        height=float(rng.uniform(*_HEIGHT)),
+        rgba=_colour(rng, split),
+    )
+
+
+def sample_distractor(rng: np.random.RandomState) -> Distractor:
+    """A distractor cylinder; grey-ish or any colour, never constrained by the split."""
+    return Distractor(
+        radius=float(rng.uniform(0.015, 0.025)),
+        height=float(rng.uniform(0.03, 0.06)),
+        rgba=np.concatenate([rng.uniform(0.2, 1.0, size=3), [1.0]]),
+    )
+
+
+def lblock_boxes(block: LBlock) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Half-sizes and body-frame centres of the two boxes: ``(size_a, pos_a, size_b, pos_b)``."""
+    h2 = block.height / 2
+    size_a = np.array([block.long_length / 2, block.width / 2, h2])
+    pos_a = np.zeros(3)
+    size_b = np.array([block.width / 2, block.short_length / 2, h2])
+    pos_b = np.array(
+        [block.long_length / 2 - block.width / 2, block.width / 2 + block.short_length / 2, 0.0]
+    )
+    return size_a, pos_a, size_b, pos_b
+
+
+def lblock_inertia(
+    block: LBlock, density: float
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Mass, centre of mass, principal inertia and its frame quaternion (wxyz) of an L-block."""
+    size_a, pos_a, size_b, pos_b = lblock_boxes(block)
+    masses, centres, tensors = [], [], []
+    for size, pos in ((size_a, pos_a), (size_b, pos_b)):
+        dims = 2 * size
+        m = density * float(np.prod(dims))
+        masses.append(m)
+        centres.append(pos)
+        tensors.append(
+            np.diag(
+                [
+                    m * (dims[1] ** 2 + dims[2] ** 2) / 12,
+                    m * (dims[0] ** 2 + dims[2] ** 2) / 12,
+                    m * (dims[0] ** 2 + dims[1] ** 2) / 12,
+                ]
+            )
+        )
+    mass = sum(masses)
+    com = sum(m * c for m, c in zip(masses, centres)) / mass
+    inertia = np.zeros((3, 3))
+    for m, c, t in zip(masses, centres, tensors):
+        r = c - com
+        inertia += t + m * (np.dot(r, r) * np.eye(3) - np.outer(r, r))
+    values, vectors = np.linalg.eigh(inertia)
+    if np.linalg.det(vectors) < 0:
+        vectors[:, 0] *= -1
+    quat = _mat_to_quat(vectors)
+    return float(mass), com, values, quat
+
+
+def _mat_to_quat(mat: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(mat, dtype=np.float64).reshape(9))
+    return q

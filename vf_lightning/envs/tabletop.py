@@ -1,0 +1,735 @@
+"""The dm_control tabletop: a Cartesian two-finger gripper, L-blocks, distractors and cloth.
+
+Suite style (``dm_control.suite``): :class:`TabletopPhysics` is a ``dm_control.mujoco.Physics``
+built from MJCF generated in code (:func:`build_xml`), :class:`TabletopTask` is a
+``dm_control.rl.control.base.Task`` and :class:`TabletopEnv` is a
+``dm_control.rl.control.Environment`` (so it is a ``dm_env.Environment``).
+
+Robot (after the original "cartgripper"): one carriage body on x/y/z slide joints and a yaw
+hinge, each driven by a position actuator (gravity-compensated), carrying a palm and two
+fingers on slide joints driven by force actuators. An action is a bounded *delta* of the
+position targets plus a grasp command; the targets move linearly over the ``substeps`` physics
+steps of one control period (the interpolation state lives in ``mjData.userdata`` so it is
+part of every saved/restored simulator state).
+
+Ground truth (object poses, reference points projected to pixels with visibility, cloth
+points) is available from :meth:`TabletopEnv.ground_truth` and never enters the observation.
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+
+import dm_env
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_env import specs
+
+from vf_lightning.envs import cameras as cams
+from vf_lightning.envs.config import TabletopConfig
+from vf_lightning.envs.objects import (
+    CLOTH_NAME,
+    SceneParams,
+    lblock_boxes,
+    lblock_inertia,
+    sample_distractor,
+    sample_lblock,
+)
+
+__all__ = [
+    "STATE_NAMES",
+    "GroundTruth",
+    "SimState",
+    "TabletopEnv",
+    "TabletopPhysics",
+    "TabletopTask",
+    "build_xml",
+    "make_env",
+]
+
+#: Components of the observation's ``state`` vector.
+STATE_NAMES = ("x", "y", "z", "yaw", "opening")
+
+# Gripper geometry (metres). Fingertips are at the carriage origin's height, so the z joint
+# position *is* the fingertip height above the table.
+_FINGER_HALF = (0.008, 0.005, 0.03)  # finger box half-sizes (x, y, z)
+_FINGER_TRAVEL = 0.04  # each finger closes by this much from fully open
+_FINGER_CLOSED_TARGET = _FINGER_TRAVEL + 0.01  # position target of a closing finger
+_OPEN_GAP = 0.08  # inner-face distance when fully open
+_PALM_HALF = (0.012, 0.055, 0.008)
+
+# userdata layout: [0:4] interpolation start (x, y, z, yaw), [4:8] target, [8] finger command.
+_UD_START, _UD_TARGET, _UD_FINGER, _NUSERDATA = slice(0, 4), slice(4, 8), 8, 9
+
+
+def _fmt(values) -> str:
+    return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
+
+
+def build_xml(config: TabletopConfig) -> str:
+    """MJCF of the scene for a configuration (object bodies with placeholder shapes).
+
+    Block shapes, colours, masses and poses are written per episode by
+    :meth:`TabletopTask.initialize_episode`.
+    """
+    lo, hi = np.asarray(config.workspace_low), np.asarray(config.workspace_high)
+    slack = 0.02
+    fx, fy, fz = _FINGER_HALF
+    finger_y = _OPEN_GAP / 2 + fy
+    objects = []
+    for i in range(config.num_objects):
+        objects.append(
+            f"""
+    <body name="object{i}" pos="0 0 0.02">
+      <freejoint name="object{i}"/>
+      <geom name="object{i}_long" class="object" size="0.03 0.014 0.02"/>
+      <geom name="object{i}_short" class="object" size="0.014 0.02 0.02" pos="0.016 0.034 0"/>
+    </body>"""
+        )
+    for i in range(config.num_distractors):
+        objects.append(
+            f"""
+    <body name="distractor{i}" pos="0 0 0.02">
+      <freejoint name="distractor{i}"/>
+      <geom name="distractor{i}" class="object" type="cylinder" size="0.02 0.02"/>
+    </body>"""
+        )
+    cloth = ""
+    if config.cloth:
+        n, s = config.cloth_count, config.cloth_spacing
+        # A thin sheet: vertices are small spheres (radius) joined by stretch-stiff edges
+        # (edge equality) with bending resistance from the shell elasticity.
+        cloth = f"""
+    <flexcomp name="{CLOTH_NAME}" type="grid" count="{n} {n} 1" spacing="{s} {s} {s}"
+              pos="0 0 0.004" radius="0.003" dim="2" mass="0.04" rgba="0.85 0.85 0.9 1">
+      <edge equality="true" damping="0.002"/>
+      <contact condim="4" friction="1 0.02 0.0001" solref="0.01 1" selfcollide="none"
+               internal="false"/>
+    </flexcomp>"""
+    camera_xml = "\n    ".join(cams.camera_xml(name) for name in cams.CAMERAS)
+    opt_w = max(config.image_width, 64)
+    opt_h = max(config.image_height, 48)
+    kp_xyz, kv_xyz = 1500.0, 60.0
+    kp_yaw, kv_yaw = 2.0, 0.12
+    # Finger position actuators aim past fully closed, so a grasp squeezes with the saturated
+    # force (finger_force) whatever the object's width; open aims at the open limit exactly.
+    kp_f = config.finger_force / (_FINGER_CLOSED_TARGET - _FINGER_TRAVEL)
+    return f"""
+<mujoco model="vf_tabletop">
+  <compiler angle="radian" autolimits="true"/>
+  <size nuserdata="{_NUSERDATA}"/>
+  <option timestep="{config.physics_timestep:g}" integrator="implicitfast" cone="elliptic"
+          impratio="10">
+    <flag midphase="disable"/>
+  </option>
+  <visual>
+    <quality shadowsize="0" offsamples="0"/>
+    <global offwidth="{opt_w}" offheight="{opt_h}"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <map znear="0.02" zfar="5"/>
+  </visual>
+  <default>
+    <geom solref="0.01 1" solimp="0.95 0.99 0.001"/>
+    <default class="object">
+      <geom type="box" condim="4" friction="0.6 0.005 0.0001" density="{config.object_density:g}"/>
+    </default>
+    <default class="finger">
+      <geom type="box" condim="4" friction="2.0 0.03 0.0001" rgba="0.25 0.25 0.28 1"/>
+    </default>
+  </default>
+  <worldbody>
+    <light name="sun" directional="true" pos="0 0 2" dir="0.2 0.3 -1" diffuse="0.35 0.35 0.35"
+           specular="0 0 0" castshadow="false"/>
+    <geom name="table" type="plane" size="1.5 1.5 0.5" rgba="0.55 0.5 0.45 1" condim="3"
+          friction="0.6 0.005 0.0001"/>
+    {camera_xml}
+    <body name="gripper" gravcomp="1">
+      <inertial pos="0 0 0.05" mass="0.5" diaginertia="0.002 0.002 0.002"/>
+      <joint name="gripper_x" type="slide" axis="1 0 0" range="{lo[0] - slack:g} {hi[0] + slack:g}"
+             armature="0.01"/>
+      <joint name="gripper_y" type="slide" axis="0 1 0" range="{lo[1] - slack:g} {hi[1] + slack:g}"
+             armature="0.01"/>
+      <joint name="gripper_z" type="slide" axis="0 0 1" range="0 {hi[2] + slack:g}" armature="0.01"/>
+      <joint name="gripper_yaw" type="hinge" axis="0 0 1"
+             range="{-config.yaw_range - 0.1:g} {config.yaw_range + 0.1:g}" armature="0.002"/>
+      <geom name="palm" type="box" pos="0 0 {2 * fz + _PALM_HALF[2]:g}" size="{_fmt(_PALM_HALF)}"
+            rgba="0.3 0.3 0.33 1" condim="3"/>
+      <geom name="wrist" type="cylinder" pos="0 0 {2 * fz + 0.1:g}" size="0.012 0.09"
+            rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0" mass="0"/>
+      <body name="finger_left" pos="0 {finger_y:g} 0" gravcomp="1">
+        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {_FINGER_TRAVEL:g}"
+               damping="60" armature="0.01"/>
+        <geom name="finger_left" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
+              mass="0.02"/>
+      </body>
+      <body name="finger_right" pos="0 {-finger_y:g} 0" gravcomp="1">
+        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {_FINGER_TRAVEL:g}"
+               damping="60" armature="0.01"/>
+        <geom name="finger_right" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
+              mass="0.02"/>
+      </body>
+    </body>{"".join(objects)}{cloth}
+  </worldbody>
+  <contact>
+    <exclude body1="finger_left" body2="finger_right"/>
+  </contact>
+  <actuator>
+    <position name="gripper_x" joint="gripper_x" kp="{kp_xyz:g}" kv="{kv_xyz:g}"
+              ctrlrange="{lo[0]:g} {hi[0]:g}" forcerange="-40 40"/>
+    <position name="gripper_y" joint="gripper_y" kp="{kp_xyz:g}" kv="{kv_xyz:g}"
+              ctrlrange="{lo[1]:g} {hi[1]:g}" forcerange="-40 40"/>
+    <position name="gripper_z" joint="gripper_z" kp="{kp_xyz:g}" kv="{kv_xyz:g}"
+              ctrlrange="{lo[2]:g} {hi[2]:g}" forcerange="-40 40"/>
+    <position name="gripper_yaw" joint="gripper_yaw" kp="{kp_yaw:g}" kv="{kv_yaw:g}"
+              ctrlrange="{-config.yaw_range:g} {config.yaw_range:g}" forcerange="-2 2"/>
+    <position name="finger_left" joint="finger_left" kp="{kp_f:g}" ctrlrange="0 {_FINGER_CLOSED_TARGET:g}"
+              forcerange="{-config.finger_force:g} {config.finger_force:g}"/>
+    <position name="finger_right" joint="finger_right" kp="{kp_f:g}" ctrlrange="0 {_FINGER_CLOSED_TARGET:g}"
+              forcerange="{-config.finger_force:g} {config.finger_force:g}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+@dataclass
+class SimState:
+    """Everything needed to put the simulator back exactly where it was.
+
+    Attributes:
+        physics: ``mj_getState(..., mjSTATE_INTEGRATION)``: time, qpos, qvel, activations,
+            warm-start accelerations, controls and the interpolation targets (userdata).
+        scene: the episode's block and distractor shapes/colours (they live in the model).
+    """
+
+    physics: np.ndarray
+    scene: SceneParams
+
+    def copy(self) -> SimState:
+        return SimState(physics=self.physics.copy(), scene=self.scene)
+
+
+@dataclass
+class GroundTruth:
+    """Simulator ground truth for oracles and scoring; never part of the observation.
+
+    ``N`` = objects + distractors (task objects first), ``V`` cameras, ``K`` cloth points.
+
+    Attributes:
+        object_positions: ``[N, 3]`` reference points (body origins) in the world (m).
+        object_quaternions: ``[N, 4]`` orientations (w, x, y, z).
+        object_yaws: ``[N]`` rotation about world z (rad).
+        is_distractor: ``[N]`` bool.
+        object_pixels: ``[N, V, 2]`` reference points projected to ``(row, col)`` floats.
+        object_visible: ``[N, V]`` in frame and not occluded.
+        gripper: ``[5]`` x, y, z, yaw, opening (same as the observed ``state``).
+        camera_matrices: ``[V, 3, 4]`` pinhole matrices (:func:`cameras.camera_matrix`).
+        cloth_points: ``[K, 3]`` cloth corners (4, in grid order) and centre; ``K = 0``
+            without cloth.
+        cloth_pixels: ``[K, V, 2]``; ``cloth_visible``: ``[K, V]`` (in frame only; MuJoCo's
+            ray casting ignores flex occluders).
+    """
+
+    object_positions: np.ndarray
+    object_quaternions: np.ndarray
+    object_yaws: np.ndarray
+    is_distractor: np.ndarray
+    object_pixels: np.ndarray
+    object_visible: np.ndarray
+    gripper: np.ndarray
+    camera_matrices: np.ndarray
+    cloth_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    cloth_pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    cloth_visible: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """Plain ``{name: array}`` (for storage)."""
+        return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+class TabletopPhysics(dm_mujoco.Physics):
+    """``dm_control`` physics of the tabletop with named accessors and interpolated control."""
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps, moving the position targets linearly.
+
+        Over these steps the x/y/z/yaw actuator targets go from ``userdata[0:4]`` to
+        ``userdata[4:8]``; the fingers get ``userdata[8]``. Afterwards the start is set to the
+        target (holding still until the next action) and position-dependent quantities
+        (kinematics, cameras, flex vertices) are brought up to date for rendering and ground
+        truth.
+        """
+        m, d = self.model.ptr, self.data.ptr
+        ud = d.userdata
+        start = ud[_UD_START].copy()
+        delta = ud[_UD_TARGET] - start
+        with self.check_invalid_state():
+            d.ctrl[4:6] = _FINGER_CLOSED_TARGET if ud[_UD_FINGER] > 0 else 0.0
+            for k in range(nstep):
+                d.ctrl[0:4] = start + ((k + 1) / nstep) * delta
+                mujoco.mj_step(m, d)
+            ud[_UD_START] = ud[_UD_TARGET]
+            mujoco.mj_fwdPosition(m, d)
+
+    # ------------------------------------------------------------------ named state
+    def gripper_state(self) -> np.ndarray:
+        """``[5]`` fingertip x, y, z (m), yaw (rad), finger opening (m)."""
+        q = self.data.qpos
+        opening = _OPEN_GAP - q[self._finger_qadr[0]] - q[self._finger_qadr[1]]
+        return np.array([q[0], q[1], q[2], q[3], opening])
+
+    def set_gripper(self, xyz: np.ndarray, yaw: float, closed: bool) -> None:
+        """Teleport the gripper and its targets (used at reset and for rendering goals)."""
+        q = self.data.qpos
+        q[0:3] = xyz
+        q[3] = yaw
+        travel = _FINGER_TRAVEL if closed else 0.0
+        q[self._finger_qadr[0]] = travel
+        q[self._finger_qadr[1]] = travel
+        self.data.qvel[:] = 0.0
+        ud = self.data.userdata
+        ud[_UD_START] = [*xyz, yaw]
+        ud[_UD_TARGET] = [*xyz, yaw]
+        ud[_UD_FINGER] = 1.0 if closed else -1.0
+        self.data.ctrl[0:4] = ud[_UD_TARGET]
+        self.data.ctrl[4:6] = _FINGER_CLOSED_TARGET if closed else 0.0
+
+    @property
+    def targets(self) -> np.ndarray:
+        """``[4]`` current x, y, z, yaw position targets."""
+        return self.data.userdata[_UD_TARGET].copy()
+
+    def set_targets(self, target: np.ndarray, finger: float) -> None:
+        """Set the targets reached at the end of the next control period."""
+        ud = self.data.userdata
+        ud[_UD_TARGET] = target
+        ud[_UD_FINGER] = finger
+
+    @property
+    def _finger_qadr(self) -> tuple[int, int]:
+        cached = getattr(self, "_finger_qadr_cache", None)
+        if cached is None:
+            m = self.model.ptr
+            cached = (
+                int(m.jnt_qposadr[m.joint("finger_left").id]),
+                int(m.jnt_qposadr[m.joint("finger_right").id]),
+            )
+            self._finger_qadr_cache = cached
+        return cached
+
+
+class TabletopTask(base.Task):
+    """Play task of the tabletop: random scene at reset, no reward (reward hooks for goals).
+
+    Args:
+        config: the environment configuration (validated).
+        random: seed or ``np.random.RandomState`` for scene sampling.
+    """
+
+    def __init__(self, config: TabletopConfig, random=None):
+        super().__init__(random=random)
+        self.config = config
+        self.scene = SceneParams()
+        self._renderer: cams.MultiCameraRenderer | None = None
+        self._ids: dict | None = None
+        #: Optional ``callable(physics) -> float`` used as reward (set by task specs).
+        self.reward_fn = None
+
+    # ------------------------------------------------------------------ model indices
+    def _indices(self, physics: TabletopPhysics) -> dict:
+        if self._ids is None:
+            m = physics.model.ptr
+            cfg = self.config
+            ids: dict = {"object_body": [], "object_geoms": [], "object_qadr": []}
+            for i in range(cfg.num_objects):
+                b = m.body(f"object{i}").id
+                ids["object_body"].append(b)
+                ids["object_geoms"].append(
+                    (m.geom(f"object{i}_long").id, m.geom(f"object{i}_short").id)
+                )
+                ids["object_qadr"].append(int(m.jnt_qposadr[m.joint(f"object{i}").id]))
+            for i in range(cfg.num_distractors):
+                b = m.body(f"distractor{i}").id
+                ids["object_body"].append(b)
+                ids["object_geoms"].append((m.geom(f"distractor{i}").id,))
+                ids["object_qadr"].append(int(m.jnt_qposadr[m.joint(f"distractor{i}").id]))
+            ids["camera"] = [m.camera(name).id for name in cfg.cameras]
+            if cfg.cloth:
+                fid = m.flex(CLOTH_NAME).id
+                adr, num = int(m.flex_vertadr[fid]), int(m.flex_vertnum[fid])
+                n = cfg.cloth_count
+                ids["cloth_vert"] = (adr, num)
+                # corners in grid order, then the centre vertex
+                corners = [0, n - 1, n * (n - 1), n * n - 1]
+                ids["cloth_points"] = [adr + c for c in corners] + [adr + (n * n) // 2]
+                bodies = m.flex_vertbodyid[adr : adr + num]
+                qadr = []
+                for body in bodies:
+                    jnt0, nj = int(m.body_jntadr[body]), int(m.body_jntnum[body])
+                    qadr.append([int(m.jnt_qposadr[j]) for j in range(jnt0, jnt0 + nj)])
+                ids["cloth_qadr"] = qadr
+            self._ids = ids
+        return self._ids
+
+    @property
+    def num_bodies(self) -> int:
+        return self.config.num_objects + self.config.num_distractors
+
+    # ------------------------------------------------------------------ episode
+    def initialize_episode(self, physics: TabletopPhysics) -> None:
+        """Draw shapes, colours and poses, write them into the model, settle the scene."""
+        cfg = self.config
+        rng = self.random
+        scene = SceneParams(
+            blocks=[sample_lblock(rng, cfg.object_split) for _ in range(cfg.num_objects)],
+            distractors=[sample_distractor(rng) for _ in range(cfg.num_distractors)],
+        )
+        self.apply_scene(physics, scene)
+
+        lo, hi = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
+        gxy = rng.uniform(lo[:2] + 0.03, hi[:2] - 0.03)
+        low_start = cfg.action_space == "xy"
+        gz = cfg.push_height if low_start else cfg.start_height
+        closed = cfg.action_space != "xyz_yaw_grasp"
+
+        cloth_offset = np.zeros(2)
+        if cfg.cloth:
+            cloth_offset = rng.uniform(-0.04, 0.04, size=2)
+
+        radii = [b.radius for b in scene.blocks] + [d.radius for d in scene.distractors]
+        xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
+        yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
+
+        physics.set_gripper(np.array([gxy[0], gxy[1], gz]), 0.0, closed)
+        ids = self._indices(physics)
+        q = physics.data.qpos
+        heights = [b.height for b in scene.blocks] + [d.height for d in scene.distractors]
+        for i, adr in enumerate(ids["object_qadr"]):
+            q[adr : adr + 3] = [xy[i, 0], xy[i, 1], heights[i] / 2]
+            q[adr + 3 : adr + 7] = [np.cos(yaws[i] / 2), 0.0, 0.0, np.sin(yaws[i] / 2)]
+        if cfg.cloth:
+            for qadr in ids["cloth_qadr"]:
+                if len(qadr) >= 2:
+                    q[qadr[0]] += cloth_offset[0]
+                    q[qadr[1]] += cloth_offset[1]
+        physics.data.qvel[:] = 0.0
+        physics.forward()
+        for _ in range(cfg.settle_steps):
+            physics.step(cfg.substeps)
+
+    def _sample_positions(self, rng, radii, gripper_xy, cloth_offset) -> np.ndarray:
+        cfg = self.config
+        (x0, y0), (x1, y1) = cfg.object_region
+        n = len(radii)
+        placed: list[np.ndarray] = []
+        fixed: list[np.ndarray] = [] if gripper_xy is None else [np.asarray(gripper_xy)]
+        half_cloth = (cfg.cloth_count - 1) * cfg.cloth_spacing / 2 if cfg.cloth else 0.0
+        for i in range(n):
+            for _attempt in range(2000):
+                p = rng.uniform([x0, y0], [x1, y1])
+                if any(np.linalg.norm(p - o) < cfg.min_spacing for o in placed + fixed):
+                    continue
+                if cfg.cloth and np.all(np.abs(p - cloth_offset) < half_cloth + radii[i] + 0.01):
+                    continue
+                placed.append(p)
+                break
+            else:
+                raise ValueError(
+                    f"could not place object {i} of {n} with min_spacing={cfg.min_spacing} m in "
+                    f"the object region x=[{x0:.3f}, {x1:.3f}], y=[{y0:.3f}, {y1:.3f}]"
+                    + (f" around a {2 * half_cloth:.3f} m cloth" if cfg.cloth else "")
+                    + " after 2000 tries; lower min_spacing or num_objects/num_distractors"
+                )
+        return np.array(placed).reshape(n, 2)
+
+    def apply_scene(self, physics: TabletopPhysics, scene: SceneParams) -> None:
+        """Write block/distractor shapes, colours, masses and collision bounds into the model."""
+        m = physics.model.ptr
+        ids = self._indices(physics)
+        density = self.config.object_density
+        for i, block in enumerate(scene.blocks):
+            body = ids["object_body"][i]
+            ga, gb = ids["object_geoms"][i]
+            size_a, pos_a, size_b, pos_b = lblock_boxes(block)
+            for g, size, pos in ((ga, size_a, pos_a), (gb, size_b, pos_b)):
+                m.geom_size[g] = size
+                m.geom_pos[g] = pos
+                m.geom_rgba[g] = block.rgba
+                m.geom_rbound[g] = float(np.linalg.norm(size))
+                m.geom_aabb[g] = np.concatenate([np.zeros(3), size])
+            mass, com, inertia, quat = lblock_inertia(block, density)
+            m.body_mass[body] = mass
+            m.body_ipos[body] = com
+            m.body_iquat[body] = quat
+            m.body_inertia[body] = inertia
+        for j, dis in enumerate(scene.distractors):
+            i = len(scene.blocks) + j
+            body = ids["object_body"][i]
+            (g,) = ids["object_geoms"][i]
+            r, h2 = dis.radius, dis.height / 2
+            m.geom_size[g] = [r, h2, 0.0]
+            m.geom_rgba[g] = dis.rgba
+            m.geom_rbound[g] = float(np.hypot(r, h2))
+            m.geom_aabb[g] = [0.0, 0.0, 0.0, r, r, h2]
+            mass = density * np.pi * r * r * 2 * h2
+            m.body_mass[body] = mass
+            m.body_ipos[body] = 0.0
+            m.body_iquat[body] = [1.0, 0.0, 0.0, 0.0]
+            m.body_inertia[body] = [
+                mass * (3 * r * r + 4 * h2 * h2) / 12,
+                mass * (3 * r * r + 4 * h2 * h2) / 12,
+                mass * r * r / 2,
+            ]
+        mujoco.mj_setConst(m, physics.data.ptr)
+        self.scene = scene
+
+    # ------------------------------------------------------------------ control
+    def action_spec(self, physics: TabletopPhysics) -> specs.BoundedArray:
+        cfg = self.config
+        bounds = {
+            "dx": cfg.max_delta_xy,
+            "dy": cfg.max_delta_xy,
+            "dz": cfg.max_delta_z,
+            "dyaw": cfg.max_delta_yaw,
+            "grasp": 1.0,
+        }
+        high = np.array([bounds[n] for n in cfg.action_names], dtype=np.float64)
+        return specs.BoundedArray(
+            shape=(cfg.action_dim,),
+            dtype=np.float64,
+            minimum=-high,
+            maximum=high,
+            name=",".join(cfg.action_names),
+        )
+
+    def check_action(self, action) -> np.ndarray:
+        """Validate an action (shape, finiteness, bounds) and return it clipped, as float64.
+
+        Raises:
+            ValueError: wrong shape, NaN/inf, or (with ``clip_actions=False``) out of bounds;
+                the message names the offending values.
+        """
+        cfg = self.config
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (cfg.action_dim,):
+            raise ValueError(
+                f"action has shape {a.shape}, expected ({cfg.action_dim},) "
+                f"{cfg.action_names} for action_space={cfg.action_space!r}; got {action!r}"
+            )
+        bad = ~np.isfinite(a)
+        if bad.any():
+            where = ", ".join(f"{cfg.action_names[i]}={a[i]}" for i in np.flatnonzero(bad))
+            raise ValueError(f"action has non-finite values ({where}): {a.tolist()}")
+        high = self.action_spec(None).maximum
+        if not cfg.clip_actions and np.any(np.abs(a) > high + 1e-9):
+            idx = np.flatnonzero(np.abs(a) > high + 1e-9)
+            where = ", ".join(
+                f"{cfg.action_names[i]}={a[i]} not in [{-high[i]}, {high[i]}]" for i in idx
+            )
+            raise ValueError(f"action out of bounds ({where}) and clip_actions=False")
+        return np.clip(a, -high, high)
+
+    def before_step(self, action, physics: TabletopPhysics) -> None:
+        """Turn a delta action into new position targets (clipped to the workspace)."""
+        cfg = self.config
+        a = self.check_action(action)
+        full = dict(zip(cfg.action_names, a))
+        target = physics.data.userdata[_UD_TARGET].copy()
+        target[0] += full["dx"]
+        target[1] += full["dy"]
+        if cfg.action_space == "xy":
+            target[2] = cfg.push_height
+        else:
+            target[2] += full["dz"]
+        target[3] += full.get("dyaw", 0.0)
+        target[0:3] = np.clip(target[0:3], cfg.workspace_low, cfg.workspace_high)
+        target[3] = np.clip(target[3], -cfg.yaw_range, cfg.yaw_range)
+        if "grasp" in full:
+            finger = 1.0 if full["grasp"] > 0 else -1.0
+        else:
+            finger = 1.0
+        physics.set_targets(target, finger)
+
+    # ------------------------------------------------------------------ observation
+    def renderer(self, physics: TabletopPhysics) -> cams.MultiCameraRenderer:
+        if self._renderer is None:
+            cfg = self.config
+            self._renderer = cams.MultiCameraRenderer(
+                physics.model.ptr, cfg.image_height, cfg.image_width, cfg.cameras
+            )
+        return self._renderer
+
+    def render(self, physics: TabletopPhysics) -> np.ndarray:
+        """``[V, H, W, 3]`` uint8 images of the current state."""
+        return self.renderer(physics).render(physics.data.ptr)
+
+    def get_observation(self, physics: TabletopPhysics) -> collections.OrderedDict:
+        return collections.OrderedDict(
+            images=self.render(physics),
+            state=physics.gripper_state().astype(np.float32),
+        )
+
+    def observation_spec(self, physics: TabletopPhysics) -> collections.OrderedDict:
+        cfg = self.config
+        return collections.OrderedDict(
+            images=specs.BoundedArray(
+                shape=(cfg.num_cameras, cfg.image_height, cfg.image_width, 3),
+                dtype=np.uint8,
+                minimum=0,
+                maximum=255,
+                name="images",
+            ),
+            state=specs.Array(shape=(len(STATE_NAMES),), dtype=np.float32, name="state"),
+        )
+
+    def get_reward(self, physics: TabletopPhysics) -> float:
+        return 0.0 if self.reward_fn is None else float(self.reward_fn(physics))
+
+    # ------------------------------------------------------------------ ground truth
+    def ground_truth(self, physics: TabletopPhysics) -> GroundTruth:
+        """Object poses and their pixels in every camera (see :class:`GroundTruth`)."""
+        cfg = self.config
+        m, d = physics.model.ptr, physics.data.ptr
+        ids = self._indices(physics)
+        bodies = ids["object_body"]
+        pos = d.xpos[bodies].copy()
+        quat = d.xquat[bodies].copy()
+        yaw = np.arctan2(
+            2 * (quat[:, 0] * quat[:, 3] + quat[:, 1] * quat[:, 2]),
+            1 - 2 * (quat[:, 2] ** 2 + quat[:, 3] ** 2),
+        )
+        V = cfg.num_cameras
+        mats = np.stack(
+            [cams.camera_matrix(m, d, c, cfg.image_height, cfg.image_width) for c in ids["camera"]]
+        )
+        pix = np.zeros((len(bodies), V, 2))
+        vis = np.zeros((len(bodies), V), dtype=bool)
+        for v, cam in enumerate(ids["camera"]):
+            px, depth = cams.project(pos, mats[v])
+            pix[:, v] = px
+            vis[:, v] = cams.visible(
+                m, d, cam, pos, px, depth, bodies, cfg.image_height, cfg.image_width
+            )
+        gt = GroundTruth(
+            object_positions=pos,
+            object_quaternions=quat,
+            object_yaws=yaw,
+            is_distractor=np.array(
+                [False] * cfg.num_objects + [True] * cfg.num_distractors, dtype=bool
+            ),
+            object_pixels=pix,
+            object_visible=vis,
+            gripper=physics.gripper_state(),
+            camera_matrices=mats,
+        )
+        if cfg.cloth:
+            pts = d.flexvert_xpos[ids["cloth_points"]].copy()
+            cpix = np.zeros((len(pts), V, 2))
+            cvis = np.zeros((len(pts), V), dtype=bool)
+            for v in range(V):
+                px, depth = cams.project(pts, mats[v])
+                cpix[:, v] = px
+                cvis[:, v] = (
+                    (depth > 0)
+                    & (px[:, 0] >= -0.5)
+                    & (px[:, 0] < cfg.image_height - 0.5)
+                    & (px[:, 1] >= -0.5)
+                    & (px[:, 1] < cfg.image_width - 0.5)
+                )
+            gt.cloth_points, gt.cloth_pixels, gt.cloth_visible = pts, cpix, cvis
+        return gt
+
+
+class TabletopEnv(control.Environment):
+    """The tabletop as a ``dm_control`` / ``dm_env`` environment.
+
+    Args:
+        config: :class:`TabletopConfig` (defaults if ``None``); validated here.
+        seed: seed of the scene stream; ``reset(seed=...)`` reseeds it for one episode.
+
+    Observations: ``images`` ``[V, H, W, 3]`` uint8 and ``state`` ``[5]`` float32
+    (:data:`STATE_NAMES`). Actions: see :meth:`TabletopTask.action_spec`.
+    """
+
+    def __init__(self, config: TabletopConfig | None = None, seed: int | None = None):
+        config = TabletopConfig() if config is None else config
+        config.validate()
+        self.config = config
+        physics = TabletopPhysics.from_xml_string(build_xml(config))
+        task = TabletopTask(config, random=seed)
+        super().__init__(
+            physics,
+            task,
+            time_limit=config.time_limit,
+            n_sub_steps=config.substeps,
+            legacy_step=False,
+        )
+
+    # ------------------------------------------------------------------ dm_env
+    def reset(self, seed: int | None = None) -> dm_env.TimeStep:
+        """Start an episode; with ``seed`` the scene is drawn from ``RandomState(seed)``."""
+        if seed is not None:
+            self.task.random.seed(int(seed))
+        return super().reset()
+
+    # ------------------------------------------------------------------ extras
+    def render(self) -> np.ndarray:
+        """``[V, H, W, 3]`` uint8 images of the current state, without stepping."""
+        return self.task.render(self.physics)
+
+    def ground_truth(self) -> GroundTruth:
+        """Ground truth of the current state (see :class:`GroundTruth`)."""
+        return self.task.ground_truth(self.physics)
+
+    def get_sim_state(self) -> SimState:
+        """Snapshot of the simulator (physics integration state + episode shapes)."""
+        m, d = self.physics.model.ptr, self.physics.data.ptr
+        sig = mujoco.mjtState.mjSTATE_INTEGRATION
+        buf = np.empty(mujoco.mj_stateSize(m, sig))
+        mujoco.mj_getState(m, d, buf, sig)
+        return SimState(physics=buf, scene=self.task.scene)
+
+    def set_sim_state(self, state: SimState) -> None:
+        """Restore a :meth:`get_sim_state` snapshot exactly (same future under same actions)."""
+        m, d = self.physics.model.ptr, self.physics.data.ptr
+        if state.scene is not self.task.scene:
+            self.task.apply_scene(self.physics, state.scene)
+        mujoco.mj_setState(m, d, state.physics, mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(m, d)
+        # An episode in progress continues from here (no automatic reset on the next step).
+        self._reset_next_step = False
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return STATE_NAMES
+
+    @property
+    def control_timestep_s(self) -> float:
+        return self.config.control_timestep
+
+    def close(self) -> None:
+        if self.task._renderer is not None:
+            self.task._renderer.close()
+        super().close()
+
+
+def make_env(
+    config: TabletopConfig | None = None, seed: int | None = None, **overrides
+) -> TabletopEnv:
+    """Build a :class:`TabletopEnv`; keyword ``overrides`` replace config fields.
+
+    Example::
+
+        env = make_env(num_objects=2, action_space="xyz_yaw_grasp", seed=0)
+        ts = env.reset()
+        ts.observation["images"].shape  # (2, 48, 64, 3)
+    """
+    from dataclasses import replace
+
+    config = TabletopConfig() if config is None else config
+    if overrides:
+        config = replace(config, **overrides)
+    return TabletopEnv(config, seed=seed)
