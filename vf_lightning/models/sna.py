@@ -263,6 +263,18 @@ class SNAPredictor(nn.Module):
                 f"encoder_lstm {encoder_lstm} / decoder_lstm {decoder_lstm} need one flag per layer "
                 f"({len(encoder_multipliers)})"
             )
+        #: the init arguments (YAML-able), stored in checkpoints to rebuild the network.
+        self.init_kwargs = {
+            "action_dim": action_dim, "state_dim": state_dim, "image_channels": image_channels,
+            "variant": variant, "ngf": ngf, "context_frames": context_frames,
+            "last_frames": last_frames, "num_transformed_images": num_transformed_images,
+            "encoder_multipliers": list(encoder_multipliers),
+            "decoder_multipliers": list(decoder_multipliers),
+            "encoder_lstm": list(encoder_lstm), "decoder_lstm": list(decoder_lstm),
+            "first_kernel_size": first_kernel_size, "kernel_size": kernel_size,
+            "lstm_kernel_size": lstm_kernel_size, "use_state": use_state,
+            "dependent_mask": dependent_mask, "flow_init_std": flow_init_std,
+        }  # fmt: skip
         self.action_dim = action_dim
         self.state_dim = state_dim
         self.image_channels = image_channels
