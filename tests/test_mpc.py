@@ -1,0 +1,173 @@
+"""Closed-loop control: oracle pushing in the real tabletop, tiny SNA rollouts, trackers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vf_lightning.envs import cameras as cams
+from vf_lightning.envs.tabletop import make_env
+from vf_lightning.models.registration import RegistrationNetwork
+from vf_lightning.models.sna import SNAPredictor
+from vf_lightning.planning.costs import PixelDistanceCost, RegistrationCost
+from vf_lightning.planning.mpc import VisualMPC
+from vf_lightning.planning.optimizers import CEM
+from vf_lightning.planning.predictor import RegistrationModel, SimulatorPredictor, VideoPredictor
+from vf_lightning.planning.trackers import (
+    GroundTruthTracker,
+    Observation,
+    OpenCVTracker,
+    PredictorTracker,
+    RegistrationTracker,
+)
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """2 shared cores: a second intra-op thread only adds contention (10x slower here)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def observe(env, ts) -> Observation:
+    images = torch.as_tensor(ts.observation["images"]).permute(0, 3, 1, 2).float() / 255.0
+    return Observation(images, torch.as_tensor(ts.observation["state"]), env.ground_truth())
+
+
+def push_setup(seed: int = 3, cameras=("front",)):
+    """One block, the gripper just behind it (-x), goal 8 cm further along +x."""
+    env = make_env(seed=0, cameras=cameras)
+    env.reset(seed=seed)
+    gt = env.ground_truth()
+    obj = gt.object_positions[0]
+    env.physics.set_gripper(np.array([obj[0] - 0.07, obj[1], env.config.push_height]), 0.0, True)
+    ts = env.step(np.zeros(2))
+    gt = env.ground_truth()
+    goal_world = gt.object_positions[0] + np.array([0.08, 0.0, 0.0])
+    goal_pixels = np.stack([cams.project(goal_world[None], gt.camera_matrices[v])[0][0] for v in range(len(cameras))])
+    designated = torch.tensor(gt.object_pixels[0][:, None], dtype=torch.float32)  # [V, P=1, 2]
+    return env, ts, designated, torch.tensor(goal_pixels[:, None], dtype=torch.float32), goal_world
+
+
+class RecordingCEM(CEM):
+    """The real CEM, remembering the warm-start arguments it was called with."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.initial_means: list = []
+
+    def optimize(self, objective, horizon, action_dim, initial_mean=None, initial_std=None, **kwargs):
+        self.initial_means.append(None if initial_mean is None else (initial_mean.clone(), initial_std.clone()))
+        return super().optimize(objective, horizon, action_dim, initial_mean, initial_std, **kwargs)
+
+
+def test_oracle_closed_loop_pushes_the_block_toward_the_goal_with_warm_start():
+    env, ts, designated, goal_pixels, goal_world = push_setup()
+    sim = make_env(seed=0, cameras=("front",))
+    sim.reset(seed=3)
+    optimizer = RecordingCEM(num_samples=16, num_iterations=2, num_elites=4, action_repeat=2, initial_std=0.03, action_low=-0.05, action_high=0.05)
+    mpc = VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, horizon=4)
+    obs = observe(env, ts)
+    mpc.reset(obs, designated, goal_pixels, designated_objects=[0], seed=0)
+    d0 = np.linalg.norm(env.ground_truth().object_positions[0, :2] - goal_world[:2])
+    for _ in range(4):
+        action, info = mpc.act(obs, env.get_sim_state())
+        assert info.replanned and info.planning_seconds > 0 and action.shape == (2,)
+        ts = env.step(action)
+        obs = observe(env, ts)
+    d1 = np.linalg.norm(env.ground_truth().object_positions[0, :2] - goal_world[:2])
+    assert d1 < d0 - 0.02, (d0, d1)
+    # first replan from the sampler/prior, later ones warm-started from the shifted previous plan
+    assert optimizer.initial_means[0] is None
+    mean, std = optimizer.initial_means[1]
+    assert std[-1, 0] == pytest.approx(0.03) and std[0, 0] == pytest.approx(0.015)
+
+
+def tiny_sna(action_dim: int = 2) -> SNAPredictor:
+    torch.manual_seed(0)
+    return SNAPredictor(action_dim=action_dim, ngf=4, num_transformed_images=1, lstm_kernel_size=3).eval()
+
+
+def test_video_predictor_controller_two_steps_with_predictor_propagation_and_replan_every():
+    env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
+    predictor = VideoPredictor(tiny_sna(), chunk_size=3)
+    optimizer = RecordingCEM(num_samples=4, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.02)
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor), action_dim=2, horizon=3, replan_every=2, record_predictions=True)
+    obs = observe(env, ts)
+    mpc.reset(obs, designated, goal_pixels, seed=0)
+    infos = []
+    for _ in range(3):
+        action, info = mpc.act(obs)
+        infos.append(info)
+        obs = observe(env, env.step(action))
+    assert [i.replanned for i in infos] == [True, False, True]
+    assert infos[1].planning_seconds == 0.0 and torch.equal(infos[1].plan, infos[0].plan)
+    pred = infos[0].predicted
+    assert pred.images.shape == (1, 3, 2, 3, 48, 64) and pred.pixel_distributions.shape == (1, 3, 2, 1, 48, 64)
+    # the tracked distribution after two executed steps is still a distribution
+    est = infos[2].estimate
+    assert torch.allclose(est.distributions.sum((-2, -1)), torch.ones(2, 1), atol=1e-4)
+    # the replan at step 2 was warm-started with the plan shifted by the 2 executed steps
+    mean, _ = optimizer.initial_means[1]
+    assert torch.allclose(mean[0], infos[0].plan[2])
+
+
+def test_video_predictor_batches_all_samples_and_checks_context():
+    predictor = VideoPredictor(tiny_sna())
+    from vf_lightning.planning.predictor import PlanningContext
+
+    ctx = PlanningContext(images=torch.rand(2, 1, 3, 48, 64))
+    pd = torch.zeros(1, 1, 48, 64)
+    pd[0, 0, 20, 30] = 1
+    r = predictor.rollout(ctx, torch.zeros(5, 2, 2), pd)
+    assert r.images.shape == (5, 2, 1, 3, 48, 64) and r.pixel_distributions.shape == (5, 2, 1, 1, 48, 64)
+    # identical action sequences give identical predictions (one batched, deterministic call)
+    assert torch.allclose(r.pixel_distributions[0], r.pixel_distributions[4])
+    with pytest.raises(ValueError, match="needs 2 context frames; got 1"):
+        predictor.rollout(PlanningContext(images=torch.rand(1, 1, 3, 48, 64)), torch.zeros(5, 2, 2), pd)
+
+
+def test_ground_truth_tracker_follows_the_pushed_block():
+    env, ts, designated, goal_pixels, _ = push_setup()
+    tracker = GroundTruthTracker([0])
+    tracker.reset(observe(env, ts), designated + 1.0, goal_pixels)
+    for _ in range(3):
+        ts = env.step(np.array([0.04, 0.0]))
+    est = tracker.update(observe(env, ts), None, torch.zeros(1, 2))
+    truth = torch.tensor(env.ground_truth().object_pixels[0][:, None], dtype=torch.float32)
+    assert torch.allclose(est.pixels, truth + 1.0, atol=1e-4)
+    assert not torch.allclose(est.pixels, designated + 1.0, atol=0.5)  # it moved
+
+
+def test_opencv_tracker_follows_a_shifted_frame():
+    env, ts, designated, goal_pixels, _ = push_setup()
+    obs = observe(env, ts)
+    tracker = OpenCVTracker(box_size=12, upscale=4)
+    tracker.reset(obs, designated, goal_pixels)
+    shifted = Observation(torch.roll(obs.images, shifts=(2, 3), dims=(-2, -1)))
+    est = tracker.update(shifted, None, torch.zeros(1, 2))
+    assert torch.allclose(est.pixels, designated + torch.tensor([2.0, 3.0]), atol=1.5), (est.pixels, designated)
+
+
+def test_registration_tracker_gives_start_and_goal_estimates_with_lambdas():
+    env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
+    obs = observe(env, ts)
+    goal_images = torch.roll(obs.images, shifts=4, dims=-1)
+    tracker = RegistrationTracker(RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))))
+    est = tracker.reset(obs, designated, goal_pixels, goal_images)
+    assert est.pixels.shape == (2, 2, 2) and est.weights.shape == (2, 2)
+    # a zero-initialised network registers identically: estimates = the marked pixels, source-major
+    assert torch.allclose(est.pixels[:, 0], designated[:, 0]) and torch.allclose(est.pixels[:, 1], goal_pixels[:, 0].clamp(min=0))
+    # registering the start image to itself is perfect, so its lambda dominates
+    assert (est.weights[:, 0] > est.weights[:, 1]).all() and torch.isclose(est.weights.sum(), torch.tensor(1.0))
+    cost = RegistrationCost()
+    from vf_lightning.base import Goal, Rollout
+    from vf_lightning.planning.pixels import points_to_distributions
+
+    pd = points_to_distributions(est.pixels, 48, 64)[None, None]
+    assert cost(Rollout(torch.zeros(1, 1, 2), pixel_distributions=pd), Goal(goal_pixels=goal_pixels, pixel_weights=est.weights)).shape == (1,)
+    with pytest.raises(ValueError, match="needs goal images"):
+        tracker.reset(obs, designated, goal_pixels, None)

@@ -1,0 +1,238 @@
+"""Visual MPC: the closed loop of paper Alg. 1 (mbrl-lib's ``TrajectoryOptimizerAgent`` split).
+
+At every real-world step (or every ``replan_every`` steps) the controller
+
+1. asks the tracker where the designated pixels are now (predictor propagation,
+   registration, OpenCV, or ground truth),
+2. builds the context from the last real frames and the executed actions,
+3. minimises ``cost(predictor.rollout(context, actions, pixels), goal)`` over ``[M, H, A]``
+   with the optimizer, warm-started from the previous plan shifted by the executed steps
+   (paper appendix), the first iteration otherwise drawn from the sampler,
+4. executes the first action of the best plan (the next ones until the next replan).
+
+The controller never touches a model directly: everything goes through the
+:class:`~vf_lightning.planning.predictor.Predictor`.
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from vf_lightning.base import Cost, Goal, OptimizationResult, Optimizer, Rollout, Sampler
+from vf_lightning.planning.pixels import points_to_distributions
+from vf_lightning.planning.predictor import PlanningContext, Predictor, objective
+from vf_lightning.planning.trackers import Observation, Tracker, TrackEstimate
+
+__all__ = ["PlanInfo", "VisualMPC"]
+
+
+@dataclass
+class PlanInfo:
+    """What one :meth:`VisualMPC.act` call did.
+
+    Attributes:
+        replanned: whether the optimizer ran at this step.
+        planning_seconds: wall time of the optimization (0 if not replanned).
+        best_cost: cost of the plan being executed.
+        plan: ``[H, A]`` the plan being executed.
+        estimate: where the designated pixels were taken to be.
+        predicted: the predictor's rollout of the plan (``M = 1``) if recorded, else ``None``.
+        history: the optimizer's per-iteration diagnostics.
+    """
+
+    replanned: bool
+    planning_seconds: float
+    best_cost: float
+    plan: torch.Tensor
+    estimate: TrackEstimate
+    predicted: Rollout | None = None
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class VisualMPC:
+    """Closed-loop visual MPC controller.
+
+    Args:
+        predictor: the planning model.
+        cost: scores rollouts against the goal.
+        optimizer: minimises the batched objective (CEM by default in configs).
+        tracker: where the designated pixels are at each step.
+        action_dim: ``A``.
+        horizon: ``H`` per-step actions planned (and frames predicted); 13 = 15-frame
+            sequences with 2 context frames, as in the original.
+        replan_every: run the optimizer every this many steps (1 = every step, paper Alg. 1).
+        warm_start: start each optimization from the previous plan shifted by the executed
+            steps (paper appendix); otherwise the first iteration comes from the sampler.
+        sampler: first-iteration proposal (the data-collection distribution), or ``None``.
+        pixel_sigma: std in pixels of the distributions built from tracked points (0 =
+            bilinear point mass).
+        record_predictions: after each replan, also predict the chosen plan (for GIFs).
+    """
+
+    def __init__(
+        self,
+        predictor: Predictor,
+        cost: Cost,
+        optimizer: Optimizer,
+        tracker: Tracker,
+        action_dim: int,
+        horizon: int = 13,
+        replan_every: int = 1,
+        warm_start: bool = True,
+        sampler: Sampler | None = None,
+        pixel_sigma: float = 0.0,
+        record_predictions: bool = False,
+    ) -> None:
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1; got {horizon}")
+        if not 1 <= replan_every <= horizon:
+            raise ValueError(f"replan_every must be in [1, horizon={horizon}]; got {replan_every}")
+        self.predictor = predictor
+        self.cost = cost
+        self.optimizer = optimizer
+        self.tracker = tracker
+        self.action_dim = action_dim
+        self.horizon = horizon
+        self.replan_every = replan_every
+        self.warm_start = warm_start
+        self.sampler = sampler
+        self.pixel_sigma = pixel_sigma
+        self.record_predictions = record_predictions
+        self._started = False
+
+    # ------------------------------------------------------------------ episode
+    def reset(
+        self,
+        observation: Observation,
+        designated_pixels: torch.Tensor,
+        goal_pixels: torch.Tensor,
+        goal_images: torch.Tensor | None = None,
+        designated_objects: list[int] | None = None,
+        seed: int = 0,
+    ) -> None:
+        """Start an episode.
+
+        Args:
+            observation: the first real observation.
+            designated_pixels: ``[V, P, 2]`` the user's designated pixels in the first frame.
+            goal_pixels: ``[V, P, 2]`` where they should go.
+            goal_images: ``[V, C, Hh, Ww]`` goal images (registration / image costs), or ``None``.
+            designated_objects: object index per designated pixel (oracles only).
+            seed: seed of the planner's random stream for this episode.
+        """
+        if designated_pixels.shape != goal_pixels.shape or designated_pixels.dim() != 3:
+            raise ValueError(
+                f"designated_pixels and goal_pixels must both be [V, P, 2]; got "
+                f"{tuple(designated_pixels.shape)} and {tuple(goal_pixels.shape)}"
+            )
+        self.goal_pixels = goal_pixels.float()
+        self.goal_images = goal_images
+        self.start_images = observation.images
+        self.designated_objects = designated_objects
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.frames = [observation.images.float()]
+        self.states = [observation.state] if observation.state is not None else []
+        self.executed: list[torch.Tensor] = []
+        self.estimate = self.tracker.reset(observation, designated_pixels.float(), goal_pixels.float(), goal_images)
+        self.result: OptimizationResult | None = None
+        self.steps_since_plan = 0
+        self.previous_context: PlanningContext | None = None
+        self._started = True
+
+    def _context(self, sim_state: Any) -> PlanningContext:
+        """The last ``Tc`` real frames; before ``Tc`` frames exist, the first is repeated at rest."""
+        tc = int(getattr(self.predictor, "context_frames", 1))
+        frames = self.frames[-tc:]
+        pad = tc - len(frames)
+        frames = [self.frames[0]] * pad + frames
+        acts = self.executed[-(tc - 1):] if tc > 1 else []
+        acts = [torch.zeros(self.action_dim)] * (tc - 1 - len(acts)) + list(acts)
+        states = None
+        if self.states:
+            st = self.states[-tc:]
+            states = torch.stack([torch.as_tensor(s, dtype=torch.float32) for s in [self.states[0]] * (tc - len(st)) + st])
+        return PlanningContext(
+            images=torch.stack(frames),
+            states=states,
+            actions=torch.stack(acts) if tc > 1 else None,
+            sim_state=sim_state,
+            designated_objects=self.designated_objects,
+        )
+
+    def _goal(self, estimate: TrackEstimate) -> Goal:
+        return Goal(
+            goal_pixels=self.goal_pixels,
+            goal_images=self.goal_images,
+            designated_pixels=estimate.pixels,
+            start_images=self.start_images,
+            pixel_weights=estimate.weights,
+        )
+
+    def _distributions(self, estimate: TrackEstimate) -> torch.Tensor:
+        if estimate.distributions is not None:
+            return estimate.distributions
+        h, w = self.frames[0].shape[-2:]
+        return points_to_distributions(estimate.pixels, h, w, self.pixel_sigma)
+
+    # ------------------------------------------------------------------ one step
+    def act(self, observation: Observation, sim_state: Any = None) -> tuple[np.ndarray, PlanInfo]:
+        """The action ``[A]`` to execute now, given the current real observation.
+
+        Args:
+            observation: the current observation (after the previous action).
+            sim_state: the simulator snapshot (only the simulator-as-model predictor uses it).
+        """
+        if not self._started:
+            raise RuntimeError("VisualMPC.act called before reset")
+        if self.previous_context is not None:  # not the first step: record and track
+            self.frames.append(observation.images.float())
+            if observation.state is not None:
+                self.states.append(observation.state)
+            self.estimate = self.tracker.update(observation, self.previous_context, self.executed[-1].unsqueeze(0))
+        context = self._context(sim_state)
+        replan = self.result is None or self.steps_since_plan >= self.replan_every
+        seconds = 0.0
+        if replan:
+            initial_mean = initial_std = None
+            if self.warm_start and self.result is not None and hasattr(self.optimizer, "warm_start"):
+                initial_mean, initial_std = self.optimizer.warm_start(self.result, shift=self.steps_since_plan)
+            fn = objective(self.predictor, self.cost, context, self._distributions(self.estimate), self._goal(self.estimate))
+            state = torch.as_tensor(observation.state, dtype=torch.float32) if observation.state is not None else None
+            kwargs = {"state": state} if "state" in inspect.signature(self.optimizer.optimize).parameters else {}
+            start = time.perf_counter()
+            self.result = self.optimizer.optimize(
+                fn,
+                self.horizon,
+                self.action_dim,
+                initial_mean=initial_mean,
+                initial_std=initial_std,
+                sampler=self.sampler,
+                generator=self.generator,
+                **kwargs,
+            )
+            seconds = time.perf_counter() - start
+            self.steps_since_plan = 0
+        plan = self.result.best_actions
+        action = plan[self.steps_since_plan].detach().cpu().float()
+        predicted = None
+        if replan and self.record_predictions:
+            predicted = self.predictor.rollout(context, plan.unsqueeze(0), self._distributions(self.estimate))
+        self.steps_since_plan += 1
+        self.executed.append(action)
+        self.previous_context = context
+        info = PlanInfo(
+            replanned=replan,
+            planning_seconds=seconds,
+            best_cost=float(self.result.best_cost),
+            plan=plan.clone(),
+            estimate=self.estimate,
+            predicted=predicted,
+            history=list(self.result.history) if replan else [],
+        )
+        return action.numpy(), info

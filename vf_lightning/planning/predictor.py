@@ -1,0 +1,335 @@
+"""The only place planning sees models: batched rollouts of candidate action sequences.
+
+A :class:`Predictor` turns the current planning context and ``M`` candidate action sequences
+into a :class:`~vf_lightning.base.Rollout` that costs can score:
+
+* :class:`VideoPredictor` wraps a trained action-conditioned video predictor (the SNA/DNA
+  network of :mod:`vf_lightning.models.sna`, or any ``nn.Module`` with the same batched
+  ``rollout(context_images, context_states, actions, pixel_distributions)``); all ``M``
+  sequences go through the network in one batched call (optionally in fixed-size chunks to
+  bound memory) under ``torch.inference_mode``, never one sample at a time.
+* :class:`SimulatorPredictor` is the oracle ("simulator-as-model" row of the benchmark): it
+  restores the simulator's exact state and executes each candidate in MuJoCo itself, reading
+  where the designated objects go from the simulator's ground truth. MuJoCo steps one state
+  at a time, so this one loops over samples; it is an upper bound, not a model.
+* :class:`RegistrationModel` wraps the registration network of
+  :mod:`vf_lightning.models.registration` for the registration tracker.
+
+Checkpoints are loaded with :func:`load_module`: a Lightning checkpoint (``.ckpt``, loaded
+through the LightningModule class named in the config or stored in the checkpoint) whose
+module exposes the network as an attribute, or the network itself.
+"""
+
+from __future__ import annotations
+
+import importlib
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vf_lightning.base import Rollout
+from vf_lightning.planning.pixels import points_to_distributions
+
+__all__ = [
+    "PlanningContext",
+    "Predictor",
+    "RegistrationModel",
+    "SimulatorPredictor",
+    "VideoPredictor",
+    "find_submodule",
+    "load_module",
+]
+
+
+@dataclass
+class PlanningContext:
+    """What a predictor conditions on at one replanning step.
+
+    Attributes:
+        images: ``[Tc, V, C, Hh, Ww]`` float in [0, 1]: the last ``Tc`` real frames, the last
+            one being the current observation.
+        states: ``[Tc, S]`` robot states of those frames, or ``None``.
+        actions: ``[Tc - 1, A]`` actions executed between those frames, or ``None`` (at rest).
+        sim_state: the simulator snapshot of the current frame (oracle predictor only).
+        designated_objects: ``[P]`` object index of each designated pixel (oracle only).
+        extras: anything else.
+    """
+
+    images: torch.Tensor
+    states: torch.Tensor | None = None
+    actions: torch.Tensor | None = None
+    sim_state: Any = None
+    designated_objects: Sequence[int] | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+class Predictor(ABC):
+    """Batched rollouts ``[M, H, A] -> Rollout`` for the planner."""
+
+    #: frames the predictor wants in :attr:`PlanningContext.images`.
+    context_frames: int = 1
+
+    @abstractmethod
+    def rollout(
+        self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None
+    ) -> Rollout:
+        """Predict the futures of ``M`` action sequences.
+
+        Args:
+            context: the current context.
+            actions: ``[M, H, A]`` candidate per-step action sequences.
+            pixel_distributions: ``[V, P, Hh, Ww]`` where each designated pixel is now.
+
+        Returns:
+            A :class:`Rollout` with ``pixel_distributions [M, H, V, P, Hh, Ww]`` (when given
+            pixels) and, if the predictor makes them, ``images [M, H, V, C, Hh, Ww]``.
+        """
+
+
+def _import(path: str) -> Any:
+    module_name, _, attr = path.rpartition(".")
+    if not module_name:
+        raise ValueError(f"class path {path!r} must be 'package.module.Class'")
+    module = importlib.import_module(module_name)
+    try:
+        return getattr(module, attr)
+    except AttributeError as exc:
+        raise ValueError(f"class path {path!r}: module {module_name!r} has no attribute {attr!r}") from exc
+
+
+def load_module(path: str | Path, class_path: str | None = None, map_location: str = "cpu") -> nn.Module:
+    """Load a trained module from a checkpoint file, in eval mode.
+
+    Args:
+        path: a Lightning ``.ckpt`` (``state_dict`` + ``hyper_parameters``) or a file saved
+            with ``torch.save(module)``.
+        class_path: ``package.module.Class`` of the LightningModule that wrote a Lightning
+            checkpoint; if ``None``, the checkpoint must hold the pickled module itself.
+        map_location: device to load onto.
+
+    Returns:
+        The module, ``.eval()``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
+    if class_path is not None:
+        cls = _import(class_path)
+        if not hasattr(cls, "load_from_checkpoint"):
+            raise TypeError(f"{class_path!r} is not a LightningModule (no load_from_checkpoint)")
+        module = cls.load_from_checkpoint(str(path), map_location=map_location)
+    else:
+        obj = torch.load(str(path), map_location=map_location, weights_only=False)
+        if not isinstance(obj, nn.Module):
+            keys = sorted(obj)[:8] if isinstance(obj, dict) else type(obj).__name__
+            raise ValueError(
+                f"checkpoint {str(path)!r} holds {keys}, not a module; give the LightningModule's "
+                f"class_path to load a Lightning checkpoint"
+            )
+        module = obj
+    return module.eval()
+
+
+def find_submodule(module: nn.Module, method: str, names: Sequence[str] = ("model", "predictor", "network", "net")) -> nn.Module:
+    """``module`` itself if it has ``method``, else its first attribute in ``names`` that does."""
+    if callable(getattr(module, method, None)):
+        return module
+    for name in names:
+        sub = getattr(module, name, None)
+        if isinstance(sub, nn.Module) and callable(getattr(sub, method, None)):
+            return sub
+    raise TypeError(
+        f"{type(module).__name__} has no {method}() and none of its attributes {list(names)} does; "
+        f"expected a trained predictor network or a LightningModule wrapping one"
+    )
+
+
+class VideoPredictor(Predictor):
+    """A trained video predictor (SNA/DNA) as the planner's model.
+
+    Args:
+        network: a module with ``rollout(context_images [1,Tc,V,C,H,W], context_states,
+            actions [M,H,A], pixel_distributions [1,V,P,H,W], context_actions)`` returning an
+            object with ``images`` and ``pixel_distributions`` (see
+            :meth:`vf_lightning.models.sna.SNAPredictor.rollout`).
+        device: where the network runs.
+        chunk_size: evaluate the ``M`` samples in batches of this many (``None`` = all at
+            once); each chunk is one batched call.
+        return_images: keep the predicted frames (needed by image costs and GIFs).
+    """
+
+    def __init__(self, network: nn.Module, device: str = "cpu", chunk_size: int | None = None, return_images: bool = True) -> None:
+        if chunk_size is not None and chunk_size < 1:
+            raise ValueError(f"chunk_size must be >= 1 or None; got {chunk_size}")
+        self.network = find_submodule(network, "rollout").to(device).eval()
+        self.device = torch.device(device)
+        self.chunk_size = chunk_size
+        self.return_images = return_images
+        self.context_frames = int(getattr(self.network, "context_frames", 2))
+        self.action_dim = getattr(self.network, "action_dim", None)
+        self.use_state = bool(getattr(self.network, "use_state", False))
+
+    @classmethod
+    def from_checkpoint(
+        cls, checkpoint: str | Path, class_path: str | None = None, device: str = "cpu", chunk_size: int | None = None, return_images: bool = True
+    ) -> VideoPredictor:
+        """Load the network from ``checkpoint`` (see :func:`load_module`)."""
+        return cls(load_module(checkpoint, class_path, device), device, chunk_size, return_images)
+
+    def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
+        """All ``M`` sequences in one batched, inference-mode call (or a few chunks)."""
+        if context.images.dim() != 5:
+            raise ValueError(f"context.images must be [Tc, V, C, H, W]; got {tuple(context.images.shape)}")
+        if context.images.shape[0] != self.context_frames:
+            raise ValueError(f"the predictor needs {self.context_frames} context frames; got {context.images.shape[0]}")
+        dev = self.device
+        images = context.images.to(dev, torch.float32).unsqueeze(0)
+        states = context.states.to(dev, torch.float32).unsqueeze(0) if (self.use_state and context.states is not None) else None
+        past = context.actions.to(dev, torch.float32).unsqueeze(0) if context.actions is not None else None
+        pd = pixel_distributions.to(dev, torch.float32).unsqueeze(0) if pixel_distributions is not None else None
+        actions_dev = actions.to(dev, torch.float32)
+        m = actions.shape[0]
+        size = m if self.chunk_size is None else self.chunk_size
+        outs_img, outs_pd = [], []
+        with torch.inference_mode():
+            for start in range(0, m, size):
+                out = self.network.rollout(images, states, actions_dev[start : start + size], pd, context_actions=past)
+                if self.return_images:
+                    outs_img.append(out.images)
+                if pd is not None:
+                    outs_pd.append(out.pixel_distributions)
+        return Rollout(
+            actions=actions,
+            images=torch.cat(outs_img) if outs_img else None,
+            pixel_distributions=torch.cat(outs_pd) if outs_pd else None,
+        )
+
+
+class SimulatorPredictor(Predictor):
+    """The simulator as the model (oracle upper bound of the benchmark).
+
+    Restores ``context.sim_state`` and executes each of the ``M`` sequences in MuJoCo, then
+    reads the designated objects' ground-truth pixels after every step.
+
+    Args:
+        env: a :class:`~vf_lightning.envs.tabletop.TabletopEnv` used only for these rollouts
+            (not the one being controlled), built with the same config and scene.
+        pixel_sigma: std in pixels of the predicted pixel distributions (0 = bilinear point
+            mass at the true pixel).
+        render_images: also render the predicted frames (slow; needed by image costs).
+    """
+
+    context_frames = 1
+
+    def __init__(self, env: Any, pixel_sigma: float = 0.0, render_images: bool = False) -> None:
+        self.env = env
+        self.pixel_sigma = pixel_sigma
+        self.render_images = render_images
+
+    def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
+        """Execute each sequence in the simulator (a loop over samples: MuJoCo is sequential)."""
+        if context.sim_state is None:
+            raise ValueError("SimulatorPredictor needs context.sim_state (a TabletopEnv.get_sim_state() snapshot)")
+        if context.designated_objects is None:
+            raise ValueError("SimulatorPredictor needs context.designated_objects: the object index of each designated pixel")
+        objects = list(context.designated_objects)
+        acts = actions.detach().cpu().numpy().astype(np.float64)
+        m, h, _ = acts.shape
+        _, v, c, hh, ww = context.images.shape
+        pixels = np.zeros((m, h, v, len(objects), 2))
+        frames = np.zeros((m, h, v, hh, ww, 3), np.uint8) if self.render_images else None
+        # designated pixels need not sit on the object's reference point: keep their offset
+        self.env.set_sim_state(context.sim_state)
+        offset = 0.0
+        if pixel_distributions is not None:
+            from vf_lightning.planning.pixels import distribution_mean
+
+            offset = distribution_mean(pixel_distributions).numpy() - self.env.ground_truth().object_pixels[objects].transpose(1, 0, 2)
+        env, physics = self.env, self.env.physics
+        for i in range(m):
+            env.set_sim_state(context.sim_state)
+            for t in range(h):
+                # what dm_control's Environment.step does, minus rendering an observation
+                env.task.before_step(acts[i, t], physics)
+                physics.step(env.config.substeps)
+                env.task.after_step(physics)
+                gt = self.env.ground_truth()
+                pixels[i, t] = gt.object_pixels[objects].transpose(1, 0, 2)  # [V, P, 2]
+                if frames is not None:
+                    frames[i, t] = self.env.render()
+        self.env.set_sim_state(context.sim_state)
+        pts = torch.as_tensor(pixels + offset, dtype=torch.float32)
+        pd = points_to_distributions(pts, hh, ww, self.pixel_sigma)
+        images = None
+        if frames is not None:
+            images = torch.as_tensor(frames).permute(0, 1, 2, 5, 3, 4).float() / 255.0
+        return Rollout(actions=actions, images=images, pixel_distributions=pd)
+
+
+class RegistrationModel:
+    """A trained registration network ``R`` and the test-time procedure of paper §4.2.
+
+    Args:
+        network: :class:`~vf_lightning.models.registration.RegistrationNetwork` (or a
+            LightningModule holding one).
+        window: half width of the flow-median window around each designated pixel.
+        error_window: half width of the photometric-error window (0 = the paper's point error).
+        device: where the network runs.
+    """
+
+    def __init__(self, network: nn.Module, window: int = 2, error_window: int = 0, device: str = "cpu") -> None:
+        self.network = find_submodule(network, "register").to(device).eval()
+        self.window = window
+        self.error_window = error_window
+        self.device = torch.device(device)
+
+    @classmethod
+    def from_checkpoint(cls, checkpoint: str | Path, class_path: str | None = None, window: int = 2, error_window: int = 0, device: str = "cpu") -> RegistrationModel:
+        """Load the network from ``checkpoint`` (see :func:`load_module`)."""
+        return cls(load_module(checkpoint, class_path, device), window, error_window, device)
+
+    def track(self, current: torch.Tensor, references: torch.Tensor, reference_points: torch.Tensor):
+        """Locate the references' designated pixels in the current image.
+
+        Args:
+            current: ``[V, C, H, W]`` float in [0, 1].
+            references: ``[R, V, C, H, W]`` (start image, goal image).
+            reference_points: ``[R, V, P, 2]`` designated pixels marked in each reference.
+
+        Returns:
+            ``(points [R, V, P, 2], errors [R, V, P])``: located pixels and photometric errors.
+        """
+        from vf_lightning.models.registration import track
+
+        with torch.inference_mode():
+            reg = track(
+                self.network,
+                current.to(self.device, torch.float32).unsqueeze(0),
+                references.to(self.device, torch.float32).unsqueeze(0),
+                reference_points.to(self.device, torch.float32).unsqueeze(0),
+                window=self.window,
+                error_window=self.error_window,
+                normalize_over_points=True,
+            )
+        return reg.points[0].cpu(), reg.errors[0].cpu()
+
+
+def objective(
+    predictor: Predictor,
+    cost: Callable,
+    context: PlanningContext,
+    pixel_distributions: torch.Tensor | None,
+    goal: Any,
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The optimizer's black box: ``actions [M, H, A] -> cost(predictor.rollout(...), goal) [M]``."""
+
+    def evaluate(actions: torch.Tensor) -> torch.Tensor:
+        return cost(predictor.rollout(context, actions, pixel_distributions), goal)
+
+    return evaluate

@@ -1,0 +1,286 @@
+"""Where the designated pixels are now (paper §4.2 and Table 2's rows).
+
+Before every replanning step the controller asks a :class:`Tracker` for the current position
+of each designated pixel; the planner then predicts from there. Four trackers:
+
+* :class:`PredictorTracker` — "predictor propagation": the model's own prediction of where
+  the pixel went under the executed action (no correction from the observation; errors
+  accumulate).
+* :class:`RegistrationTracker` — register the current image to the start image ``I_0`` and
+  to the goal image ``I_g`` (eq. 1-3); each registration gives one estimate per pixel and view,
+  weighted by ``lambda`` from its photometric error (eq. 4). Use with ``RegistrationCost``.
+* :class:`OpenCVTracker` — an off-the-shelf tracker (OpenCV's MIL tracker, Babenko et al.
+  2009, the one the paper compares with), one per designated pixel and view.
+* :class:`GroundTruthTracker` — the simulator's ground truth (oracle): the designated object's
+  projected reference point plus the pixel's offset from it at the start.
+
+All trackers return a :class:`TrackEstimate`: ``pixels [V, P', 2]`` (``P' = P``, or ``R * P``
+for the registration tracker, source-major), optional ``distributions [V, P', Hh, Ww]`` to
+feed the predictor instead of point masses, and optional ``weights [V, P']``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
+from vf_lightning.planning.predictor import PlanningContext, Predictor, RegistrationModel
+
+__all__ = [
+    "GroundTruthTracker",
+    "Observation",
+    "OpenCVTracker",
+    "PredictorTracker",
+    "RegistrationTracker",
+    "TrackEstimate",
+    "Tracker",
+    "build_tracker",
+]
+
+
+@dataclass
+class Observation:
+    """One real observation, as the controller sees it.
+
+    Attributes:
+        images: ``[V, C, Hh, Ww]`` float in [0, 1].
+        state: ``[S]`` robot state.
+        ground_truth: the simulator's ground truth (for oracle trackers only), or ``None``.
+    """
+
+    images: torch.Tensor
+    state: torch.Tensor | None = None
+    ground_truth: Any = None
+
+
+@dataclass
+class TrackEstimate:
+    """Where the designated pixels are now.
+
+    Attributes:
+        pixels: ``[V, P', 2]`` (row, col).
+        distributions: ``[V, P', Hh, Ww]`` distributions to feed the predictor, or ``None``
+            (the controller then uses point masses at ``pixels``).
+        weights: ``[V, P']`` non-negative per-estimate weights (registration lambda), or ``None``.
+    """
+
+    pixels: torch.Tensor
+    distributions: torch.Tensor | None = None
+    weights: torch.Tensor | None = None
+
+
+class Tracker(ABC):
+    """Keeps track of the designated pixels over an episode."""
+
+    #: how many estimates per designated pixel the tracker returns (R for registration)
+    num_sources: int = 1
+
+    @abstractmethod
+    def reset(
+        self,
+        observation: Observation,
+        designated_pixels: torch.Tensor,
+        goal_pixels: torch.Tensor,
+        goal_images: torch.Tensor | None = None,
+    ) -> TrackEstimate:
+        """Start an episode: ``designated_pixels``/``goal_pixels`` ``[V, P, 2]``, goal images ``[V, C, Hh, Ww]``."""
+
+    @abstractmethod
+    def update(self, observation: Observation, context: PlanningContext, executed_actions: torch.Tensor) -> TrackEstimate:
+        """The estimate after ``executed_actions`` ``[k, A]`` were applied from ``context``."""
+
+
+class PredictorTracker(Tracker):
+    """Predictor propagation: advect the pixel distributions with the model itself.
+
+    Args:
+        predictor: the planning model (the same one the planner uses).
+    """
+
+    def __init__(self, predictor: Predictor) -> None:
+        self.predictor = predictor
+        self.distributions: torch.Tensor | None = None
+
+    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
+        h, w = observation.images.shape[-2:]
+        self.distributions = points_to_distributions(designated_pixels, h, w)
+        return TrackEstimate(designated_pixels.clone().float(), self.distributions.clone())
+
+    def update(self, observation, context, executed_actions) -> TrackEstimate:
+        if self.distributions is None:
+            raise RuntimeError("PredictorTracker.update called before reset")
+        rollout = self.predictor.rollout(context, executed_actions.unsqueeze(0), self.distributions)
+        if rollout.pixel_distributions is None:
+            raise ValueError(f"{type(self.predictor).__name__} returned no pixel distributions")
+        self.distributions = rollout.pixel_distributions[0, -1].float()
+        return TrackEstimate(distribution_mean(self.distributions), self.distributions.clone())
+
+
+class RegistrationTracker(Tracker):
+    """Registration to the start image and (if given) the goal image, weighted by eq. (4).
+
+    Args:
+        model: the trained registration network with its test-time procedure.
+        use_start: register to the start image ``I_0`` (with the designated pixels ``d_0``).
+        use_goal: register to the goal image ``I_g`` (with the goal pixels ``d_g``); needs
+            goal images.
+    """
+
+    def __init__(self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True) -> None:
+        if not (use_start or use_goal):
+            raise ValueError("RegistrationTracker needs use_start or use_goal (or both)")
+        self.model = model
+        self.use_start = use_start
+        self.use_goal = use_goal
+        self.references: torch.Tensor | None = None
+        self.reference_points: torch.Tensor | None = None
+
+    @property
+    def num_sources(self) -> int:  # type: ignore[override]
+        return int(self.use_start) + int(self.use_goal)
+
+    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
+        refs, pts = [], []
+        if self.use_start:
+            refs.append(observation.images.float())
+            pts.append(designated_pixels.float())
+        if self.use_goal:
+            if goal_images is None:
+                raise ValueError("RegistrationTracker(use_goal=True) needs goal images; the task gave none")
+            refs.append(goal_images.float())
+            pts.append(goal_pixels.float())
+        self.references = torch.stack(refs)  # [R, V, C, H, W]
+        self.reference_points = torch.stack(pts)  # [R, V, P, 2]
+        return self._estimate(observation)
+
+    def _estimate(self, observation: Observation) -> TrackEstimate:
+        points, errors = self.model.track(observation.images.float(), self.references, self.reference_points)
+        h, w = observation.images.shape[-2:]
+        points = torch.stack((points[..., 0].clamp(0, h - 1), points[..., 1].clamp(0, w - 1)), -1)
+        r, v, p, _ = points.shape
+        pixels = points.permute(1, 0, 2, 3).reshape(v, r * p, 2)  # source-major along the pixel axis
+        inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, r * p)
+        return TrackEstimate(pixels, None, inverse / inverse.sum())
+
+    def update(self, observation, context, executed_actions) -> TrackEstimate:
+        if self.references is None:
+            raise RuntimeError("RegistrationTracker.update called before reset")
+        return self._estimate(observation)
+
+
+class OpenCVTracker(Tracker):
+    """OpenCV's MIL tracker (Babenko et al. 2009) on a box around each designated pixel.
+
+    Args:
+        box_size: side of the tracked box in original image pixels.
+        upscale: images are resized by this factor before tracking (48x64 is small for MIL).
+    """
+
+    def __init__(self, box_size: int = 10, upscale: int = 4) -> None:
+        if box_size < 2 or upscale < 1:
+            raise ValueError(f"box_size must be >= 2 and upscale >= 1; got {box_size}, {upscale}")
+        self.box_size = box_size
+        self.upscale = upscale
+        self.trackers: list[list[Any]] = []
+        self.pixels: torch.Tensor | None = None
+
+    def _frame(self, images: torch.Tensor, view: int) -> np.ndarray:
+        import cv2
+
+        img = (images[view].permute(1, 2, 0).clamp(0, 1).cpu().numpy() * 255).astype(np.uint8)
+        img = cv2.cvtColor(img, cv2.COLOR_RGB2BGR)
+        return cv2.resize(img, None, fx=self.upscale, fy=self.upscale, interpolation=cv2.INTER_LINEAR)
+
+    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
+        import cv2
+
+        v, p, _ = designated_pixels.shape
+        s = self.upscale
+        side = self.box_size * s
+        self.trackers = []
+        for view in range(v):
+            frame = self._frame(observation.images, view)
+            row = []
+            for i in range(p):
+                r, c = (designated_pixels[view, i].float() * s).tolist()
+                tracker = cv2.TrackerMIL_create()
+                tracker.init(frame, (int(round(c - side / 2)), int(round(r - side / 2)), side, side))
+                row.append(tracker)
+            self.trackers.append(row)
+        self.pixels = designated_pixels.clone().float()
+        return TrackEstimate(self.pixels.clone())
+
+    def update(self, observation, context, executed_actions) -> TrackEstimate:
+        if self.pixels is None:
+            raise RuntimeError("OpenCVTracker.update called before reset")
+        s = self.upscale
+        h, w = observation.images.shape[-2:]
+        for view, row in enumerate(self.trackers):
+            frame = self._frame(observation.images, view)
+            for i, tracker in enumerate(row):
+                ok, (x, y, bw, bh) = tracker.update(frame)
+                if ok:  # a lost target keeps its last position
+                    centre_r = (y + bh / 2) / s
+                    centre_c = (x + bw / 2) / s
+                    self.pixels[view, i] = torch.tensor([min(max(centre_r, 0), h - 1), min(max(centre_c, 0), w - 1)])
+        return TrackEstimate(self.pixels.clone())
+
+
+class GroundTruthTracker(Tracker):
+    """Oracle: the designated objects' true projected pixels (plus each pixel's initial offset).
+
+    Args:
+        designated_objects: object index of each designated pixel (task objects first, as in
+            :class:`~vf_lightning.envs.tabletop.GroundTruth`).
+    """
+
+    def __init__(self, designated_objects: list[int] | None = None) -> None:
+        self.designated_objects = designated_objects
+        self.offset: torch.Tensor | None = None
+
+    def _true(self, observation: Observation) -> torch.Tensor:
+        if observation.ground_truth is None:
+            raise ValueError("GroundTruthTracker needs observation.ground_truth (the simulator's GroundTruth)")
+        if self.designated_objects is None:
+            raise ValueError("GroundTruthTracker needs designated_objects (set by the task)")
+        pix = np.asarray(observation.ground_truth.object_pixels)[self.designated_objects]  # [P, V, 2]
+        return torch.as_tensor(pix, dtype=torch.float32).permute(1, 0, 2)
+
+    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
+        self.offset = designated_pixels.float() - self._true(observation)
+        return TrackEstimate(designated_pixels.clone().float())
+
+    def update(self, observation, context, executed_actions) -> TrackEstimate:
+        if self.offset is None:
+            raise RuntimeError("GroundTruthTracker.update called before reset")
+        h, w = observation.images.shape[-2:]
+        pix = self._true(observation) + self.offset
+        return TrackEstimate(torch.stack((pix[..., 0].clamp(0, h - 1), pix[..., 1].clamp(0, w - 1)), -1))
+
+
+def build_tracker(
+    name: str,
+    predictor: Predictor | None = None,
+    registration: RegistrationModel | None = None,
+    designated_objects: list[int] | None = None,
+    **kwargs: Any,
+) -> Tracker:
+    """A tracker by name: ``predictor``, ``registration``, ``opencv`` or ``ground_truth``."""
+    if name == "predictor":
+        if predictor is None:
+            raise ValueError("tracker 'predictor' needs the planning predictor")
+        return PredictorTracker(predictor)
+    if name == "registration":
+        if registration is None:
+            raise ValueError("tracker 'registration' needs a registration model (registration checkpoint in the config)")
+        return RegistrationTracker(registration, **kwargs)
+    if name == "opencv":
+        return OpenCVTracker(**kwargs)
+    if name == "ground_truth":
+        return GroundTruthTracker(designated_objects)
+    raise ValueError(f"unknown tracker {name!r}; expected one of 'predictor', 'registration', 'opencv', 'ground_truth'")
