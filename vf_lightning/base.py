@@ -57,6 +57,8 @@ class Goal:
         start_images: ``[V, C, Hh, Ww]`` the first image of the episode, or ``None``.
         pixel_weights: ``[V, P]`` non-negative weights per view and pixel (the registration
             λ of the paper, eq. 4); ``None`` means equal weights.
+        goal_examples: ``[K, V, C, Hh, Ww]`` float in [0, 1]: a few images of success for a
+            few-shot goal classifier (paper §4.3), or ``None``.
     """
 
     goal_pixels: torch.Tensor | None = None
@@ -64,6 +66,7 @@ class Goal:
     designated_pixels: torch.Tensor | None = None
     start_images: torch.Tensor | None = None
     pixel_weights: torch.Tensor | None = None
+    goal_examples: torch.Tensor | None = None
 
 
 class Cost(ABC):
