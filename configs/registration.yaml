@@ -1,0 +1,88 @@
+# Self-supervised registration network (paper §4.2, DESIGN.md §6), trained on the same push
+# play data as the video predictor; the data set is collected first if data/push is missing.
+#   python -m vf_lightning fit --config configs/registration.yaml
+# The paper ran 60k steps with h ramping 1 -> 8 over the first 20k; this default is sized for
+# a shared 2-core CPU (see benchmarks/bench_registration.py for the measured throughput):
+# raise trainer.max_steps on a bigger machine, the curriculum scales with it.
+seed_everything: 0
+model:
+  class_path: vf_lightning.models.registration_module.RegistrationModule
+  init_args:
+    network:
+      class_path: vf_lightning.models.registration.RegistrationNetwork
+      init_args:
+        in_channels: 3
+        down_channels: [32, 64, 128]   # conv3x3 + bilinear x0.5, three times (orig)
+        up_channels: [64, 32, 16]      # conv3x3 + bilinear x2, three times (orig)
+        kernel_size: 3
+        flow_kernel_size: 5            # final 5x5 conv -> 2-channel flow (orig)
+        norm: instance
+        skip_connections: true
+    loss:
+      class_path: vf_lightning.models.registration.UnFlowLoss
+      init_args:
+        photometric_weight: 1.0        # Charbonnier, alpha 0.45, epsilon 1e-3 (UnFlow)
+        census_weight: 1.0             # ternary census, 7x7
+        smoothness_weight: 1.0         # second order, x, y and both diagonals
+        alpha: 0.45
+        epsilon: 0.001
+        census_radius: 3
+        occlusion_masking: false       # forward-backward check (UnFlow alpha1 0.01, alpha2 0.5)
+        fb_weight: 0.2
+        mask_out_of_bounds: true
+        scales: [1.0, 0.5, 0.25]       # full, 1/2 and 1/4 resolution terms
+    learning_rate: 0.001
+    h_min: 1
+    h_max: 8                           # orig
+    curriculum_fraction: 0.3333333333  # orig 20k of 60k steps
+    gap_sampling: uniform
+    panel_every_n_steps: 250
+    panel_examples: 4
+data:
+  class_path: vf_lightning.data.datamodule.PlayDataModule
+  init_args:
+    data_dir: data/push
+    context_frames: 1                  # windows of h_max + 1 = 9 frames: pairs (t, t + h) inside
+    horizon: 8
+    batch_size: 8                      # x 2 views = 16 pairs, registered both ways
+    num_workers: 1
+    val_fraction: 0.1
+    seed: 0
+    collection:                        # = configs/collect/push.yaml: collected when data/push is missing
+      env:
+        num_objects: 2
+        num_distractors: 0
+        image_height: 48
+        image_width: 64
+        cameras: [front, side]
+        action_space: xy
+      sampler:
+        name: gaussian
+        std: [0.05, 0.05]
+        action_repeat: 3
+        low: [-0.05, -0.05]
+        high: [0.05, 0.05]
+      num_trajectories: 1000
+      trajectory_length: 30
+      trajectories_per_shard: 50
+      seed: 0
+      workers: 1
+trainer:
+  accelerator: auto
+  max_steps: 1500
+  log_every_n_steps: 25
+  val_check_interval: 250
+  check_val_every_n_epoch: null
+  limit_val_batches: 4
+  default_root_dir: runs/registration
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: runs/registration
+      name: tensorboard
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        save_last: true
+        every_n_train_steps: 250
+        save_top_k: -1

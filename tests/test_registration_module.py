@@ -1,0 +1,173 @@
+"""Registration LightningModule: curriculum on h, pair sampling, training loop, checkpoints, panels."""
+
+import lightning.pytorch as pl
+import numpy as np
+import pytest
+import torch
+from lightning.pytorch.loggers import Logger
+from torch.utils.data import DataLoader, Dataset
+
+from vf_lightning.models.registration import RegistrationNetwork, UnFlowLoss
+from vf_lightning.models.registration_module import (
+    RegistrationModule,
+    curriculum_gap,
+    flow_to_rgb,
+    load_registration_network,
+)
+
+SMALL = {"down_channels": (4, 8, 8), "up_channels": (8, 4, 4)}
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+# ------------------------------------------------------------------------------------ curriculum
+def test_curriculum_exact_at_endpoints():
+    total = 60_000
+    assert curriculum_gap(0, total) == 1.0
+    assert curriculum_gap(20_000, total) == 8.0  # 1 -> 8 over the first third (20k of 60k)
+    assert curriculum_gap(60_000, total) == 8.0
+    assert curriculum_gap(10_000, total) == pytest.approx(4.5)
+    assert curriculum_gap(19_999, total) < 8.0
+    assert curriculum_gap(0, 90, h_min=2, h_max=5, fraction=0.5) == 2.0
+    assert curriculum_gap(45, 90, h_min=2, h_max=5, fraction=0.5) == 5.0
+    assert curriculum_gap(0, 10, fraction=0.0) == 8.0
+    values = [curriculum_gap(s, 300) for s in range(301)]
+    assert all(b >= a for a, b in zip(values, values[1:]))
+
+
+def test_curriculum_bad_args_name_value():
+    with pytest.raises(ValueError, match="fraction.*1.5"):
+        curriculum_gap(0, 10, fraction=1.5)
+    with pytest.raises(ValueError, match="h_min=9"):
+        curriculum_gap(0, 10, h_min=9, h_max=8)
+    with pytest.raises(ValueError, match="step=-1"):
+        curriculum_gap(-1, 10)
+
+
+# ------------------------------------------------------------------------------------ data
+class MovingSquares(Dataset):
+    """Windows ``[T, V, 3, H, W]`` of a square moving one pixel per frame on a textured table."""
+
+    def __init__(self, n: int = 4, frames: int = 9, size: int = 32, views: int = 2) -> None:
+        self.n, self.frames, self.size, self.views = n, frames, size, views
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        g = torch.Generator().manual_seed(i)
+        s = self.size
+        table = 0.4 + 0.1 * torch.rand(3, 1, 1, generator=g)
+        out = torch.empty(self.frames, self.views, 3, s, s)
+        r0, c0 = 8 + i % 4, 6
+        for t in range(self.frames):
+            for v in range(self.views):
+                img = table.expand(3, s, s).clone()
+                img[:, r0 : r0 + 8, c0 + t + v : c0 + t + v + 8] = torch.tensor([0.9, 0.2, 0.1]).view(3, 1, 1)
+                out[t, v] = img
+        return {"images": out, "actions": torch.zeros(self.frames - 1, 2), "states": torch.zeros(self.frames, 5)}
+
+
+class ImageLogger(Logger):
+    """Collects what the module sends to an image-capable logger."""
+
+    def __init__(self):
+        super().__init__()
+        self.images: list[tuple[str, np.ndarray, int]] = []
+        self.metrics: list[dict] = []
+
+    @property
+    def name(self):
+        return "capture"
+
+    @property
+    def version(self):
+        return 0
+
+    def log_hyperparams(self, params, *args, **kwargs):
+        pass
+
+    def log_metrics(self, metrics, step=None):
+        self.metrics.append(dict(metrics, step=step))
+
+    def log_image(self, key, images, step=None):
+        self.images += [(key, img, step) for img in images]
+
+
+def test_training_logs_curriculum_panels_and_checkpoint_roundtrip(tmp_path):
+    torch.manual_seed(0)
+    module = RegistrationModule(
+        network=RegistrationNetwork(**SMALL),
+        loss=UnFlowLoss(occlusion_masking=True),
+        h_max=8,
+        curriculum_fraction=0.5,
+        panel_every_n_steps=2,
+        panel_examples=2,
+    )
+    logger = ImageLogger()
+    trainer = pl.Trainer(
+        max_steps=4,
+        logger=logger,
+        log_every_n_steps=1,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=tmp_path,
+        num_sanity_val_steps=0,
+        limit_val_batches=1,
+        accelerator="cpu",
+    )
+    loader = DataLoader(MovingSquares(), batch_size=2)
+    trainer.fit(module, loader, loader)
+    hs = [m["curriculum/h"] for m in logger.metrics if "curriculum/h" in m]
+    # 4 steps, ramp over the first 2: h = 1, 4.5, 8, 8
+    assert hs == pytest.approx([1.0, 4.5, 8.0, 8.0])
+    assert any("val/loss" in m for m in logger.metrics) and any("val/loss_h8" in m for m in logger.metrics)
+    keys = {k for k, _, _ in logger.images}
+    assert "train/panel" in keys and "val/panel_h8" in keys
+    panel = next(img for k, img, _ in logger.images if k == "train/panel")
+    assert panel.dtype == np.uint8 and panel.shape == (2 * 32, 5 * 32, 3)
+    ckpt = tmp_path / "reg.ckpt"
+    trainer.save_checkpoint(ckpt)
+    net = load_registration_network(ckpt)
+    assert net.config == module.network.config
+    x, y = torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32)
+    assert torch.allclose(net.register(x, y), module.register(x, y))
+
+
+def test_pair_sampling_respects_gap_and_window():
+    module = RegistrationModule(network=RegistrationNetwork(**SMALL), gap_sampling="fixed")
+    t = torch.arange(9.0).view(1, 9, 1, 1, 1, 1).expand(64, 9, 2, 3, 4, 4)  # frame index as pixel value
+    first, second, gaps = module._sample_pairs(t, 5)
+    assert (gaps == 5).all()
+    assert torch.equal(second - first, torch.full_like(first, 5.0))
+    assert first.max() <= 3 and first.min() >= 0
+    module.gap_sampling = "uniform"
+    first, second, gaps = module._sample_pairs(t, 8)
+    assert gaps.min() >= 1 and gaps.max() <= 8 and len(set(gaps.tolist())) > 3
+    assert torch.equal((second - first)[:, 0, 0, 0], gaps.repeat_interleave(2).float())
+    with pytest.raises(ValueError, match="9 frames.*gap 9"):
+        module._sample_pairs(t, 9)
+
+
+def test_module_bad_args_name_value():
+    with pytest.raises(ValueError, match="gap_sampling.*'random'"):
+        RegistrationModule(network=RegistrationNetwork(**SMALL), gap_sampling="random")
+    with pytest.raises(ValueError, match="curriculum_fraction.*2"):
+        RegistrationModule(network=RegistrationNetwork(**SMALL), curriculum_fraction=2.0)
+    with pytest.raises(ValueError, match=r"\[B, T, V, C, H, W\]"):
+        RegistrationModule._images({"images": torch.rand(2, 3, 8, 8)})
+
+
+def test_flow_to_rgb():
+    flow = torch.zeros(1, 2, 4, 4)
+    flow[0, 1, :, 2:] = 3.0  # rightwards on the right half
+    rgb = flow_to_rgb(flow)
+    assert rgb.shape == (1, 3, 4, 4)
+    assert rgb[..., :2].abs().max() == 0  # no motion is black
+    assert rgb[..., 2:].max() == pytest.approx(1.0)
