@@ -1,12 +1,702 @@
-"""``python -m vf_lightning evaluate``: not implemented yet (issue "Visual MPC")."""
+"""``python -m vf_lightning evaluate``: visual MPC on fixed, seeded task suites.
 
+One run compares *rows* (random actions, the calibrated-camera scripted baseline, visual MPC
+with each tracker, the simulator-as-model oracle, ...) on the same tasks of a *suite*
+(``configs/benchmark/{push,multiobj,relative,multitask}.yaml``) and writes, under
+``output_dir``:
+
+* ``tasks/<row>/<index>.json`` — one file per finished (row, task), written atomically as
+  soon as the task ends; a rerun skips what is there (resume) after checking that it was
+  produced by the same configuration;
+* ``results.json`` and ``results.md`` — per-row success rate with its standard error, final
+  distance, improvement, planning seconds per replan step;
+* ``gifs/<row>_<index>.gif`` — real vs predicted rollouts (with designated-pixel heat maps)
+  for the first ``num_gifs`` tasks of each MPC row.
+
+``--tasks 0:10`` runs a slice; ``--shard_index i --num_shards n`` runs every ``n``-th task of
+the selection (processes or machines); ``--merge true`` (optionally ``--merge_from DIR ...``
+for shards written elsewhere) combines the task files into the tables without running.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
 import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+__all__ = [
+    "BenchmarkConfig",
+    "FamilyConfig",
+    "ModelConfig",
+    "PlannerConfig",
+    "RegistrationConfig",
+    "RowConfig",
+    "SuiteConfig",
+    "main",
+    "merge_results",
+    "parse_task_range",
+    "run_benchmark",
+    "summarize",
+]
 
 
-def main(argv):
-    print(
-        "error: 'evaluate' is not implemented yet: it needs the environment, a trained "
-        "predictor and the planner (issues 3, 5 and 7).",
-        file=sys.stderr,
+# ------------------------------------------------------------------------------ config
+@dataclass
+class FamilyConfig:
+    """One task family of a suite.
+
+    Attributes:
+        name: task family of :mod:`vf_lightning.envs.tasks` (``push``, ``multiobj``,
+            ``relative``, ``lift``, ``cloth_fold``).
+        num_tasks: tasks of this family in the suite.
+        options: keyword arguments of the family's task builder (e.g. goal distance).
+        env: overrides of the suite's ``env`` settings for this family (e.g. the action
+            space of grasping tasks).
+    """
+
+    name: str = "push"
+    num_tasks: int = 50
+    options: dict[str, Any] = field(default_factory=dict)
+    env: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SuiteConfig:
+    """A fixed, seeded list of tasks.
+
+    Attributes:
+        name: the suite's name (used in tables and logs).
+        families: the task families, in order; task indices run over them consecutively.
+        seed: task ``i`` is built from seed ``seed + i``.
+        max_steps: actions per episode (the paper's simulated benchmark: 120).
+    """
+
+    name: str = "push"
+    families: list[FamilyConfig] = field(default_factory=lambda: [FamilyConfig()])
+    seed: int = 1000
+    max_steps: int = 120
+
+
+@dataclass
+class ModelConfig:
+    """A trained video predictor.
+
+    Attributes:
+        checkpoint: ``.ckpt`` written by ``python -m vf_lightning fit`` (VideoPredictionModule).
+        class_path: another LightningModule class that wrote the checkpoint, or ``None``.
+        device: where it runs.
+        chunk_size: evaluate the M samples in chunks of this size (``None`` = all at once).
+    """
+
+    checkpoint: str | None = None
+    class_path: str | None = None
+    device: str = "cpu"
+    chunk_size: int | None = None
+
+
+@dataclass
+class RegistrationConfig:
+    """A trained registration network (for the ``registration`` tracker).
+
+    Attributes:
+        checkpoint: ``.ckpt`` of a RegistrationModule.
+        class_path: another LightningModule class, or ``None``.
+        window: half width of the flow-median window.
+        error_window: half width of the photometric-error window.
+        use_start: register to the start image.
+        use_goal: register to the goal image.
+        device: where it runs.
+    """
+
+    checkpoint: str | None = None
+    class_path: str | None = None
+    window: int = 2
+    error_window: int = 0
+    use_start: bool = True
+    use_goal: bool = True
+    device: str = "cpu"
+
+
+@dataclass
+class PlannerConfig:
+    """Visual MPC settings shared by the MPC rows.
+
+    Attributes:
+        horizon: per-step actions planned and frames predicted (13 = 15-frame sequences).
+        replan_every: run the optimizer every this many steps.
+        warm_start: warm-start each optimization from the shifted previous plan.
+        pixel_sigma: std (pixels) of the distributions built from tracked points.
+        optimizer: the optimizer plugin, ``{name: cem, ...}`` or ``{class_path, init_args}``.
+        sampler: the first-iteration sampler plugin (the data-collection distribution), or
+            ``None`` for ``N(0, initial_std)``.
+    """
+
+    horizon: int = 13
+    replan_every: int = 1
+    warm_start: bool = True
+    pixel_sigma: float = 0.0
+    optimizer: dict[str, Any] = field(default_factory=lambda: {"name": "cem"})
+    sampler: dict[str, Any] | None = field(default_factory=lambda: {"name": "gaussian"})
+
+
+@dataclass
+class RowConfig:
+    """One row of the results table.
+
+    Attributes:
+        name: row label (also its folder name).
+        mode: ``mpc`` (visual MPC), ``random`` (the sampler's actions), ``scripted`` (the
+            calibrated-camera baseline of the environment).
+        tracker: where the designated pixel is now: ``predictor``, ``registration``,
+            ``opencv`` or ``ground_truth``.
+        cost: the cost plugin, ``{name: pixel_distance, ...}``.
+        model: ``predictor`` (the trained network) or ``simulator`` (oracle: MuJoCo itself).
+        checkpoint: overrides ``predictor.checkpoint`` for this row (e.g. the DNA model).
+        optimizer: keys merged into ``planner.optimizer`` for this row (e.g. fewer samples
+            for the oracle).
+        planner: overrides of other :class:`PlannerConfig` fields for this row.
+        tracker_options: keyword arguments of the tracker.
+    """
+
+    name: str = "registration"
+    mode: Literal["mpc", "random", "scripted"] = "mpc"
+    tracker: Literal["predictor", "registration", "opencv", "ground_truth"] = "predictor"
+    cost: dict[str, Any] = field(default_factory=lambda: {"name": "pixel_distance"})
+    model: Literal["predictor", "simulator"] = "predictor"
+    checkpoint: str | None = None
+    optimizer: dict[str, Any] = field(default_factory=dict)
+    planner: dict[str, Any] = field(default_factory=dict)
+    tracker_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class BenchmarkConfig:
+    """Everything ``evaluate`` needs (the YAML's top level)."""
+
+    suite: SuiteConfig = field(default_factory=SuiteConfig)
+    env: dict[str, Any] = field(default_factory=dict)
+    predictor: ModelConfig = field(default_factory=ModelConfig)
+    registration: RegistrationConfig = field(default_factory=RegistrationConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    rows: list[RowConfig] = field(default_factory=list)
+    output_dir: str = "outputs/benchmark"
+    num_gifs: int = 2
+    loggers: list[dict[str, Any]] = field(default_factory=list)
+    num_threads: int | None = None
+
+
+# ------------------------------------------------------------------------------ helpers
+def parse_task_range(spec: str | None, num_tasks: int) -> list[int]:
+    """``"0:10"`` -> ``[0..9]``; ``"3"`` -> ``[3]``; ``"0:10,20:25"`` (unions); ``None`` -> all."""
+    if spec is None or spec == "":
+        return list(range(num_tasks))
+    out: list[int] = []
+    for part in str(spec).split(","):
+        part = part.strip()
+        try:
+            if ":" in part:
+                a, b = part.split(":", 1)
+                lo = int(a) if a else 0
+                hi = int(b) if b else num_tasks
+                out.extend(range(lo, hi))
+            else:
+                out.append(int(part))
+        except ValueError as exc:
+            raise ValueError(f"--tasks {spec!r}: expected 'start:stop', an index, or a comma list of those") from exc
+    bad = [i for i in out if not 0 <= i < num_tasks]
+    if bad:
+        raise ValueError(f"--tasks {spec!r} selects {bad[:5]} outside the suite's {num_tasks} tasks (0..{num_tasks - 1})")
+    return sorted(set(out))
+
+
+def shard(indices: Sequence[int], shard_index: int, num_shards: int) -> list[int]:
+    """Every ``num_shards``-th index starting at ``shard_index`` (balanced across shards)."""
+    if num_shards < 1 or not 0 <= shard_index < num_shards:
+        raise ValueError(f"need 0 <= shard_index < num_shards; got shard_index={shard_index}, num_shards={num_shards}")
+    return list(indices)[shard_index::num_shards]
+
+
+def _fingerprint(cfg: BenchmarkConfig, row: RowConfig) -> str:
+    """Hash of everything that determines a (row, task) result; guards resume and merge."""
+    relevant = {
+        "suite": asdict(cfg.suite),
+        "env": cfg.env,
+        "predictor": asdict(cfg.predictor),
+        "registration": asdict(cfg.registration),
+        "planner": asdict(cfg.planner),
+        "row": asdict(row),
+    }
+    return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write atomically: a reader (or a resumed run) never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, torch.Tensor):
+        return obj.tolist()
+    raise TypeError(f"cannot serialise {type(obj).__name__}")
+
+
+def _mean_se(values: Sequence[float]) -> tuple[float, float]:
+    x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
+    if x.size == 0:
+        return float("nan"), float("nan")
+    se = float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else float("nan")
+    return float(x.mean()), se
+
+
+def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Per-row statistics of per-task results.
+
+    Success rate ``p`` with binomial standard error ``sqrt(p (1 - p) / n)``; means of final
+    distance, improvement (initial minus final distance) and pixel distances with the
+    standard error of the mean; planning seconds per replan step (mean over all replans).
+    """
+    n = len(results)
+    if n == 0:
+        return {"num_tasks": 0}
+    p = float(np.mean([bool(r["success"]) for r in results]))
+    out: dict[str, Any] = {
+        "num_tasks": n,
+        "success_rate": p,
+        "success_rate_se": math.sqrt(p * (1 - p) / n),
+    }
+    for key in ("final_distance", "improvement", "final_pixel_distance", "pixel_improvement", "initial_distance"):
+        m, se = _mean_se([r.get(key) for r in results])
+        out[key], out[key + "_se"] = m, se
+    replans = sum(int(r.get("num_replans", 0)) for r in results)
+    seconds = sum(float(r.get("planning_seconds", 0.0)) for r in results)
+    out["num_replans"] = replans
+    out["planning_seconds_per_replan"] = seconds / replans if replans else float("nan")
+    out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
+    return out
+
+
+def _fmt(m: float, se: float, scale: float = 1.0, digits: int = 1) -> str:
+    if m is None or not math.isfinite(m):
+        return "–"
+    if se is None or not math.isfinite(se):
+        return f"{m * scale:.{digits}f}"
+    return f"{m * scale:.{digits}f} ± {se * scale:.{digits}f}"
+
+
+def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected: int | None = None) -> str:
+    """The results as a Markdown table (distances in cm and in pixels at 64-px width)."""
+    lines = [
+        f"## {suite_name}",
+        "",
+        "| row | tasks | success % | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for row, s in summary.items():
+        if not s.get("num_tasks"):
+            lines.append(f"| {row} | 0 | – | – | – | – | – |")
+            continue
+        n = f"{s['num_tasks']}" + (f"/{expected}" if expected and s["num_tasks"] != expected else "")
+        lines.append(
+            f"| {row} | {n} | {_fmt(s['success_rate'], s['success_rate_se'], 100)} "
+            f"| {_fmt(s['final_distance'], s['final_distance_se'], 100)} "
+            f"| {_fmt(s['improvement'], s['improvement_se'], 100)} "
+            f"| {_fmt(s['final_pixel_distance'], s['final_pixel_distance_se'])} "
+            f"| {_fmt(s['planning_seconds_per_replan'], float('nan'), 1, 2)} |"
+        )
+    lines += ["", "Success rate ± binomial standard error; distances ± standard error of the mean."]
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------ tasks
+def family_of(suite: SuiteConfig, index: int) -> tuple[FamilyConfig, int]:
+    """The family of global task ``index`` and the index within that family."""
+    start = 0
+    for fam in suite.families:
+        if index < start + fam.num_tasks:
+            return fam, index - start
+        start += fam.num_tasks
+    raise IndexError(f"task {index} is outside the suite's {start} tasks")
+
+
+def num_tasks(suite: SuiteConfig) -> int:
+    return sum(f.num_tasks for f in suite.families)
+
+
+def _env_config(cfg: BenchmarkConfig, family: FamilyConfig):
+    from dataclasses import fields
+
+    from vf_lightning.envs.config import TabletopConfig
+
+    settings = {**cfg.env, **family.env}
+    known = {f.name for f in fields(TabletopConfig)}
+    unknown = sorted(set(settings) - known)
+    if unknown:
+        raise ValueError(f"unknown env settings {unknown}; TabletopConfig fields are {sorted(known)}")
+    if "cameras" in settings:
+        settings["cameras"] = tuple(settings["cameras"])
+    for key in ("workspace_low", "workspace_high"):
+        if key in settings:
+            settings[key] = tuple(settings[key])
+    return TabletopConfig(**settings)
+
+
+def _observation(env, timestep, with_ground_truth: bool = True):
+    from vf_lightning.planning.trackers import Observation
+
+    images = torch.as_tensor(np.asarray(timestep.observation["images"])).permute(0, 3, 1, 2).float() / 255.0
+    state = torch.as_tensor(np.asarray(timestep.observation["state"]), dtype=torch.float32)
+    return Observation(images, state, env.ground_truth() if with_ground_truth else None)
+
+
+# ------------------------------------------------------------------------------ rows
+class _RowRunner:
+    """Builds what a row needs once (models), then runs it task by task."""
+
+    def __init__(self, cfg: BenchmarkConfig, row: RowConfig) -> None:
+        from vf_lightning import registry
+
+        self.cfg, self.row = cfg, row
+        planner = copy.deepcopy(cfg.planner)
+        for key, value in row.planner.items():
+            if not hasattr(planner, key):
+                raise ValueError(f"row {row.name!r}: unknown planner override {key!r}; PlannerConfig fields are {sorted(asdict(planner))}")
+            setattr(planner, key, value)
+        self.planner = planner
+        self.sampler = registry.build("samplers", planner.sampler) if planner.sampler else None
+        self.predictor = None
+        self.registration = None
+        if row.mode == "random" and self.sampler is None:
+            raise ValueError(f"row {row.name!r} (mode random) needs planner.sampler")
+        if row.mode != "mpc":
+            return
+        optimizer_spec = {**planner.optimizer, **row.optimizer}
+        self.optimizer = registry.build("optimizers", optimizer_spec)
+        self.cost = registry.build("costs", row.cost)
+        if row.model == "predictor":
+            from vf_lightning.planning.predictor import VideoPredictor
+
+            checkpoint = row.checkpoint or cfg.predictor.checkpoint
+            if checkpoint is None:
+                raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
+            self.predictor = VideoPredictor.from_checkpoint(
+                checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True
+            )
+        elif row.tracker == "predictor":
+            raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
+        if row.tracker == "registration":
+            from vf_lightning.planning.predictor import RegistrationModel
+
+            rc = cfg.registration
+            if rc.checkpoint is None:
+                raise ValueError(f"row {row.name!r} uses the registration tracker but registration.checkpoint is not set")
+            self.registration = RegistrationModel.from_checkpoint(rc.checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+
+    def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
+        from vf_lightning.envs import tasks as env_tasks
+        from vf_lightning.envs.tabletop import TabletopEnv
+
+        cfg, row = self.cfg, self.row
+        family, _ = family_of(cfg.suite, index)
+        seed = cfg.suite.seed + index
+        env_config = _env_config(cfg, family)
+        env = TabletopEnv(env_config, seed=seed)
+        task = env_tasks.make_task(family.name, env, seed=seed, **family.options)
+        timestep = task.timestep
+        initial = task.evaluate(env)
+        start = time.perf_counter()
+        record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
+        planning_seconds, replans = 0.0, 0
+        if row.mode == "random":
+            self.sampler.reset(seed)
+            for _ in range(cfg.suite.max_steps):
+                timestep = env.step(self.sampler.act(np.asarray(timestep.observation["state"])))
+        elif row.mode == "scripted":
+            if not hasattr(env_tasks, "scripted_baseline"):
+                raise RuntimeError("row mode 'scripted' needs vf_lightning.envs.tasks.scripted_baseline (issue 3)")
+            env_tasks.scripted_baseline(env, task, max_steps=cfg.suite.max_steps)
+        else:
+            planning_seconds, replans = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
+        final = task.evaluate(env)
+        env.close()
+        result = {
+            "row": row.name,
+            "task_index": index,
+            "family": family.name,
+            "seed": seed,
+            "success": bool(final["success"]),
+            "initial_distance": float(initial["distance"]),
+            "final_distance": float(final["distance"]),
+            "improvement": float(initial["distance"] - final["distance"]),
+            "initial_pixel_distance": float(initial.get("pixel_distance", float("nan"))),
+            "final_pixel_distance": float(final.get("pixel_distance", float("nan"))),
+            "pixel_improvement": float(initial.get("pixel_distance", float("nan")) - final.get("pixel_distance", float("nan"))),
+            "steps": cfg.suite.max_steps,
+            "num_replans": replans,
+            "planning_seconds": planning_seconds,
+            "wall_seconds": time.perf_counter() - start,
+        }
+        return result, (record if record_gif and record["real"] else None)
+
+    def _run_mpc(self, env, task, timestep, seed, env_config, record):
+        from vf_lightning.envs.tabletop import TabletopEnv
+        from vf_lightning.planning.mpc import VisualMPC
+        from vf_lightning.planning.predictor import SimulatorPredictor
+        from vf_lightning.planning.trackers import build_tracker
+
+        row, planner = self.row, self.planner
+        predictor = self.predictor
+        sim_env = None
+        if row.model == "simulator":
+            sim_env = TabletopEnv(env_config, seed=seed)
+            sim_env.reset(seed=seed)
+            predictor = SimulatorPredictor(sim_env)
+        tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options)
+        mpc = VisualMPC(
+            predictor,
+            self.cost,
+            self.optimizer,
+            tracker,
+            action_dim=int(env.action_spec().shape[0]),
+            horizon=planner.horizon,
+            replan_every=planner.replan_every,
+            warm_start=planner.warm_start,
+            sampler=self.sampler,
+            pixel_sigma=planner.pixel_sigma,
+            record_predictions=record is not None,
+        )
+        obs = _observation(env, timestep)
+        goal_images = task.goal_images
+        mpc.reset(
+            obs,
+            torch.as_tensor(task.designated_pixels, dtype=torch.float32),
+            torch.as_tensor(task.goal_pixels, dtype=torch.float32),
+            None if goal_images is None else torch.as_tensor(goal_images, dtype=torch.float32),
+            list(task.designated_objects),
+            seed=seed,
+        )
+        planning_seconds, replans = 0.0, 0
+        predicted = None
+        offset = 0
+        for _ in range(self.cfg.suite.max_steps):
+            action, info = mpc.act(obs, env.get_sim_state() if sim_env is not None else None)
+            if info.replanned:
+                planning_seconds += info.planning_seconds
+                replans += 1
+                if info.predicted is not None:
+                    predicted, offset = info.predicted, 0
+            timestep = env.step(action)
+            obs = _observation(env, timestep)
+            if record is not None:
+                record["real"].append(obs.images)
+                if predicted is not None and predicted.images is not None:
+                    k = min(offset, predicted.images.shape[1] - 1)
+                    record["predicted"].append(predicted.images[0, k])
+                    pd = predicted.pixel_distributions
+                    record["distributions"].append(pd[0, k] if pd is not None else None)
+                offset += 1
+        if sim_env is not None:
+            sim_env.close()
+        return planning_seconds, replans
+
+
+def _write_gif(path: Path, record: dict[str, Any]) -> None:
+    from vf_lightning.logging.video import _write_gif as write_gif
+    from vf_lightning.logging.video import prediction_grid
+
+    real = torch.stack(record["real"]).unsqueeze(0)
+    if record["predicted"] and len(record["predicted"]) == len(record["real"]):
+        predicted = torch.stack(record["predicted"]).unsqueeze(0)
+        dists = record["distributions"]
+        distributions = torch.stack(dists).unsqueeze(0) if all(d is not None for d in dists) else None
+    else:  # the oracle predicts no images: show the real frames twice
+        predicted, distributions = real, None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_gif(path, prediction_grid(real, predicted, distributions), fps=4)
+
+
+# ------------------------------------------------------------------------------ run / merge
+def _task_path(output_dir: Path, row: str, index: int) -> Path:
+    return output_dir / "tasks" / row / f"{index:04d}.json"
+
+
+def _load_done(path: Path, fingerprint: str) -> dict[str, Any] | None:
+    if not path.is_file():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # a torn write from a killed run: redo it
+    if data.get("fingerprint") != fingerprint:
+        raise RuntimeError(
+            f"{path} was written by a different configuration (fingerprint {data.get('fingerprint')} != "
+            f"{fingerprint}); use another output_dir, or delete {path.parent} to rerun that row"
+        )
+    return data
+
+
+def _loggers(cfg: BenchmarkConfig) -> list[Any]:
+    out = []
+    for spec in cfg.loggers:
+        if "class_path" not in spec:
+            raise ValueError(f"loggers entries need class_path (e.g. lightning.pytorch.loggers.TensorBoardLogger); got {spec}")
+        from vf_lightning.planning.predictor import _import
+
+        out.append(_import(spec["class_path"])(**dict(spec.get("init_args") or {})))
+    return out
+
+
+def run_benchmark(
+    cfg: BenchmarkConfig,
+    tasks: str | None = None,
+    shard_index: int = 0,
+    num_shards: int = 1,
+    only: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Run the selected (row, task) pairs that are not finished yet; return the summary."""
+    if cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    if not cfg.rows:
+        raise ValueError("the config has no rows to evaluate")
+    names = [r.name for r in cfg.rows]
+    if len(set(names)) != len(names):
+        raise ValueError(f"row names must be unique; got {names}")
+    rows = cfg.rows
+    if only:
+        unknown = sorted(set(only) - set(names))
+        if unknown:
+            raise ValueError(f"--only {unknown}: no such rows; the config has {names}")
+        rows = [r for r in rows if r.name in only]
+    output_dir = Path(cfg.output_dir)
+    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
+    loggers = _loggers(cfg)
+    for row in rows:
+        fp = _fingerprint(cfg, row)
+        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), fp) is None]
+        print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
+        if not todo:
+            continue
+        runner = _RowRunner(cfg, row)
+        for i in todo:
+            result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
+            result["fingerprint"] = fp
+            _write_json(_task_path(output_dir, row.name, i), result)
+            if record is not None:
+                _write_gif(output_dir / "gifs" / f"{row.name}_{i:04d}.gif", record)
+            for logger in loggers:
+                logger.log_metrics({f"{row.name}/{k}": float(result[k]) for k in ("success", "final_distance", "improvement")}, step=i)
+            print(
+                f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
+                f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
+                f"plan={result['planning_seconds'] / max(result['num_replans'], 1):.2f} s/replan",
+                flush=True,
+            )
+    summary = merge_results(cfg, [output_dir], write=num_shards == 1)
+    if num_shards > 1:
+        _write_json(output_dir / f"results.shard{shard_index}of{num_shards}.json", summary)
+    for logger in loggers:
+        for row, s in summary["rows"].items():
+            if s.get("num_tasks"):
+                logger.log_metrics({f"summary/{row}/{k}": float(s[k]) for k in ("success_rate", "final_distance", "improvement")}, step=0)
+        if hasattr(logger, "finalize"):
+            logger.finalize("success")
+    return summary
+
+
+def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = True) -> dict[str, Any]:
+    """Combine per-task files from ``sources`` into ``results.json`` / ``results.md`` in ``output_dir``.
+
+    Task files of the current configuration found in any source are copied into
+    ``output_dir/tasks`` (so later merges and resumes see them); a file from another
+    configuration is an error. Rows with missing tasks are reported as incomplete.
+    """
+    output_dir = Path(cfg.output_dir)
+    total = num_tasks(cfg.suite)
+    per_row: dict[str, list[dict[str, Any]]] = {}
+    missing: dict[str, list[int]] = {}
+    for row in cfg.rows:
+        fp = _fingerprint(cfg, row)
+        found: dict[int, dict[str, Any]] = {}
+        for src in sources:
+            folder = Path(src) / "tasks" / row.name
+            if not folder.is_dir():
+                continue
+            for path in sorted(folder.glob("*.json")):
+                data = _load_done(path, fp)
+                if data is None:
+                    continue
+                found.setdefault(int(data["task_index"]), data)
+                target = _task_path(output_dir, row.name, int(data["task_index"]))
+                if write and not target.exists():
+                    _write_json(target, data)
+        per_row[row.name] = [found[i] for i in sorted(found)]
+        missing[row.name] = [i for i in range(total) if i not in found]
+    summary = {
+        "suite": cfg.suite.name,
+        "num_tasks": total,
+        "rows": {name: summarize(res) for name, res in per_row.items()},
+        "missing_tasks": {name: (m if len(m) <= 20 else f"{len(m)} tasks") for name, m in missing.items() if m},
+    }
+    if write:
+        _write_json(output_dir / "results.json", summary)
+        (output_dir / "results.md").write_text(markdown_table(cfg.suite.name, summary["rows"], total))
+    return summary
+
+
+# ------------------------------------------------------------------------------ CLI
+def _parser():
+    from jsonargparse import ActionConfigFile, ArgumentParser
+
+    parser = ArgumentParser(
+        prog="python -m vf_lightning evaluate",
+        description="Run visual MPC on a benchmark suite (results.json, results.md, GIFs).",
+        default_env=False,
     )
-    return 2
+    parser.add_argument("--config", action=ActionConfigFile, help="benchmark YAML, e.g. configs/benchmark/push.yaml")
+    parser.add_class_arguments(BenchmarkConfig, nested_key=None, as_group=False)
+    parser.add_argument("--tasks", type=str | None, default=None, help="task subset, e.g. '0:10' or '0:5,20:25' (default: all)")
+    parser.add_argument("--only", type=list[str] | None, default=None, help="run only these rows")
+    parser.add_argument("--shard_index", type=int, default=0, help="this process's shard (0-based)")
+    parser.add_argument("--num_shards", type=int, default=1, help="split the selected tasks over this many shards")
+    parser.add_argument("--merge", type=bool, default=False, help="only combine finished task files into results.json/results.md")
+    parser.add_argument("--merge_from", type=list[str], default=[], help="other output folders (shards run elsewhere) to merge in")
+    return parser
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry point of ``python -m vf_lightning evaluate``."""
+    parser = _parser()
+    args = parser.parse_args(list(argv))
+    init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
+    cfg_dict = {k: init[k] for k in ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads")}
+    cfg = BenchmarkConfig(**cfg_dict)
+    try:
+        if args.merge:
+            sources = [Path(cfg.output_dir), *map(Path, args.merge_from)]
+            summary = merge_results(cfg, sources)
+        else:
+            summary = run_benchmark(cfg, args.tasks, args.shard_index, args.num_shards, args.only)
+    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(markdown_table(cfg.suite.name, summary["rows"], summary["num_tasks"]))
+    if summary.get("missing_tasks"):
+        print(f"incomplete rows (missing tasks): {summary['missing_tasks']}")
+    return 0

@@ -179,7 +179,14 @@ class VideoPredictor(Predictor):
     def from_checkpoint(
         cls, checkpoint: str | Path, class_path: str | None = None, device: str = "cpu", chunk_size: int | None = None, return_images: bool = True
     ) -> VideoPredictor:
-        """Load the network from ``checkpoint`` (see :func:`load_module`)."""
+        """Load the network from a ``VideoPredictionModule`` checkpoint (``fit`` output).
+
+        ``class_path`` names another LightningModule class instead (see :func:`load_module`).
+        """
+        if class_path is None:
+            from vf_lightning.models.video_prediction import load_predictor
+
+            return cls(load_predictor(checkpoint, device), device, chunk_size, return_images)
         return cls(load_module(checkpoint, class_path, device), device, chunk_size, return_images)
 
     def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
@@ -291,7 +298,14 @@ class RegistrationModel:
 
     @classmethod
     def from_checkpoint(cls, checkpoint: str | Path, class_path: str | None = None, window: int = 2, error_window: int = 0, device: str = "cpu") -> RegistrationModel:
-        """Load the network from ``checkpoint`` (see :func:`load_module`)."""
+        """Load the network from a ``RegistrationModule`` checkpoint (``fit`` output).
+
+        ``class_path`` names another LightningModule class instead (see :func:`load_module`).
+        """
+        if class_path is None:
+            from vf_lightning.models.registration_module import load_registration_network
+
+            return cls(load_registration_network(checkpoint, device), window, error_window, device)
         return cls(load_module(checkpoint, class_path, device), window, error_window, device)
 
     def track(self, current: torch.Tensor, references: torch.Tensor, reference_points: torch.Tensor):

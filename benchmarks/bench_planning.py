@@ -1,0 +1,120 @@
+"""Speed of one visual-MPC replanning step, and how well it uses the CPU.
+
+Measures one CEM replanning step (default M=200 samples, 3 iterations, H=13 predicted frames,
+48x64 images, 2 views, 1 designated pixel) with the SNA predictor and the pixel-distance cost,
+exactly as :class:`vf_lightning.planning.mpc.VisualMPC` runs it, and reports
+
+* seconds per replanning step (median of ``--repeats``),
+* the model's FLOP/s during that step (FLOPs counted with ``torch.utils.flop_counter`` on one
+  batched rollout, times the iterations, over the step's wall time),
+* the same-run fp32 GEMM FLOP/s (``--gemm_size`` square ``torch.mm``) and the ratio of the two.
+
+Run (the machine is shared: one intra-op thread by default, say so when reporting)::
+
+    python benchmarks/bench_planning.py                      # untrained SNA of the default size
+    python benchmarks/bench_planning.py --checkpoint runs/sna/last.ckpt
+    python benchmarks/bench_planning.py --num_samples 50 --ngf 8   # a quicker look
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from vf_lightning.base import Goal
+from vf_lightning.planning.costs import PixelDistanceCost
+from vf_lightning.planning.optimizers import CEM
+from vf_lightning.planning.pixels import points_to_distributions
+from vf_lightning.planning.predictor import PlanningContext, VideoPredictor, objective
+
+
+def gemm_flops(size: int, repeats: int = 5) -> float:
+    """fp32 FLOP/s of a ``size x size`` matmul (best of ``repeats``)."""
+    a = torch.randn(size, size)
+    b = torch.randn(size, size)
+    torch.mm(a, b)
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        torch.mm(a, b)
+        best = min(best, time.perf_counter() - t)
+    return 2.0 * size**3 / best
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--checkpoint", default=None, help="trained VideoPredictionModule .ckpt (default: untrained SNA)")
+    p.add_argument("--ngf", type=int, default=16, help="width of the untrained SNA (ignored with --checkpoint)")
+    p.add_argument("--num_samples", type=int, default=200)
+    p.add_argument("--num_iterations", type=int, default=3)
+    p.add_argument("--horizon", type=int, default=13)
+    p.add_argument("--views", type=int, default=2)
+    p.add_argument("--height", type=int, default=48)
+    p.add_argument("--width", type=int, default=64)
+    p.add_argument("--chunk_size", type=int, default=None)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--gemm_size", type=int, default=1024)
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+
+    if args.checkpoint:
+        predictor = VideoPredictor.from_checkpoint(args.checkpoint, chunk_size=args.chunk_size, return_images=False)
+    else:
+        from vf_lightning.models.sna import SNAPredictor
+
+        predictor = VideoPredictor(SNAPredictor(action_dim=2, ngf=args.ngf), chunk_size=args.chunk_size, return_images=False)
+    action_dim = predictor.action_dim or 2
+    v, h, w = args.views, args.height, args.width
+    context = PlanningContext(images=torch.rand(predictor.context_frames, v, 3, h, w))
+    designated = torch.tensor([[20.0, 30.0]]).expand(v, 1, 2)
+    pixel_distributions = points_to_distributions(designated, h, w)
+    goal = Goal(goal_pixels=torch.tensor([[30.0, 45.0]]).expand(v, 1, 2))
+    fn = objective(predictor, PixelDistanceCost(), context, pixel_distributions, goal)
+    cem = CEM(num_samples=args.num_samples, num_iterations=args.num_iterations, num_elites=10, action_repeat=3, initial_std=0.03)
+
+    # FLOPs of one batched rollout of all M samples
+    with FlopCounterMode(display=False) as counter:
+        fn(torch.zeros(args.num_samples, args.horizon, action_dim))
+    rollout_flops = counter.get_total_flops()
+
+    gemm_before = gemm_flops(args.gemm_size)
+    times = []
+    for r in range(args.repeats):
+        t = time.perf_counter()
+        cem.optimize(fn, args.horizon, action_dim, generator=torch.Generator().manual_seed(r))
+        times.append(time.perf_counter() - t)
+    gemm_after = gemm_flops(args.gemm_size)
+    seconds = statistics.median(times)
+    model_flops = rollout_flops * args.num_iterations / seconds
+    gemm = max(gemm_before, gemm_after)
+    report = {
+        "threads": args.threads,
+        "model": args.checkpoint or f"untrained SNA ngf={args.ngf}",
+        "M": args.num_samples,
+        "iterations": args.num_iterations,
+        "H": args.horizon,
+        "views": v,
+        "image": f"{h}x{w}",
+        "seconds_per_replan": round(seconds, 3),
+        "rollout_gflop": round(rollout_flops / 1e9, 2),
+        "model_gflops_per_s": round(model_flops / 1e9, 2),
+        "gemm_gflops_per_s": round(gemm / 1e9, 2),
+        "model_over_gemm": round(model_flops / gemm, 3),
+    }
+    print(json.dumps(report, indent=2))
+    print(
+        f"one replanning step (M={args.num_samples}, {args.num_iterations} iterations, H={args.horizon}, "
+        f"{h}x{w}, {v} views, {args.threads} thread(s), shared machine): {seconds:.2f} s; "
+        f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s)"
+    )
+
+
+if __name__ == "__main__":
+    main()

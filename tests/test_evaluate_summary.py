@@ -1,0 +1,47 @@
+"""Benchmark bookkeeping: task selection, shards, statistics, tables (pure functions)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from vf_lightning.evaluation.benchmark import markdown_table, parse_task_range, shard, summarize
+
+
+def test_parse_task_range():
+    assert parse_task_range(None, 5) == [0, 1, 2, 3, 4]
+    assert parse_task_range("0:3", 50) == [0, 1, 2]
+    assert parse_task_range("7", 50) == [7]
+    assert parse_task_range("0:2,10:12,1", 50) == [0, 1, 10, 11]
+    assert parse_task_range(":2", 5) == [0, 1] and parse_task_range("3:", 5) == [3, 4]
+    with pytest.raises(ValueError, match=r"selects \[50\] outside the suite's 50 tasks"):
+        parse_task_range("49:51", 50)
+    with pytest.raises(ValueError, match="'a:b'"):
+        parse_task_range("a:b", 50)
+
+
+def test_shards_partition_the_selection():
+    tasks = list(range(10))
+    parts = [shard(tasks, i, 3) for i in range(3)]
+    assert sorted(sum(parts, [])) == tasks and all(len(p) in (3, 4) for p in parts)
+    with pytest.raises(ValueError, match="shard_index=3, num_shards=3"):
+        shard(tasks, 3, 3)
+
+
+def test_summarize_success_rate_standard_error_and_means():
+    results = [
+        {"success": True, "final_distance": 0.02, "improvement": 0.18, "initial_distance": 0.2, "num_replans": 10, "planning_seconds": 5.0},
+        {"success": False, "final_distance": 0.10, "improvement": 0.10, "initial_distance": 0.2, "num_replans": 10, "planning_seconds": 15.0},
+        {"success": True, "final_distance": 0.03, "improvement": 0.17, "initial_distance": 0.2, "num_replans": 0, "planning_seconds": 0.0},
+        {"success": True, "final_distance": 0.01, "improvement": 0.19, "initial_distance": 0.2, "num_replans": 0, "planning_seconds": 0.0},
+    ]
+    s = summarize(results)
+    assert s["num_tasks"] == 4 and s["success_rate"] == 0.75
+    assert s["success_rate_se"] == pytest.approx(math.sqrt(0.75 * 0.25 / 4))
+    assert s["final_distance"] == pytest.approx(0.04)
+    assert s["final_distance_se"] == pytest.approx(0.040 / 2, rel=0.2)
+    assert s["planning_seconds_per_replan"] == pytest.approx(1.0)
+    table = markdown_table("push", {"registration": s, "empty": summarize([])}, expected=4)
+    assert "| registration | 4 | 75.0 ± 21.7 | 4.0 ± 2.0 |" in table
+    assert "| empty | 0 |" in table
