@@ -14,6 +14,7 @@ def _gl_available() -> str | None:
     try:
         import mujoco
 
+        cams.prepare_gl()
         model = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
         renderer = mujoco.Renderer(model, 8, 8)
         renderer.close()

@@ -53,7 +53,9 @@ Pixel convention everywhere: ``(row, col)``, origin top-left, pixel centres at i
 Rendering is lean (``shadowsize="0"``, ``offsamples="0"``, one ``mujoco.Renderer`` for all
 cameras, created lazily so an env built before a fork renders in the child). ``MUJOCO_GL``
 defaults to ``egl`` in ``vf_lightning/__init__.py``: import ``vf_lightning`` before
-``mujoco``/``dm_control``.
+``mujoco``/``dm_control``. Importing ``vf_lightning.envs`` first loads triton's native library
+when triton is installed (``cameras.prepare_gl``): with Mesa's software EGL, loading triton
+(``import lightning`` does) *after* dm_control/a GL context segfaults the process.
 
 Tasks and baselines
 -------------------
@@ -62,8 +64,13 @@ success metrics for the five families) and :mod:`vf_lightning.envs.scripted` (th
 calibrated-camera scripted baseline).
 """
 
-from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig
-from vf_lightning.envs.tabletop import (
+# Must run before dm_control is imported: see cameras.prepare_gl (Mesa EGL + triton segfault).
+from vf_lightning.envs.cameras import prepare_gl
+
+prepare_gl()
+
+from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig  # noqa: E402
+from vf_lightning.envs.tabletop import (  # noqa: E402
     STATE_NAMES,
     GroundTruth,
     SimState,

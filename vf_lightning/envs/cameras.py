@@ -19,6 +19,9 @@ along its local ``-z`` axis with ``+x`` to the right and ``+y`` up, vertical fie
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -32,6 +35,7 @@ __all__ = [
     "camera_matrix",
     "camera_xml",
     "deproject_to_plane",
+    "prepare_gl",
     "project",
     "triangulate",
     "visible",
@@ -194,6 +198,28 @@ def visible(
     return out
 
 
+def prepare_gl() -> None:
+    """Call before dm_control is imported / the first GL context exists (envs/__init__ does).
+
+    With Mesa's software EGL (llvmpipe, the CPU machines' backend) a process that has opened
+    an EGL display (``import dm_control.mujoco`` does, as does creating a renderer) segfaults
+    when it later loads triton's LLVM (``import lightning`` or ``torch._dynamo`` do). Loading
+    triton first is safe, so this imports its native library when triton is installed and not
+    loaded yet (about a second, once per process). On GPU EGL drivers it is harmless.
+    """
+    if "triton._C.libtriton" in sys.modules:
+        return
+    try:
+        if importlib.util.find_spec("triton") is None:
+            return
+    except (ImportError, ValueError):
+        return
+    try:
+        importlib.import_module("triton._C.libtriton")
+    except ImportError:  # a broken triton install: nothing to protect against
+        pass
+
+
 class MultiCameraRenderer:
     """Renders several fixed cameras of one model into a preallocated ``[V, H, W, 3]`` buffer.
 
@@ -209,6 +235,7 @@ class MultiCameraRenderer:
 
     def _ensure(self) -> mujoco.Renderer:
         if self._renderer is None:
+            prepare_gl()
             self._renderer = mujoco.Renderer(self._model, self.height, self.width)
         return self._renderer
 
