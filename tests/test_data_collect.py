@@ -1,0 +1,133 @@
+"""``collect`` with the real MuJoCo tabletop at 32x32: CLI, workers, resume, bad input, auto-collect."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+
+# triton (pulled in by lightning) must be loaded before dm_control initialises EGL: importing it
+# afterwards segfaults (LLVM symbol clash with the Mesa EGL driver). See the issue-4 report.
+import lightning.pytorch  # noqa: F401
+import numpy as np
+import pytest
+
+from vf_lightning.data import store
+from vf_lightning.data.collect import CollectionConfig, collect, trajectory_seeds
+from vf_lightning.data.datamodule import PlayDataModule
+from vf_lightning.data.store import ManifestMismatchError
+from vf_lightning.envs.config import TabletopConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL_ENV = ["--env.image_height", "32", "--env.image_width", "32", "--env.num_objects", "2"]
+
+
+def tiny_config(**overrides) -> CollectionConfig:
+    env = TabletopConfig(image_height=32, image_width=32, num_objects=2, action_space="xyz_yaw_grasp")
+    sampler = {"name": "grasp_reflex", "low": [-0.05, -0.05, -0.05, -0.39], "high": [0.05, 0.05, 0.05, 0.39], "z_threshold": 0.03}
+    fields = {"env": env, "sampler": sampler, "num_trajectories": 4, "trajectory_length": 8, "trajectories_per_shard": 2, "workers": 1}
+    fields.update(overrides)
+    return CollectionConfig(**fields)
+
+
+def run_cli(*args, cwd=ROOT):
+    env = dict(os.environ, WANDB_MODE="disabled")
+    return subprocess.run([sys.executable, "-m", "vf_lightning", "collect", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
+
+
+def read_all(directory):
+    out = {}
+    for path in store.list_shards(directory):
+        with h5py.File(path, "r") as fh:
+            for key in fh:
+                out[key] = {name: fh[key][name][()] for name in ("images", "actions", "states")}
+    return out
+
+
+def test_cli_two_workers_config_file_and_rerun(tmp_path):
+    out = tmp_path / "push"
+    args = ["--config", str(ROOT / "configs/collect/push.yaml"), *SMALL_ENV, "--num_trajectories", "4", "--trajectory_length", "6", "--trajectories_per_shard", "2", "--output_dir", str(out)]
+    result = run_cli(*args, "--workers", "2")
+    assert result.returncode == 0, result.stderr
+    assert "4/4 trajectories in 2 shards (complete)" in result.stdout
+    assert "traj" in result.stderr  # the tqdm progress bar
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["shapes"]["images"] == [6, 2, 32, 32, 3] and manifest["shapes"]["actions"] == [5, 2]
+    assert manifest["spec"]["sampler"]["name"] == "gaussian" and manifest["camera_names"] == ["front", "side"]
+    assert manifest["shards"]["shard-00001.h5"]["seeds"][0] == list(trajectory_seeds(0, 2))
+    store.verify_dataset(out)
+    stamps = {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)}
+    # a re-run finds everything done and rewrites nothing
+    again = run_cli(*args, "--workers", "2")
+    assert again.returncode == 0, again.stderr
+    assert {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)} == stamps
+    # one worker in-process gives the same data: seeds depend on the trajectory, not the worker
+    single = tmp_path / "single"
+    collect(CollectionConfig(env=TabletopConfig(image_height=32, image_width=32, num_objects=2), sampler=manifest["spec"]["sampler"], num_trajectories=4, trajectory_length=6, trajectories_per_shard=2), single, progress=False)
+    a, b = read_all(out), read_all(single)
+    assert a.keys() == b.keys() and len(a) == 4
+    for key in a:
+        for name in ("images", "actions", "states"):
+            np.testing.assert_array_equal(a[key][name], b[key][name])
+
+
+def test_print_config_and_bad_cli_input(tmp_path):
+    printed = run_cli("--config", str(ROOT / "configs/collect/grasp.yaml"), "--print_config")
+    assert printed.returncode == 0 and "name: grasp_reflex" in printed.stdout and "trajectory_length: 30" in printed.stdout
+    bad_shard = run_cli("--num_shards", "2", "--shard_index", "2", "--output_dir", str(tmp_path / "x"))
+    assert bad_shard.returncode == 2 and "--shard_index 2 must be in 0..1 for --num_shards 2" in bad_shard.stderr
+    unknown = run_cli(*SMALL_ENV, "--sampler", "{name: gausian}", "--output_dir", str(tmp_path / "y"))
+    assert unknown.returncode == 2 and "'gausian'" in unknown.stderr and "Did you mean 'gaussian'" in unknown.stderr
+    assert not (tmp_path / "y" / "manifest.json").exists()
+
+
+def test_sampler_action_dim_must_match_env(tmp_path):
+    config = tiny_config(sampler={"name": "gaussian"})  # 4-dim actions, env takes 5
+    with pytest.raises(ValueError, match="produces 4-dimensional actions but the environment's action_space 'xyz_yaw_grasp' takes 5"):
+        collect(config, tmp_path, progress=False)
+    with pytest.raises(ValueError, match="shard_index must be in 0..2 \\(num_shards=3\\), got 3"):
+        collect(tiny_config(), tmp_path, shard_index=3, num_shards=3, progress=False)
+
+
+def test_resume_split_and_reflex_in_the_stored_data(tmp_path):
+    config = tiny_config(num_trajectories=6, trajectories_per_shard=2)
+    # two "machines": part 1 of 2 writes shard 1 only
+    collect(config, tmp_path, shard_index=1, num_shards=2, progress=False)
+    assert [p.name for p in store.list_shards(tmp_path)] == ["shard-00001.h5"]
+    assert not store.load_manifest(tmp_path)["counts"]["complete"]
+    # part 0 crashed earlier: a stale temp file of shard 0 and a published shard 2 not yet in the manifest
+    (tmp_path / ".shard-00000.h5.tmp-12345").write_bytes(b"partial")
+    collect(tiny_config(num_trajectories=6, trajectories_per_shard=2), tmp_path / "other", shard_index=0, num_shards=2, progress=False)
+    os.link(tmp_path / "other" / "shard-00002.h5", tmp_path / "shard-00002.h5")
+    before = {p.name: p.stat().st_mtime_ns for p in store.list_shards(tmp_path)}
+    manifest = collect(config, tmp_path, shard_index=0, num_shards=2, progress=False)
+    assert manifest["counts"]["complete"] and manifest["counts"]["trajectories"] == 6
+    assert not list(tmp_path.glob(".shard-*"))  # the stale temp file is gone
+    after = {p.name: p.stat().st_mtime_ns for p in store.list_shards(tmp_path)}
+    assert after["shard-00001.h5"] == before["shard-00001.h5"] and after["shard-00002.h5"] == before["shard-00002.h5"]
+    data = read_all(tmp_path)
+    assert sorted(data) == [store.trajectory_key(i) for i in range(6)]  # no duplicates, none missing
+    store.verify_dataset(tmp_path)
+    # the stored gripper commands follow the reflex: close whenever z_t + dz_t < threshold
+    for traj in data.values():
+        target_height = traj["states"][:-1, 2] + traj["actions"][:, 2]
+        assert np.all(traj["actions"][target_height < 0.03, -1] == 1.0)
+        assert traj["actions"].shape == (7, 5) and traj["images"].shape == (8, 2, 32, 32, 3)
+    with pytest.raises(ManifestMismatchError, match="seed: 0 != 1"):
+        collect(tiny_config(num_trajectories=6, trajectories_per_shard=2, seed=1), tmp_path, progress=False)
+
+
+def test_datamodule_collects_when_path_is_missing(tmp_path, caplog):
+    target = tmp_path / "auto"
+    dm = PlayDataModule(data_dir=str(target), context_frames=2, horizon=3, batch_size=2, num_workers=1, val_fraction=0.25, collection=tiny_config())
+    with caplog.at_level("INFO", logger="vf_lightning"):
+        dm.prepare_data()
+    assert "collecting 4 trajectories" in caplog.text
+    assert store.load_manifest(target)["counts"]["complete"]
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["images"].shape == (2, 5, 2, 3, 32, 32)
+    assert batch["actions"].shape == (2, 4, 5) and batch["states"].shape == (2, 5, 5)
+    dm.teardown()

@@ -1,0 +1,388 @@
+"""``PlayDataModule``: random ``context + horizon`` windows of play data for the predictors.
+
+Batches are dicts (the data contract every model relies on):
+
+* ``images``  ``[B, T, V, C, H, W]`` float32 in [0, 1], ``T = context_frames + horizon``;
+* ``actions`` ``[B, T-1, A]`` float32, ``actions[:, t]`` leads from frame t to t+1;
+* ``states``  ``[B, T, S]`` float32 (gripper x, y, z, yaw, opening).
+
+Train and validation trajectories are disjoint (split by trajectory, seeded). Training draws a
+fresh random window start on every access; validation windows are fixed by the seed, so the
+validation loss is comparable between epochs. HDF5 files are opened lazily in the process
+that reads them, so every DataLoader worker has its own handles (h5py handles must not cross
+a fork).
+
+When ``data_dir`` holds no complete data set and a ``collection`` spec is given,
+:meth:`PlayDataModule.prepare_data` collects it first (logged, with a progress bar), so a
+training config works on a fresh checkout.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import torch
+from lightning.pytorch import LightningDataModule
+from torch.utils.data import DataLoader, Dataset
+
+from vf_lightning.data.collect import CollectionConfig, collect
+from vf_lightning.data.store import (
+    MANIFEST_NAME,
+    check_shard,
+    load_manifest,
+    read_trajectory,
+    spec_differences,
+    verify_dataset,
+)
+
+__all__ = ["PlayDataModule", "PlayWindowDataset"]
+
+log = logging.getLogger(__name__)
+
+#: (shard file name, trajectory group key, number of frames)
+TrajectoryRef = tuple[str, str, int]
+
+
+class PlayWindowDataset(Dataset):
+    """Windows of ``window`` consecutive frames from a set of trajectories.
+
+    Args:
+        directory: data set directory holding the shard files.
+        trajectories: ``(shard file, trajectory key, T)`` of the trajectories in this split.
+        window: frames per item (``context_frames + horizon``).
+        views: camera indices to return, in order.
+        random_windows: draw a new start on every access (training) or use a fixed start per
+            item derived from ``seed`` (validation).
+        windows_per_trajectory: items per trajectory and epoch.
+        seed: seed of the fixed validation starts.
+        augment: photometric augmentation (brightness and contrast, one draw per item, the
+            same for every frame and view so the dynamics are unchanged).
+        brightness: maximum additive brightness shift, in [0, 1] image units.
+        contrast: maximum relative contrast change.
+    """
+
+    def __init__(
+        self,
+        directory: str | os.PathLike,
+        trajectories: Sequence[TrajectoryRef],
+        window: int,
+        views: Sequence[int],
+        random_windows: bool,
+        windows_per_trajectory: int = 1,
+        seed: int = 0,
+        augment: bool = False,
+        brightness: float = 0.1,
+        contrast: float = 0.1,
+    ) -> None:
+        self.directory = Path(directory)
+        self.trajectories = list(trajectories)
+        self.window = int(window)
+        self.views = [int(v) for v in views]
+        self.random_windows = bool(random_windows)
+        self.windows_per_trajectory = int(windows_per_trajectory)
+        self.augment = bool(augment)
+        self.brightness = float(brightness)
+        self.contrast = float(contrast)
+        short = [(s, k, t) for s, k, t in self.trajectories if t < self.window]
+        if short:
+            raise ValueError(
+                f"window of {self.window} frames is longer than trajectory {short[0][1]} in "
+                f"{self.directory / short[0][0]} ({short[0][2]} frames)"
+            )
+        self._fixed_starts = [
+            int(np.random.default_rng([int(seed), i]).integers(0, t - self.window + 1))
+            for i, (_s, _k, t) in enumerate(self.trajectories * self.windows_per_trajectory)
+        ]
+        self._files: dict[str, h5py.File] = {}
+        self._pid: int | None = None
+
+    def __len__(self) -> int:
+        return len(self.trajectories) * self.windows_per_trajectory
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_files"] = {}
+        state["_pid"] = None
+        return state
+
+    def _file(self, name: str) -> h5py.File:
+        if self._pid != os.getpid():  # a new (worker) process: never reuse inherited handles
+            self._files = {}
+            self._pid = os.getpid()
+        fh = self._files.get(name)
+        if fh is None:
+            fh = self._files[name] = h5py.File(self.directory / name, "r")
+        return fh
+
+    def close(self) -> None:
+        """Close this process's file handles."""
+        if self._pid == os.getpid():
+            for fh in self._files.values():
+                fh.close()
+        self._files = {}
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        if not 0 <= item < len(self):
+            raise IndexError(f"index {item} out of range for {len(self)} windows")
+        shard, key, length = self.trajectories[item % len(self.trajectories)]
+        if self.random_windows:
+            start = int(torch.randint(0, length - self.window + 1, ()).item())
+        else:
+            start = self._fixed_starts[item]
+        data = read_trajectory(self._file(shard)[key], start, start + self.window, views=self.views)
+        images = torch.from_numpy(np.ascontiguousarray(data["images"])).permute(0, 1, 4, 2, 3)
+        images = images.to(torch.float32).div_(255.0)  # [T, V, C, H, W]
+        if self.augment:
+            gain = 1.0 + (torch.rand(()) * 2 - 1) * self.contrast
+            shift = (torch.rand(()) * 2 - 1) * self.brightness
+            mean = images.mean()
+            images = ((images - mean) * gain + mean + shift).clamp_(0.0, 1.0)
+        return {
+            "images": images,
+            "actions": torch.from_numpy(np.asarray(data["actions"], dtype=np.float32)),
+            "states": torch.from_numpy(np.asarray(data["states"], dtype=np.float32)),
+        }
+
+
+class PlayDataModule(LightningDataModule):
+    """Play-data windows for video prediction and registration training.
+
+    Args:
+        data_dir: data set directory (``manifest.json`` + ``shard-*.h5``).
+        context_frames: frames given to the model before it predicts (orig: 2).
+        horizon: frames predicted (orig: 13); windows have ``context_frames + horizon``.
+        views: cameras to return, as indices into the stored views or camera names
+            (``["front", "side"]``); ``None`` = all stored views.
+        batch_size: windows per batch.
+        num_workers: DataLoader worker processes (each opens its own HDF5 handles).
+        val_fraction: fraction of trajectories held out for validation, in [0, 1).
+        seed: seed of the train/val split and of the fixed validation windows.
+        augment: photometric augmentation of training windows.
+        brightness: maximum brightness shift when ``augment``.
+        contrast: maximum contrast change when ``augment``.
+        windows_per_trajectory: training windows per trajectory and epoch.
+        verify_checksums: check every shard's sha256 against the manifest in ``setup``.
+        pin_memory: pin batches in page-locked memory (for GPU training).
+        collection: how to collect the data set when ``data_dir`` has none (env config,
+            sampler, number of trajectories, T, workers); ``None`` = require existing data.
+    """
+
+    def __init__(
+        self,
+        data_dir: str = "data/push",
+        context_frames: int = 2,
+        horizon: int = 13,
+        views: list[int | str] | None = None,
+        batch_size: int = 16,
+        num_workers: int = 2,
+        val_fraction: float = 0.1,
+        seed: int = 0,
+        augment: bool = False,
+        brightness: float = 0.1,
+        contrast: float = 0.1,
+        windows_per_trajectory: int = 1,
+        verify_checksums: bool = True,
+        pin_memory: bool = False,
+        collection: CollectionConfig | None = None,
+    ) -> None:
+        super().__init__()
+        if context_frames < 1:
+            raise ValueError(f"context_frames must be >= 1, got {context_frames!r}")
+        if horizon < 1:
+            raise ValueError(f"horizon must be >= 1, got {horizon!r}")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size!r}")
+        if num_workers < 0:
+            raise ValueError(f"num_workers must be >= 0, got {num_workers!r}")
+        if not 0.0 <= val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
+        if windows_per_trajectory < 1:
+            raise ValueError(f"windows_per_trajectory must be >= 1, got {windows_per_trajectory!r}")
+        self.save_hyperparameters(ignore=["collection"])
+        self.data_dir = Path(data_dir)
+        self.context_frames = int(context_frames)
+        self.horizon = int(horizon)
+        self.views = None if views is None else list(views)
+        self.batch_size = int(batch_size)
+        self.num_workers = int(num_workers)
+        self.val_fraction = float(val_fraction)
+        self.seed = int(seed)
+        self.augment = bool(augment)
+        self.brightness = float(brightness)
+        self.contrast = float(contrast)
+        self.windows_per_trajectory = int(windows_per_trajectory)
+        self.verify_checksums = bool(verify_checksums)
+        self.pin_memory = bool(pin_memory)
+        self.collection = collection
+        self.manifest: dict[str, Any] | None = None
+        self.view_indices: list[int] = []
+        self.train_trajectories: list[TrajectoryRef] = []
+        self.val_trajectories: list[TrajectoryRef] = []
+        self.train_set: PlayWindowDataset | None = None
+        self.val_set: PlayWindowDataset | None = None
+
+    @property
+    def sequence_length(self) -> int:
+        """Frames per window, ``T = context_frames + horizon``."""
+        return self.context_frames + self.horizon
+
+    # ------------------------------------------------------------------ data on disk
+    def _is_complete(self) -> bool:
+        manifest = load_manifest(self.data_dir) if (self.data_dir / MANIFEST_NAME).exists() else None
+        return bool(manifest and manifest.get("counts", {}).get("complete"))
+
+    def prepare_data(self) -> None:
+        """Collect the data set first when ``data_dir`` has none and a spec is configured."""
+        if self._is_complete():
+            if self.collection is not None:
+                manifest = load_manifest(self.data_dir)
+                diffs = spec_differences(manifest["spec"], self.collection.spec())
+                if diffs:
+                    log.warning(
+                        "using the existing data set %s, collected with a different spec than "
+                        "the configured collection (%s)",
+                        self.data_dir,
+                        "; ".join(diffs),
+                    )
+            return
+        if self.collection is None:
+            raise FileNotFoundError(
+                f"no complete data set at {self.data_dir} (no {MANIFEST_NAME} with all shards) "
+                f"and no `collection` spec to collect one; run `python -m vf_lightning collect` "
+                f"or set data.init_args.collection"
+            )
+        log.info(
+            "data set %s missing or incomplete: collecting %d trajectories of %d frames with "
+            "sampler %s (%d workers)",
+            self.data_dir,
+            self.collection.num_trajectories,
+            self.collection.trajectory_length,
+            self.collection.sampler,
+            self.collection.workers,
+        )
+        collect(self.collection, self.data_dir, progress=True)
+
+    def _resolve_views(self, manifest: dict[str, Any]) -> list[int]:
+        stored = int(manifest["shapes"]["images"][1])
+        names = list(manifest.get("camera_names") or [])
+        if self.views is None:
+            return list(range(stored))
+        indices = []
+        for view in self.views:
+            if isinstance(view, str) and not view.lstrip("-").isdigit():
+                if view not in names:
+                    raise ValueError(f"view {view!r} is not a camera of {self.data_dir}; stored cameras: {names}")
+                indices.append(names.index(view))
+            else:
+                index = int(view)
+                if not 0 <= index < stored:
+                    raise ValueError(f"view index {index} is out of range; {self.data_dir} stores {stored} views {names}")
+                indices.append(index)
+        if not indices:
+            raise ValueError("views=[] selects no camera; use None for all views")
+        return indices
+
+    def setup(self, stage: str | None = None) -> None:
+        """Verify the shards, choose views and split trajectories into train and val."""
+        if self.manifest is not None:
+            return
+        if not (self.data_dir / MANIFEST_NAME).exists() and self.collection is not None:
+            self.prepare_data()  # setup() called without the trainer's prepare_data step
+        manifest = verify_dataset(self.data_dir, checksums=self.verify_checksums)
+        if not manifest["counts"]["complete"]:
+            log.warning(
+                "data set %s is incomplete: %d of %d trajectories",
+                self.data_dir,
+                manifest["counts"]["trajectories"],
+                manifest["counts"]["expected_trajectories"],
+            )
+        self.view_indices = self._resolve_views(manifest)
+        refs: list[TrajectoryRef] = []
+        for name in manifest["shards"]:
+            info = check_shard(self.data_dir / name)
+            refs += [(name, key, length) for key, length in sorted(info["trajectories"].items())]
+        if len(refs) < 2 and self.val_fraction > 0:
+            raise ValueError(
+                f"{self.data_dir} holds {len(refs)} trajectory; a train/val split by trajectory needs >= 2 "
+                f"(or val_fraction=0)"
+            )
+        order = np.random.default_rng(self.seed).permutation(len(refs))
+        num_val = 0 if self.val_fraction == 0 else min(len(refs) - 1, max(1, round(self.val_fraction * len(refs))))
+        self.val_trajectories = [refs[i] for i in sorted(order[:num_val])]
+        self.train_trajectories = [refs[i] for i in sorted(order[num_val:])]
+        common = {"directory": self.data_dir, "window": self.sequence_length, "views": self.view_indices}
+        self.train_set = PlayWindowDataset(
+            trajectories=self.train_trajectories,
+            random_windows=True,
+            windows_per_trajectory=self.windows_per_trajectory,
+            seed=self.seed,
+            augment=self.augment,
+            brightness=self.brightness,
+            contrast=self.contrast,
+            **common,
+        )
+        self.val_set = PlayWindowDataset(trajectories=self.val_trajectories, random_windows=False, seed=self.seed, **common)
+        self.manifest = manifest
+
+    # ------------------------------------------------------------------ what the models need
+    @property
+    def camera_names(self) -> list[str]:
+        """Names of the returned views, in order (after ``setup``)."""
+        names = list((self.manifest or {}).get("camera_names") or [])
+        return [names[i] if i < len(names) else str(i) for i in self.view_indices]
+
+    @property
+    def action_dim(self) -> int:
+        """``A`` (after ``setup``)."""
+        return int(self._shapes()["actions"][1])
+
+    @property
+    def state_dim(self) -> int:
+        """``S`` (after ``setup``)."""
+        return int(self._shapes()["states"][1])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` (after ``setup``)."""
+        shape = self._shapes()["images"]
+        return int(shape[2]), int(shape[3])
+
+    def _shapes(self) -> dict[str, Any]:
+        if self.manifest is None:
+            raise RuntimeError("call setup() first: shapes come from the data set's manifest")
+        return self.manifest["shapes"]
+
+    # ------------------------------------------------------------------ loaders
+    def _loader(self, dataset: PlayWindowDataset | None, shuffle: bool) -> DataLoader:
+        if dataset is None:
+            raise RuntimeError("call setup() before asking for a dataloader")
+        return DataLoader(
+            dataset,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            drop_last=False,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self.val_set, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        """The validation trajectories (the play data has no separate test split)."""
+        return self._loader(self.val_set, shuffle=False)
+
+    def teardown(self, stage: str | None = None) -> None:
+        for dataset in (self.train_set, self.val_set):
+            if dataset is not None:
+                dataset.close()
