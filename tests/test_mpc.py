@@ -171,3 +171,17 @@ def test_registration_tracker_gives_start_and_goal_estimates_with_lambdas():
     assert cost(Rollout(torch.zeros(1, 1, 2), pixel_distributions=pd), Goal(goal_pixels=goal_pixels, pixel_weights=est.weights)).shape == (1,)
     with pytest.raises(ValueError, match="needs goal images"):
         tracker.reset(obs, designated, goal_pixels, None)
+
+
+def test_goal_image_cost_needs_no_tracker():
+    from vf_lightning.planning.costs import ImageMSECost
+
+    env, ts, _designated, _goal_pixels, _ = push_setup()
+    obs = observe(env, ts)
+    mpc = VisualMPC(VideoPredictor(tiny_sna()), ImageMSECost(), CEM(num_samples=3, num_iterations=1, num_elites=1, action_repeat=1),
+                    None, action_dim=2, horizon=2)
+    mpc.reset(obs, None, None, goal_images=obs.images, seed=0)
+    action, info = mpc.act(obs)
+    assert action.shape == (2,) and info.estimate is None and np.isfinite(info.best_cost)
+    with pytest.raises(ValueError, match="need a tracker"):
+        mpc.reset(obs, _designated, _goal_pixels)

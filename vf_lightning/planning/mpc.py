@@ -41,7 +41,7 @@ class PlanInfo:
         planning_seconds: wall time of the optimization (0 if not replanned).
         best_cost: cost of the plan being executed.
         plan: ``[H, A]`` the plan being executed.
-        estimate: where the designated pixels were taken to be.
+        estimate: where the designated pixels were taken to be (``None`` without them).
         predicted: the predictor's rollout of the plan (``M = 1``) if recorded, else ``None``.
         history: the optimizer's per-iteration diagnostics.
     """
@@ -50,7 +50,7 @@ class PlanInfo:
     planning_seconds: float
     best_cost: float
     plan: torch.Tensor
-    estimate: TrackEstimate
+    estimate: TrackEstimate | None
     predicted: Rollout | None = None
     history: list[dict[str, float]] = field(default_factory=list)
 
@@ -62,7 +62,8 @@ class VisualMPC:
         predictor: the planning model.
         cost: scores rollouts against the goal.
         optimizer: minimises the batched objective (CEM by default in configs).
-        tracker: where the designated pixels are at each step.
+        tracker: where the designated pixels are at each step; ``None`` for goals without
+            designated pixels (goal-image or classifier costs).
         action_dim: ``A``.
         horizon: ``H`` per-step actions planned (and frames predicted); 13 = 15-frame
             sequences with 2 context frames, as in the original.
@@ -80,7 +81,7 @@ class VisualMPC:
         predictor: Predictor,
         cost: Cost,
         optimizer: Optimizer,
-        tracker: Tracker,
+        tracker: Tracker | None,
         action_dim: int,
         horizon: int = 13,
         replan_every: int = 1,
@@ -110,11 +111,12 @@ class VisualMPC:
     def reset(
         self,
         observation: Observation,
-        designated_pixels: torch.Tensor,
-        goal_pixels: torch.Tensor,
+        designated_pixels: torch.Tensor | None,
+        goal_pixels: torch.Tensor | None,
         goal_images: torch.Tensor | None = None,
         designated_objects: list[int] | None = None,
         seed: int = 0,
+        goal_examples: torch.Tensor | None = None,
     ) -> None:
         """Start an episode.
 
@@ -125,13 +127,19 @@ class VisualMPC:
             goal_images: ``[V, C, Hh, Ww]`` goal images (registration / image costs), or ``None``.
             designated_objects: object index per designated pixel (oracles only).
             seed: seed of the planner's random stream for this episode.
+            goal_examples: ``[K, V, C, Hh, Ww]`` positive examples (classifier cost), or ``None``.
         """
-        if designated_pixels.shape != goal_pixels.shape or designated_pixels.dim() != 3:
+        if (designated_pixels is None) != (goal_pixels is None):
+            raise ValueError("give both designated_pixels and goal_pixels, or neither")
+        if designated_pixels is not None and (designated_pixels.shape != goal_pixels.shape or designated_pixels.dim() != 3):
             raise ValueError(
                 f"designated_pixels and goal_pixels must both be [V, P, 2]; got "
                 f"{tuple(designated_pixels.shape)} and {tuple(goal_pixels.shape)}"
             )
-        self.goal_pixels = goal_pixels.float()
+        if designated_pixels is not None and self.tracker is None:
+            raise ValueError("designated pixels need a tracker; this controller has none")
+        self.goal_pixels = None if goal_pixels is None else goal_pixels.float()
+        self.goal_examples = goal_examples
         self.goal_images = goal_images
         self.start_images = observation.images
         self.designated_objects = designated_objects
@@ -139,7 +147,9 @@ class VisualMPC:
         self.frames = [observation.images.float()]
         self.states = [observation.state] if observation.state is not None else []
         self.executed: list[torch.Tensor] = []
-        self.estimate = self.tracker.reset(observation, designated_pixels.float(), goal_pixels.float(), goal_images)
+        self.estimate = None
+        if designated_pixels is not None:
+            self.estimate = self.tracker.reset(observation, designated_pixels.float(), self.goal_pixels, goal_images)
         self.result: OptimizationResult | None = None
         self.steps_since_plan = 0
         self.previous_context: PlanningContext | None = None
@@ -165,16 +175,19 @@ class VisualMPC:
             designated_objects=self.designated_objects,
         )
 
-    def _goal(self, estimate: TrackEstimate) -> Goal:
+    def _goal(self, estimate: TrackEstimate | None) -> Goal:
         return Goal(
             goal_pixels=self.goal_pixels,
             goal_images=self.goal_images,
-            designated_pixels=estimate.pixels,
+            designated_pixels=None if estimate is None else estimate.pixels,
             start_images=self.start_images,
-            pixel_weights=estimate.weights,
+            pixel_weights=None if estimate is None else estimate.weights,
+            goal_examples=self.goal_examples,
         )
 
-    def _distributions(self, estimate: TrackEstimate) -> torch.Tensor:
+    def _distributions(self, estimate: TrackEstimate | None) -> torch.Tensor | None:
+        if estimate is None:
+            return None
         if estimate.distributions is not None:
             return estimate.distributions
         h, w = self.frames[0].shape[-2:]
@@ -194,7 +207,8 @@ class VisualMPC:
             self.frames.append(observation.images.float())
             if observation.state is not None:
                 self.states.append(observation.state)
-            self.estimate = self.tracker.update(observation, self.previous_context, self.executed[-1].unsqueeze(0))
+            if self.estimate is not None:
+                self.estimate = self.tracker.update(observation, self.previous_context, self.executed[-1].unsqueeze(0))
         context = self._context(sim_state)
         replan = self.result is None or self.steps_since_plan >= self.replan_every
         seconds = 0.0

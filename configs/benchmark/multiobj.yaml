@@ -1,0 +1,52 @@
+# Multi-objective pushing through occlusion (paper Table 1): move one object to its goal
+# while a second one must stay where it is (designated pixel with goal = its start); the
+# gripper may occlude the stationary object. SNA (skip connections) vs DNA.
+#   python -m vf_lightning evaluate --config configs/benchmark/multiobj.yaml
+suite:
+  name: multiobj
+  families:
+    - name: multiobj
+      num_tasks: 20
+  seed: 2000
+  max_steps: 60
+env:
+  num_objects: 2
+  image_height: 48
+  image_width: 64
+  cameras: [front, side]
+  action_space: xy
+predictor:
+  checkpoint: runs/sna/checkpoints/last.ckpt
+  device: cpu
+registration:
+  checkpoint: runs/registration/checkpoints/last.ckpt
+planner:
+  horizon: 13
+  replan_every: 1
+  warm_start: true
+  optimizer:
+    name: cem
+    num_samples: 200
+    num_iterations: 3
+    num_elites: 10
+    action_repeat: 3
+    initial_std: [0.05, 0.05]
+    action_low: [-0.05, -0.05]
+    action_high: [0.05, 0.05]
+  sampler:
+    name: gaussian
+    std: [0.05, 0.05]
+    action_repeat: 3
+    low: [-0.05, -0.05]
+    high: [0.05, 0.05]
+rows:
+  - name: dna
+    checkpoint: runs/dna/checkpoints/last.ckpt   # fit --config configs/dna.yaml
+    tracker: predictor
+    cost: {name: pixel_distance}
+  - name: sna
+    tracker: predictor
+    cost: {name: pixel_distance}
+output_dir: outputs/benchmark/multiobj
+num_gifs: 3
+num_threads: 1

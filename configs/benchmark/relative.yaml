@@ -1,0 +1,51 @@
+# Relative arrangements of an object pair (paper §4.3, Table 3): "push A to the <direction>
+# of B", any absolute position counts. Rows compare goal specifications on the same tasks.
+# The classifier row uses the CAML cost (vf_lightning.planning.classifier_cost) with the task's
+# positive examples (Goal.goal_examples) and a CAML checkpoint (fit --config configs/caml.yaml).
+# A DSAE latent-distance row needs a DSAE model, which no issue provides yet: not listed.
+#   python -m vf_lightning evaluate --config configs/benchmark/relative.yaml
+suite:
+  name: relative
+  families:
+    - name: relative
+      num_tasks: 24
+  seed: 3000
+  max_steps: 60
+env:
+  num_objects: 2
+  image_height: 48
+  image_width: 64
+  cameras: [front]
+  action_space: xy
+predictor:
+  checkpoint: runs/sna/checkpoints/last.ckpt
+  device: cpu
+planner:
+  horizon: 13
+  replan_every: 1
+  warm_start: true
+  optimizer:
+    name: cem
+    num_samples: 200
+    num_iterations: 3
+    num_elites: 10
+    action_repeat: 3
+    initial_std: [0.05, 0.05]
+    action_low: [-0.05, -0.05]
+    action_high: [0.05, 0.05]
+  sampler:
+    name: gaussian
+    std: [0.05, 0.05]
+    action_repeat: 3
+    low: [-0.05, -0.05]
+    high: [0.05, 0.05]
+rows:
+  - name: classifier
+    tracker: predictor
+    cost: {name: classifier, checkpoint: lightning_logs/caml/version_0/checkpoints/last.ckpt}
+  - name: pixel_error
+    tracker: predictor
+    cost: {name: image_mse}
+output_dir: outputs/benchmark/relative
+num_gifs: 3
+num_threads: 1

@@ -1,0 +1,59 @@
+"""Test helpers for the evaluate tests: a tiny SNA checkpoint trained for one step on real play data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+
+def real_play_windows(num: int = 2, length: int = 4, cameras=("front",)) -> list[dict[str, torch.Tensor]]:
+    """``num`` short trajectories of the real tabletop under the collection sampler."""
+    from vf_lightning.envs.tabletop import make_env
+    from vf_lightning.sampling.gaussian import GaussianSampler
+
+    env = make_env(seed=0, cameras=tuple(cameras))
+    sampler = GaussianSampler(std=[0.05, 0.05], low=-0.05, high=0.05)
+    out = []
+    for n in range(num):
+        ts = env.reset(seed=n)
+        sampler.reset(n)
+        images, states, actions = [ts.observation["images"]], [ts.observation["state"]], []
+        for _ in range(length - 1):
+            a = sampler.act(ts.observation["state"])
+            ts = env.step(a)
+            actions.append(a)
+            images.append(ts.observation["images"])
+            states.append(ts.observation["state"])
+        out.append(
+            {
+                "images": torch.as_tensor(np.stack(images)).permute(0, 1, 4, 2, 3).float() / 255.0,
+                "actions": torch.as_tensor(np.stack(actions), dtype=torch.float32),
+                "states": torch.as_tensor(np.stack(states), dtype=torch.float32),
+            }
+        )
+    env.close()
+    return out
+
+
+def tiny_predictor_checkpoint(directory: Path, cameras=("front",)) -> Path:
+    """Train an ngf=4 SNA for one step on real play windows and save a Lightning checkpoint."""
+    from lightning.pytorch import Trainer
+
+    from vf_lightning.models.sna import SNAPredictor
+    from vf_lightning.models.video_prediction import VideoPredictionModule
+
+    torch.manual_seed(0)
+    net = SNAPredictor(action_dim=2, ngf=4, num_transformed_images=1, lstm_kernel_size=3)
+    module = VideoPredictionModule(net=net, tv_weight=0.0)
+    loader = DataLoader(real_play_windows(cameras=cameras), batch_size=2)
+    trainer = Trainer(
+        max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, accelerator="cpu", num_sanity_val_steps=0, limit_val_batches=0,
+    )
+    trainer.fit(module, train_dataloaders=loader)
+    path = Path(directory) / "tiny_sna.ckpt"
+    trainer.save_checkpoint(path)
+    return path
