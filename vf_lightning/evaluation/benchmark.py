@@ -35,6 +35,8 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
+from vf_lightning.evaluation.baselines import run_calibrated_camera, run_random_actions
+
 __all__ = [
     "BenchmarkConfig",
     "FamilyConfig",
@@ -425,13 +427,14 @@ class _RowRunner:
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
         planning_seconds, replans = 0.0, 0
         if row.mode == "random":
-            self.sampler.reset(seed)
-            for _ in range(cfg.suite.max_steps):
-                timestep = env.step(self.sampler.act(np.asarray(timestep.observation["state"])))
+            run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
-            if not hasattr(env_tasks, "scripted_baseline"):
-                raise RuntimeError("row mode 'scripted' needs vf_lightning.envs.tasks.scripted_baseline (issue 3)")
-            env_tasks.scripted_baseline(env, task, max_steps=cfg.suite.max_steps)
+            if task.designated_pixels is None:
+                raise ValueError(f"row {row.name!r}: the calibrated-camera baseline needs designated pixels; family {family.name!r} has none")
+            run_calibrated_camera(
+                env, timestep, task.designated_pixels, task.goal_pixels, int(task.designated_objects[0]),
+                cfg.suite.max_steps, goal_height=getattr(task, "goal_height", None), **row.tracker_options,
+            )
         else:
             planning_seconds, replans = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
         final = task.evaluate(env)
