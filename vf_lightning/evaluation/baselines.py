@@ -5,7 +5,7 @@
 * :func:`run_calibrated_camera` — the paper's hand-engineered baseline (§7.5): with the
   simulator's exact camera matrices it deprojects the designated and goal pixels into the
   workspace and executes a pick-carry-place (or, without a gripper, a straight push) open
-  loop (:class:`vf_lightning.envs.scripted.CalibratedCameraBaseline`).
+  loop (:func:`vf_lightning.envs.tasks.scripted_baseline`).
 """
 
 from __future__ import annotations
@@ -27,46 +27,14 @@ def run_random_actions(env: Any, timestep: Any, sampler: Sampler, max_steps: int
     return timestep
 
 
-def run_calibrated_camera(
-    env: Any,
-    timestep: Any,
-    designated_pixels: np.ndarray,
-    goal_pixels: np.ndarray,
-    designated_object: int,
-    max_steps: int,
-    goal_height: float | None = None,
-    **options: Any,
-) -> tuple[Any, int]:
-    """Plan the open-loop baseline once from the first frame and execute it (at most ``max_steps``).
+def run_calibrated_camera(env: Any, task: Any, max_steps: int, **options: Any) -> Any:
+    """The calibrated-camera baseline on ``task`` from its start, ``max_steps`` steps in all.
 
-    Args:
-        env: the :class:`~vf_lightning.envs.tabletop.TabletopEnv` at the task's start.
-        timestep: its current timestep.
-        designated_pixels: ``[V, P, 2]``; the first designated pixel (the object to move) is used.
-        goal_pixels: ``[V, P, 2]``.
-        designated_object: index of that object (its yaw orients the grasp: GT calibration).
-        max_steps: the episode's action budget; a shorter plan is followed by rest actions.
-        goal_height: placing height (3D tasks), or ``None``.
-        **options: fields of :class:`~vf_lightning.envs.scripted.CalibratedCameraBaseline`.
-
-    Returns:
-        ``(last timestep, planned steps)``.
+    Delegates to :func:`vf_lightning.envs.tasks.scripted_baseline` (the environment owns the
+    camera calibration and the family-specific grasp/push plans); ``options`` are fields of
+    :class:`~vf_lightning.envs.scripted.CalibratedCameraBaseline`. Returns the last timestep.
     """
-    from vf_lightning.envs.scripted import CalibratedCameraBaseline
+    from vf_lightning.envs.tasks import scripted_baseline
 
-    gt = env.ground_truth()
-    baseline = CalibratedCameraBaseline(env.config, **options)
-    plan = baseline.plan(
-        env.physics.targets,
-        np.asarray(designated_pixels)[:, 0],
-        np.asarray(goal_pixels)[:, 0],
-        gt.camera_matrices,
-        object_yaw=float(gt.object_yaws[designated_object]),
-        goal_height=goal_height,
-    )
-    rest = np.zeros(env.config.action_dim)
-    if "grasp" in env.config.action_names:  # rest with the fingers as the plan left them
-        rest[env.config.action_names.index("grasp")] = plan[-1][env.config.action_names.index("grasp")] if len(plan) else -1.0
-    for t in range(max_steps):
-        timestep = env.step(plan[t] if t < len(plan) else rest)
-    return timestep, len(plan)
+    steps = scripted_baseline(env, task, max_steps=max_steps, **options)
+    return steps[-1] if steps else task.timestep

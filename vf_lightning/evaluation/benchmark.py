@@ -420,7 +420,7 @@ class _RowRunner:
         seed = cfg.suite.seed + index
         env_config = _env_config(cfg, family)
         env = TabletopEnv(env_config, seed=seed)
-        task = env_tasks.make_task(family.name, env, seed=seed, **family.options)
+        task = env_tasks.make_task(family.name, env, seed, **family.options)
         timestep = task.timestep
         initial = task.evaluate(env)
         start = time.perf_counter()
@@ -429,12 +429,7 @@ class _RowRunner:
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
-            if task.designated_pixels is None:
-                raise ValueError(f"row {row.name!r}: the calibrated-camera baseline needs designated pixels; family {family.name!r} has none")
-            run_calibrated_camera(
-                env, timestep, task.designated_pixels, task.goal_pixels, int(task.designated_objects[0]),
-                cfg.suite.max_steps, goal_height=getattr(task, "goal_height", None), **row.tracker_options,
-            )
+            run_calibrated_camera(env, task, cfg.suite.max_steps, **row.tracker_options)
         else:
             planning_seconds, replans = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
         final = task.evaluate(env)
@@ -471,7 +466,8 @@ class _RowRunner:
             sim_env = TabletopEnv(env_config, seed=seed)
             sim_env.reset(seed=seed)
             predictor = SimulatorPredictor(sim_env)
-        tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options)
+        uses_pixels = row.cost.get("name") not in ("image_mse", "classifier")
+        tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options) if uses_pixels else None
         mpc = VisualMPC(
             predictor,
             self.cost,
@@ -486,14 +482,19 @@ class _RowRunner:
             record_predictions=record is not None,
         )
         obs = _observation(env, timestep)
-        goal_images = task.goal_images
+        goal_images = None
+        if task.goal_images is not None:  # [V, H, W, 3] uint8 -> [V, 3, H, W] float
+            goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
+        uses_pixels = row.cost.get("name") not in ("image_mse", "classifier")
         mpc.reset(
             obs,
-            torch.as_tensor(task.designated_pixels, dtype=torch.float32),
-            torch.as_tensor(task.goal_pixels, dtype=torch.float32),
-            None if goal_images is None else torch.as_tensor(goal_images, dtype=torch.float32),
+            torch.as_tensor(task.designated_pixels, dtype=torch.float32) if uses_pixels else None,
+            torch.as_tensor(task.goal_pixels, dtype=torch.float32) if uses_pixels else None,
+            goal_images,
             list(task.designated_objects),
             seed=seed,
+            # the classifier's positive examples: the task's goal image (K = 1)
+            goal_examples=None if goal_images is None else goal_images.unsqueeze(0),
         )
         planning_seconds, replans = 0.0, 0
         predicted = None

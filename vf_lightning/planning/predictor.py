@@ -218,6 +218,12 @@ class VideoPredictor(Predictor):
         )
 
 
+def _points(ground_truth: Any) -> np.ndarray:
+    """``[N, V, 2]`` pixels of the trackable points: objects, then cloth points (if any)."""
+    pts = getattr(ground_truth, "point_pixels", None)
+    return np.asarray(ground_truth.object_pixels if pts is None else pts)
+
+
 class SimulatorPredictor(Predictor):
     """The simulator as the model (oracle upper bound of the benchmark).
 
@@ -257,7 +263,7 @@ class SimulatorPredictor(Predictor):
         if pixel_distributions is not None:
             from vf_lightning.planning.pixels import distribution_mean
 
-            offset = distribution_mean(pixel_distributions).numpy() - self.env.ground_truth().object_pixels[objects].transpose(1, 0, 2)
+            offset = distribution_mean(pixel_distributions).numpy() - _points(self.env.ground_truth())[objects].transpose(1, 0, 2)
         env, physics = self.env, self.env.physics
         for i in range(m):
             env.set_sim_state(context.sim_state)
@@ -267,7 +273,7 @@ class SimulatorPredictor(Predictor):
                 physics.step(env.config.substeps)
                 env.task.after_step(physics)
                 gt = self.env.ground_truth()
-                pixels[i, t] = gt.object_pixels[objects].transpose(1, 0, 2)  # [V, P, 2]
+                pixels[i, t] = _points(gt)[objects].transpose(1, 0, 2)  # [V, P, 2]
                 if frames is not None:
                     frames[i, t] = self.env.render()
         self.env.set_sim_state(context.sim_state)

@@ -248,7 +248,9 @@ class GroundTruthTracker(Tracker):
             raise ValueError("GroundTruthTracker needs observation.ground_truth (the simulator's GroundTruth)")
         if self.designated_objects is None:
             raise ValueError("GroundTruthTracker needs designated_objects (set by the task)")
-        pix = np.asarray(observation.ground_truth.object_pixels)[self.designated_objects]  # [P, V, 2]
+        gt = observation.ground_truth
+        points = gt.point_pixels if hasattr(gt, "point_pixels") else gt.object_pixels  # objects, then cloth points
+        pix = np.asarray(points)[self.designated_objects]  # [P, V, 2]
         return torch.as_tensor(pix, dtype=torch.float32).permute(1, 0, 2)
 
     def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
