@@ -7,15 +7,11 @@ import sys
 from pathlib import Path
 
 import h5py
-
-# triton (pulled in by lightning) must be loaded before dm_control initialises EGL: importing it
-# afterwards segfaults (LLVM symbol clash with the Mesa EGL driver). See the issue-4 report.
-import lightning.pytorch  # noqa: F401
 import numpy as np
 import pytest
 
 from vf_lightning.data import store
-from vf_lightning.data.collect import CollectionConfig, collect, trajectory_seeds
+from vf_lightning.data.collect import CollectionConfig, collect, main, trajectory_seeds
 from vf_lightning.data.datamodule import PlayDataModule
 from vf_lightning.data.store import ManifestMismatchError
 from vf_lightning.envs.config import TabletopConfig
@@ -59,9 +55,8 @@ def test_cli_two_workers_config_file_and_rerun(tmp_path):
     assert manifest["shards"]["shard-00001.h5"]["seeds"][0] == list(trajectory_seeds(0, 2))
     store.verify_dataset(out)
     stamps = {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)}
-    # a re-run finds everything done and rewrites nothing
-    again = run_cli(*args, "--workers", "2")
-    assert again.returncode == 0, again.stderr
+    # a re-run (same options, in-process) finds everything done and rewrites nothing
+    assert main([*args, "--workers", "2", "--progress", "false"]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)} == stamps
     # one worker in-process gives the same data: seeds depend on the trajectory, not the worker
     single = tmp_path / "single"
@@ -73,13 +68,19 @@ def test_cli_two_workers_config_file_and_rerun(tmp_path):
             np.testing.assert_array_equal(a[key][name], b[key][name])
 
 
-def test_print_config_and_bad_cli_input(tmp_path):
-    printed = run_cli("--config", str(ROOT / "configs/collect/grasp.yaml"), "--print_config")
-    assert printed.returncode == 0 and "name: grasp_reflex" in printed.stdout and "trajectory_length: 30" in printed.stdout
-    bad_shard = run_cli("--num_shards", "2", "--shard_index", "2", "--output_dir", str(tmp_path / "x"))
-    assert bad_shard.returncode == 2 and "--shard_index 2 must be in 0..1 for --num_shards 2" in bad_shard.stderr
-    unknown = run_cli(*SMALL_ENV, "--sampler", "{name: gausian}", "--output_dir", str(tmp_path / "y"))
-    assert unknown.returncode == 2 and "'gausian'" in unknown.stderr and "Did you mean 'gaussian'" in unknown.stderr
+def test_print_config_and_bad_cli_input(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--config", str(ROOT / "configs/collect/grasp.yaml"), "--print_config"])
+    assert exit_info.value.code in (0, None)
+    printed = capsys.readouterr().out
+    assert "name: grasp_reflex" in printed and "trajectory_length: 30" in printed
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--num_shards", "2", "--shard_index", "2", "--output_dir", str(tmp_path / "x")])
+    assert exit_info.value.code == 2
+    assert "--shard_index 2 must be in 0..1 for --num_shards 2" in capsys.readouterr().err
+    assert main([*SMALL_ENV, "--sampler", "{name: gausian}", "--output_dir", str(tmp_path / "y")]) == 2
+    err = capsys.readouterr().err
+    assert "'gausian'" in err and "Did you mean 'gaussian'" in err
     assert not (tmp_path / "y" / "manifest.json").exists()
 
 

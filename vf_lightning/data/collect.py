@@ -57,6 +57,11 @@ __all__ = ["CollectionConfig", "collect", "collect_trajectory", "main", "traject
 log = logging.getLogger(__name__)
 
 
+#: Default sampler, matching the default ``"xy"`` action space: Gaussian pushes (orig xy std
+#: 0.05) held for 3 steps and clipped to the environment's default ``max_delta_xy``.
+DEFAULT_SAMPLER: dict[str, Any] = {"name": "gaussian", "std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]}
+
+
 @dataclass
 class CollectionConfig:
     """What to collect: environment, sampler, how many trajectories and how long.
@@ -75,7 +80,7 @@ class CollectionConfig:
     """
 
     env: TabletopConfig = field(default_factory=TabletopConfig)
-    sampler: dict[str, Any] = field(default_factory=lambda: {"name": "gaussian"})
+    sampler: dict[str, Any] = field(default_factory=lambda: dict(DEFAULT_SAMPLER))
     num_trajectories: int = 1000
     trajectory_length: int = 30
     trajectories_per_shard: int = 50
@@ -313,7 +318,7 @@ def collect(
     if not 0 <= shard_index < num_shards:
         raise ValueError(f"shard_index must be in 0..{num_shards - 1} (num_shards={num_shards}), got {shard_index!r}")
     config.validate()
-    _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
+    sampler = _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
     output_dir = Path(output_dir)
     spec = config.spec()
     manifest = update_manifest(output_dir, spec)
@@ -356,7 +361,6 @@ def collect(
     try:
         if config.workers == 1 or len(todo) == 1:
             env = make_env(config.env)
-            sampler = _build_sampler(config)
             try:
                 for shard in todo:
                     entry = _write_shard(config, output_dir, shard, env, sampler, lambda: bar.update(1))
@@ -439,7 +443,7 @@ def main(argv: Sequence[str]) -> int:
     """Run the ``collect`` command; returns the exit status."""
     parser = build_parser()
     cfg = parser.parse_args(list(argv))
-    init = parser.instantiate_classes(cfg)
+    init = parser.instantiate(cfg) if hasattr(parser, "instantiate") else parser.instantiate_classes(cfg)
     fields = {f: init[f] for f in CollectionConfig.__dataclass_fields__}
     config = CollectionConfig(**fields)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
