@@ -680,7 +680,7 @@ def _parser():
     parser.add_argument("--shard_index", type=int, default=0, help="this process's shard (0-based)")
     parser.add_argument("--num_shards", type=int, default=1, help="split the selected tasks over this many shards")
     parser.add_argument("--merge", type=bool, default=False, help="only combine finished task files into results.json/results.md")
-    parser.add_argument("--merge_from", type=list[str], default=[], help="other output folders (shards run elsewhere) to merge in")
+    parser.add_argument("--merge_from", type=str, nargs="+", default=[], help="other output folders (shards run elsewhere) to merge in")
     return parser
 
 
