@@ -23,6 +23,7 @@ import math
 import time
 from pathlib import Path
 
+import cv2
 import torch
 import yaml
 
@@ -79,6 +80,20 @@ def throughput(config_path: Path, steps: int, warmup: int = 2) -> dict:
     }
 
 
+def _merge(report, reused: dict, methods: list[str]) -> None:
+    """Copy ``methods`` from an earlier report's JSON after checking it used the same pairs."""
+    for key in ("moving_count", "static_count"):
+        mine = {int(g): n for g, n in getattr(report, key).items()}
+        theirs = {int(g): n for g, n in reused[key].items() if int(g) in mine}
+        if mine != theirs:
+            raise ValueError(f"--reuse was computed on other pairs: {key} {theirs} here {mine}")
+    for m in methods:
+        for key in ("moving_error", "static_error", "moving_median"):
+            getattr(report, key)[m] = {int(g): v for g, v in reused[key][m].items() if int(g) in report.gaps}
+        report.seconds[m] = reused["seconds"][m]
+        report.methods.append(m)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--checkpoint", type=Path, help="RegistrationModule checkpoint (fit output)")
@@ -99,9 +114,17 @@ def main() -> None:
     parser.add_argument("--throughput_steps", type=int, default=10)
     parser.add_argument("--throughput_only", action="store_true")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
+    parser.add_argument(
+        "--reuse",
+        type=Path,
+        default=None,
+        help="a --json of an earlier run on the same pairs (same data and pair options): take the "
+        "methods it has from there instead of recomputing them (the trackers are slow on a shared CPU)",
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(args.threads)
+    cv2.setNumThreads(args.threads)
     print(f"torch threads: {torch.get_num_threads()} (set with --threads; the CPU is shared)")
     results: dict = {}
     tp = throughput(args.config, args.throughput_steps)
@@ -113,9 +136,11 @@ def main() -> None:
         f"max_steps={tp['config_max_steps']} -> about {tp['projected_train_minutes']:.1f} min of model time"
     )
     if not args.throughput_only:
-        if args.checkpoint is None:
-            parser.error("--checkpoint is required unless --throughput_only")
-        network = load_registration_network(args.checkpoint)
+        reused = json.loads(args.reuse.read_text())["accuracy"] if args.reuse else None
+        methods = [m for m in args.methods if reused is None or m == "identity" or m not in reused["methods"]]
+        if "network" in methods and args.checkpoint is None:
+            parser.error("--checkpoint is required to evaluate the network")
+        network = load_registration_network(args.checkpoint) if "network" in methods else None
         t0 = time.perf_counter()
         trajectories = load_heldout(args.data_dir, args.val_fraction, args.seed, args.max_trajectories)
         print(f"{len(trajectories)} held-out trajectories from {args.data_dir} ({time.perf_counter() - t0:.1f} s)")
@@ -123,7 +148,7 @@ def main() -> None:
             trajectories,
             network,
             gaps=args.gaps,
-            methods=args.methods,
+            methods=methods,
             window=args.window,
             moving_threshold=args.moving_threshold,
             max_static_pairs_per_gap=args.max_static_pairs,
@@ -131,6 +156,8 @@ def main() -> None:
             mil_box_size=args.mil_box,
             mil_upscale=args.mil_upscale,
         )
+        if reused is not None:
+            _merge(report, reused, [m for m in args.methods if m not in methods])
         print(format_report(report))
         results["accuracy"] = report.as_dict()
         if "network" in args.methods:
@@ -140,7 +167,7 @@ def main() -> None:
                 if g >= 4
                 and all(
                     report.moving_error["network"][g] < report.moving_error[m][g]
-                    for m in args.methods
+                    for m in report.methods
                     if m != "network" and not math.isnan(report.moving_error[m][g])
                 )
             ]

@@ -12,8 +12,10 @@ model:
       class_path: vf_lightning.models.registration.RegistrationNetwork
       init_args:
         in_channels: 3
-        down_channels: [32, 64, 128]   # conv3x3 + bilinear x0.5, three times (orig)
-        up_channels: [64, 32, 16]      # conv3x3 + bilinear x2, three times (orig)
+        # conv3x3 + bilinear x0.5 three times, conv3x3 + bilinear x2 three times. The original
+        # widths are [32, 64, 128] / [64, 32, 16]; half of them keeps this CPU default short.
+        down_channels: [16, 32, 64]
+        up_channels: [32, 16, 16]
         kernel_size: 3
         flow_kernel_size: 5            # final 5x5 conv -> 2-channel flow (orig)
         norm: instance
@@ -26,7 +28,7 @@ model:
         smoothness_weight: 1.0         # second order, x, y and both diagonals
         alpha: 0.45
         epsilon: 0.001
-        census_radius: 3
+        census_radius: 2               # 5x5 (UnFlow 7x7: radius 3), half the cost here
         occlusion_masking: false       # forward-backward check (UnFlow alpha1 0.01, alpha2 0.5)
         fb_weight: 0.2
         mask_out_of_bounds: true
@@ -36,7 +38,7 @@ model:
     h_max: 8                           # orig
     curriculum_fraction: 0.3333333333  # orig 20k of 60k steps
     gap_sampling: uniform
-    panel_every_n_steps: 250
+    panel_every_n_steps: 300
     panel_examples: 4
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule
@@ -44,8 +46,8 @@ data:
     data_dir: data/push
     context_frames: 1                  # windows of h_max + 1 = 9 frames: pairs (t, t + h) inside
     horizon: 8
-    batch_size: 8                      # x 2 views = 16 pairs, registered both ways
-    num_workers: 1
+    batch_size: 4                      # x 2 views = 8 pairs, registered both ways
+    num_workers: 0                     # reading 9-frame windows is cheap next to the step
     val_fraction: 0.1
     seed: 0
     collection:                        # = configs/collect/push.yaml: collected when data/push is missing
@@ -69,9 +71,9 @@ data:
       workers: 1
 trainer:
   accelerator: auto
-  max_steps: 1500
+  max_steps: 900
   log_every_n_steps: 25
-  val_check_interval: 250
+  val_check_interval: 300
   check_val_every_n_epoch: null
   limit_val_batches: 4
   default_root_dir: runs/registration
@@ -84,5 +86,5 @@ trainer:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
         save_last: true
-        every_n_train_steps: 250
+        every_n_train_steps: 300
         save_top_k: -1

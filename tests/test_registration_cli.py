@@ -1,0 +1,53 @@
+"""`python -m vf_lightning fit --config configs/registration.yaml` end to end, tiny budget."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from vf_lightning.models.registration_module import load_registration_network
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_fit_registration_config_collects_data_and_trains(tmp_path):
+    """The shipped config runs: the play data is collected on first use, then 3 training steps."""
+    data_dir = tmp_path / "push"
+    run_dir = tmp_path / "run"
+    cmd = [
+        sys.executable, "-m", "vf_lightning", "fit",
+        "--config", str(ROOT / "configs" / "registration.yaml"),
+        "--model.init_args.network.init_args.down_channels", "[4, 8, 8]",
+        "--model.init_args.network.init_args.up_channels", "[8, 4, 4]",
+        "--model.init_args.h_max", "3",
+        "--data.init_args.data_dir", str(data_dir),
+        "--data.init_args.horizon", "3",
+        "--data.init_args.batch_size", "2",
+        "--data.init_args.val_fraction", "0.25",
+        "--data.init_args.collection.num_trajectories", "4",
+        "--data.init_args.collection.trajectory_length", "6",
+        "--data.init_args.collection.trajectories_per_shard", "2",
+        "--data.init_args.collection.env.image_height", "32",
+        "--data.init_args.collection.env.image_width", "32",
+        "--trainer.max_steps", "3",
+        "--trainer.val_check_interval", "3",
+        "--trainer.limit_val_batches", "1",
+        "--trainer.enable_progress_bar", "false",
+        "--trainer.default_root_dir", str(run_dir),
+        "--trainer.logger.init_args.save_dir", str(run_dir),
+        "--trainer.callbacks.init_args.every_n_train_steps", "3",
+    ]  # fmt: skip
+    env = dict(os.environ, OMP_NUM_THREADS="1", WANDB_MODE="disabled")
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert (data_dir / "manifest.json").exists()
+    last = list(run_dir.rglob("last.ckpt"))
+    assert last, f"no last.ckpt under {run_dir}: {sorted(p.name for p in run_dir.rglob('*'))}"
+    network = load_registration_network(last[0])
+    assert network.config["down_channels"] == [4, 8, 8]
+    flow = network.register(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32))
+    assert flow.shape == (1, 2, 32, 32) and torch.isfinite(flow).all()
+    events = list(run_dir.rglob("events.out.tfevents.*"))
+    assert events, "no TensorBoard events written"
