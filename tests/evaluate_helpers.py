@@ -6,7 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 from torch.utils.data import DataLoader
+
+#: rows that need no trained model (fast): the sampler's actions and the simulator oracle
+FAST_ROWS = [{"name": "random", "mode": "random"}, {"name": "oracle", "model": "simulator", "tracker": "ground_truth"}]
 
 
 def real_play_windows(num: int = 2, length: int = 4, cameras=("front",)) -> list[dict[str, torch.Tensor]]:
@@ -56,4 +60,44 @@ def tiny_predictor_checkpoint(directory: Path, cameras=("front",)) -> Path:
     trainer.fit(module, train_dataloaders=loader)
     path = Path(directory) / "tiny_sna.ckpt"
     trainer.save_checkpoint(path)
+    return path
+
+
+def tiny_registration_checkpoint(directory: Path, cameras=("front",)) -> Path:
+    """Train a 4-channel registration network for one step on real play windows; save its checkpoint."""
+    from lightning.pytorch import Trainer
+
+    from vf_lightning.models.registration import RegistrationNetwork
+    from vf_lightning.models.registration_module import RegistrationModule
+
+    torch.manual_seed(0)
+    module = RegistrationModule(network=RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4)), h_max=2)
+    loader = DataLoader(real_play_windows(cameras=cameras), batch_size=2)
+    trainer = Trainer(
+        max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, accelerator="cpu", num_sanity_val_steps=0, limit_val_batches=0,
+    )
+    trainer.fit(module, train_dataloaders=loader)
+    path = Path(directory) / "tiny_registration.ckpt"
+    trainer.save_checkpoint(path)
+    return path
+
+
+def write_config(path: Path, output_dir: Path, rows: list[dict], checkpoint: Path | None = None, num_tasks: int = 4, max_steps: int = 2) -> Path:
+    cfg = {
+        "suite": {"name": "push", "families": [{"name": "push", "num_tasks": num_tasks}], "seed": 1000, "max_steps": max_steps},
+        "env": {"cameras": ["front"]},
+        "planner": {
+            "horizon": 3,
+            "optimizer": {"name": "cem", "num_samples": 4, "num_elites": 2, "num_iterations": 1, "initial_std": 0.03},
+            "sampler": {"name": "gaussian", "std": [0.05, 0.05], "low": -0.05, "high": 0.05},
+        },
+        "rows": rows,
+        "output_dir": str(output_dir),
+        "num_gifs": 1,
+        "num_threads": 1,
+    }
+    if checkpoint is not None:
+        cfg["predictor"] = {"checkpoint": str(checkpoint)}
+    path.write_text(yaml.safe_dump(cfg))
     return path

@@ -1,0 +1,63 @@
+"""``evaluate`` bookkeeping on real tasks: resume, shards + merge, bad arguments (fast rows only)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from evaluate_helpers import FAST_ROWS, write_config
+
+from vf_lightning.evaluation.benchmark import main
+
+
+def test_resume_skips_finished_tasks_and_redoes_torn_ones(tmp_path, capsys):
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS)
+    assert main(["--config", str(config), "--tasks", "0:1"]) == 0
+    done = out / "tasks" / "random" / "0000.json"
+    first = done.read_text()
+    stamp = done.stat().st_mtime_ns
+    (out / "tasks" / "oracle" / "0000.json").write_text('{"row": "oracle", "task_in')  # a killed writer
+    capsys.readouterr()
+    assert main(["--config", str(config), "--tasks", "0:2"]) == 0
+    log = capsys.readouterr().out
+    assert "row random: 1 of 2 tasks already done, 1 to run" in log
+    assert "row oracle: 0 of 2 tasks already done, 2 to run" in log
+    assert done.read_text() == first and done.stat().st_mtime_ns == stamp
+    assert json.loads((out / "tasks" / "oracle" / "0000.json").read_text())["task_index"] == 0
+    # another configuration must not silently reuse (or overwrite) these results
+    changed = write_config(tmp_path / "c2.yaml", out, FAST_ROWS, max_steps=3)
+    assert main(["--config", str(changed), "--tasks", "0:1"]) == 2
+    assert "written by a different configuration" in capsys.readouterr().err
+
+
+def test_shards_then_merge_equal_a_single_run(tmp_path, capsys):
+    single = write_config(tmp_path / "single.yaml", tmp_path / "single", FAST_ROWS, num_tasks=3)
+    assert main(["--config", str(single)]) == 0
+    expected = json.loads((tmp_path / "single" / "results.json").read_text())
+    shard_dirs = []
+    for i in range(2):
+        d = tmp_path / f"shard{i}"
+        cfg = write_config(tmp_path / f"s{i}.yaml", d, FAST_ROWS, num_tasks=3)
+        assert main(["--config", str(cfg), "--shard_index", str(i), "--num_shards", "2"]) == 0
+        assert (d / f"results.shard{i}of2.json").is_file() and not (d / "results.json").exists()
+        shard_dirs.append(d)
+    assert sorted(p.name for p in (shard_dirs[0] / "tasks" / "random").iterdir()) == ["0000.json", "0002.json"]
+    merged = write_config(tmp_path / "m.yaml", tmp_path / "merged", FAST_ROWS, num_tasks=3)
+    capsys.readouterr()
+    assert main(["--config", str(merged), "--merge", "true", "--merge_from", str(shard_dirs[0]), str(shard_dirs[1])]) == 0
+    result = json.loads((tmp_path / "merged" / "results.json").read_text())
+    assert result["missing_tasks"] == {}
+    for row in ("random", "oracle"):
+        for key in ("num_tasks", "success_rate", "final_distance", "improvement"):
+            assert result["rows"][row][key] == pytest.approx(expected["rows"][row][key]), (row, key)
+    assert "| oracle | 3 |" in capsys.readouterr().out
+    assert len(list((tmp_path / "merged" / "tasks" / "oracle").glob("*.json"))) == 3
+
+
+def test_bad_task_range_and_unknown_row_are_reported(tmp_path, capsys):
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS)
+    assert main(["--config", str(config), "--tasks", "3:9"]) == 2
+    assert "outside the suite's 4 tasks" in capsys.readouterr().err
+    assert main(["--config", str(config), "--only", "[registration]"]) == 2
+    assert "--only ['registration']: no such rows" in capsys.readouterr().err
