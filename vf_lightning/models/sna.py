@@ -208,6 +208,9 @@ class SNAPredictor(nn.Module):
             next state with a residual linear layer (SAVP); rollouts then need context states.
         dependent_mask: the mask head also sees the candidate images (SAVP default).
         flow_init_std: std of the flow head's initial weights; small, so flows start near zero.
+        action_scale: actions are multiplied by this before they enter the network (e.g.
+            ``1 / max_delta`` so pushes of ±5 cm become ±1); callers always pass raw actions.
+        state_scale: the same for states (inputs only; predicted states stay in raw units).
     """
 
     def __init__(
@@ -230,6 +233,8 @@ class SNAPredictor(nn.Module):
         use_state: bool = False,
         dependent_mask: bool = True,
         flow_init_std: float = 1e-3,
+        action_scale: float = 1.0,
+        state_scale: float = 1.0,
     ) -> None:
         super().__init__()
         if variant not in ("sna", "dna"):
@@ -274,7 +279,10 @@ class SNAPredictor(nn.Module):
             "first_kernel_size": first_kernel_size, "kernel_size": kernel_size,
             "lstm_kernel_size": lstm_kernel_size, "use_state": use_state,
             "dependent_mask": dependent_mask, "flow_init_std": flow_init_std,
+            "action_scale": action_scale, "state_scale": state_scale,
         }  # fmt: skip
+        self.action_scale = float(action_scale)
+        self.state_scale = float(state_scale)
         self.action_dim = action_dim
         self.state_dim = state_dim
         self.image_channels = image_channels
@@ -496,10 +504,11 @@ class SNAPredictor(nn.Module):
                     step_actions = actions[:, t]
             else:
                 step_actions = actions[:, t]
+            scaled = step_actions * self.action_scale
             cond = (
-                step_actions
+                scaled
                 if state is None
-                else torch.cat((step_actions, state.to(step_actions.dtype)), dim=-1)
+                else torch.cat((scaled, state.to(scaled.dtype) * self.state_scale), dim=-1)
             )
             cond_n = cond.repeat_interleave(v, dim=0)
             pred, pred_dist, masks, flows, nlstm = self.step(

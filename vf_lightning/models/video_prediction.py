@@ -1,0 +1,397 @@
+"""LightningModule that trains the SNA/DNA video predictor (DESIGN.md §6).
+
+The module receives its network (``net``, an :class:`~vf_lightning.models.sna.SNAPredictor`
+built from YAML by LightningCLI) and every training knob as typed init arguments, and saves them
+with ``save_hyperparameters`` so :func:`load_predictor` can rebuild a trained predictor for
+planning from a checkpoint path alone.
+
+Batches follow the data contract of :class:`vf_lightning.data.datamodule.PlayDataModule`:
+``images [B, T, V, C, H, W]`` float in [0, 1], ``actions [B, T-1, A]``, ``states [B, T, S]``.
+
+Validation runs open loop (no ground truth after the context) and logs, per predicted step
+and over all predicted frames, PSNR and SSIM of the model, of the copy-last-frame baseline
+(the last context frame repeated) and, when ``comparison_checkpoint`` is set, of a second
+trained predictor (e.g. DNA) on the very same windows.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Literal
+
+import torch
+import torch.nn.functional as F
+from lightning.pytorch import LightningModule
+from torchmetrics import Metric
+from torchmetrics.functional.image import structural_similarity_index_measure
+
+from vf_lightning.models.sna import PredictionOutput, SNAPredictor
+
+__all__ = [
+    "SequenceImageMetrics",
+    "VideoPredictionModule",
+    "ground_truth_probability",
+    "load_predictor",
+]
+
+
+def ground_truth_probability(step: int, k: float | None) -> float:
+    """Scheduled sampling: probability of feeding the real frame, ``k / (k + exp(step / k))``.
+
+    Inverse-sigmoid decay (Bengio et al. 2015), as in the original DNA/SAVP code (k = 900).
+
+    Args:
+        step: global training step.
+        k: decay constant; the probability is 1/2 at ``step = k ln k``. ``None`` or ``0``:
+            never feed ground truth (pure open-loop training).
+    """
+    if not k:
+        return 0.0
+    if k < 1:
+        raise ValueError(f"schedule_sampling_k must be >= 1 (or 0/None to disable); got {k}")
+    exponent = step / k
+    if exponent > 700:  # exp overflow; the probability is 0 to double precision anyway
+        return 0.0
+    return k / (k + math.exp(exponent))
+
+
+class SequenceImageMetrics(Metric):
+    """Per-step PSNR and SSIM of predicted frames, accumulated over batches and processes.
+
+    PSNR per step is computed from the mean squared error over all images of that step
+    (``10 log10(1 / MSE)``, data range 1), so frames that happen to be predicted exactly
+    cannot make it infinite; SSIM is the mean of per-image SSIM (Gaussian 11×11 window).
+
+    Args:
+        max_steps: capacity; steps beyond it raise.
+    """
+
+    full_state_update = False
+
+    def __init__(self, max_steps: int = 64, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.max_steps = max_steps
+        self.add_state(
+            "squared_error",
+            default=torch.zeros(max_steps, dtype=torch.float64),
+            dist_reduce_fx="sum",
+        )
+        self.add_state(
+            "ssim", default=torch.zeros(max_steps, dtype=torch.float64), dist_reduce_fx="sum"
+        )
+        self.add_state(
+            "images", default=torch.zeros(max_steps, dtype=torch.float64), dist_reduce_fx="sum"
+        )
+        self.add_state(
+            "pixels", default=torch.zeros(max_steps, dtype=torch.float64), dist_reduce_fx="sum"
+        )
+
+    def update(self, predictions: torch.Tensor, targets: torch.Tensor) -> None:
+        """Add a batch.
+
+        Args:
+            predictions: ``[B, N, V, C, H, W]`` in [0, 1] (clipped here).
+            targets: same shape.
+        """
+        if predictions.shape != targets.shape or predictions.dim() != 6:
+            raise ValueError(
+                f"predictions and targets must both be [B, N, V, C, H, W]; got "
+                f"{tuple(predictions.shape)} and {tuple(targets.shape)}"
+            )
+        n = predictions.shape[1]
+        if n > self.max_steps:
+            raise ValueError(f"{n} predicted steps exceed max_steps={self.max_steps}")
+        pred = predictions.float().clamp(0.0, 1.0)
+        target = targets.float()
+        se = (pred - target).pow(2).sum(dim=(0, 2, 3, 4, 5))
+        b, _, v = pred.shape[:3]
+        flat_p = pred.transpose(0, 1).reshape(n * b * v, *pred.shape[3:])
+        flat_t = target.transpose(0, 1).reshape(n * b * v, *pred.shape[3:])
+        ssim = structural_similarity_index_measure(flat_p, flat_t, data_range=1.0, reduction="none")
+        ssim = ssim.view(n, b * v).sum(dim=1)
+        self.squared_error[:n] += se.double()
+        self.ssim[:n] += ssim.double()
+        self.images[:n] += b * v
+        self.pixels[:n] += pred[:, 0].numel()
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        """``psnr [N]``, ``ssim [N]`` per step and ``psnr_all``, ``ssim_all`` over all steps."""
+        used = self.images > 0
+        mse = self.squared_error[used] / self.pixels[used]
+        mse_all = self.squared_error[used].sum() / self.pixels[used].sum()
+        return {
+            "psnr": (-10.0 * torch.log10(mse.clamp_min(1e-10))).float(),
+            "ssim": (self.ssim[used] / self.images[used]).float(),
+            "psnr_all": (-10.0 * torch.log10(mse_all.clamp_min(1e-10))).float(),
+            "ssim_all": (self.ssim[used].sum() / self.images[used].sum()).float(),
+        }
+
+
+class VideoPredictionModule(LightningModule):
+    """Trains an :class:`SNAPredictor` (SNA or DNA) on play-data windows.
+
+    Args:
+        net: the predictor; in YAML ``net: {class_path: vf_lightning.models.sna.SNAPredictor,
+            init_args: {...}}``.
+        loss: image reconstruction loss, ``"l1"`` (SAVP default) or ``"l2"`` (paper).
+        tv_weight: weight of the total-variation (smoothness) loss on the flow fields (1e-3).
+        state_weight: weight of the L2 loss on predicted states (only when ``net.use_state``).
+        schedule_sampling_k: inverse-sigmoid scheduled-sampling constant ``k`` (orig 900; see
+            :func:`ground_truth_probability`); ``0`` disables teacher forcing.
+        lr: Adam learning rate (1e-3).
+        betas: Adam betas.
+        weight_decay: Adam weight decay.
+        lr_decay_steps: ``(start, end)`` global steps of a linear decay from ``lr`` to
+            ``end_lr`` (SAVP: (200000, 300000)); ``None`` keeps ``lr`` constant.
+        end_lr: learning rate at and after ``lr_decay_steps[1]``.
+        comparison_checkpoint: path of another trained predictor checkpoint (e.g. the DNA
+            baseline) evaluated on the same validation windows and logged as
+            ``val/<comparison_name>/...``; ``None``: no comparison.
+        comparison_name: metric prefix of the comparison model.
+        compile_network: wrap the network step in ``torch.compile`` (measure first).
+    """
+
+    def __init__(
+        self,
+        net: SNAPredictor,
+        loss: Literal["l1", "l2"] = "l1",
+        tv_weight: float = 1e-3,
+        state_weight: float = 1e-4,
+        schedule_sampling_k: float = 900.0,
+        lr: float = 1e-3,
+        betas: tuple[float, float] = (0.9, 0.999),
+        weight_decay: float = 0.0,
+        lr_decay_steps: tuple[int, int] | None = None,
+        end_lr: float = 1e-8,
+        comparison_checkpoint: str | None = None,
+        comparison_name: str = "dna",
+    ) -> None:
+        super().__init__()
+        if loss not in ("l1", "l2"):
+            raise ValueError(f"loss must be 'l1' or 'l2'; got {loss!r}")
+        if lr_decay_steps is not None and not 0 <= lr_decay_steps[0] < lr_decay_steps[1]:
+            raise ValueError(
+                f"lr_decay_steps must be (start, end) with 0 <= start < end; got {lr_decay_steps}"
+            )
+        if tv_weight < 0 or state_weight < 0:
+            raise ValueError(
+                f"loss weights must be >= 0; got tv_weight={tv_weight}, state_weight={state_weight}"
+            )
+        ground_truth_probability(0, schedule_sampling_k)  # validates k
+        # The network is saved as its YAML config (class_path + init_args), never pickled, and
+        # rebuilt by LightningCLI's instantiator: checkpoints load with weights_only=True,
+        # whether they were written by ``python -m vf_lightning fit`` or a plain Trainer.
+        self.save_hyperparameters(ignore=["net"])
+        self.hparams["net"] = {
+            "class_path": f"{type(net).__module__}.{type(net).__qualname__}",
+            "init_args": dict(getattr(net, "init_kwargs", {})),
+        }
+        self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
+        self.net = net
+        self.loss_name = loss
+        self.tv_weight = tv_weight
+        self.state_weight = state_weight
+        self.schedule_sampling_k = schedule_sampling_k
+        self.lr = lr
+        self.betas = tuple(betas)
+        self.weight_decay = weight_decay
+        self.lr_decay_steps = tuple(lr_decay_steps) if lr_decay_steps is not None else None
+        self.end_lr = end_lr
+        self.comparison_checkpoint = comparison_checkpoint
+        self.comparison_name = comparison_name
+        self.val_model = SequenceImageMetrics()
+        self.val_copy_last = SequenceImageMetrics()
+        self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
+        self._comparison: list[SNAPredictor] = []  # a list: not a submodule, not in checkpoints
+
+    # ------------------------------------------------------------------ helpers
+    def _unpack(
+        self, batch: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        try:
+            images, actions = batch["images"], batch["actions"]
+        except (KeyError, TypeError) as err:
+            raise ValueError(
+                f"batches must be dicts with 'images' [B,T,V,C,H,W], 'actions' [B,T-1,A] and "
+                f"'states' [B,T,S]; got {type(batch).__name__} with keys "
+                f"{list(batch) if isinstance(batch, dict) else None}"
+            ) from err
+        if actions.shape[-1] != self.net.action_dim:
+            raise ValueError(
+                f"the data has actions of size A={actions.shape[-1]} but net.action_dim="
+                f"{self.net.action_dim}: set model.init_args.net.init_args.action_dim"
+            )
+        context = self.net.context_frames
+        if images.shape[1] <= context:
+            raise ValueError(
+                f"windows of T={images.shape[1]} frames leave nothing to predict after {context} context frames"
+            )
+        return images, actions, batch.get("states")
+
+    def _losses(
+        self, out: PredictionOutput, images: torch.Tensor, states: torch.Tensor | None
+    ) -> dict[str, torch.Tensor]:
+        target = images[:, 1:]
+        pred = out.images.float()
+        recon = F.l1_loss(pred, target) if self.loss_name == "l1" else F.mse_loss(pred, target)
+        losses = {"recon": recon}
+        total = recon
+        if self.tv_weight and out.flows is not None:
+            flows = out.flows.float()
+            tv = (flows[..., 1:, :] - flows[..., :-1, :]).abs().mean() + (
+                flows[..., 1:] - flows[..., :-1]
+            ).abs().mean()
+            losses["tv"] = tv
+            total = total + self.tv_weight * tv
+        if self.state_weight and out.states is not None and states is not None:
+            state_loss = F.mse_loss(out.states.float(), states[:, 1:].float())
+            losses["state"] = state_loss
+            total = total + self.state_weight * state_loss
+        losses["loss"] = total
+        return losses
+
+    # ------------------------------------------------------------------ steps
+    def forward(
+        self,
+        images: torch.Tensor,
+        actions: torch.Tensor,
+        states: torch.Tensor | None = None,
+        **kwargs: Any,
+    ) -> PredictionOutput:
+        """Open-loop prediction of frames ``1 .. T-1``; see :meth:`SNAPredictor.forward`."""
+        return self.net(images, actions, states, **kwargs)
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        images, actions, states = self._unpack(batch)
+        b, t = images.shape[:2]
+        p = ground_truth_probability(self.global_step, self.schedule_sampling_k)
+        # Exactly round(B * p) sequences get the real frame at each step (original DNA code).
+        num_gt = int(round(b * p))
+        ranks = torch.rand(b, t - 1, device=images.device).argsort(dim=0).argsort(dim=0)
+        gt_mask = ranks < num_gt
+        out = self.net(
+            images, actions, states, ground_truth_mask=gt_mask, keep_internals=self.tv_weight > 0
+        )
+        losses = self._losses(out, images, states)
+        self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=b)
+        self.log("train/loss", losses["loss"], prog_bar=True, batch_size=b)
+        self.log("train/ground_truth_probability", p, batch_size=b)
+        return losses["loss"]
+
+    def validation_step(
+        self, batch: dict[str, torch.Tensor], batch_idx: int
+    ) -> dict[str, torch.Tensor]:
+        images, actions, states = self._unpack(batch)
+        b = images.shape[0]
+        context = self.net.context_frames
+        out = self.net(images, actions, states, keep_internals=self.tv_weight > 0)
+        losses = self._losses(out, images, states)
+        self.log_dict({f"val/{k}": v for k, v in losses.items()}, sync_dist=True, batch_size=b)
+        target = images[:, context:]
+        predicted = out.images[:, context - 1 :]
+        self.val_model.update(predicted, target)
+        copy_last = images[:, context - 1 : context].expand_as(target)
+        self.val_copy_last.update(copy_last, target)
+        if self.val_comparison is not None:
+            other = self._comparison_net()(images, actions, states, keep_internals=False)
+            self.val_comparison.update(other.images[:, context - 1 :], target)
+        return {"predictions": out.images.detach()}
+
+    def on_validation_epoch_end(self) -> None:
+        model = self.val_model.compute()
+        copy = self.val_copy_last.compute()
+        logs = {
+            "val/ssim": model["ssim_all"],
+            "val/psnr_copy_last": copy["psnr_all"],
+            "val/ssim_copy_last": copy["ssim_all"],
+            "val/psnr_gain_over_copy_last": model["psnr_all"] - copy["psnr_all"],
+        }
+        for i in range(model["psnr"].shape[0]):
+            logs[f"val_step/psnr_{i + 1:02d}"] = model["psnr"][i]
+            logs[f"val_step/ssim_{i + 1:02d}"] = model["ssim"][i]
+            logs[f"val_step/psnr_copy_last_{i + 1:02d}"] = copy["psnr"][i]
+            logs[f"val_step/ssim_copy_last_{i + 1:02d}"] = copy["ssim"][i]
+        if self.val_comparison is not None:
+            other = self.val_comparison.compute()
+            name = self.comparison_name
+            logs[f"val/psnr_{name}"] = other["psnr_all"]
+            logs[f"val/ssim_{name}"] = other["ssim_all"]
+            for i in range(other["psnr"].shape[0]):
+                logs[f"val_step/psnr_{name}_{i + 1:02d}"] = other["psnr"][i]
+                logs[f"val_step/ssim_{name}_{i + 1:02d}"] = other["ssim"][i]
+            self.val_comparison.reset()
+        self.log_dict(logs, prog_bar=False)
+        self.log("val/psnr", model["psnr_all"], prog_bar=True)
+        self.val_model.reset()
+        self.val_copy_last.reset()
+
+    def _comparison_net(self) -> SNAPredictor:
+        if not self._comparison:
+            if not os.path.isfile(str(self.comparison_checkpoint)):
+                raise FileNotFoundError(
+                    f"comparison_checkpoint {self.comparison_checkpoint!r} does not exist"
+                )
+            self._comparison.append(
+                load_predictor(self.comparison_checkpoint, map_location=self.device)
+            )
+        net = self._comparison[0]
+        if net.action_dim != self.net.action_dim or net.context_frames != self.net.context_frames:
+            raise ValueError(
+                f"comparison model (action_dim={net.action_dim}, context_frames={net.context_frames}) does not "
+                f"match this model (action_dim={self.net.action_dim}, context_frames={self.net.context_frames})"
+            )
+        return net.to(self.device)
+
+    # ------------------------------------------------------------------ optimisation
+    def configure_optimizers(self) -> dict[str, Any]:
+        optimizer = torch.optim.Adam(
+            self.net.parameters(), lr=self.lr, betas=self.betas, weight_decay=self.weight_decay
+        )
+        if self.lr_decay_steps is None:
+            return {"optimizer": optimizer}
+        start, end = self.lr_decay_steps
+        ratio = self.end_lr / self.lr
+
+        def factor(step: int) -> float:
+            if step <= start:
+                return 1.0
+            if step >= end:
+                return ratio
+            return 1.0 + (ratio - 1.0) * (step - start) / (end - start)
+
+        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": "step"},
+        }
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def load_predictor(
+        cls, checkpoint_path: str | os.PathLike, map_location: Any = "cpu"
+    ) -> SNAPredictor:
+        """See :func:`load_predictor`."""
+        return load_predictor(checkpoint_path, map_location)
+
+
+def load_predictor(checkpoint_path: str | os.PathLike, map_location: Any = "cpu") -> SNAPredictor:
+    """Rebuild a trained predictor from a Lightning checkpoint, in eval mode, for planning.
+
+    Works for checkpoints written by ``python -m vf_lightning fit`` (the network config is in the
+    saved hyper-parameters) and by a plain ``Trainer`` run.
+
+    Args:
+        checkpoint_path: ``.ckpt`` file of a :class:`VideoPredictionModule`.
+        map_location: device to load onto.
+
+    Returns:
+        The :class:`SNAPredictor`, ``eval()``-ed, gradients disabled.
+    """
+    path = os.fspath(checkpoint_path)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"predictor checkpoint {path!r} does not exist")
+    module = VideoPredictionModule.load_from_checkpoint(path, map_location=map_location, weights_only=True)
+    net = module.net.eval()
+    net.requires_grad_(False)
+    return net
