@@ -11,8 +11,8 @@ exactly as :class:`vf_lightning.planning.mpc.VisualMPC` runs it, and reports
 
 Run (the machine is shared: one intra-op thread by default, say so when reporting)::
 
-    python benchmarks/bench_planning.py                      # untrained SNA of the default size
-    python benchmarks/bench_planning.py --checkpoint runs/sna/last.ckpt
+    python benchmarks/bench_planning.py                      # untrained SNA sized as configs/sna.yaml
+    python benchmarks/bench_planning.py --checkpoint outputs/sna/checkpoints/last.ckpt
     python benchmarks/bench_planning.py --num_samples 50 --ngf 8   # a quicker look
 """
 
@@ -49,7 +49,7 @@ def gemm_flops(size: int, repeats: int = 5) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--checkpoint", default=None, help="trained VideoPredictionModule .ckpt (default: untrained SNA)")
-    p.add_argument("--ngf", type=int, default=16, help="width of the untrained SNA (ignored with --checkpoint)")
+    p.add_argument("--ngf", type=int, default=8, help="width of the untrained SNA (configs/sna.yaml: 8; ignored with --checkpoint)")
     p.add_argument("--num_samples", type=int, default=200)
     p.add_argument("--num_iterations", type=int, default=3)
     p.add_argument("--horizon", type=int, default=13)
@@ -79,10 +79,12 @@ def main() -> None:
     fn = objective(predictor, PixelDistanceCost(), context, pixel_distributions, goal)
     cem = CEM(num_samples=args.num_samples, num_iterations=args.num_iterations, num_elites=10, action_repeat=3, initial_std=0.03)
 
-    # FLOPs of one batched rollout of all M samples
+    # FLOPs of one batched rollout of all M samples: counted on a few samples (the network's
+    # cost is linear in the batch; the context is encoded per sample) and scaled to M
+    count_m = min(args.num_samples, 8)
     with FlopCounterMode(display=False) as counter:
-        fn(torch.zeros(args.num_samples, args.horizon, action_dim))
-    rollout_flops = counter.get_total_flops()
+        fn(torch.zeros(count_m, args.horizon, action_dim))
+    rollout_flops = counter.get_total_flops() * args.num_samples / count_m
 
     gemm_before = gemm_flops(args.gemm_size)
     times = []

@@ -16,10 +16,10 @@ env:
   cameras: [front, side]
   action_space: xy
 predictor:
-  checkpoint: runs/sna/checkpoints/last.ckpt
+  checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
 registration:
-  checkpoint: runs/registration/checkpoints/last.ckpt
+  checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:
   horizon: 13
   replan_every: 1
@@ -41,7 +41,7 @@ planner:
     high: [0.05, 0.05]
 rows:
   - name: dna
-    checkpoint: runs/dna/checkpoints/last.ckpt   # fit --config configs/dna.yaml
+    checkpoint: outputs/dna/checkpoints/last.ckpt   # fit --config configs/dna.yaml
     tracker: predictor
     cost: {name: pixel_distance}
   - name: sna

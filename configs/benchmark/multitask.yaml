@@ -21,10 +21,10 @@ env:
   cameras: [front, side]
   action_space: xyz_yaw_grasp
 predictor:
-  checkpoint: runs/sna_grasp/checkpoints/last.ckpt
+  checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # configs/sna.yaml on data/grasp, action_dim 5
   device: cpu
 registration:
-  checkpoint: runs/registration/checkpoints/last.ckpt
+  checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:
   horizon: 13
   replan_every: 1

@@ -18,11 +18,11 @@ env:
   cameras: [front, side]
   action_space: xy
 predictor:
-  checkpoint: runs/sna/checkpoints/last.ckpt
+  checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
   chunk_size: null
 registration:
-  checkpoint: runs/registration/checkpoints/last.ckpt
+  checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
   window: 2
   use_start: true
   use_goal: true

@@ -18,7 +18,7 @@ env:
   cameras: [front]
   action_space: xy
 predictor:
-  checkpoint: runs/sna/checkpoints/last.ckpt
+  checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
 planner:
   horizon: 13
