@@ -151,3 +151,155 @@ def test_deproject_and_triangulate_invert_projection():
         cams.deproject_to_plane(pix[0], gt.camera_matrices[0], 0.02), point, atol=1e-9
     )
     np.testing.assert_allclose(cams.triangulate(pix, gt.camera_matrices), point, atol=1e-9)
+
+
+@render
+@needs_gl
+def test_rendered_object_moves_as_the_camera_model_predicts():
+    """The rendered silhouette of a block shifts by the GT pixel shift (within 1 px)."""
+    import mujoco
+
+    env = make_env(num_objects=1, cameras=("front", "side", "top"), seed=4)
+    env.reset()
+    m, d = env.physics.model.ptr, env.physics.data.ptr
+    geoms = set(env.task._indices(env.physics)["object_geoms"][0])
+    renderer = mujoco.Renderer(m, env.config.image_height, env.config.image_width)
+    renderer.enable_segmentation_rendering()
+
+    def centroids() -> np.ndarray:
+        out = []
+        for name in env.config.cameras:
+            renderer.update_scene(d, camera=name)
+            seg = renderer.render()[..., 0]
+            rows, cols = np.nonzero(np.isin(seg, list(geoms)))
+            assert len(rows) > 3, f"block not visible in {name}"
+            out.append([rows.mean(), cols.mean()])
+        return np.array(out)
+
+    before_gt, before_px = env.ground_truth().object_pixels[0], centroids()
+    env.task.set_object_pose(
+        env.physics, 0, env.ground_truth().object_positions[0] + [0.06, 0.04, 0]
+    )
+    env.physics.forward()
+    after_gt, after_px = env.ground_truth().object_pixels[0], centroids()
+    renderer.close()
+    gt_shift = after_gt - before_gt
+    assert np.all(np.linalg.norm(gt_shift, axis=-1) > 2.0)
+    np.testing.assert_allclose(after_px - before_px, gt_shift, atol=1.0)
+
+
+@render
+@needs_gl
+def test_sim_state_restore_replays_exactly():
+    env = make_env(num_objects=2, action_space="xyz_yaw_grasp", seed=9)
+    env.reset()
+    rng = np.random.RandomState(1)
+    actions = [rng.uniform(-1, 1, 5) * env.action_spec().maximum for _ in range(4)]
+    saved = env.get_sim_state()
+    first = [env.step(a).observation["images"] for a in actions]
+    gt_first = env.ground_truth()
+    env.set_sim_state(saved)
+    second = [env.step(a).observation["images"] for a in actions]
+    np.testing.assert_array_equal(np.stack(first), np.stack(second))
+    np.testing.assert_array_equal(gt_first.object_positions, env.ground_truth().object_positions)
+    # render() does not step
+    before = env.physics.data.time
+    env.render()
+    assert env.physics.data.time == before
+
+
+@render
+@needs_gl
+def test_scripted_baseline_lifts_a_block():
+    from vf_lightning.envs.scripted import CalibratedCameraBaseline
+
+    env = make_env(num_objects=1, action_space="xyz_yaw_grasp", seed=0)
+    baseline = CalibratedCameraBaseline(env.config)
+    lifted = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        gt = env.ground_truth()
+        z0 = gt.object_positions[0, 2]
+        pix = gt.object_pixels[0][:1]
+        actions = baseline.plan(
+            env.physics.targets,
+            pix,
+            pix,
+            gt.camera_matrices[:1],
+            gt.object_yaws[0],
+            goal_height=0.12,
+        )
+        closed = np.flatnonzero(actions[:, -1] > 0)
+        for a in actions[: closed[-1] + 1]:  # up to the last closed step: the block is held
+            env.step(a)
+        lifted += env.ground_truth().object_positions[0, 2] > z0 + 0.05
+    assert lifted == 3
+
+
+@pytest.mark.parametrize("family", ["push", "multiobj", "relative", "lift"])
+@render
+@needs_gl
+def test_task_specs_shapes_and_goal_image(family):
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=2, action_space="xyz_yaw_grasp", seed=0)
+    spec = tasks.make_task(family, env, seed=3)
+    V, P = 2, len(spec.designated_objects)
+    assert spec.designated_pixels.shape == (V, P, 2)
+    assert spec.goal_pixels.shape == (V, P, 2)
+    assert spec.goal_images.shape == (V, 48, 64, 3) and spec.goal_images.dtype == np.uint8
+    # the goal image differs from the start image around the moved object's goal pixel
+    diff = np.abs(spec.goal_images.astype(int) - spec.start_images.astype(int)).sum(-1)
+    r, c = np.round(spec.goal_pixels[0, 0]).astype(int)
+    assert diff[0, max(r - 3, 0) : r + 4, max(c - 3, 0) : c + 4].max() > 30
+    # stationary points have identical designated and goal pixels
+    for p in np.flatnonzero(~spec.moving):
+        np.testing.assert_allclose(spec.designated_pixels[:, p], spec.goal_pixels[:, p], atol=1e-6)
+    # the env is left at the initial state: the start scores the initial distance
+    result = spec.evaluate(env)
+    if family != "relative":  # a pair may start in the asked direction by chance
+        assert not result["success"]
+    np.testing.assert_array_equal(env.render(), spec.start_images)
+    if family in ("push", "lift"):
+        goal_d = np.linalg.norm(
+            spec.goal_positions[0, :2] - env.ground_truth().object_positions[0, :2]
+        )
+        assert 0.2 * env.config.arena - 1e-6 <= goal_d <= 0.25 * env.config.arena + 1e-6
+
+
+def test_task_family_requirements_are_named():
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=1, seed=0)
+    with pytest.raises(ValueError, match="num_objects=1"):
+        tasks.make_task("multiobj", env, seed=0)
+    with pytest.raises(ValueError, match="action_space='xy'"):
+        tasks.make_task("lift", env, seed=0)
+    with pytest.raises(ValueError, match="cloth=False"):
+        tasks.make_task("cloth_fold", env, seed=0)
+    with pytest.raises(ValueError, match="'pull'"):
+        tasks.make_task("pull", env, seed=0)
+
+
+@render
+@needs_gl
+def test_cloth_is_graspable_and_fold_task_builds():
+    from vf_lightning.envs import tasks
+    from vf_lightning.envs.scripted import Waypoint, waypoint_actions
+
+    env = make_env(num_objects=0, cloth=True, action_space="xyz_yaw_grasp", seed=0)
+    spec = tasks.make_task("cloth_fold", env, seed=0)
+    assert spec.designated_pixels.shape == (2, 1, 2)
+    assert np.abs(spec.goal_images.astype(int) - spec.start_images.astype(int)).mean() > 1.0
+    gt = env.ground_truth()
+    assert gt.cloth_points.shape == (9, 3) and gt.cloth_visible.all()
+    edge = gt.cloth_points[4]  # midpoint of edge i0 (constant x); fingers close across it
+    grasp = [
+        Waypoint((edge[0], edge[1], 0.08), np.pi / 2, -1.0),
+        Waypoint((edge[0], edge[1], 0.002), np.pi / 2, -1.0, hold=1),
+        Waypoint((edge[0], edge[1], 0.002), np.pi / 2, 1.0, hold=4),
+        Waypoint((edge[0], edge[1], 0.08), np.pi / 2, 1.0),
+    ]
+    for a in waypoint_actions(env.config, env.physics.targets, grasp):
+        env.step(a)
+    assert env.ground_truth().cloth_points[4, 2] > 0.05

@@ -118,7 +118,7 @@ class TabletopConfig:
     physics_timestep: float = 0.005
     substeps: int = 10
     settle_steps: int = 40
-    workspace_low: tuple[float, float, float] = (-0.25, -0.25, 0.005)
+    workspace_low: tuple[float, float, float] = (-0.25, -0.25, 0.002)
     workspace_high: tuple[float, float, float] = (0.25, 0.25, 0.2)
     yaw_range: float = math.pi / 2
     push_height: float = 0.01

@@ -6,11 +6,12 @@ colours, mass and inertia, and the collision bounds MuJoCo derives from sizes at
 so a reset costs microseconds instead of a recompile and a new GL context.
 
 An L-block is two boxes of height ``height`` in one rigid body: the *long arm*
-(``long_length x width``) centred on the body origin along the body's x axis, and the *short
-arm* (``width x short_length``) standing at the long arm's +x end towards +y. The body origin
-(the centre of the long arm, at mid-height) is the block's **reference point**: it is always
-inside the block, and it is what ground truth projects into the images and what task goals
-move.
+(``long_length x width``) along the body's x axis, and the *short arm* (``width x
+short_length``) standing at the long arm's +x end towards +y. The body origin is the centre of
+the long arm's free part (the part the short arm does not touch), at mid-height: the block's
+**reference point**. It is always inside the block, a two-finger gripper closing across the
+long arm there never touches the short arm, and it is what ground truth projects into the
+images and what task goals move.
 
 Splits: ``train`` and ``heldout`` use disjoint ranges of long-arm length and width and disjoint
 colour regions, so a model trained on ``train`` data never saw a ``heldout`` block.
@@ -63,7 +64,7 @@ class LBlock:
     @property
     def radius(self) -> float:
         """Bounding radius in the table plane around the reference point."""
-        ext_x = self.long_length / 2
+        ext_x = self.long_length / 2 + self.width / 2
         ext_y = self.width / 2 + self.short_length
         return float(np.hypot(ext_x, ext_y))
 
@@ -117,12 +118,11 @@ def sample_distractor(rng: np.random.RandomState) -> Distractor:
 def lblock_boxes(block: LBlock) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Half-sizes and body-frame centres of the two boxes: ``(size_a, pos_a, size_b, pos_b)``."""
     h2 = block.height / 2
-    size_a = np.array([block.long_length / 2, block.width / 2, h2])
-    pos_a = np.zeros(3)
-    size_b = np.array([block.width / 2, block.short_length / 2, h2])
-    pos_b = np.array(
-        [block.long_length / 2 - block.width / 2, block.width / 2 + block.short_length / 2, 0.0]
-    )
+    w = block.width
+    size_a = np.array([block.long_length / 2, w / 2, h2])
+    pos_a = np.array([w / 2, 0.0, 0.0])  # free part [-l/2, l/2 - w] centred on the origin
+    size_b = np.array([w / 2, block.short_length / 2, h2])
+    pos_b = np.array([block.long_length / 2, w / 2 + block.short_length / 2, 0.0])
     return size_a, pos_a, size_b, pos_b
 
 

@@ -56,11 +56,15 @@ STATE_NAMES = ("x", "y", "z", "yaw", "opening")
 
 # Gripper geometry (metres). Fingertips are at the carriage origin's height, so the z joint
 # position *is* the fingertip height above the table.
-_FINGER_HALF = (0.008, 0.005, 0.03)  # finger box half-sizes (x, y, z)
+_FINGER_HALF = (0.008, 0.008, 0.03)  # finger box half-sizes (x, y, z)
 _FINGER_TRAVEL = 0.04  # each finger closes by this much from fully open
 _FINGER_CLOSED_TARGET = _FINGER_TRAVEL + 0.01  # position target of a closing finger
 _OPEN_GAP = 0.08  # inner-face distance when fully open
 _PALM_HALF = (0.012, 0.055, 0.008)
+_PAD_HALF_Y = (
+    0.002  # finger pads: thin boxes on the inner faces, the only finger part cloth touches
+)
+_CLOTH_RADIUS = 0.005  # flex vertex radius: the sheet is 1 cm thick, so fingers can pinch it
 
 # userdata layout: [0:4] interpolation start (x, y, z, yaw), [4:8] target, [8] finger command.
 _UD_START, _UD_TARGET, _UD_FINGER, _NUSERDATA = slice(0, 4), slice(4, 8), 8, 9
@@ -101,14 +105,16 @@ def build_xml(config: TabletopConfig) -> str:
     cloth = ""
     if config.cloth:
         n, s = config.cloth_count, config.cloth_spacing
-        # A thin sheet: vertices are small spheres (radius) joined by stretch-stiff edges
-        # (edge equality) with bending resistance from the shell elasticity.
+        # A sheet of triangles inflated by the vertex radius, with stretch-stiff edges (edge
+        # equality). Collision bits: the cloth (2) touches the table, the objects and the
+        # finger *pads* only, never the finger bodies, so it cannot drape over a finger and
+        # stay hooked on it after the fingers open.
         cloth = f"""
     <flexcomp name="{CLOTH_NAME}" type="grid" count="{n} {n} 1" spacing="{s} {s} {s}"
-              pos="0 0 0.004" radius="0.003" dim="2" mass="0.04" rgba="0.85 0.85 0.9 1">
+              pos="0 0 {_CLOTH_RADIUS + 0.001:g}" radius="{_CLOTH_RADIUS:g}" dim="2" mass="0.1" rgba="0.85 0.85 0.9 1">
       <edge equality="true" damping="0.002"/>
-      <contact condim="4" friction="1 0.02 0.0001" solref="0.01 1" selfcollide="none"
-               internal="false"/>
+      <contact condim="4" friction="1.5 0.02 0.0001" solref="0.01 1" selfcollide="none"
+               contype="2" conaffinity="2"/>
     </flexcomp>"""
     camera_xml = "\n    ".join(cams.camera_xml(name) for name in cams.CAMERAS)
     opt_w = max(config.image_width, 64)
@@ -135,16 +141,18 @@ def build_xml(config: TabletopConfig) -> str:
   <default>
     <geom solref="0.01 1" solimp="0.95 0.99 0.001"/>
     <default class="object">
-      <geom type="box" condim="4" friction="0.6 0.005 0.0001" density="{config.object_density:g}"/>
+      <geom type="box" condim="4" friction="0.6 0.005 0.0001" density="{config.object_density:g}"
+            contype="1" conaffinity="3"/>
     </default>
     <default class="finger">
-      <geom type="box" condim="4" friction="2.0 0.03 0.0001" rgba="0.25 0.25 0.28 1"/>
+      <geom type="box" condim="4" friction="1.0 0.03 0.0001" rgba="0.25 0.25 0.28 1"/>
     </default>
   </default>
   <worldbody>
     <light name="sun" directional="true" pos="0 0 2" dir="0.2 0.3 -1" diffuse="0.35 0.35 0.35"
            specular="0 0 0" castshadow="false"/>
     <geom name="table" type="plane" size="1.5 1.5 0.5" rgba="0.55 0.5 0.45 1" condim="3"
+          contype="1" conaffinity="3"
           friction="0.6 0.005 0.0001"/>
     {camera_xml}
     <body name="gripper" gravcomp="1">
@@ -162,15 +170,21 @@ def build_xml(config: TabletopConfig) -> str:
             rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0" mass="0"/>
       <body name="finger_left" pos="0 {finger_y:g} 0" gravcomp="1">
         <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {_FINGER_TRAVEL:g}"
-               damping="60" armature="0.01"/>
+               damping="60" armature="0.01" solreflimit="0.01 1"/>
         <geom name="finger_left" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
               mass="0.02"/>
+        <geom name="finger_left_pad" class="finger" pos="0 {-(fy - _PAD_HALF_Y):g} {fz:g}"
+              size="{fx:g} {_PAD_HALF_Y:g} {fz:g}" contype="2" conaffinity="2" mass="0"
+              group="3"/>
       </body>
       <body name="finger_right" pos="0 {-finger_y:g} 0" gravcomp="1">
         <joint name="finger_right" type="slide" axis="0 1 0" range="0 {_FINGER_TRAVEL:g}"
-               damping="60" armature="0.01"/>
+               damping="60" armature="0.01" solreflimit="0.01 1"/>
         <geom name="finger_right" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
               mass="0.02"/>
+        <geom name="finger_right_pad" class="finger" pos="0 {fy - _PAD_HALF_Y:g} {fz:g}"
+              size="{fx:g} {_PAD_HALF_Y:g} {fz:g}" contype="2" conaffinity="2" mass="0"
+              group="3"/>
       </body>
     </body>{"".join(objects)}{cloth}
   </worldbody>
@@ -227,8 +241,8 @@ class GroundTruth:
         object_visible: ``[N, V]`` in frame and not occluded.
         gripper: ``[5]`` x, y, z, yaw, opening (same as the observed ``state``).
         camera_matrices: ``[V, 3, 4]`` pinhole matrices (:func:`cameras.camera_matrix`).
-        cloth_points: ``[K, 3]`` cloth corners (4, in grid order) and centre; ``K = 0``
-            without cloth.
+        cloth_points: ``[K, 3]`` cloth points named by ``CLOTH_POINT_NAMES`` (4 corners, 4
+            edge midpoints, centre); ``K = 0`` without cloth.
         cloth_pixels: ``[K, V, 2]``; ``cloth_visible``: ``[K, V]`` (in frame only; MuJoCo's
             ray casting ignores flex occluders).
     """
@@ -245,9 +259,50 @@ class GroundTruth:
     cloth_pixels: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
     cloth_visible: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))
 
+    @property
+    def point_pixels(self) -> np.ndarray:
+        """``[N + K, V, 2]``: object reference points, then cloth points (task designations)."""
+        return np.concatenate(
+            [self.object_pixels, self.cloth_pixels.reshape(-1, *self.object_pixels.shape[1:])]
+        )
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """``[N + K, 3]``: object reference points, then cloth points."""
+        return np.concatenate([self.object_positions, self.cloth_points.reshape(-1, 3)])
+
+    @property
+    def point_visible(self) -> np.ndarray:
+        """``[N + K, V]``."""
+        return np.concatenate(
+            [self.object_visible, self.cloth_visible.reshape(-1, self.object_visible.shape[1])]
+        )
+
     def as_dict(self) -> dict[str, np.ndarray]:
         """Plain ``{name: array}`` (for storage)."""
         return {k: np.asarray(v) for k, v in self.__dict__.items()}
+
+
+#: Names of the cloth ground-truth points, in ``GroundTruth.cloth_points`` order. Vertex
+#: ``i * n + j`` is grid cell (i, j), with i along world x and j along world y.
+CLOTH_POINT_NAMES = (
+    "corner_i0_j0",
+    "corner_i0_j1",
+    "corner_i1_j0",
+    "corner_i1_j1",
+    "edge_i0",
+    "edge_i1",
+    "edge_j0",
+    "edge_j1",
+    "centre",
+)
+
+
+def cloth_point_vertices(n: int) -> list[int]:
+    """Vertex indices of :data:`CLOTH_POINT_NAMES` in an ``n x n`` grid (edge midpoints and
+    the centre are the middle vertices, exact for odd ``n``)."""
+    h = n // 2
+    return [0, n - 1, n * (n - 1), n * n - 1, h, (n - 1) * n + h, h * n, h * n + n - 1, h * n + h]
 
 
 class TabletopPhysics(dm_mujoco.Physics):
@@ -279,7 +334,8 @@ class TabletopPhysics(dm_mujoco.Physics):
         """``[5]`` fingertip x, y, z (m), yaw (rad), finger opening (m)."""
         q = self.data.qpos
         opening = _OPEN_GAP - q[self._finger_qadr[0]] - q[self._finger_qadr[1]]
-        return np.array([q[0], q[1], q[2], q[3], opening])
+        # Squeezing the closed limits compresses them by a few mm: report 0, not a negative gap.
+        return np.array([q[0], q[1], q[2], q[3], min(max(opening, 0.0), _OPEN_GAP)])
 
     def set_gripper(self, xyz: np.ndarray, yaw: float, closed: bool) -> None:
         """Teleport the gripper and its targets (used at reset and for rendering goals)."""
@@ -358,25 +414,64 @@ class TabletopTask(base.Task):
                 ids["object_qadr"].append(int(m.jnt_qposadr[m.joint(f"distractor{i}").id]))
             ids["camera"] = [m.camera(name).id for name in cfg.cameras]
             if cfg.cloth:
-                fid = m.flex(CLOTH_NAME).id
+                fid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, CLOTH_NAME)
                 adr, num = int(m.flex_vertadr[fid]), int(m.flex_vertnum[fid])
                 n = cfg.cloth_count
                 ids["cloth_vert"] = (adr, num)
-                # corners in grid order, then the centre vertex
-                corners = [0, n - 1, n * (n - 1), n * n - 1]
-                ids["cloth_points"] = [adr + c for c in corners] + [adr + (n * n) // 2]
+                ids["cloth_points"] = [adr + k for k in cloth_point_vertices(n)]
                 bodies = m.flex_vertbodyid[adr : adr + num]
-                qadr = []
+                qadr, dofadr = [], []
                 for body in bodies:
                     jnt0, nj = int(m.body_jntadr[body]), int(m.body_jntnum[body])
                     qadr.append([int(m.jnt_qposadr[j]) for j in range(jnt0, jnt0 + nj)])
-                ids["cloth_qadr"] = qadr
+                    dofadr.append([int(m.jnt_dofadr[j]) for j in range(jnt0, jnt0 + nj)])
+                ids["cloth_qadr"], ids["cloth_dofadr"] = qadr, dofadr
             self._ids = ids
         return self._ids
 
     @property
     def num_bodies(self) -> int:
         return self.config.num_objects + self.config.num_distractors
+
+    # ------------------------------------------------------------------ direct pose access
+    def set_object_pose(
+        self, physics: TabletopPhysics, index: int, position, yaw: float | None = None
+    ) -> None:
+        """Teleport object ``index`` (task objects first, then distractors) to a pose.
+
+        ``position`` is the reference point ``[3]`` (``[2]``: resting on the table); ``yaw``
+        about world z (``None``: keep the current orientation). Velocities of the object are
+        zeroed. Call ``physics.forward()`` before rendering / ground truth.
+        """
+        adr = self._indices(physics)["object_qadr"][index]
+        q = physics.data.qpos
+        p = np.asarray(position, dtype=np.float64)
+        if p.shape == (2,):
+            heights = [b.height for b in self.scene.blocks] + [
+                d.height for d in self.scene.distractors
+            ]
+            p = np.array([p[0], p[1], heights[index] / 2])
+        q[adr : adr + 3] = p
+        if yaw is not None:
+            q[adr + 3 : adr + 7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+        m = physics.model.ptr
+        dof = m.jnt_dofadr[m.body_jntadr[self._indices(physics)["object_body"][index]]]
+        physics.data.qvel[dof : dof + 6] = 0.0
+
+    def cloth_vertices(self, physics: TabletopPhysics) -> np.ndarray:
+        """``[n * n, 3]`` cloth vertex positions; vertex ``i * n + j`` is grid cell (i, j)."""
+        adr, num = self._indices(physics)["cloth_vert"]
+        return physics.data.flexvert_xpos[adr : adr + num].copy()
+
+    def set_cloth_vertices(self, physics: TabletopPhysics, positions: np.ndarray) -> None:
+        """Teleport every cloth vertex (``[n * n, 3]`` world positions), zeroing velocities."""
+        ids = self._indices(physics)
+        current = self.cloth_vertices(physics)
+        q, qvel = physics.data.qpos, physics.data.qvel
+        for k, (qadr, dofadr) in enumerate(zip(ids["cloth_qadr"], ids["cloth_dofadr"])):
+            for axis, (a, v) in enumerate(zip(qadr[:3], dofadr[:3])):
+                q[a] += positions[k, axis] - current[k, axis]
+                qvel[v] = 0.0
 
     # ------------------------------------------------------------------ episode
     def initialize_episode(self, physics: TabletopPhysics) -> None:
