@@ -185,3 +185,16 @@ def test_goal_image_cost_needs_no_tracker():
     assert action.shape == (2,) and info.estimate is None and np.isfinite(info.best_cost)
     with pytest.raises(ValueError, match="need a tracker"):
         mpc.reset(obs, _designated, _goal_pixels)
+
+
+def test_opencv_tracker_box_at_the_border_and_registration_goal_outside_the_frame():
+    env, ts, designated, goal_pixels, _ = push_setup()
+    obs = observe(env, ts)
+    corner = torch.tensor([[[1.0, 2.0]]])
+    tracker = OpenCVTracker(box_size=12, upscale=4)
+    tracker.reset(obs, corner, goal_pixels)
+    est = tracker.update(obs, None, torch.zeros(1, 2))  # same frame: the pixel stays put
+    assert torch.allclose(est.pixels, corner, atol=1.0)
+    reg = RegistrationTracker(RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))))
+    est = reg.reset(obs, designated, torch.tensor([[[-3.0, 70.0]]]), obs.images)
+    assert torch.allclose(est.pixels[0, 1], torch.tensor([0.0, 63.0]))

@@ -154,8 +154,10 @@ class RegistrationTracker(Tracker):
                 raise ValueError("RegistrationTracker(use_goal=True) needs goal images; the task gave none")
             refs.append(goal_images.float())
             pts.append(goal_pixels.float())
+        h, w = observation.images.shape[-2:]
         self.references = torch.stack(refs)  # [R, V, C, H, W]
-        self.reference_points = torch.stack(pts)  # [R, V, P, 2]
+        pts = torch.stack(pts)  # [R, V, P, 2]; a goal may project just outside the frame
+        self.reference_points = torch.stack((pts[..., 0].clamp(0, h - 1), pts[..., 1].clamp(0, w - 1)), -1)
         return self._estimate(observation)
 
     def _estimate(self, observation: Observation) -> TrackEstimate:
@@ -203,13 +205,18 @@ class OpenCVTracker(Tracker):
         s = self.upscale
         side = self.box_size * s
         self.trackers = []
+        self.offsets: list[tuple[int, int, float, float]] = []
         for view in range(v):
             frame = self._frame(observation.images, view)
             row = []
             for i in range(p):
                 r, c = (designated_pixels[view, i].float() * s).tolist()
+                fh, fw = frame.shape[:2]
+                x0 = min(max(int(round(c - side / 2)), 0), fw - side)  # keep the box inside the frame
+                y0 = min(max(int(round(r - side / 2)), 0), fh - side)
                 tracker = cv2.TrackerMIL_create()
-                tracker.init(frame, (int(round(c - side / 2)), int(round(r - side / 2)), side, side))
+                tracker.init(frame, (x0, y0, side, side))
+                self.offsets.append((view, i, r / s - (y0 + side / 2) / s, c / s - (x0 + side / 2) / s))
                 row.append(tracker)
             self.trackers.append(row)
         self.pixels = designated_pixels.clone().float()
@@ -225,8 +232,9 @@ class OpenCVTracker(Tracker):
             for i, tracker in enumerate(row):
                 ok, (x, y, bw, bh) = tracker.update(frame)
                 if ok:  # a lost target keeps its last position
-                    centre_r = (y + bh / 2) / s
-                    centre_c = (x + bw / 2) / s
+                    _, _, dr, dc = self.offsets[view * len(row) + i]  # pixel relative to its box centre
+                    centre_r = (y + bh / 2) / s + dr
+                    centre_c = (x + bw / 2) / s + dc
                     self.pixels[view, i] = torch.tensor([min(max(centre_r, 0), h - 1), min(max(centre_c, 0), w - 1)])
         return TrackEstimate(self.pixels.clone())
 
