@@ -33,10 +33,10 @@ from vf_lightning.planning.pixels import points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, VideoPredictor, objective
 
 
-def gemm_flops(size: int, repeats: int = 5) -> float:
-    """fp32 FLOP/s of a ``size x size`` matmul (best of ``repeats``)."""
-    a = torch.randn(size, size)
-    b = torch.randn(size, size)
+def gemm_flops(size: int, repeats: int = 5, dtype: torch.dtype = torch.float32) -> float:
+    """FLOP/s of a ``size x size`` matmul in ``dtype`` (best of ``repeats``)."""
+    a = torch.randn(size, size, dtype=dtype)
+    b = torch.randn(size, size, dtype=dtype)
     torch.mm(a, b)
     best = float("inf")
     for _ in range(repeats):
@@ -57,6 +57,7 @@ def main() -> None:
     p.add_argument("--height", type=int, default=48)
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--chunk_size", type=int, default=None)
+    p.add_argument("--precision", choices=["32", "bf16"], default="32", help="bf16 = bfloat16 autocast")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--gemm_size", type=int, default=1024)
@@ -65,11 +66,11 @@ def main() -> None:
     torch.manual_seed(0)
 
     if args.checkpoint:
-        predictor = VideoPredictor.from_checkpoint(args.checkpoint, chunk_size=args.chunk_size, return_images=False)
+        predictor = VideoPredictor.from_checkpoint(args.checkpoint, chunk_size=args.chunk_size, return_images=False, precision=args.precision)
     else:
         from vf_lightning.models.sna import SNAPredictor
 
-        predictor = VideoPredictor(SNAPredictor(action_dim=2, ngf=args.ngf), chunk_size=args.chunk_size, return_images=False)
+        predictor = VideoPredictor(SNAPredictor(action_dim=2, ngf=args.ngf), chunk_size=args.chunk_size, return_images=False, precision=args.precision)
     action_dim = predictor.action_dim or 2
     v, h, w = args.views, args.height, args.width
     context = PlanningContext(images=torch.rand(predictor.context_frames, v, 3, h, w))
@@ -93,11 +94,13 @@ def main() -> None:
         cem.optimize(fn, args.horizon, action_dim, generator=torch.Generator().manual_seed(r))
         times.append(time.perf_counter() - t)
     gemm_after = gemm_flops(args.gemm_size)
+    gemm_bf16 = gemm_flops(args.gemm_size, dtype=torch.bfloat16)
     seconds = statistics.median(times)
     model_flops = rollout_flops * args.num_iterations / seconds
     gemm = max(gemm_before, gemm_after)
     report = {
         "threads": args.threads,
+        "precision": args.precision,
         "model": args.checkpoint or f"untrained SNA ngf={args.ngf}",
         "M": args.num_samples,
         "iterations": args.num_iterations,
@@ -109,11 +112,12 @@ def main() -> None:
         "model_gflops_per_s": round(model_flops / 1e9, 2),
         "gemm_gflops_per_s": round(gemm / 1e9, 2),
         "model_over_gemm": round(model_flops / gemm, 3),
+        "bf16_gemm_gflops_per_s": round(gemm_bf16 / 1e9, 2),
     }
     print(json.dumps(report, indent=2))
     print(
         f"one replanning step (M={args.num_samples}, {args.num_iterations} iterations, H={args.horizon}, "
-        f"{h}x{w}, {v} views, {args.threads} thread(s), shared machine): {seconds:.2f} s; "
+        f"{h}x{w}, {v} views, {args.threads} thread(s), precision {args.precision}, shared machine): {seconds:.2f} s; "
         f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s)"
     )
 

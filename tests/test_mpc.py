@@ -198,3 +198,20 @@ def test_opencv_tracker_box_at_the_border_and_registration_goal_outside_the_fram
     reg = RegistrationTracker(RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))))
     est = reg.reset(obs, designated, torch.tensor([[[-3.0, 70.0]]]), obs.images)
     assert torch.allclose(est.pixels[0, 1], torch.tensor([0.0, 63.0]))
+
+
+def test_bf16_rollouts_match_fp32():
+    from vf_lightning.planning.pixels import points_to_distributions
+    from vf_lightning.planning.predictor import PlanningContext
+
+    net = tiny_sna()
+    ctx = PlanningContext(images=torch.rand(2, 1, 3, 48, 64, generator=torch.Generator().manual_seed(0)))
+    pd = points_to_distributions(torch.tensor([[[20.0, 30.0]]]), 48, 64, sigma=2.0)
+    actions = torch.randn(3, 2, 2, generator=torch.Generator().manual_seed(1)) * 0.03
+    fp32 = VideoPredictor(net).rollout(ctx, actions, pd)
+    bf16 = VideoPredictor(net, precision="bf16").rollout(ctx, actions, pd)
+    assert bf16.images.dtype == torch.float32
+    assert (fp32.images - bf16.images).abs().max() < 0.05
+    assert (fp32.pixel_distributions - bf16.pixel_distributions).abs().max() < 1e-3
+    with pytest.raises(ValueError, match="precision must be '32' or 'bf16'; got 'fp8'"):
+        VideoPredictor(net, precision="fp8")

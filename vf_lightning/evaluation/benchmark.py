@@ -99,12 +99,14 @@ class ModelConfig:
         class_path: another LightningModule class that wrote the checkpoint, or ``None``.
         device: where it runs.
         chunk_size: evaluate the M samples in chunks of this size (``None`` = all at once).
+        precision: ``"32"`` or ``"bf16"`` (bfloat16 autocast; faster on AMX/AVX512-bf16 CPUs).
     """
 
     checkpoint: str | None = None
     class_path: str | None = None
     device: str = "cpu"
     chunk_size: int | None = None
+    precision: Literal["32", "bf16"] = "32"
 
 
 @dataclass
@@ -399,7 +401,8 @@ class _RowRunner:
             if checkpoint is None:
                 raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
             self.predictor = VideoPredictor.from_checkpoint(
-                checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True
+                checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True,
+                precision=cfg.predictor.precision,
             )
         elif row.tracker == "predictor":
             raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
