@@ -18,6 +18,7 @@ env:
 predictor:
   checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
+  precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
 registration:
   checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:

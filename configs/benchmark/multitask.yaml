@@ -23,6 +23,7 @@ env:
 predictor:
   checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # configs/sna.yaml on data/grasp, action_dim 5
   device: cpu
+  precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
 registration:
   checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:

@@ -20,6 +20,7 @@ env:
 predictor:
   checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
+  precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
 planner:
   horizon: 13
   replan_every: 1
