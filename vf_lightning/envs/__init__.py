@@ -57,11 +57,36 @@ defaults to ``egl`` in ``vf_lightning/__init__.py``: import ``vf_lightning`` bef
 when triton is installed (``cameras.prepare_gl``): with Mesa's software EGL, loading triton
 (``import lightning`` does) *after* dm_control/a GL context segfaults the process.
 
+Direct scene access (for data generators that write poses, e.g. the classifier data)
+---------------------------------------------------------------------------------------
+``env.task.set_object_pose(physics, i, position[3 or 2], yaw=None)``,
+``env.task.cloth_vertices(physics) -> [n*n, 3]`` (vertex ``i*n + j`` = grid cell (i, j), i along
+x), ``env.task.set_cloth_vertices(physics, positions)``,
+``env.physics.set_gripper(xyz, yaw, closed)``, ``env.physics.targets`` (``[4]`` x, y, z, yaw
+position targets), ``env.task.scene`` (the episode's ``SceneParams``: ``blocks`` with sizes,
+``radius`` and ``rgba``; ``distractors``). Call ``env.physics.forward()`` before rendering.
+``GroundTruth.point_pixels`` / ``point_positions`` / ``point_visible`` concatenate object
+reference points and cloth points (``CLOTH_POINT_NAMES``: 4 corners, 4 edge midpoints, centre).
+
 Tasks and baselines
 -------------------
-:mod:`vf_lightning.envs.tasks` (task specs with designated/goal pixels, goal images and
-success metrics for the five families) and :mod:`vf_lightning.envs.scripted` (the paper's
-calibrated-camera scripted baseline).
+:mod:`vf_lightning.envs.tasks`:
+
+* ``FAMILIES = ("push", "multiobj", "relative", "lift", "cloth_fold")``, ``DIRECTIONS``.
+* ``make_task(family, env, seed, threshold=None, ...) -> TaskSpec``: resets ``env`` to the
+  scene of ``seed``, leaves it at the initial state. ``TaskSpec`` fields: ``timestep``
+  (initial TimeStep), ``initial_state`` (SimState), ``designated_objects`` ``[P]`` (indices
+  into ``GroundTruth.point_pixels``; object indices for rigid families),
+  ``designated_pixels`` / ``goal_pixels`` ``[V, P, 2]``, ``goal_positions`` ``[P, 3]``,
+  ``moving`` ``[P]``, ``goal_images`` ``[V, H, W, 3]`` uint8 (objects at goal poses; same
+  layout as observations, convert like them), ``threshold`` (m), ``threshold_pixels``
+  (64-px width), ``direction`` (relative), ``info``.
+* ``spec.evaluate(env) -> dict``: ``success``, ``distance`` (m, mean over points),
+  ``pixel_distance`` (first camera, 64-px width; compare with the paper's 15 px),
+  ``success_pixels``, ``distances``, ``pixel_distances``.
+* ``scripted_baseline(env, spec, max_steps=None, orientation="ground_truth")``: the paper's
+  calibrated-camera open-loop pick-carry-place baseline (:mod:`vf_lightning.envs.scripted`:
+  ``CalibratedCameraBaseline``, ``waypoint_actions``, ``Waypoint``, ``grasp_yaw``).
 """
 
 # Must run before dm_control is imported: see cameras.prepare_gl (Mesa EGL + triton segfault).
@@ -71,6 +96,7 @@ prepare_gl()
 
 from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig  # noqa: E402
 from vf_lightning.envs.tabletop import (  # noqa: E402
+    CLOTH_POINT_NAMES,
     STATE_NAMES,
     GroundTruth,
     SimState,
@@ -83,6 +109,7 @@ from vf_lightning.envs.tabletop import (  # noqa: E402
 
 __all__ = [
     "ACTION_SPACES",
+    "CLOTH_POINT_NAMES",
     "CAMERA_NAMES",
     "STATE_NAMES",
     "GroundTruth",

@@ -41,6 +41,7 @@ from vf_lightning.envs.objects import (
 )
 
 __all__ = [
+    "CLOTH_POINT_NAMES",
     "STATE_NAMES",
     "GroundTruth",
     "SimState",
@@ -48,6 +49,7 @@ __all__ = [
     "TabletopPhysics",
     "TabletopTask",
     "build_xml",
+    "cloth_point_vertices",
     "make_env",
 ]
 
