@@ -45,3 +45,14 @@ def test_summarize_success_rate_standard_error_and_means():
     table = markdown_table("push", {"registration": s, "empty": summarize([])}, expected=4)
     assert "| registration | 4 | 75.0 ± 21.7 | 4.0 ± 2.0 |" in table
     assert "| empty | 0 |" in table
+
+
+def test_multiobjective_rows_report_moved_and_stationary_improvement():
+    results = [
+        {"success": False, "final_distance": 0.1, "improvement": 0.0, "moved_pixel_improvement": 10.0, "stationary_pixel_improvement": -1.0},
+        {"success": False, "final_distance": 0.1, "improvement": 0.0, "moved_pixel_improvement": 12.0, "stationary_pixel_improvement": -2.0},
+    ]
+    s = summarize(results)
+    assert s["moved_pixel_improvement"] == pytest.approx(11.0) and s["stationary_pixel_improvement"] == pytest.approx(-1.5)
+    table = markdown_table("multiobj", {"sna": s})
+    assert "| sna | 11.0 ± 1.0 | -1.5 ± 0.5 |" in table

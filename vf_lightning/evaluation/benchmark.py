@@ -289,6 +289,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     for key in ("final_distance", "improvement", "final_pixel_distance", "pixel_improvement", "initial_distance"):
         m, se = _mean_se([r.get(key) for r in results])
         out[key], out[key + "_se"] = m, se
+    for key in ("moved_pixel_improvement", "stationary_pixel_improvement", "moved_improvement", "stationary_improvement"):
+        if any(key in r for r in results):
+            out[key], out[key + "_se"] = _mean_se([r.get(key) for r in results])
     replans = sum(int(r.get("num_replans", 0)) for r in results)
     seconds = sum(float(r.get("planning_seconds", 0.0)) for r in results)
     out["num_replans"] = replans
@@ -325,6 +328,18 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
             f"| {_fmt(s['final_pixel_distance'], s['final_pixel_distance_se'])} "
             f"| {_fmt(s['planning_seconds_per_replan'], float('nan'), 1, 2)} |"
         )
+    split = {row: s for row, s in summary.items() if "moved_pixel_improvement" in s}
+    if split:  # multi-objective tasks: paper Table 1
+        lines += [
+            "",
+            "| row | moved improvement (px@64) | stationary improvement (px@64) |",
+            "|---|---|---|",
+        ]
+        for row, s in split.items():
+            lines.append(
+                f"| {row} | {_fmt(s['moved_pixel_improvement'], s['moved_pixel_improvement_se'])} "
+                f"| {_fmt(s['stationary_pixel_improvement'], s['stationary_pixel_improvement_se'])} |"
+            )
     lines += ["", "Success rate ± binomial standard error; distances ± standard error of the mean."]
     return "\n".join(lines) + "\n"
 
@@ -449,6 +464,7 @@ class _RowRunner:
             "initial_pixel_distance": float(initial.get("pixel_distance", float("nan"))),
             "final_pixel_distance": float(final.get("pixel_distance", float("nan"))),
             "pixel_improvement": float(initial.get("pixel_distance", float("nan")) - final.get("pixel_distance", float("nan"))),
+            **_split_improvements(task, initial, final),
             "steps": cfg.suite.max_steps,
             "num_replans": replans,
             "planning_seconds": planning_seconds,
@@ -522,6 +538,21 @@ class _RowRunner:
         if sim_env is not None:
             sim_env.close()
         return planning_seconds, replans
+
+
+def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any]) -> dict[str, float]:
+    """Paper Table 1: improvement of the moved and of the stationary designated points (m, px@64)."""
+    moving = np.asarray(getattr(task, "moving", []), dtype=bool)
+    if moving.size == 0 or moving.all() or "distances" not in initial:
+        return {}
+    gain = np.asarray(initial["distances"]) - np.asarray(final["distances"])
+    pix = np.asarray(initial["pixel_distances"])[0] - np.asarray(final["pixel_distances"])[0]
+    return {
+        "moved_improvement": float(gain[moving].mean()),
+        "stationary_improvement": float(gain[~moving].mean()),
+        "moved_pixel_improvement": float(pix[moving].mean()),
+        "stationary_pixel_improvement": float(pix[~moving].mean()),
+    }
 
 
 def _write_gif(path: Path, record: dict[str, Any]) -> None:
