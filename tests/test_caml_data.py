@@ -1,0 +1,154 @@
+"""Relative-arrangement tasks rendered in the tabletop env: labels, storage, meta-batches."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from vf_lightning.data.relative import (
+    DIRECTIONS,
+    RelativeSpec,
+    RelativeTaskDataset,
+    RelativeTasksDataModule,
+    direction_of,
+    generate_relative_dataset,
+    load_relative_dataset,
+)
+
+pytestmark = pytest.mark.render
+
+SPEC = RelativeSpec(num_pairs=2, images_per_direction=4, image_height=32, image_width=32, seed=3)
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    try:
+        from vf_lightning.envs.tabletop import make_env
+
+        env = make_env(num_objects=1, cameras=("front",), image_height=16, image_width=16)
+        env.reset(seed=0)
+        env.render()
+        env.close()
+    except Exception as err:  # no GL backend: say so instead of failing every test
+        pytest.skip(f"tabletop rendering unavailable ({type(err).__name__}: {err})")
+    path = tmp_path_factory.mktemp("relative") / "train.h5"
+    generate_relative_dataset(path, SPEC, progress=False)
+    return path
+
+
+def test_direction_of_compass():
+    offsets = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1.0]])
+    assert direction_of(offsets).tolist() == list(range(8))
+    assert DIRECTIONS[direction_of(np.array([0.1, -0.01]))] == "E"
+
+
+def test_generated_labels_match_the_simulated_poses(rendered):
+    data = load_relative_dataset(rendered, SPEC)
+    n = SPEC.num_pairs * 8 * SPEC.images_per_direction
+    assert data.images.shape == (n, 1, 32, 32, 3) and data.images.dtype == np.uint8
+    with h5py.File(rendered) as f:
+        xy = f["object_xy"][()]
+        dis = f["distractor_xy"][()]
+        gripper = f["gripper"][()]
+        pixels = f["object_pixels"][()]
+        assert json.loads(f.attrs["spec"]) == SPEC.as_json()
+    assert (direction_of(xy[:, 0] - xy[:, 1]) == data.direction).all()
+    assert np.bincount(data.direction, minlength=8).tolist() == [n // 8] * 8
+    dist = np.linalg.norm(xy[:, 0] - xy[:, 1], axis=-1)
+    assert (dist >= SPEC.distance_range[0] - 1e-6).all() and (dist <= SPEC.distance_range[1] + 1e-6).all()
+    # distractors: present in some images, absent (NaN) otherwise, counts consistent
+    present = ~np.isnan(dis[..., 0])
+    assert (present.sum(1) == data.num_distractors).all()
+    assert 0.1 < (data.num_distractors > 0).mean() < 0.6
+    # the arm moves around: it is not a cue for the task
+    assert gripper[:, :2].std(0).min() > 0.05
+    # both blocks inside the frame of the classifier's camera
+    assert (pixels[:, :, 0, 0] > -0.5).all() and (pixels[:, :, 0, 0] < 31.5).all()
+    # different pairs have different block colours, and images differ
+    per_pair = [data.images[data.pair == p].mean() for p in range(SPEC.num_pairs)]
+    assert per_pair[0] != per_pair[1]
+    assert len({data.images[i].tobytes() for i in range(n)}) == n
+
+
+def test_generation_is_deterministic(rendered, tmp_path):
+    again = generate_relative_dataset(tmp_path / "again.h5", SPEC, progress=False)
+    a, b = load_relative_dataset(rendered), load_relative_dataset(again)
+    assert np.array_equal(a.images, b.images) and np.array_equal(a.direction, b.direction)
+
+
+def test_spec_mismatch_and_corrupt_files_are_refused(rendered, tmp_path):
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="num_pairs: stored=2 wanted=3"):
+        load_relative_dataset(rendered, replace(SPEC, num_pairs=3))
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(b"not hdf5")
+    with pytest.raises(ValueError, match="bad.h5 is not a readable HDF5 file"):
+        load_relative_dataset(bad)
+    with pytest.raises(FileNotFoundError, match="nope.h5"):
+        load_relative_dataset(tmp_path / "nope.h5")
+
+
+def test_task_items_are_positives_and_same_pair_negatives(rendered):
+    data = load_relative_dataset(rendered)
+    ds = RelativeTaskDataset(data, view="front", support_size=2, query_positives=2, query_negatives=3, random=False)
+    assert len(ds) == SPEC.num_pairs * 8
+    lookup = {data.images[i, 0].tobytes(): i for i in range(len(data.pair))}
+    for i in (0, 5, 11):
+        item = ds[i]
+        assert item["support"].shape == (2, 3, 32, 32) and item["query"].shape == (5, 3, 32, 32)
+        assert item["query_labels"].tolist() == [1, 1, 0, 0, 0]
+        p, d = int(item["pair"]), int(item["direction"])
+
+        def index(img: torch.Tensor) -> int:
+            return lookup[(img.permute(1, 2, 0) * 255).round().to(torch.uint8).numpy().tobytes()]
+
+        support_idx = [index(x) for x in item["support"]]
+        query_idx = [index(x) for x in item["query"]]
+        assert all(data.pair[j] == p for j in support_idx + query_idx)
+        assert all(data.direction[j] == d for j in support_idx + query_idx[:2])
+        assert all(data.direction[j] != d for j in query_idx[2:])
+        assert not set(support_idx) & set(query_idx)
+        # fixed draws in validation mode
+        assert torch.equal(ds[i]["support"], item["support"])
+    with pytest.raises(ValueError, match="fewer than support_size \\+ query_positives = 5"):
+        RelativeTaskDataset(data, support_size=3, query_positives=2)
+    with pytest.raises(ValueError, match="view='side' is not a stored camera"):
+        RelativeTaskDataset(data, view="side")
+
+
+def test_datamodule_generates_once_and_batches_tasks(tmp_path):
+    kw = dict(
+        data_dir=str(tmp_path / "rel"), train_pairs=1, val_pairs=1, images_per_direction=3,
+        image_height=24, image_width=24, meta_batch_size=4, support_size=2, query_positives=1,
+        query_negatives=2, tasks_per_epoch=8,
+    )
+    dm = RelativeTasksDataModule(**kw)
+    try:
+        dm.prepare_data()
+    except Exception as err:
+        if "GL" in str(err) or "EGL" in type(err).__name__:
+            pytest.skip(f"tabletop rendering unavailable: {err}")
+        raise
+    mtimes = {s: os.path.getmtime(dm.path(s)) for s in ("train", "val")}
+    RelativeTasksDataModule(**kw).prepare_data()  # reuses the files
+    assert {s: os.path.getmtime(dm.path(s)) for s in ("train", "val")} == mtimes
+    with h5py.File(dm.path("val")) as f:
+        assert json.loads(f.attrs["spec"])["object_split"] == "heldout"
+    dm.setup("fit")
+    batch = next(iter(dm.train_dataloader()))
+    assert batch["support"].shape == (4, 2, 3, 24, 24)
+    assert batch["query"].shape == (4, 3, 3, 24, 24)
+    assert batch["query_labels"].shape == (4, 3)
+    assert len(dm.val_set) == 8
+    with pytest.raises(ValueError, match="images_per_direction: stored=3 wanted=4"):
+        RelativeTasksDataModule(**{**kw, "images_per_direction": 4}).prepare_data()
+    with pytest.raises(ValueError, match="view='top' must be one of cameras"):
+        RelativeTasksDataModule(**{**kw, "view": "top"})
+    with pytest.raises(ValueError, match="images_per_direction=2 must be >= support_size"):
+        RelativeTasksDataModule(**{**kw, "images_per_direction": 2})

@@ -1,0 +1,614 @@
+"""Relative-arrangement tasks for meta-training the few-shot goal classifier (paper §VII-C).
+
+A *task* is "object A lies in compass direction ``d`` of object B" for one pair of L-blocks
+(``d`` ∈ E, NE, N, NW, W, SW, S, SE; E = world +x, N = world +y, i.e. right / away from the
+front camera). For every pair we render many images of the two blocks in random relative
+positions, random absolute positions and yaws, the arm at a random pose (it must not matter),
+and randomly placed distractor cylinders in about a third of the images; labelling an image by
+its arrangement gives positives and negatives for all 8 tasks of the pair.
+
+Images come from the real tabletop environment (:mod:`vf_lightning.envs.tabletop`): a
+``TabletopEnv`` with two blocks draws the pair's shapes and colours at ``reset(seed)``; the
+poses of the blocks, the distractors and the gripper are then written straight into the
+physics (``qpos`` + ``mj_forward``, no stepping, so nothing moves) and the configured cameras
+render the frame. Configurations where a block's reference point is out of frame or occluded
+(e.g. by the arm) in the classifier's camera are redrawn, so every label is visible.
+
+Storage: one HDF5 file per split (``train.h5`` with the ``train`` object split, ``val.h5``
+with held-out objects by default), written under a temporary name and renamed when complete;
+its ``spec`` attribute records every generation setting, and a file whose spec differs from
+the requested one is refused with the differing keys named. Layout::
+
+    images           [N, V, H, W, 3] uint8   (V = len(cameras))
+    pair             [N] int32               object pair (scene) index
+    direction        [N] int8                index into DIRECTIONS of A relative to B
+    num_distractors  [N] int8                distractors in the image (0 in ~2/3)
+    object_xy        [N, 2, 2] float32       A and B reference points (m)
+    object_yaw       [N, 2] float32
+    distractor_xy    [N, D, 2] float32       NaN where absent
+    gripper          [N, 5] float32          x, y, z, yaw, opening
+    object_pixels    [N, 2, V, 2] float32    (row, col) of A and B in every camera
+
+:class:`RelativeTasksDataModule` samples meta-batches: per task ``K`` support positives, and a
+query set of held-out positives and negatives (negatives = the same pair in other
+arrangements, the hard and relevant case: the planner scores futures of the same scene).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import torch
+from lightning.pytorch import LightningDataModule
+from torch.utils.data import DataLoader, Dataset
+
+__all__ = [
+    "DIRECTIONS",
+    "RelativeImages",
+    "RelativeSpec",
+    "RelativeTaskDataset",
+    "RelativeTasksDataModule",
+    "direction_of",
+    "generate_relative_dataset",
+    "load_relative_dataset",
+    "spec_differences",
+]
+
+log = logging.getLogger(__name__)
+
+#: Compass directions of object A relative to object B, counter-clockwise from +x (East).
+DIRECTIONS: tuple[str, ...] = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
+
+_FORMAT_VERSION = 1
+_HIDDEN_XY = (5.0, 5.0)  # where unused distractors are parked: far outside every camera
+
+
+def direction_of(offset_xy: np.ndarray) -> np.ndarray:
+    """Compass index (into :data:`DIRECTIONS`) of offsets ``[..., 2]`` (A − B, metres) -> ``[...]`` int."""
+    angle = np.arctan2(offset_xy[..., 1], offset_xy[..., 0])
+    return (np.round(angle / (np.pi / 4)).astype(np.int64)) % 8
+
+
+@dataclass
+class RelativeSpec:
+    """Every setting of one generated split; stored in the file and compared on reuse.
+
+    Attributes:
+        num_pairs: object pairs (scenes); every pair gives 8 tasks.
+        images_per_direction: images per pair and direction; must cover the support and
+            query positives of a task (``>= support_size + query_positives``).
+        object_split: ``"train"`` or ``"heldout"`` block shapes/colours of the environment.
+        cameras: cameras rendered (the ``V`` axis), names from ``vf_lightning.envs.config``.
+        image_height: image height H.
+        image_width: image width W.
+        distractor_fraction: fraction of images with distractors (paper: about a third).
+        max_distractors: distractors per such image are drawn from 1..max_distractors.
+        distance_range: (min, max) distance between the blocks' reference points (m).
+        angle_jitter_deg: the A−B angle is the direction's angle ± U(0, this) (< 22.5, so
+            every label is unambiguous).
+        gripper_height_range: (min, max) fingertip height of the randomly placed arm (m);
+            above the blocks so the arm never intersects them.
+        visible_camera: camera in which both blocks must be visible (``None``: the first).
+        seed: base seed; pair ``p`` uses ``seed * 100_003 + p``.
+    """
+
+    num_pairs: int = 40
+    images_per_direction: int = 12
+    object_split: str = "train"
+    cameras: tuple[str, ...] = ("front",)
+    image_height: int = 48
+    image_width: int = 64
+    distractor_fraction: float = 1.0 / 3.0
+    max_distractors: int = 2
+    distance_range: tuple[float, float] = (0.12, 0.2)
+    angle_jitter_deg: float = 15.0
+    gripper_height_range: tuple[float, float] = (0.07, 0.15)
+    visible_camera: str | None = None
+    seed: int = 0
+    version: int = field(default=_FORMAT_VERSION)
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming an impossible setting."""
+        if self.num_pairs < 1:
+            raise ValueError(f"num_pairs must be >= 1, got {self.num_pairs!r}")
+        if self.images_per_direction < 1:
+            raise ValueError(f"images_per_direction must be >= 1, got {self.images_per_direction!r}")
+        if self.object_split not in ("train", "heldout"):
+            raise ValueError(f"object_split must be 'train' or 'heldout', got {self.object_split!r}")
+        if not 0.0 <= self.distractor_fraction <= 1.0:
+            raise ValueError(f"distractor_fraction must be in [0, 1], got {self.distractor_fraction!r}")
+        if not 0 <= self.max_distractors <= 4:
+            raise ValueError(f"max_distractors must be in 0..4, got {self.max_distractors!r}")
+        if self.distractor_fraction > 0 and self.max_distractors == 0:
+            raise ValueError(
+                f"distractor_fraction={self.distractor_fraction!r} > 0 needs max_distractors >= 1"
+            )
+        lo, hi = self.distance_range
+        if not 0 < lo <= hi:
+            raise ValueError(f"distance_range must satisfy 0 < min <= max, got {self.distance_range!r}")
+        if not 0 <= self.angle_jitter_deg < 22.5:
+            raise ValueError(f"angle_jitter_deg must be in [0, 22.5), got {self.angle_jitter_deg!r}")
+        zlo, zhi = self.gripper_height_range
+        if not 0 < zlo <= zhi:
+            raise ValueError(f"gripper_height_range must satisfy 0 < min <= max, got {self.gripper_height_range!r}")
+        if self.visible_camera is not None and self.visible_camera not in self.cameras:
+            raise ValueError(f"visible_camera={self.visible_camera!r} is not in cameras={list(self.cameras)}")
+
+    def as_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["cameras"] = list(self.cameras)
+        d["distance_range"] = list(self.distance_range)
+        d["gripper_height_range"] = list(self.gripper_height_range)
+        return d
+
+
+def spec_differences(stored: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
+    """``["key: stored=... wanted=..."]`` for every setting that differs."""
+    keys = sorted(set(stored) | set(wanted))
+    return [f"{k}: stored={stored.get(k)!r} wanted={wanted.get(k)!r}" for k in keys if stored.get(k) != wanted.get(k)]
+
+
+def _env_for(spec: RelativeSpec):
+    from vf_lightning.envs.tabletop import make_env
+
+    return make_env(
+        num_objects=2,
+        num_distractors=spec.max_distractors,
+        object_split=spec.object_split,
+        cameras=tuple(spec.cameras),
+        image_height=spec.image_height,
+        image_width=spec.image_width,
+        action_space="xyz",
+        # Poses are written directly; the env's own placement only has to succeed at reset.
+        min_spacing=0.08,
+    )
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _place(env, spec, direction: int, rng: np.random.RandomState, with_distractors: bool) -> dict[str, np.ndarray]:
+    """Draw one configuration of the pair in ``direction`` and write it into the physics."""
+    task, physics = env.task, env.physics
+    cfg = env.config
+    (x0, y0), (x1, y1) = cfg.object_region
+    blocks = task.scene.blocks
+    ids = task._indices(physics)  # body/joint addresses of the env (read-only use)
+    for _attempt in range(1000):
+        jitter = math.radians(spec.angle_jitter_deg)
+        angle = direction * math.pi / 4 + rng.uniform(-jitter, jitter)
+        dist = rng.uniform(*spec.distance_range)
+        offset = dist * np.array([math.cos(angle), math.sin(angle)])
+        b_lo = np.array([x0, y0]) - np.minimum(offset, 0)
+        b_hi = np.array([x1, y1]) - np.maximum(offset, 0)
+        if np.any(b_hi <= b_lo):
+            continue
+        b_xy = rng.uniform(b_lo, b_hi)
+        a_xy = b_xy + offset
+        yaws = rng.uniform(-np.pi, np.pi, size=2)
+        n_dis = int(rng.randint(1, spec.max_distractors + 1)) if with_distractors else 0
+        dis_xy = np.full((spec.max_distractors, 2), np.nan)
+        placed = [(a_xy, blocks[0].radius), (b_xy, blocks[1].radius)]
+        ok = True
+        for k in range(n_dis):
+            r = task.scene.distractors[k].radius
+            for _ in range(200):
+                p = rng.uniform([x0, y0], [x1, y1])
+                if all(np.linalg.norm(p - q) > r + rq + 0.01 for q, rq in placed):
+                    break
+            else:
+                ok = False
+                break
+            dis_xy[k] = p
+            placed.append((p, r))
+        if not ok:
+            continue
+        lo, hi = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
+        g_xy = rng.uniform(lo[:2], hi[:2])
+        g_z = rng.uniform(*spec.gripper_height_range)
+        g_yaw = rng.uniform(-cfg.yaw_range, cfg.yaw_range)
+        physics.set_gripper(np.array([g_xy[0], g_xy[1], g_z]), float(g_yaw), closed=bool(rng.rand() < 0.5))
+        q = physics.data.qpos
+        heights = [b.height for b in blocks] + [d.height for d in task.scene.distractors]
+        for i, adr in enumerate(ids["object_qadr"]):
+            if i < 2:
+                xy, yaw = (a_xy, b_xy)[i], yaws[i]
+            else:
+                k = i - 2
+                xy = dis_xy[k] if k < n_dis else np.asarray(_HIDDEN_XY) + 0.2 * k
+                yaw = 0.0
+            q[adr : adr + 3] = [xy[0], xy[1], heights[i] / 2]
+            q[adr + 3 : adr + 7] = _yaw_quat(float(yaw))
+        physics.data.qvel[:] = 0.0
+        physics.forward()
+        gt = env.ground_truth()
+        v = list(spec.cameras).index(spec.visible_camera or spec.cameras[0])
+        if not bool(gt.object_visible[:2, v].all()):
+            continue
+        return {
+            "object_xy": np.stack([a_xy, b_xy]).astype(np.float32),
+            "object_yaw": yaws.astype(np.float32),
+            "distractor_xy": dis_xy.astype(np.float32),
+            "num_distractors": np.int8(n_dis),
+            "gripper": gt.gripper.astype(np.float32),
+            "object_pixels": gt.object_pixels[:2].astype(np.float32),
+        }
+    raise RuntimeError(
+        f"could not place a visible pair in direction {DIRECTIONS[direction]} after 1000 tries "
+        f"(distance_range={spec.distance_range}, object region x=[{x0}, {x1}], y=[{y0}, {y1}])"
+    )
+
+
+def generate_relative_dataset(path: str | os.PathLike, spec: RelativeSpec, progress: bool = True) -> Path:
+    """Render a split into ``path`` (HDF5, atomic rename) and return the path.
+
+    Args:
+        path: output file; its parent is created.
+        spec: what to render (validated).
+        progress: log one line per 10 pairs.
+    """
+    spec.validate()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    env = _env_for(spec)
+    n = spec.num_pairs * len(DIRECTIONS) * spec.images_per_direction
+    v = len(spec.cameras)
+    records: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("object_xy", "object_yaw", "distractor_xy", "num_distractors", "gripper", "object_pixels")
+    }
+    images = np.zeros((n, v, spec.image_height, spec.image_width, 3), np.uint8)
+    pair = np.zeros(n, np.int32)
+    direction = np.zeros(n, np.int8)
+    i = 0
+    try:
+        for p in range(spec.num_pairs):
+            pair_seed = spec.seed * 100_003 + p
+            env.reset(seed=pair_seed)  # new block shapes and colours for this pair
+            rng = np.random.RandomState(pair_seed + 7_919)
+            for d in range(len(DIRECTIONS)):
+                for _ in range(spec.images_per_direction):
+                    rec = _place(env, spec, d, rng, with_distractors=bool(rng.rand() < spec.distractor_fraction))
+                    images[i] = env.render()
+                    pair[i], direction[i] = p, d
+                    for k, val in rec.items():
+                        records[k].append(val)
+                    i += 1
+            if progress and (p + 1) % 10 == 0:
+                log.info("relative tasks %s: rendered %d/%d pairs", path.name, p + 1, spec.num_pairs)
+    finally:
+        env.close()
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        chunk = (min(64, n), v, spec.image_height, spec.image_width, 3)
+        f.create_dataset("images", data=images, chunks=chunk, compression="gzip", compression_opts=4)
+        f.create_dataset("pair", data=pair)
+        f.create_dataset("direction", data=direction)
+        for k, vals in records.items():
+            f.create_dataset(k, data=np.stack(vals))
+        f.attrs["spec"] = json.dumps(spec.as_json())
+        f.attrs["directions"] = json.dumps(list(DIRECTIONS))
+        f.attrs["complete"] = True
+    os.replace(tmp, path)
+    return path
+
+
+@dataclass
+class RelativeImages:
+    """A loaded split: ``images [N, V, H, W, 3]`` uint8, labels and the stored spec."""
+
+    images: np.ndarray
+    pair: np.ndarray
+    direction: np.ndarray
+    num_distractors: np.ndarray
+    spec: dict[str, Any]
+
+    @property
+    def cameras(self) -> list[str]:
+        return list(self.spec["cameras"])
+
+
+def load_relative_dataset(path: str | os.PathLike, expected: RelativeSpec | None = None) -> RelativeImages:
+    """Read a split written by :func:`generate_relative_dataset` into memory.
+
+    Raises:
+        FileNotFoundError: no file.
+        ValueError: the file is incomplete/corrupt, or its spec differs from ``expected``
+            (the message lists the differing settings).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no relative-task data at {path}")
+    try:
+        with h5py.File(path, "r") as f:
+            if not f.attrs.get("complete", False):
+                raise ValueError(f"{path} is incomplete (no 'complete' attribute); delete it to regenerate")
+            spec = json.loads(f.attrs["spec"])
+            data = RelativeImages(
+                images=f["images"][()],
+                pair=f["pair"][()].astype(np.int64),
+                direction=f["direction"][()].astype(np.int64),
+                num_distractors=f["num_distractors"][()].astype(np.int64),
+                spec=spec,
+            )
+    except OSError as err:
+        raise ValueError(f"{path} is not a readable HDF5 file ({err}); delete it to regenerate") from err
+    if expected is not None:
+        diffs = spec_differences(spec, expected.as_json())
+        if diffs:
+            raise ValueError(
+                f"{path} was generated with different settings ({'; '.join(diffs)}); "
+                "delete it, or point data_dir elsewhere, to regenerate"
+            )
+    return data
+
+
+class RelativeTaskDataset(Dataset):
+    """Few-shot tasks of a split: each item is one task's support and query sets.
+
+    Args:
+        data: the loaded split.
+        view: camera (name or index into the stored cameras) the classifier sees.
+        support_size: ``K`` positives given to the inner loop (paper: 5).
+        query_positives: held-out positives in the query set.
+        query_negatives: negatives in the query set (same pair, other directions).
+        num_tasks: items per epoch; ``None`` = every (pair, direction) task once.
+        random: draw a fresh task and fresh examples on every access (training); otherwise
+            item ``i`` is task ``i mod num_tasks_total`` with examples fixed by ``seed``.
+        seed: seed of the fixed draws (validation).
+
+    Items: ``support`` ``[K, C, H, W]`` float in [0, 1], ``query`` ``[Q, C, H, W]``,
+    ``query_labels`` ``[Q]`` float in {0, 1} (positives first), ``pair`` and ``direction``
+    (the task) as int tensors.
+    """
+
+    def __init__(
+        self,
+        data: RelativeImages,
+        view: str | int = 0,
+        support_size: int = 5,
+        query_positives: int = 5,
+        query_negatives: int = 5,
+        num_tasks: int | None = None,
+        random: bool = True,
+        seed: int = 0,
+    ) -> None:
+        if isinstance(view, str):
+            if view not in data.cameras:
+                raise ValueError(f"view={view!r} is not a stored camera; stored: {data.cameras}")
+            view = data.cameras.index(view)
+        if not 0 <= int(view) < len(data.cameras):
+            raise ValueError(f"view={view!r} is out of range for {len(data.cameras)} stored cameras {data.cameras}")
+        if support_size < 1 or query_positives < 0 or query_negatives < 0 or query_positives + query_negatives < 1:
+            raise ValueError(
+                f"need support_size >= 1 and a non-empty query set, got support_size={support_size!r}, "
+                f"query_positives={query_positives!r}, query_negatives={query_negatives!r}"
+            )
+        self.view = int(view)
+        self.data = data
+        self.support_size = int(support_size)
+        self.query_positives = int(query_positives)
+        self.query_negatives = int(query_negatives)
+        self.random = bool(random)
+        self.seed = int(seed)
+        self.tasks: list[tuple[int, int]] = []
+        self.positives: dict[tuple[int, int], np.ndarray] = {}
+        self.negatives: dict[tuple[int, int], np.ndarray] = {}
+        for p in np.unique(data.pair):
+            in_pair = np.flatnonzero(data.pair == p)
+            for d in range(len(DIRECTIONS)):
+                pos = in_pair[data.direction[in_pair] == d]
+                neg = in_pair[data.direction[in_pair] != d]
+                if len(pos) == 0:
+                    continue
+                need = self.support_size + self.query_positives
+                if len(pos) < need:
+                    raise ValueError(
+                        f"task (pair {p}, {DIRECTIONS[d]}) has {len(pos)} positives, fewer than "
+                        f"support_size + query_positives = {need}; generate more images_per_direction"
+                    )
+                if len(neg) < self.query_negatives:
+                    raise ValueError(
+                        f"task (pair {p}, {DIRECTIONS[d]}) has {len(neg)} negatives, fewer than "
+                        f"query_negatives={self.query_negatives}"
+                    )
+                self.tasks.append((int(p), d))
+                self.positives[(int(p), d)] = pos
+                self.negatives[(int(p), d)] = neg
+        if not self.tasks:
+            raise ValueError("the split holds no task with positives")
+        self.num_tasks = len(self.tasks) if num_tasks is None else int(num_tasks)
+        if self.num_tasks < 1:
+            raise ValueError(f"num_tasks must be >= 1, got {num_tasks!r}")
+
+    def __len__(self) -> int:
+        return self.num_tasks
+
+    def _images(self, index: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(self.data.images[np.sort(index), self.view])  # [n, H, W, 3]
+        return x.permute(0, 3, 1, 2).float().div_(255.0)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if self.random:
+            # Drawn from torch's RNG so seed_everything and per-worker seeding apply.
+            rng = np.random.default_rng(int(torch.randint(0, 2**62, (1,))))
+            task = self.tasks[int(rng.integers(len(self.tasks)))]
+        else:
+            rng = np.random.default_rng([self.seed, i])
+            task = self.tasks[i % len(self.tasks)]
+        pos = rng.permutation(self.positives[task])
+        neg = rng.choice(self.negatives[task], size=self.query_negatives, replace=False)
+        support = pos[: self.support_size]
+        query_pos = pos[self.support_size : self.support_size + self.query_positives]
+        query = torch.cat([self._images(query_pos), self._images(neg)]) if len(neg) else self._images(query_pos)
+        labels = torch.cat([torch.ones(len(query_pos)), torch.zeros(len(neg))])
+        return {
+            "support": self._images(support),
+            "query": query,
+            "query_labels": labels,
+            "pair": torch.tensor(task[0]),
+            "direction": torch.tensor(task[1]),
+        }
+
+
+class RelativeTasksDataModule(LightningDataModule):
+    """Meta-batches of relative-arrangement tasks; renders the data set when it is missing.
+
+    Args:
+        data_dir: folder holding ``train.h5`` and ``val.h5``.
+        train_pairs: object pairs in the training split (8 tasks each).
+        val_pairs: object pairs in the validation split.
+        val_object_split: objects of the validation split: ``"heldout"`` (unseen shapes and
+            colours, the paper's generalisation test) or ``"train"``.
+        images_per_direction: rendered images per pair and direction.
+        cameras: cameras rendered and stored.
+        view: camera the classifier is trained on (must be in ``cameras``).
+        image_height: image height H.
+        image_width: image width W.
+        distractor_fraction: fraction of images with distractors (paper: ~1/3).
+        max_distractors: distractors per such image, 1..max.
+        meta_batch_size: tasks per meta-batch (orig: 8).
+        support_size: ``K`` support positives per task (orig: 5).
+        query_positives: query positives per task.
+        query_negatives: query negatives per task.
+        tasks_per_epoch: training tasks drawn per epoch (steps = this / meta_batch_size).
+        val_repeats: each validation task is evaluated this many times (different fixed draws).
+        num_workers: DataLoader workers (the data set is in memory; 0 is fine on a CPU).
+        seed: generation seed of the training split (validation uses ``seed + 1``) and of the
+            fixed validation draws.
+        generate: render missing files in ``prepare_data``; ``False`` requires them to exist.
+    """
+
+    def __init__(
+        self,
+        data_dir: str = "data/relative",
+        train_pairs: int = 40,
+        val_pairs: int = 10,
+        val_object_split: str = "heldout",
+        images_per_direction: int = 12,
+        cameras: Sequence[str] = ("front",),
+        view: str = "front",
+        image_height: int = 48,
+        image_width: int = 64,
+        distractor_fraction: float = 1.0 / 3.0,
+        max_distractors: int = 2,
+        meta_batch_size: int = 8,
+        support_size: int = 5,
+        query_positives: int = 5,
+        query_negatives: int = 5,
+        tasks_per_epoch: int = 400,
+        val_repeats: int = 1,
+        num_workers: int = 0,
+        seed: int = 0,
+        generate: bool = True,
+    ) -> None:
+        super().__init__()
+        if meta_batch_size < 1:
+            raise ValueError(f"meta_batch_size must be >= 1, got {meta_batch_size!r}")
+        if tasks_per_epoch < 1:
+            raise ValueError(f"tasks_per_epoch must be >= 1, got {tasks_per_epoch!r}")
+        if val_repeats < 1:
+            raise ValueError(f"val_repeats must be >= 1, got {val_repeats!r}")
+        if num_workers < 0:
+            raise ValueError(f"num_workers must be >= 0, got {num_workers!r}")
+        if view not in cameras:
+            raise ValueError(f"view={view!r} must be one of cameras={list(cameras)}")
+        if images_per_direction < support_size + query_positives:
+            raise ValueError(
+                f"images_per_direction={images_per_direction} must be >= support_size + "
+                f"query_positives = {support_size + query_positives}"
+            )
+        self.save_hyperparameters()
+        self.data_dir = Path(data_dir)
+        base = RelativeSpec(
+            num_pairs=train_pairs,
+            images_per_direction=images_per_direction,
+            object_split="train",
+            cameras=tuple(cameras),
+            image_height=image_height,
+            image_width=image_width,
+            distractor_fraction=distractor_fraction,
+            max_distractors=max_distractors,
+            visible_camera=view,
+            seed=seed,
+        )
+        base.validate()
+        self.specs = {
+            "train": base,
+            "val": replace(base, num_pairs=val_pairs, object_split=val_object_split, seed=seed + 1),
+        }
+        self.specs["val"].validate()
+        self.view = view
+        self.meta_batch_size = int(meta_batch_size)
+        self.support_size = int(support_size)
+        self.query_positives = int(query_positives)
+        self.query_negatives = int(query_negatives)
+        self.tasks_per_epoch = int(tasks_per_epoch)
+        self.val_repeats = int(val_repeats)
+        self.num_workers = int(num_workers)
+        self.seed = int(seed)
+        self.generate = bool(generate)
+        self.train_set: RelativeTaskDataset | None = None
+        self.val_set: RelativeTaskDataset | None = None
+
+    def path(self, split: str) -> Path:
+        """File of a split (``"train"`` or ``"val"``)."""
+        return self.data_dir / f"{split}.h5"
+
+    def prepare_data(self) -> None:
+        """Render every missing split (and check existing ones against the configured spec)."""
+        for split, spec in self.specs.items():
+            path = self.path(split)
+            if path.exists():
+                load_relative_dataset(path, spec)  # raises on a spec mismatch or a corrupt file
+                continue
+            if not self.generate:
+                raise FileNotFoundError(f"no relative-task data at {path} and generate=False")
+            log.info("rendering relative-arrangement tasks into %s (%d pairs)", path, spec.num_pairs)
+            generate_relative_dataset(path, spec)
+
+    def _dataset(self, split: str, random: bool, num_tasks: int | None) -> RelativeTaskDataset:
+        data = load_relative_dataset(self.path(split), self.specs[split])
+        return RelativeTaskDataset(
+            data,
+            view=self.view,
+            support_size=self.support_size,
+            query_positives=self.query_positives,
+            query_negatives=self.query_negatives,
+            num_tasks=num_tasks,
+            random=random,
+            seed=self.seed,
+        )
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_set is None and stage in (None, "fit"):
+            self.train_set = self._dataset("train", random=True, num_tasks=self.tasks_per_epoch)
+        if self.val_set is None and stage in (None, "fit", "validate", "test"):
+            n_val = 8 * self.specs["val"].num_pairs * self.val_repeats
+            self.val_set = self._dataset("val", random=False, num_tasks=n_val)
+
+    def train_dataloader(self) -> DataLoader:
+        assert self.train_set is not None, "call setup('fit') first"
+        return DataLoader(
+            self.train_set,
+            batch_size=self.meta_batch_size,
+            num_workers=self.num_workers,
+            drop_last=True,
+            persistent_workers=self.num_workers > 0,
+        )
+
+    def val_dataloader(self) -> DataLoader:
+        assert self.val_set is not None, "call setup('validate') first"
+        return DataLoader(self.val_set, batch_size=self.meta_batch_size, num_workers=self.num_workers)
+
+    def test_dataloader(self) -> DataLoader:
+        return self.val_dataloader()
