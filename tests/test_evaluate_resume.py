@@ -25,6 +25,11 @@ def test_resume_skips_finished_tasks_and_redoes_torn_ones(tmp_path, capsys):
     assert "row oracle: 0 of 2 tasks already done, 2 to run" in log
     assert done.read_text() == first and done.stat().st_mtime_ns == stamp
     assert json.loads((out / "tasks" / "oracle" / "0000.json").read_text())["task_index"] == 0
+    # a bigger suite (same tasks, more of them) reuses what is done
+    bigger = write_config(tmp_path / "c3.yaml", out, FAST_ROWS, num_tasks=6)
+    capsys.readouterr()
+    assert main(["--config", str(bigger), "--tasks", "0:2"]) == 0
+    assert "row random: 2 of 2 tasks already done, 0 to run" in capsys.readouterr().out
     # another configuration must not silently reuse (or overwrite) these results
     changed = write_config(tmp_path / "c2.yaml", out, FAST_ROWS, max_steps=3)
     assert main(["--config", str(changed), "--tasks", "0:1"]) == 2

@@ -231,10 +231,15 @@ def shard(indices: Sequence[int], shard_index: int, num_shards: int) -> list[int
     return list(indices)[shard_index::num_shards]
 
 
-def _fingerprint(cfg: BenchmarkConfig, row: RowConfig) -> str:
-    """Hash of everything that determines a (row, task) result; guards resume and merge."""
+def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
+    """Hash of everything that determines the result of ``row`` on task ``index``.
+
+    Guards resume and merge. The suite's size is not part of it, so a run can be extended
+    (``--tasks 0:10`` now, all 50 later) without redoing the finished tasks.
+    """
+    family, _ = family_of(cfg.suite, index)
     relevant = {
-        "suite": asdict(cfg.suite),
+        "task": {"family": asdict(family) | {"num_tasks": None}, "seed": cfg.suite.seed + index, "max_steps": cfg.suite.max_steps},
         "env": cfg.env,
         "predictor": asdict(cfg.predictor),
         "registration": asdict(cfg.registration),
@@ -626,15 +631,14 @@ def run_benchmark(
     indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
     loggers = _loggers(cfg)
     for row in rows:
-        fp = _fingerprint(cfg, row)
-        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), fp) is None]
+        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), _fingerprint(cfg, row, i)) is None]
         print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
         if not todo:
             continue
         runner = _RowRunner(cfg, row)
         for i in todo:
             result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
-            result["fingerprint"] = fp
+            result["fingerprint"] = _fingerprint(cfg, row, i)
             _write_json(_task_path(output_dir, row.name, i), result)
             if record is not None:
                 _write_gif(output_dir / "gifs" / f"{row.name}_{i:04d}.gif", record)
@@ -670,14 +674,19 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
     per_row: dict[str, list[dict[str, Any]]] = {}
     missing: dict[str, list[int]] = {}
     for row in cfg.rows:
-        fp = _fingerprint(cfg, row)
         found: dict[int, dict[str, Any]] = {}
         for src in sources:
             folder = Path(src) / "tasks" / row.name
             if not folder.is_dir():
                 continue
             for path in sorted(folder.glob("*.json")):
-                data = _load_done(path, fp)
+                try:
+                    index = int(path.stem)
+                except ValueError:
+                    continue
+                if not 0 <= index < total:
+                    continue  # a task beyond this suite's size
+                data = _load_done(path, _fingerprint(cfg, row, index))
                 if data is None:
                     continue
                 found.setdefault(int(data["task_index"]), data)
