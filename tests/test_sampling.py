@@ -153,3 +153,16 @@ def test_cloth_reduces_lateral_motion_near_table():
     assert near.std(0) == pytest.approx([0.01, 0.01], rel=0.08)
     with pytest.raises(ValueError, match="near_table_height \\(0.01\\) must be >= z_threshold \\(0.03\\)"):
         ClothSampler(near_table_height=0.01, z_threshold=0.03)
+
+
+def test_reflex_reopens_at_once_when_the_grasp_missed():
+    lift = GraspReflexSampler(std=[0.0] * 4, mean=[0.0, 0.0, 0.05, 0.0], action_repeat=1, release_probability=0.0, empty_opening_below=0.0)
+    lift.reset(0)
+    lift.closed = True
+    assert lift.act(np.array([0.0, 0.0, 0.05, 0.0, -0.02]))[-1] == -1.0  # fingers shut on nothing
+    lift.closed = True
+    assert lift.act(np.array([0.0, 0.0, 0.05, 0.0, 0.03]))[-1] == 1.0  # holding a 3 cm block
+    down = GraspReflexSampler(std=[0.0] * 4, mean=[0.0, 0.0, -0.05, 0.0], action_repeat=1, release_probability=0.0, empty_opening_below=0.0)
+    down.reset(0)
+    down.closed = True
+    assert down.act(np.array([0.0, 0.0, 0.05, 0.0, -0.02]))[-1] == 1.0  # below the threshold: closed

@@ -45,6 +45,7 @@ class ClothSampler(GraspReflexSampler):
         z_limits: ``(low, high)`` clamp of the cumulative predicted height in planning.
         open_command: gripper-dimension value that opens.
         close_command: gripper-dimension value that closes.
+        empty_opening_below: in collection, reopen a closed, lifted gripper holding nothing.
     """
 
     def __init__(
@@ -65,6 +66,7 @@ class ClothSampler(GraspReflexSampler):
         z_limits: tuple[float, float] | None = None,
         open_command: float = -1.0,
         close_command: float = 1.0,
+        empty_opening_below: float | None = None,
     ) -> None:
         super().__init__(
             std=std,
@@ -80,6 +82,7 @@ class ClothSampler(GraspReflexSampler):
             z_limits=z_limits,
             open_command=open_command,
             close_command=close_command,
+            empty_opening_below=empty_opening_below,
         )
         if not 0.0 <= lateral_scale <= 1.0:
             raise ValueError(f"lateral_scale must be in [0, 1], got {lateral_scale!r}")

@@ -17,6 +17,11 @@ The reflex rule (the same in data collection and in planning):
 * **reopen**: at every step with the gripper closed and ``h_t >= z_threshold``, the reflex
   releases (command "open") with probability ``release_probability``; a carried object is put
   down or dropped at a random place, after on average ``1 / release_probability`` steps.
+* **reopen when empty** (data collection only, like the original's touch-sensor condition):
+  with ``empty_opening_below`` set, a closed gripper above the threshold whose measured
+  opening ``state[opening_index]`` is below that value (fingers shut on nothing: the grasp
+  missed) reopens at once instead of waiting for the random release. Planning cannot measure
+  the future opening, so :meth:`GraspReflexSampler.sample` uses the random release only.
 * At the start of a trajectory (``reset``) the gripper is open; at the start of planning it is
   taken as closed when ``state[opening_index] < closed_opening_below``.
 """
@@ -51,6 +56,8 @@ class GraspReflexSampler(GaussianSampler):
         opening_index: index of the gripper opening in the state.
         closed_opening_below: at the start of planning the gripper counts as closed when
             ``state[opening_index]`` is below this; ``None`` = always start open.
+        empty_opening_below: in collection, a closed gripper above the threshold with
+            ``state[opening_index]`` below this holds nothing and reopens; ``None`` = off.
         z_limits: ``(low, high)`` wrist height range the cumulative predicted height is clamped
             to in planning (the environment's workspace); ``None`` = no clamping.
         open_command: value of the gripper dimension that opens the gripper.
@@ -72,6 +79,7 @@ class GraspReflexSampler(GaussianSampler):
         z_limits: tuple[float, float] | None = None,
         open_command: float = -1.0,
         close_command: float = 1.0,
+        empty_opening_below: float | None = None,
     ) -> None:
         super().__init__(std=std, mean=mean, action_repeat=action_repeat, low=low, high=high)
         if not 0.0 <= release_probability <= 1.0:
@@ -93,6 +101,7 @@ class GraspReflexSampler(GaussianSampler):
         self.height_index = int(height_index)
         self.opening_index = int(opening_index)
         self.closed_opening_below = None if closed_opening_below is None else float(closed_opening_below)
+        self.empty_opening_below = None if empty_opening_below is None else float(empty_opening_below)
         self.z_limits = z_limits
         self.open_command = float(open_command)
         self.close_command = float(close_command)
@@ -149,7 +158,15 @@ class GraspReflexSampler(GaussianSampler):
         height = float(state[self.height_index])
         movement = self._shape_movement(self._next_movement(), height)
         target = height + movement[self.height_index]
-        self.closed = bool(self.reflex_step(np.bool_(self.closed), np.float64(target), np.float64(self._rng.random())))
+        uniform = float(self._rng.random())
+        if (
+            self.closed
+            and self.empty_opening_below is not None
+            and state.shape[0] > self.opening_index
+            and state[self.opening_index] < self.empty_opening_below
+        ):
+            uniform = -1.0  # the grasp missed: release for sure (when above the threshold)
+        self.closed = bool(self.reflex_step(np.bool_(self.closed), np.float64(target), np.float64(uniform)))
         return np.append(movement, self._command(np.bool_(self.closed))).astype(np.float32)
 
     # ------------------------------------------------------------------ planning
