@@ -9,8 +9,8 @@ Measures, for one collection config (default ``configs/collect/grasp.yaml``: 2 c
    time of the whole call (environment construction, sampler, ground truth, HDF5 writing,
    compression, checksums and, for 2 workers, process start-up included);
 3. the size on disk of the collected shards, extrapolated to 1,000 trajectories;
-4. the fraction of trajectories in which the gripper lifted a task object (an object's
-   reference point rose more than ``--lift_threshold`` m above its height in frame 0).
+4. the fraction of trajectories in which the gripper grasped and lifted a task object
+   (see :func:`grasp_fraction`; the paper reports about 20% with rigid objects).
 
 Run (2 shared CPU cores; torch is limited to one thread)::
 
@@ -67,15 +67,29 @@ def bare_env_fps(config: CollectionConfig, num_trajectories: int) -> float:
     return frames / elapsed
 
 
-def grasp_fraction(directory: Path, num_objects: int, lift_threshold: float) -> tuple[float, int]:
-    lifted, total = 0, 0
+def grasp_fraction(directory: Path, lift_threshold: float, max_distance: float) -> tuple[float, int]:
+    """Fraction of trajectories with a grasp: at some frame a task object is lifted while held.
+
+    Held and lifted at frame t: the object's reference point is more than ``lift_threshold``
+    above its frame-0 height, the fingers are blocked part-way (opening in (0.005, 0.09) m:
+    neither fully closed on nothing nor open), and the object is within ``max_distance`` of
+    the gripper in x/y. Height alone is not enough: pushed L-blocks climb onto each other
+    (about 20% of push trajectories raise a block by ~2 cm with no grasp at all).
+    """
+    grasped, total = 0, 0
     for path in store.list_shards(directory):
         with h5py.File(path, "r") as fh:
             for key in fh:
-                z = fh[key]["ground_truth"]["object_positions"][:, :num_objects, 2]
-                lifted += bool((z - z[0]).max() > lift_threshold)
+                truth = fh[key]["ground_truth"]
+                num_objects = int((~truth["is_distractor"][0]).sum())
+                positions = truth["object_positions"][:, :num_objects]
+                gripper = truth["gripper"][()]
+                rise = positions[:, :, 2] - positions[0, :, 2]
+                distance = np.linalg.norm(positions[:, :, :2] - gripper[:, None, :2], axis=-1)
+                holding = (gripper[:, 4] > 0.005) & (gripper[:, 4] < 0.09)
+                grasped += bool(((rise > lift_threshold) & holding[:, None] & (distance < max_distance)).any())
                 total += 1
-    return lifted / max(total, 1), total
+    return grasped / max(total, 1), total
 
 
 def main() -> None:
@@ -83,7 +97,8 @@ def main() -> None:
     parser.add_argument("--config", type=Path, default=ROOT / "configs/collect/grasp.yaml")
     parser.add_argument("--num_trajectories", type=int, default=60, help="per measured collection")
     parser.add_argument("--bare_trajectories", type=int, default=20)
-    parser.add_argument("--lift_threshold", type=float, default=0.015, help="m above the frame-0 height")
+    parser.add_argument("--lift_threshold", type=float, default=0.01, help="grasp: m above the frame-0 height")
+    parser.add_argument("--max_distance", type=float, default=0.08, help="grasp: object-gripper x/y distance (m)")
     parser.add_argument("--workdir", type=Path, default=None, help="keep the data here (default: a temp dir)")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
@@ -118,7 +133,7 @@ def main() -> None:
     raw_bytes = config.trajectory_length * config.env.num_cameras * config.env.image_height * config.env.image_width * 3
     results["uncompressed_image_MB_per_1000_trajectories"] = round(raw_bytes * 1000 / 1e6, 1)
     if config.env.num_objects > 0:
-        fraction, counted = grasp_fraction(out, config.env.num_objects, args.lift_threshold)
+        fraction, counted = grasp_fraction(out, args.lift_threshold, args.max_distance)
         results["grasp_fraction"] = round(fraction, 3)
         results["grasp_fraction_trajectories"] = counted
     results["load_average_at_end"] = os.getloadavg()[0]

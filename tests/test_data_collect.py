@@ -49,7 +49,8 @@ def test_cli_two_workers_config_file_and_rerun(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "4/4 trajectories in 2 shards (complete)" in result.stdout
     assert "traj" in result.stderr  # the tqdm progress bar
-    manifest = json.loads((out / "manifest.json").read_text())
+    manifest = json.loads((out / "manifest.json").read_text(), parse_constant=lambda c: pytest.fail(f"manifest is not strict JSON: {c}"))
+    assert manifest["spec"]["env"]["time_limit"] == "inf"
     assert manifest["shapes"]["images"] == [6, 2, 32, 32, 3] and manifest["shapes"]["actions"] == [5, 2]
     assert manifest["spec"]["sampler"]["name"] == "gaussian" and manifest["camera_names"] == ["front", "side"]
     assert manifest["shards"]["shard-00001.h5"]["seeds"][0] == list(trajectory_seeds(0, 2))
@@ -118,6 +119,16 @@ def test_resume_split_and_reflex_in_the_stored_data(tmp_path):
         assert traj["actions"].shape == (7, 5) and traj["images"].shape == (8, 2, 32, 32, 3)
     with pytest.raises(ManifestMismatchError, match="seed: 0 != 1"):
         collect(tiny_config(num_trajectories=6, trajectories_per_shard=2, seed=1), tmp_path, progress=False)
+    # a finished shard copied into a directory without manifest is checked and adopted
+    fresh, other_seed = tmp_path / "fresh", tmp_path / "other_seed"
+    for directory in (fresh, other_seed):
+        directory.mkdir()
+        os.link(tmp_path / "shard-00001.h5", directory / "shard-00001.h5")
+    with pytest.raises(ManifestMismatchError, match="shard-00001.h5 was collected with a different specification: seed: 0 != 1"):
+        collect(tiny_config(num_trajectories=6, trajectories_per_shard=2, seed=1), other_seed, shard_index=1, num_shards=3, progress=False)
+    manifest = collect(config, fresh, shard_index=1, num_shards=3, progress=False)
+    assert manifest["shards"]["shard-00001.h5"]["sha256"] == store.sha256_file(tmp_path / "shard-00001.h5")
+    assert manifest["shapes"]["images"] == [8, 2, 32, 32, 3]
 
 
 def test_datamodule_collects_when_path_is_missing(tmp_path, caplog):

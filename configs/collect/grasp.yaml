@@ -1,10 +1,10 @@
 # Push-and-grasp play data with the grasp reflex (paper §5): the gripper closes whenever the
 # fingertips drop below z_threshold, carries what it caught, and lets go at random
-# (release_probability per step). About 17% of trajectories lift an object with these
-# settings (paper: ~20%); measure with benchmarks/bench_collect.py.
+# (release_probability per step). With 4 L-blocks about 18% of trajectories grasp and lift
+# one (paper: ~20%); measure with benchmarks/bench_collect.py.
 # python -m vf_lightning collect --config configs/collect/grasp.yaml
 env:
-  num_objects: 3
+  num_objects: 4
   num_distractors: 0
   image_height: 48
   image_width: 64

@@ -25,6 +25,7 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import math
 import multiprocessing as mp
@@ -38,9 +39,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import h5py
 import numpy as np
 
 from vf_lightning.data.store import (
+    ManifestMismatchError,
     ShardWriter,
     Trajectory,
     check_shard,
@@ -48,6 +51,7 @@ from vf_lightning.data.store import (
     load_manifest,
     sha256_file,
     shard_name,
+    spec_differences,
     update_manifest,
 )
 from vf_lightning.envs.config import TabletopConfig
@@ -117,8 +121,7 @@ class CollectionConfig:
 
     def spec(self) -> dict[str, Any]:
         """The JSON spec recorded in (and compared with) the manifest; ``workers`` excluded."""
-        env = asdict(self.env)
-        env = {k: (list(v) if isinstance(v, tuple) else v) for k, v in env.items()}
+        env = {k: _json_value(v) for k, v in asdict(self.env).items()}
         sampler = {"name": self.sampler} if isinstance(self.sampler, str) else dict(self.sampler)
         return {
             "env": env,
@@ -132,6 +135,15 @@ class CollectionConfig:
             "compression": self.compression,
             "compression_level": int(self.compression_level),
         }
+
+
+def _json_value(value: Any) -> Any:
+    """Tuples as lists and non-finite floats as strings ("inf"), so the manifest is strict JSON."""
+    if isinstance(value, tuple | list):
+        return [_json_value(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
 
 
 def trajectory_seeds(seed: int, index: int) -> tuple[int, int]:
@@ -329,7 +341,8 @@ def collect(
         if stale.name.split(".tmp-")[0].lstrip(".") in mine_names:
             log.info("removing stale temporary shard %s", stale)
             stale.unlink()
-    adopted = {}
+    adopted: dict[str, dict[str, Any]] = {}
+    adopted_shapes: dict[str, Any] = {}
     for path in list_shards(output_dir):
         if path.name in manifest["shards"] or path.name not in mine_names:
             continue
@@ -338,6 +351,11 @@ def collect(
         found = sorted(int(k.split("-")[1]) for k in info["trajectories"])
         if found != wanted:
             raise ValueError(f"shard {path} holds trajectories {found}, this collection expects {wanted} there")
+        with h5py.File(path, "r") as fh:
+            shard_spec = json.loads(fh.attrs.get("spec", "null"))
+        diffs = spec_differences(shard_spec or {}, spec)
+        if diffs:
+            raise ManifestMismatchError(f"shard {path} was collected with a different specification: {'; '.join(diffs)}")
         log.info("recording finished shard %s that the manifest did not list", path)
         adopted[path.name] = {
             "trajectories": wanted,
@@ -345,8 +363,9 @@ def collect(
             "bytes": path.stat().st_size,
             "seeds": [list(trajectory_seeds(config.seed, i)) for i in wanted],
         }
+        adopted_shapes = adopted_shapes or {"shapes": info["shapes"]}
     if adopted:
-        manifest = update_manifest(output_dir, spec, adopted)
+        manifest = update_manifest(output_dir, spec, adopted, _extra(config, adopted_shapes))
     todo = [s for s in mine if shard_name(s) not in manifest["shards"]]
     total = sum(len(config.shard_trajectories(s)) for s in todo)
     done_before = sum(len(config.shard_trajectories(s)) for s in mine) - total
