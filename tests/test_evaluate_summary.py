@@ -43,8 +43,12 @@ def test_summarize_success_rate_standard_error_and_means():
     assert s["final_distance_se"] == pytest.approx(0.040 / 2, rel=0.2)
     assert s["planning_seconds_per_replan"] == pytest.approx(1.0)
     table = markdown_table("push", {"registration": s, "empty": summarize([])}, expected=4)
-    assert "| registration | 4 | 75.0 ± 21.7 | 4.0 ± 2.0 |" in table
+    assert "| registration | 4 | 75.0 ± 21.7 | – | 4.0 ± 2.0 |" in table
     assert "| empty | 0 |" in table
+    for r, px in zip(results, (True, False, False, True)):
+        r["success_pixels"] = px
+    s = summarize(results)
+    assert s["success_rate_pixels"] == 0.5 and s["success_rate_pixels_se"] == pytest.approx(0.25)
 
 
 def test_multiobjective_rows_report_moved_and_stationary_improvement():

@@ -291,6 +291,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "success_rate": p,
         "success_rate_se": math.sqrt(p * (1 - p) / n),
     }
+    if all("success_pixels" in r for r in results):  # the paper's pixel criterion at 64-px width
+        q = float(np.mean([bool(r["success_pixels"]) for r in results]))
+        out["success_rate_pixels"], out["success_rate_pixels_se"] = q, math.sqrt(q * (1 - q) / n)
     for key in ("final_distance", "improvement", "final_pixel_distance", "pixel_improvement", "initial_distance"):
         m, se = _mean_se([r.get(key) for r in results])
         out[key], out[key + "_se"] = m, se
@@ -318,16 +321,17 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
     lines = [
         f"## {suite_name}",
         "",
-        "| row | tasks | success % | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan |",
-        "|---|---|---|---|---|---|---|",
+        "| row | tasks | success % | success % (px) | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for row, s in summary.items():
         if not s.get("num_tasks"):
-            lines.append(f"| {row} | 0 | – | – | – | – | – |")
+            lines.append(f"| {row} | 0 | – | – | – | – | – | – |")
             continue
         n = f"{s['num_tasks']}" + (f"/{expected}" if expected and s["num_tasks"] != expected else "")
         lines.append(
             f"| {row} | {n} | {_fmt(s['success_rate'], s['success_rate_se'], 100)} "
+            f"| {_fmt(s.get('success_rate_pixels', float('nan')), s.get('success_rate_pixels_se', float('nan')), 100)} "
             f"| {_fmt(s['final_distance'], s['final_distance_se'], 100)} "
             f"| {_fmt(s['improvement'], s['improvement_se'], 100)} "
             f"| {_fmt(s['final_pixel_distance'], s['final_pixel_distance_se'])} "
@@ -345,7 +349,11 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
                 f"| {row} | {_fmt(s['moved_pixel_improvement'], s['moved_pixel_improvement_se'])} "
                 f"| {_fmt(s['stationary_pixel_improvement'], s['stationary_pixel_improvement_se'])} |"
             )
-    lines += ["", "Success rate ± binomial standard error; distances ± standard error of the mean."]
+    lines += [
+        "",
+        "Success rate ± binomial standard error (world threshold; \"px\": the same threshold in first-camera "
+        "pixels at 64-px width, the paper's criterion); distances ± standard error of the mean.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -463,6 +471,7 @@ class _RowRunner:
             "family": family.name,
             "seed": seed,
             "success": bool(final["success"]),
+            "success_pixels": bool(final.get("success_pixels", final["success"])),
             "initial_distance": float(initial["distance"]),
             "final_distance": float(final["distance"]),
             "improvement": float(initial["distance"] - final["distance"]),
