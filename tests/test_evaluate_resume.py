@@ -66,3 +66,16 @@ def test_bad_task_range_and_unknown_row_are_reported(tmp_path, capsys):
     assert "outside the suite's 4 tasks" in capsys.readouterr().err
     assert main(["--config", str(config), "--only", "[registration]"]) == 2
     assert "--only ['registration']: no such rows" in capsys.readouterr().err
+
+
+def test_results_go_to_the_configured_loggers(tmp_path):
+    import yaml
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS[:1])
+    cfg = yaml.safe_load(config.read_text())
+    cfg["loggers"] = [{"class_path": "lightning.pytorch.loggers.CSVLogger", "init_args": {"save_dir": str(tmp_path / "logs"), "name": "bench"}}]
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config), "--tasks", "0:2"]) == 0
+    (metrics,) = (tmp_path / "logs" / "bench").rglob("metrics.csv")
+    text = metrics.read_text()
+    assert "random/final_distance" in text and "summary/random/success_rate" in text
