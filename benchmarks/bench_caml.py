@@ -5,7 +5,8 @@ Usage (single-threaded by default, the machine is shared)::
     # time meta-training and evaluate what it learned in that budget
     python benchmarks/bench_caml.py --config configs/caml.yaml --train_steps 20
     # evaluate a checkpoint written by `python -m vf_lightning fit --config configs/caml.yaml`
-    python benchmarks/bench_caml.py --config configs/caml.yaml --checkpoint path/to/last.ckpt
+    python benchmarks/bench_caml.py --config configs/caml.yaml --checkpoint path/to/last.ckpt \
+        --dsae_steps 200
 
 Data and model settings come from the config's ``data`` / ``model`` init args (the data set
 is rendered on first use). Evaluation uses the validation split (held-out objects by
@@ -13,8 +14,9 @@ default): every task is adapted from its ``K`` support positives and scored on i
 positives and negatives (balanced, so chance accuracy is 0.5). Printed per method:
 accuracy at p = 0.5 (classifier only) and the ranking AUC (probability that a positive scores
 better than a negative — what a planning cost needs), next to two training-free baselines
-that use the same support examples: pixel distance (−min MSE to a support image) and, for
-reference, chance.
+that use the same support examples: pixel distance (−min MSE to a support image) and DSAE
+latent distance (−min feature-point distance; the DSAE is trained here on the training
+split for ``--dsae_steps`` batches).
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ def auc(pos: torch.Tensor, neg: torch.Tensor) -> float:
     return float((diff > 0).float().mean() + 0.5 * (diff == 0).float().mean())
 
 
-def evaluate(caml, loader, steps_list: list[int]) -> dict[str, float]:
-    """Accuracy/AUC before and after adaptation, and pixel-distance AUC, over all tasks."""
+def evaluate(caml, loader, steps_list: list[int], dsae=None) -> dict[str, float]:
+    """Accuracy/AUC before and after adaptation, pixel-distance and DSAE AUCs, over all tasks."""
     caml.eval()
     sums: dict[str, float] = {}
     n = 0
@@ -55,6 +57,10 @@ def evaluate(caml, loader, steps_list: list[int]) -> dict[str, float]:
                 rows[f"auc_after_{steps}"] = auc(logits[pos], logits[neg])
             mse = ((query[t][:, None] - support[t][None]) ** 2).mean((-3, -2, -1)).min(1).values
             rows["auc_pixel_distance"] = auc(-mse[pos], -mse[neg])
+            if dsae is not None:
+                with torch.no_grad():
+                    dist = torch.cdist(dsae.feature_points(query[t]), dsae.feature_points(support[t])).min(1).values
+                rows["auc_dsae"] = auc(-dist[pos], -dist[neg])
             for k, v in rows.items():
                 sums[k] = sums.get(k, 0.0) + v
             n += 1
@@ -68,6 +74,7 @@ def main() -> None:
     parser.add_argument("--train_steps", type=int, default=20, help="meta-steps to time (no checkpoint)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--data_dir", default=None, help="override data.init_args.data_dir")
+    parser.add_argument("--dsae_steps", type=int, default=0, help="train the DSAE baseline this many batches (0: skip)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -120,9 +127,31 @@ def main() -> None:
               f"{sum(steady) / len(steady) * cfg['trainer'].get('max_epochs', 1) * dm.tasks_per_epoch / dm.meta_batch_size / 60:.1f} min "
               "(+ validation)")
 
+    dsae = None
+    if args.dsae_steps > 0:
+        from vf_lightning.models.dsae import DSAEModule
+
+        dsae_module = DSAEModule()
+        opt = dsae_module.configure_optimizers()
+        it = iter(dm.train_dataloader())
+        t = time.perf_counter()
+        for _ in range(args.dsae_steps):
+            try:
+                batch = next(it)
+            except StopIteration:
+                it = iter(dm.train_dataloader())
+                batch = next(it)
+            loss = dsae_module._loss(DSAEModule.images_of(batch))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        print(f"DSAE baseline: {args.dsae_steps} batches in {time.perf_counter() - t:.1f} s, "
+              f"final reconstruction MSE {loss.item():.4f}")
+        dsae = dsae_module.dsae.eval()
+
     steps_list = sorted({1, module.caml.train_inner_steps, module.caml.test_inner_steps})
     t = time.perf_counter()
-    res = evaluate(module.caml, dm.val_dataloader(), steps_list)
+    res = evaluate(module.caml, dm.val_dataloader(), steps_list, dsae)
     eval_s = time.perf_counter() - t
     print(f"held-out evaluation: {res['tasks']} tasks in {eval_s:.1f} s; chance accuracy 0.500, chance AUC 0.500")
     print(f"{'method':<34}{'accuracy':>10}{'AUC':>8}")
@@ -130,6 +159,8 @@ def main() -> None:
     for s in steps_list:
         print(f"{f'classifier, {s} inner step(s)':<34}{res[f'acc_after_{s}']:>10.3f}{res[f'auc_after_{s}']:>8.3f}")
     print(f"{'pixel distance to support':<34}{'-':>10}{res['auc_pixel_distance']:>8.3f}")
+    if "auc_dsae" in res:
+        print(f"{'DSAE latent distance to support':<34}{'-':>10}{res['auc_dsae']:>8.3f}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,65 @@
+"""DSAE latent-distance baseline of the relative-arrangement comparison."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from vf_lightning.base import Goal, Rollout
+from vf_lightning.models.dsae import DeepSpatialAutoencoder, DSAEModule
+from vf_lightning.planning.latent_cost import LatentDistanceCost
+
+
+def _dots(n: int, size: int = 16, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.full((n, 3, size, size), 0.2)
+    for i in range(n):
+        r, c = torch.randint(1, size - 1, (2,), generator=g)
+        x[i, :, r - 1 : r + 2, c - 1 : c + 2] = 1.0
+    return x
+
+
+def test_shapes_and_reconstruction_training_reduces_loss():
+    torch.manual_seed(0)
+    module = DSAEModule(conv_channels=(8, 8, 4), kernel_sizes=(5, 3, 3), reconstruction_size=(8, 8), learning_rate=1e-2)
+    images = _dots(16)
+    points, recon = module.dsae(images)
+    assert points.shape == (16, 8) and recon.shape == (16, 64)
+    assert module.dsae.target(images).shape == (16, 64)
+    opt = module.configure_optimizers()
+    first = module._loss(images).item()
+    for _ in range(30):
+        loss = module._loss(images)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 0.5 * first
+    batch = {"support": images[:8].view(2, 4, 3, 16, 16), "query": images[8:].view(2, 4, 3, 16, 16)}
+    assert DSAEModule.images_of(batch).shape == (16, 3, 16, 16)
+
+
+def test_latent_cost_is_zero_at_a_goal_example_and_ranks_it_first():
+    torch.manual_seed(0)
+    dsae = DeepSpatialAutoencoder(conv_channels=(8, 8, 4), kernel_sizes=(5, 3, 3), reconstruction_size=(8, 8))
+    goal_examples = _dots(3, seed=1)
+    other = _dots(1, seed=2)
+    images = torch.rand(2, 2, 1, 3, 16, 16)
+    images[0, -1, 0] = goal_examples[1]
+    images[1, -1, 0] = other[0]
+    cost = LatentDistanceCost(model=dsae, support_images=goal_examples)
+    c = cost(Rollout(actions=torch.zeros(2, 2, 2), images=images), Goal())
+    assert c[0].item() == pytest.approx(0.0, abs=1e-5) and c[1] > c[0]
+    c_goal = LatentDistanceCost(model=dsae, reduction="mean")(
+        Rollout(actions=torch.zeros(2, 2, 2), images=images), Goal(goal_examples=goal_examples[:, None])
+    )
+    assert c_goal.shape == (2,)
+
+
+def test_latent_cost_bad_input_is_named():
+    dsae = DeepSpatialAutoencoder(conv_channels=(4, 4, 2), kernel_sizes=(3, 3, 3))
+    with pytest.raises(ValueError, match="reduction must be 'min' or 'mean', got 'max'"):
+        LatentDistanceCost(model=dsae, reduction="max")
+    with pytest.raises(ValueError, match="goal_examples"):
+        LatentDistanceCost(model=dsae)(Rollout(actions=torch.zeros(1, 1, 2), images=torch.rand(1, 1, 1, 3, 8, 8)), Goal())
+    with pytest.raises(ValueError, match="kernel_sizes"):
+        DeepSpatialAutoencoder(conv_channels=(4, 4), kernel_sizes=(3, 3, 3))
