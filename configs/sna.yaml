@@ -1,0 +1,116 @@
+# SNA video predictor on the push play data, sized for a 2-core CPU in <= 60 min (issue 5).
+#   python -m vf_lightning fit --config configs/sna.yaml
+# Collects data/push first when it is missing (the push collection of configs/collect/push.yaml,
+# embedded below), trains with a progress bar, writes last.ckpt + the best val/psnr checkpoint
+# under outputs/sna/checkpoints. Resume: add `--ckpt_path last`. Other loggers:
+# `--trainer.logger configs/logger/wandb.yaml`. DDP: `--trainer.strategy ddp --trainer.devices N`.
+# Paper-scale GPU schedule: configs/sna_paper.yaml; the DNA baseline: configs/dna.yaml.
+# Full run + final SNA vs copy-last PSNR: `bash benchmarks/train_sna.sh`.
+#
+# CPU sizing (measured, see the issue-5 report and benchmarks/bench_sna.py):
+# * ngf 8 (the original uses 16-32): 165 MFLOP per predicted frame forward, 493 fwd+bwd;
+#   ngf 16 costs ~3.5x more.
+# * bf16-mixed autocast: ~2x faster than fp32 on this CPU (AMX), same quality in a short run.
+# * both cameras at 48x64: views share the weights, so they are extra training images.
+# * ~2.0 CPU-seconds per step at 1 thread (batch 4 x 2 views x 14 frames): 1200 steps ~40 min,
+#   + collection of 1000 trajectories (~2.5 min) + validations; max_time caps training at 50 min.
+# * scheduled sampling k=100 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
+#   k ln k = 460, ~0.01 at 900, so the last quarter of training is open loop.
+# * a 7-min contended test run (45 steps, 200 trajectories) already reached val PSNR 27.09 dB
+#   vs copy-last 25.34 dB (+1.75 dB) over the 13 predicted frames.
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  precision: bf16-mixed
+  max_steps: 1200
+  max_time: "00:00:50:00"          # safety net on a slower/busier machine (last.ckpt is kept)
+  check_val_every_n_epoch: null
+  val_check_interval: 200
+  limit_val_batches: 1.0
+  num_sanity_val_steps: 0
+  log_every_n_steps: 10
+  gradient_clip_val: 1.0
+  default_root_dir: outputs/sna
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: outputs/sna
+      name: tensorboard
+      default_hp_metric: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: outputs/sna/checkpoints
+        filename: best-{step}
+        monitor: val/psnr
+        mode: max
+        save_top_k: 1
+        save_last: true
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+    - class_path: vf_lightning.logging.video.PredictionVideoLogger
+      init_args:
+        every_n_epochs: 2
+        num_sequences: 4
+        fps: 4
+model:
+  class_path: vf_lightning.models.video_prediction.VideoPredictionModule
+  init_args:
+    net:
+      class_path: vf_lightning.models.sna.SNAPredictor
+      init_args:
+        variant: sna
+        action_dim: 2                 # push data: (dx, dy)
+        action_scale: 20.0            # 1 / max_delta_xy: +-5 cm -> +-1
+        state_dim: 5
+        use_state: false
+        image_channels: 3
+        ngf: 8
+        context_frames: 2
+        last_frames: 2
+        num_transformed_images: 4
+        encoder_multipliers: [1, 2, 4]
+        decoder_multipliers: [2, 1, 1]
+        encoder_lstm: [true, true, true]
+        decoder_lstm: [true, true, false]
+        lstm_kernel_size: 5
+        dependent_mask: true
+    loss: l1
+    tv_weight: 0.001
+    schedule_sampling_k: 100.0
+    lr: 0.001
+    lr_decay_steps: [800, 1200]
+    end_lr: 0.0001
+data:
+  class_path: vf_lightning.data.datamodule.PlayDataModule
+  init_args:
+    data_dir: data/push
+    context_frames: 2
+    horizon: 13
+    views: null                       # both cameras (front, side)
+    batch_size: 4
+    num_workers: 1
+    val_fraction: 0.1
+    seed: 0
+    windows_per_trajectory: 1
+    collection:
+      env:
+        num_objects: 2
+        num_distractors: 0
+        image_height: 48
+        image_width: 64
+        cameras: [front, side]
+        action_space: xy
+      sampler:
+        name: gaussian
+        std: [0.05, 0.05]
+        action_repeat: 3
+        low: [-0.05, -0.05]
+        high: [0.05, 0.05]
+      num_trajectories: 1000
+      trajectory_length: 30
+      trajectories_per_shard: 50
+      seed: 0
+      workers: 2

@@ -1,0 +1,99 @@
+"""``python -m vf_lightning fit`` end to end in subprocesses: tiny fit, resume from last.ckpt, DDP.
+
+The DataModule collects 4 trajectories at 32x32 into the temporary run directory the first
+time (tests/configs/sna_tiny.yaml); the three runs share that directory.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+CONFIG = Path(__file__).parent / "configs" / "sna_tiny.yaml"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run_fit(cwd: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    env.setdefault("MUJOCO_GL", "egl")
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", "--config", str(CONFIG), *extra]
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        raise AssertionError(
+            f"{' '.join(cmd)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+        )
+    return proc
+
+
+def ckpt_step(path: Path) -> int:
+    return int(torch.load(path, map_location="cpu", weights_only=True)["global_step"])
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("sna_fit")
+
+
+def test_fit_writes_checkpoints_metrics_and_video(run_dir):
+    run_fit(run_dir)
+    last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
+    assert last.is_file() and ckpt_step(last) == 2
+    assert list((run_dir / "outputs" / "checkpoints").glob("best-*.ckpt"))
+    metrics = list((run_dir / "outputs" / "csv").glob("version_*/metrics.csv"))
+    assert metrics
+    rows = list(csv.DictReader(metrics[0].open()))
+    psnr = [float(r["val/psnr"]) for r in rows if r.get("val/psnr")]
+    copy = [float(r["val/psnr_copy_last"]) for r in rows if r.get("val/psnr_copy_last")]
+    assert psnr and copy and all(5 < p < 80 for p in psnr + copy)
+    assert any(
+        r.get("val_step/psnr_03") for r in rows
+    )  # per-step metrics for the 3 predicted frames
+    assert list((run_dir / "outputs" / "csv").glob("version_*/media/predictions_step*.gif"))
+    # the checkpoint rebuilds a predictor for planning
+    from vf_lightning.models.video_prediction import load_predictor
+
+    net = load_predictor(last)
+    assert net.variant == "sna" and net.action_dim == 2 and not net.training
+    out = net.rollout(torch.rand(1, 2, 2, 3, 32, 32), None, torch.zeros(5, 3, 2))
+    assert out.images.shape == (5, 3, 2, 3, 32, 32)
+
+
+def test_resume_from_last_ckpt_continues_training(run_dir):
+    last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
+    if not last.is_file():
+        run_fit(run_dir)
+    before = torch.load(last, map_location="cpu", weights_only=True)
+    proc = run_fit(run_dir, "--ckpt_path", "last", "--trainer.max_steps", "4")
+    assert "Restoring states from the checkpoint" in proc.stdout + proc.stderr
+    after = torch.load(last, map_location="cpu", weights_only=True)
+    assert after["global_step"] == 4 and before["global_step"] == 2
+    changed = [
+        k
+        for k in before["state_dict"]
+        if not torch.equal(before["state_dict"][k], after["state_dict"][k])
+    ]
+    assert changed, "weights did not change after resuming"
+
+
+@pytest.mark.slow
+def test_ddp_two_cpu_processes(run_dir):
+    cwd = run_dir / "ddp"
+    cwd.mkdir(exist_ok=True)
+    proc = run_fit(
+        cwd,
+        "--trainer.strategy",
+        "ddp",
+        "--trainer.accelerator",
+        "cpu",
+        "--trainer.devices",
+        "2",
+        timeout=1800,
+    )
+    assert "GLOBAL_RANK: 1, MEMBER: 2/2" in proc.stdout + proc.stderr
+    assert ckpt_step(cwd / "outputs" / "checkpoints" / "last.ckpt") == 2

@@ -1,0 +1,182 @@
+"""VideoPredictionModule: losses, scheduled sampling, metrics vs copy-last, checkpoints, loggers."""
+
+from __future__ import annotations
+
+import math
+
+import lightning as L
+import pytest
+import torch
+from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
+
+from tests.sna_synthetic_data import SyntheticPushDataModule
+from vf_lightning.logging.video import PredictionVideoLogger, designated_pixel_maps, prediction_grid
+from vf_lightning.models.sna import SNAPredictor
+from vf_lightning.models.video_prediction import (
+    SequenceImageMetrics,
+    VideoPredictionModule,
+    ground_truth_probability,
+    load_predictor,
+)
+
+torch.set_num_threads(1)
+
+
+def make_module(**kw) -> VideoPredictionModule:
+    torch.manual_seed(0)
+    return VideoPredictionModule(SNAPredictor(action_dim=4, ngf=4), **kw)
+
+
+def trainer(tmp_path, logger, callbacks=(), max_steps=2) -> L.Trainer:
+    return L.Trainer(
+        max_steps=max_steps,
+        logger=logger,
+        callbacks=list(callbacks),
+        default_root_dir=tmp_path,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        enable_checkpointing=False,
+        limit_val_batches=1,
+        num_sanity_val_steps=0,
+        log_every_n_steps=1,
+        accelerator="cpu",
+    )
+
+
+def test_ground_truth_probability_inverse_sigmoid():
+    assert ground_truth_probability(0, 900) == pytest.approx(900 / 901)
+    half = 900 * math.log(900)
+    assert ground_truth_probability(int(half), 900) == pytest.approx(0.5, abs=1e-3)
+    assert ground_truth_probability(10**9, 900) == 0.0
+    assert ground_truth_probability(0, 0) == 0.0
+    with pytest.raises(ValueError, match="0.5"):
+        ground_truth_probability(0, 0.5)
+
+
+def test_sequence_metrics_psnr_and_ssim():
+    metric = SequenceImageMetrics()
+    target = torch.rand(2, 3, 1, 3, 16, 16)
+    pred = target.clone()
+    pred[:, 1] = (pred[:, 1] + 0.1).clamp(0, 1)
+    pred[:, 2] = 0.5
+    metric.update(pred, target)
+    out = metric.compute()
+    assert out["psnr"].shape == (3,) and out["ssim"].shape == (3,)
+    assert out["psnr"][0] == pytest.approx(100.0)  # exact: capped by the 1e-10 MSE floor
+    mse = (pred[:, 2].clamp(0, 1) - target[:, 2]).pow(2).mean()
+    assert out["psnr"][2] == pytest.approx(float(-10 * torch.log10(mse)), rel=1e-4)
+    assert out["ssim"][0] == pytest.approx(1.0, abs=1e-4) and out["ssim"][2] < out["ssim"][1] < 1
+    with pytest.raises(ValueError, match=r"\(2, 3, 1, 3, 16, 16\)"):
+        metric.update(pred, target[:, :2])
+
+
+def test_training_step_losses_and_scheduled_sampling(tmp_path):
+    module = make_module(schedule_sampling_k=10.0)
+    dm = SyntheticPushDataModule()
+    t = trainer(tmp_path, CSVLogger(tmp_path), max_steps=3)
+    t.fit(module, dm)
+    m = t.callback_metrics
+    for key in (
+        "train/loss",
+        "train/recon",
+        "train/tv",
+        "val/psnr",
+        "val/ssim",
+        "val/psnr_copy_last",
+        "val/psnr_gain_over_copy_last",
+        "val_step/psnr_01",
+        "val_step/ssim_copy_last_03",
+    ):
+        assert key in m, key
+    assert float(m["train/ground_truth_probability"]) == pytest.approx(
+        ground_truth_probability(2, 10.0)
+    )
+    assert float(m["val/psnr_gain_over_copy_last"]) == pytest.approx(
+        float(m["val/psnr"]) - float(m["val/psnr_copy_last"]), abs=1e-4
+    )
+
+
+def test_bad_batches_name_the_problem():
+    module = make_module()
+    with pytest.raises(ValueError, match="A=2"):
+        module._unpack({"images": torch.rand(1, 5, 1, 3, 32, 32), "actions": torch.rand(1, 4, 2)})
+    with pytest.raises(ValueError, match="keys"):
+        module._unpack({"frames": torch.rand(1)})
+    with pytest.raises(ValueError, match="'l3'"):
+        VideoPredictionModule(SNAPredictor(), loss="l3")
+    with pytest.raises(ValueError, match=r"\(10, 5\)"):
+        VideoPredictionModule(SNAPredictor(), lr_decay_steps=(10, 5))
+
+
+def test_lr_decay_linear():
+    module = make_module(lr=1e-3, lr_decay_steps=(2, 4), end_lr=1e-5)
+    conf = module.configure_optimizers()
+    opt, sched = conf["optimizer"], conf["lr_scheduler"]["scheduler"]
+    lrs = []
+    for _ in range(6):
+        lrs.append(opt.param_groups[0]["lr"])
+        opt.step()
+        sched.step()
+    assert lrs[:3] == pytest.approx([1e-3, 1e-3, 1e-3])
+    assert lrs[3] == pytest.approx((1e-3 + 1e-5) / 2)
+    assert lrs[4:] == pytest.approx([1e-5, 1e-5])
+
+
+def test_checkpoint_round_trip_and_comparison_model(tmp_path):
+    module = make_module()
+    dm = SyntheticPushDataModule()
+    t = trainer(tmp_path, False)
+    t.fit(module, dm)
+    path = tmp_path / "sna.ckpt"
+    t.save_checkpoint(path)
+    hparams = torch.load(path, map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert hparams["net"]["class_path"] == "vf_lightning.models.sna.SNAPredictor"
+    net = load_predictor(path)
+    assert not net.training and all(not p.requires_grad for p in net.parameters())
+    for a, b in zip(net.state_dict().values(), module.net.state_dict().values()):
+        assert torch.equal(a, b)
+    assert VideoPredictionModule.load_predictor(path).variant == "sna"
+    with pytest.raises(FileNotFoundError, match="nope.ckpt"):
+        load_predictor(tmp_path / "nope.ckpt")
+    # a DNA model logs the SNA checkpoint alongside as the comparison
+    torch.manual_seed(1)
+    dna = VideoPredictionModule(
+        SNAPredictor(action_dim=4, ngf=4, variant="dna"),
+        comparison_checkpoint=str(path),
+        comparison_name="sna",
+    )
+    t2 = trainer(tmp_path, False, max_steps=1)
+    t2.validate(dna, dm)
+    m = t2.callback_metrics
+    assert "val/psnr_sna" in m and "val_step/psnr_sna_03" in m
+    assert float(m["val/psnr_sna"]) != pytest.approx(float(m["val/psnr"]))
+
+
+def test_designated_pixel_maps_and_grid():
+    maps = designated_pixel_maps(torch.tensor([[[[1, 2], [3, 0]]]]), 4, 5)
+    assert maps.shape == (1, 1, 2, 4, 5) and maps[0, 0, 0, 1, 2] == 1 and maps.sum() == 2
+    with pytest.raises(ValueError, match="outside the 4x5"):
+        designated_pixel_maps(torch.tensor([[[[4, 0]]]]), 4, 5)
+    real = torch.rand(2, 3, 2, 3, 8, 8)
+    video = prediction_grid(real, real, maps.new_ones(2, 3, 2, 2, 8, 8) / 64)
+    assert video.shape == (3, 3, 16, 2 * 3 * 8) and video.dtype == torch.uint8
+    assert torch.equal(video[:, :, :8, :8], (real[0, :, 0] * 255).round().to(torch.uint8))
+
+
+@pytest.mark.parametrize("kind", ["tensorboard", "csv", "wandb", "none"])
+def test_video_callback_with_every_logger(tmp_path, kind):
+    logger = {
+        "tensorboard": lambda: TensorBoardLogger(tmp_path),
+        "csv": lambda: CSVLogger(tmp_path),
+        "wandb": lambda: WandbLogger(save_dir=str(tmp_path), offline=True),
+        "none": lambda: False,
+    }[kind]()
+    callback = PredictionVideoLogger(num_sequences=2)
+    t = trainer(tmp_path, logger, [callback], max_steps=2)
+    t.fit(make_module(), SyntheticPushDataModule(views=2))
+    assert callback.last_gif is not None and callback.last_gif.is_file()
+    if kind == "tensorboard":
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        events = EventAccumulator(str(logger.log_dir), size_guidance={"images": 0}).Reload()
+        assert any(tag.startswith("val/predictions") for tag in events.Tags()["images"])
