@@ -89,6 +89,8 @@ def test_input_validation_names_bad_values():
         net(torch.rand(2, 4, 1, 3, 30, 32), torch.randn(2, 3, 4))
     with pytest.raises(ValueError, match="'cdna'"):
         SNAPredictor(variant="cdna")
+    with pytest.raises(ValueError, match="got 3"):
+        SNAPredictor(last_frames=3)
     with pytest.raises(ValueError, match="state_dim=0"):
         SNAPredictor(use_state=True)
     with pytest.raises(ValueError, match="M=3"):

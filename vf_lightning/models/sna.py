@@ -249,6 +249,10 @@ class SNAPredictor(nn.Module):
         ):
             if value < 1:
                 raise ValueError(f"{name} must be >= 1; got {value}")
+        if last_frames > 2:
+            raise ValueError(
+                f"last_frames must be 1 or 2 (I_t and I_t-1 are warped); got {last_frames}"
+            )
         if use_state and state_dim < 1:
             raise ValueError(f"use_state=True needs state_dim >= 1; got state_dim={state_dim}")
         encoder_multipliers, decoder_multipliers = (
@@ -382,8 +386,6 @@ class SNAPredictor(nn.Module):
         num_t = self.num_transformed_images
         flows = self.flow_head(h).view(n, self.last_frames * num_t, 2, height, width)
         sources = [image, previous_image][: self.last_frames]
-        if self.last_frames > 2:
-            raise ValueError(f"last_frames > 2 is not supported; got {self.last_frames}")
         # One grid_sample for all transformed images: [N, L, F, C, H, W] -> [N*L*F, C, H, W].
         src = (
             torch.stack(sources, dim=1)
