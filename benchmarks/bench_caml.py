@@ -74,6 +74,8 @@ def main() -> None:
     parser.add_argument("--train_steps", type=int, default=20, help="meta-steps to time (no checkpoint)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--data_dir", default=None, help="override data.init_args.data_dir")
+    parser.add_argument("--eval_split", choices=["val", "train"], default="val",
+                        help="val: held-out tasks (held-out objects by default); train: the meta-training pairs")
     parser.add_argument("--dsae_steps", type=int, default=0, help="train the DSAE baseline this many batches (0: skip)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -151,9 +153,16 @@ def main() -> None:
 
     steps_list = sorted({1, module.caml.train_inner_steps, module.caml.test_inner_steps})
     t = time.perf_counter()
-    res = evaluate(module.caml, dm.val_dataloader(), steps_list, dsae)
+    if args.eval_split == "val":
+        loader = dm.val_dataloader()
+    else:
+        from torch.utils.data import DataLoader
+
+        train_fixed = dm._dataset("train", random=False, num_tasks=None)
+        loader = DataLoader(train_fixed, batch_size=dm.meta_batch_size)
+    res = evaluate(module.caml, loader, steps_list, dsae)
     eval_s = time.perf_counter() - t
-    print(f"held-out evaluation: {res['tasks']} tasks in {eval_s:.1f} s; chance accuracy 0.500, chance AUC 0.500")
+    print(f"{args.eval_split} evaluation: {res['tasks']} tasks in {eval_s:.1f} s; chance accuracy 0.500, chance AUC 0.500")
     print(f"{'method':<34}{'accuracy':>10}{'AUC':>8}")
     print(f"{'classifier, no adaptation':<34}{res['acc_before']:>10.3f}{res['auc_before']:>8.3f}")
     for s in steps_list:

@@ -4,11 +4,13 @@
 #
 # Sized for the shared 2-core CPU: the first run renders the relative-arrangement data set
 # (40 training pairs with training objects + 6 validation pairs with held-out objects,
-# 12 images per pair and direction, ~1 min) into data/relative/, then meta-trains for 400
-# steps of 8 tasks (~15 min single-threaded; OMP_NUM_THREADS=1 is much faster than 2
-# threads on a loaded machine). Checkpoints (best val/acc_after_test_steps and last) go to
-# lightning_logs/caml/version_*/checkpoints/; ClassifierCost loads them with
-# `checkpoint: <path>`.
+# 12 images per pair and direction, ~10 s) into data/relative/, then meta-trains for 300
+# steps of 8 tasks: 2-3.3 s per step single-threaded (measured by benchmarks/bench_caml.py
+# on the shared, loaded 2-core CPU), i.e. ~10-17 min plus 3 validations of ~40 s.
+# OMP_NUM_THREADS=1 matters: with 2 threads on the loaded machine a step took 40-60 s.
+# Checkpoints (best val/acc_after, i.e. after the 1-step adaptation used in training, and
+# last) go to lightning_logs/caml/version_*/checkpoints/; ClassifierCost loads them with
+# `checkpoint: <path>` (set its num_steps: 1 to adapt as in training).
 seed_everything: 0
 model:
   class_path: vf_lightning.models.caml_module.CAMLModule
@@ -48,7 +50,7 @@ data:
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 8
+  max_epochs: 6
   inference_mode: false           # validation adapts with gradients
   check_val_every_n_epoch: 2
   log_every_n_steps: 10
@@ -61,7 +63,7 @@ trainer:
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        monitor: val/acc_after_test_steps
+        monitor: val/acc_after
         mode: max
         save_last: true
         filename: caml-{epoch}-{step}
