@@ -303,3 +303,25 @@ def test_cloth_is_graspable_and_fold_task_builds():
     for a in waypoint_actions(env.config, env.physics.targets, grasp):
         env.step(a)
     assert env.ground_truth().cloth_points[4, 2] > 0.05
+
+
+def test_heldout_split_is_disjoint_from_train():
+    from vf_lightning.envs.objects import in_heldout_colour_region, sample_lblock
+
+    rng = np.random.RandomState(0)
+    train = [sample_lblock(rng, "train") for _ in range(300)]
+    held = [sample_lblock(rng, "heldout") for _ in range(300)]
+    assert max(b.long_length for b in train) < min(b.long_length for b in held)
+    assert max(b.width for b in train) < min(b.width for b in held)
+    assert not any(in_heldout_colour_region(b.rgba[:3]) for b in train)
+    assert all(in_heldout_colour_region(b.rgba[:3]) for b in held)
+
+
+@render
+@needs_gl
+def test_env_step_rejects_bad_actions(env2):
+    env2.reset()
+    with pytest.raises(ValueError, match="dyaw=nan"):
+        env2.step(np.array([0.0, 0.0, 0.0, np.nan, 0.0]))
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env2.step(np.zeros(3))

@@ -85,7 +85,8 @@ class TabletopConfig:
         physics_timestep: MuJoCo integration step (s).
         substeps: physics steps per action; the position targets are linearly interpolated
             over them. Control period = ``physics_timestep * substeps``.
-        settle_steps: control periods simulated after placing the objects at reset (orig: 40).
+        settle_steps: at most this many control periods are simulated after placing the
+            objects at reset (orig: 40); settling stops early once every joint is at rest.
         workspace_low: lower bound of the gripper's ``(x, y, z)`` target (m).
         workspace_high: upper bound of the gripper's ``(x, y, z)`` target (m).
         yaw_range: symmetric bound of the gripper yaw target (rad).

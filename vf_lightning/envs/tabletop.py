@@ -68,6 +68,8 @@ _PAD_HALF_Y = (
 )
 _CLOTH_RADIUS = 0.005  # flex vertex radius: the sheet is 1 cm thick, so fingers can pinch it
 
+_SETTLED_SPEED = 1e-3  # m/s or rad/s: every joint slower than this counts as at rest
+
 # userdata layout: [0:4] interpolation start (x, y, z, yaw), [4:8] target, [8] finger command.
 _UD_START, _UD_TARGET, _UD_FINGER, _NUSERDATA = slice(0, 4), slice(4, 8), 8, 9
 
@@ -514,8 +516,12 @@ class TabletopTask(base.Task):
                     q[qadr[1]] += cloth_offset[1]
         physics.data.qvel[:] = 0.0
         physics.forward()
-        for _ in range(cfg.settle_steps):
+        # Settle: up to settle_steps control periods, stopping once nothing moves (objects are
+        # placed at their resting height, so this usually takes a few periods).
+        for k in range(cfg.settle_steps):
             physics.step(cfg.substeps)
+            if k >= 1 and float(np.max(np.abs(physics.data.qvel))) < _SETTLED_SPEED:
+                break
 
     def _sample_positions(self, rng, radii, gripper_xy, cloth_offset) -> np.ndarray:
         cfg = self.config
