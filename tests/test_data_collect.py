@@ -42,10 +42,10 @@ def read_all(directory):
     return out
 
 
-def test_cli_two_workers_config_file_and_rerun(tmp_path):
+def test_cli_config_file_progress_and_rerun(tmp_path):
     out = tmp_path / "push"
     args = ["--config", str(ROOT / "configs/collect/push.yaml"), *SMALL_ENV, "--num_trajectories", "4", "--trajectory_length", "6", "--trajectories_per_shard", "2", "--output_dir", str(out)]
-    result = run_cli(*args, "--workers", "2")
+    result = run_cli(*args)
     assert result.returncode == 0, result.stderr
     assert "4/4 trajectories in 2 shards (complete)" in result.stdout
     assert "traj" in result.stderr  # the tqdm progress bar
@@ -57,16 +57,21 @@ def test_cli_two_workers_config_file_and_rerun(tmp_path):
     store.verify_dataset(out)
     stamps = {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)}
     # a re-run (same options, in-process) finds everything done and rewrites nothing
-    assert main([*args, "--workers", "2", "--progress", "false"]) == 0
+    assert main([*args, "--progress", "false"]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)} == stamps
-    # one worker in-process gives the same data: seeds depend on the trajectory, not the worker
-    single = tmp_path / "single"
-    collect(CollectionConfig(env=TabletopConfig(image_height=32, image_width=32, num_objects=2), sampler=manifest["spec"]["sampler"], num_trajectories=4, trajectory_length=6, trajectories_per_shard=2), single, progress=False)
-    a, b = read_all(out), read_all(single)
-    assert a.keys() == b.keys() and len(a) == 4
-    for key in a:
+
+
+@pytest.mark.slow
+def test_two_workers_write_the_same_data_as_one(tmp_path):
+    """Seeds depend on the trajectory index, not on the worker: 1 and 2 workers agree."""
+    results = {}
+    for workers in (1, 2):
+        collect(tiny_config(num_trajectories=4, trajectory_length=6, workers=workers), tmp_path / str(workers), progress=False)
+        results[workers] = read_all(tmp_path / str(workers))
+    assert results[1].keys() == results[2].keys() and len(results[1]) == 4
+    for key in results[1]:
         for name in ("images", "actions", "states"):
-            np.testing.assert_array_equal(a[key][name], b[key][name])
+            np.testing.assert_array_equal(results[1][key][name], results[2][key][name])
 
 
 def test_print_config_and_bad_cli_input(tmp_path, capsys):
