@@ -7,7 +7,8 @@ exactly as :class:`vf_lightning.planning.mpc.VisualMPC` runs it, and reports
 * seconds per replanning step (median of ``--repeats``),
 * the model's FLOP/s during that step (FLOPs counted with ``torch.utils.flop_counter`` on one
   batched rollout, times the iterations, over the step's wall time),
-* the same-run fp32 GEMM FLOP/s (``--gemm_size`` square ``torch.mm``) and the ratio of the two.
+* the same-run fp32 GEMM FLOP/s (``--gemm_size`` square ``torch.mm``) and the ratio of the two,
+* the same per CPU-second of this process (fairer when others share the cores).
 
 Run (the machine is shared: one intra-op thread by default, say so when reporting)::
 
@@ -88,15 +89,20 @@ def main() -> None:
     rollout_flops = counter.get_total_flops() * args.num_samples / count_m
 
     gemm_before = gemm_flops(args.gemm_size)
-    times = []
+    times, cpu_times = [], []
     for r in range(args.repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         cem.optimize(fn, args.horizon, action_dim, generator=torch.Generator().manual_seed(r))
         times.append(time.perf_counter() - t)
+        cpu_times.append(time.process_time() - c)
     gemm_after = gemm_flops(args.gemm_size)
     gemm_bf16 = gemm_flops(args.gemm_size, dtype=torch.bfloat16)
     seconds = statistics.median(times)
+    cpu_seconds = statistics.median(cpu_times)
     model_flops = rollout_flops * args.num_iterations / seconds
+    # on a time-shared machine the wall clock includes other people's work: FLOPs per
+    # CPU-second of this process (with one thread) is the fairer utilisation figure
+    cpu_flops = rollout_flops * args.num_iterations / cpu_seconds
     gemm = max(gemm_before, gemm_after)
     report = {
         "threads": args.threads,
@@ -108,17 +114,21 @@ def main() -> None:
         "views": v,
         "image": f"{h}x{w}",
         "seconds_per_replan": round(seconds, 3),
+        "cpu_seconds_per_replan": round(cpu_seconds, 3),
         "rollout_gflop": round(rollout_flops / 1e9, 2),
         "model_gflops_per_s": round(model_flops / 1e9, 2),
         "gemm_gflops_per_s": round(gemm / 1e9, 2),
         "model_over_gemm": round(model_flops / gemm, 3),
+        "model_gflops_per_cpu_s": round(cpu_flops / 1e9, 2),
+        "model_per_cpu_s_over_gemm": round(cpu_flops / gemm, 3),
         "bf16_gemm_gflops_per_s": round(gemm_bf16 / 1e9, 2),
     }
     print(json.dumps(report, indent=2))
     print(
         f"one replanning step (M={args.num_samples}, {args.num_iterations} iterations, H={args.horizon}, "
         f"{h}x{w}, {v} views, {args.threads} thread(s), precision {args.precision}, shared machine): {seconds:.2f} s; "
-        f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s)"
+        f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s); "
+        f"{cpu_seconds:.2f} CPU-s, {cpu_flops / 1e9:.2f} GFLOP per CPU-second = {cpu_flops / gemm:.1%} of the GEMM"
     )
 
 
