@@ -251,3 +251,22 @@ def test_bad_cost_inputs_are_named(trained: CAML):
         load_support_images(torch.rand(5, 12, 12))
     u8 = torch.randint(0, 255, (5, 12, 12, 3), dtype=torch.uint8)
     assert load_support_images(u8).shape == (5, 3, 12, 12)
+
+
+def test_costs_build_through_the_registry(trained: CAML):
+    from vf_lightning import registry
+    from vf_lightning.planning.latent_cost import LatentDistanceCost
+
+    support = torch.rand(5, 3, 12, 12)
+    cost = registry.build("costs", {"name": "classifier", "model": trained, "support_images": support, "mode": "neg_log"})
+    assert isinstance(cost, ClassifierCost) and cost.mode == "neg_log"
+    from vf_lightning.models.dsae import DeepSpatialAutoencoder
+
+    latent = registry.build(
+        "costs",
+        {
+            "class_path": "vf_lightning.planning.latent_cost.LatentDistanceCost",
+            "init_args": {"model": DeepSpatialAutoencoder(conv_channels=(4, 4, 2), kernel_sizes=(3, 3, 3))},
+        },
+    )
+    assert isinstance(latent, LatentDistanceCost)
