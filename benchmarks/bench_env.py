@@ -29,18 +29,13 @@ from vf_lightning.envs import make_env  # (loads triton before dm_control: see c
 import mujoco  # noqa: E402  isort: skip
 
 
-def _best_of(fn, repeats: int = 3) -> float:
-    """Smallest wall time of ``repeats`` calls (noise on a shared 2-core machine is one-sided)."""
-    return min(_timed(fn) for _ in range(repeats))
-
-
 def _timed(fn) -> float:
     start = time.perf_counter()
     fn()
     return time.perf_counter() - start
 
 
-def throughput(steps: int, action_space: str) -> dict[str, float]:
+def throughput(steps: int, action_space: str, repeats: int = 15) -> dict[str, float]:
     env = make_env(num_objects=2, action_space=action_space, seed=0)
     env.reset()
     spec = env.action_spec()
@@ -78,12 +73,15 @@ def throughput(steps: int, action_space: str) -> dict[str, float]:
 
     saved = env.get_sim_state()
     env_loop()  # warm-up (GL context, caches)
-    env.set_sim_state(saved)
-    t_env = _best_of(lambda: (env.set_sim_state(saved), env_loop()))
     bare_loop()
-    t_bare = _best_of(lambda: (env.set_sim_state(saved), bare_loop()))
-    t_render = _best_of(bare_render)
-    t_phys = _best_of(lambda: (env.set_sim_state(saved), bare_physics()))
+    # Interleave env and bare runs and keep each one's fastest, so load from other processes
+    # on this shared machine hits both alike.
+    t_env = t_bare = t_render = t_phys = float("inf")
+    for _ in range(repeats):
+        t_env = min(t_env, _timed(lambda: (env.set_sim_state(saved), env_loop())))
+        t_bare = min(t_bare, _timed(lambda: (env.set_sim_state(saved), bare_loop())))
+        t_render = min(t_render, _timed(bare_render))
+        t_phys = min(t_phys, _timed(lambda: (env.set_sim_state(saved), bare_physics())))
     renderer.close()
     env.close()
     return {
@@ -153,7 +151,7 @@ def task_baselines(num_tasks: int) -> dict[str, tuple[float, float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=500, help="env steps per timing run")
+    parser.add_argument("--steps", type=int, default=100, help="env steps per timing run")
     parser.add_argument("--trials", type=int, default=20, help="seeded grasp trials")
     parser.add_argument("--tasks", type=int, default=0, help="tasks per family for the baseline")
     args = parser.parse_args()
@@ -167,7 +165,7 @@ def main() -> None:
             f"ratio env/bare = {r['ratio']:.2f} (target >= 0.50) | bare render "
             f"{r['render_ms']:.2f} ms, bare physics {r['physics_ms']:.2f} ms per step"
         )
-    lifted, heights = grasp_check(args.trials)
+    lifted, heights = grasp_check(args.trials) if args.trials else (0, [0.0])
     print(
         f"[grasp] scripted baseline lifted the block > 5 cm in {lifted}/{args.trials} seeded "
         f"trials ({100 * lifted / args.trials:.0f}%, target >= 90%); lift heights (m): "
