@@ -2,8 +2,10 @@
 # play data as the video predictor; the data set is collected first if data/push is missing.
 #   python -m vf_lightning fit --config configs/registration.yaml
 # The paper ran 60k steps with h ramping 1 -> 8 over the first 20k; this default is sized for
-# a shared 2-core CPU (see benchmarks/bench_registration.py for the measured throughput):
-# raise trainer.max_steps on a bigger machine, the curriculum scales with it.
+# a shared 2-core CPU: 900 steps took 40 min wall (4.8 min of CPU user time) with ~8 other
+# processes on the two cores (benchmarks/bench_registration.py prints the throughput). It is
+# far from converged: raise trainer.max_steps (and use the original widths) on a bigger
+# machine; the curriculum scales with max_steps.
 seed_everything: 0
 model:
   class_path: vf_lightning.models.registration_module.RegistrationModule
