@@ -77,3 +77,16 @@ def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_
     task = json.loads((out / "tasks" / "registration" / "0001.json").read_text())
     assert task["num_replans"] == 2 and task["seed"] == 1001
     assert not (out / "gifs").exists()
+
+
+def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_checkpoint):
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "rel.yaml", out, [{"name": "pixel_error", "cost": {"name": "image_mse"}}], tiny_checkpoint)
+    cfg = yaml.safe_load(config.read_text())
+    cfg["suite"]["families"] = [{"name": "relative", "num_tasks": 2}]
+    cfg["env"]["num_objects"] = 2
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config), "--tasks", "0"]) == 0
+    task = json.loads((out / "tasks" / "pixel_error" / "0000.json").read_text())
+    assert task["family"] == "relative" and task["num_replans"] == 2
+    assert "stationary_pixel_improvement" in task  # object 1 is the anchor that must stay

@@ -2,7 +2,8 @@
 # of B", any absolute position counts. Rows compare goal specifications on the same tasks.
 # The classifier row uses the CAML cost (vf_lightning.planning.classifier_cost) with the task's
 # positive examples (Goal.goal_examples) and a CAML checkpoint (fit --config configs/caml.yaml).
-# A DSAE latent-distance row needs a DSAE model, which no issue provides yet: not listed.
+# The DSAE row uses the latent feature-point distance (vf_lightning.planning.latent_cost) to the
+# same example; point its checkpoint at a trained DSAEModule.
 #   python -m vf_lightning evaluate --config configs/benchmark/relative.yaml
 suite:
   name: relative
@@ -42,10 +43,12 @@ planner:
     high: [0.05, 0.05]
 rows:
   - name: classifier
-    tracker: predictor
     cost: {name: classifier, checkpoint: lightning_logs/caml/version_0/checkpoints/last.ckpt}
+  - name: dsae_latent_distance
+    cost:
+      class_path: vf_lightning.planning.latent_cost.LatentDistanceCost
+      init_args: {checkpoint: lightning_logs/dsae/version_0/checkpoints/last.ckpt}
   - name: pixel_error
-    tracker: predictor
     cost: {name: image_mse}
 output_dir: outputs/benchmark/relative
 num_gifs: 3

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -422,6 +423,7 @@ class _RowRunner:
         optimizer_spec = {**planner.optimizer, **row.optimizer}
         self.optimizer = registry.build("optimizers", optimizer_spec)
         self.cost = registry.build("costs", row.cost)
+        self.uses_pixels = _uses_designated_pixels(self.cost)
         if row.model == "predictor":
             from vf_lightning.planning.predictor import VideoPredictor
 
@@ -499,7 +501,7 @@ class _RowRunner:
             sim_env = TabletopEnv(env_config, seed=seed)
             sim_env.reset(seed=seed)
             predictor = SimulatorPredictor(sim_env)
-        uses_pixels = row.cost.get("name") not in ("image_mse", "classifier")
+        uses_pixels = self.uses_pixels
         tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options) if uses_pixels else None
         mpc = VisualMPC(
             predictor,
@@ -518,7 +520,6 @@ class _RowRunner:
         goal_images = None
         if task.goal_images is not None:  # [V, H, W, 3] uint8 -> [V, 3, H, W] float
             goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
-        uses_pixels = row.cost.get("name") not in ("image_mse", "classifier")
         mpc.reset(
             obs,
             torch.as_tensor(task.designated_pixels, dtype=torch.float32) if uses_pixels else None,
@@ -552,6 +553,19 @@ class _RowRunner:
         if sim_env is not None:
             sim_env.close()
         return planning_seconds, replans
+
+
+def _uses_designated_pixels(cost: Any) -> bool:
+    """False for costs that only look at predicted images (goal image, classifier, DSAE latent)."""
+    from vf_lightning.planning.costs import ImageMSECost
+
+    image_only: tuple[type, ...] = (ImageMSECost,)
+    for module, name in (("vf_lightning.planning.classifier_cost", "ClassifierCost"), ("vf_lightning.planning.latent_cost", "LatentDistanceCost")):
+        try:
+            image_only += (getattr(importlib.import_module(module), name),)
+        except (ImportError, AttributeError):
+            continue  # that plugin is not installed in this checkout: no cost can be one of it
+    return not isinstance(cost, image_only)
 
 
 def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any]) -> dict[str, float]:
