@@ -78,6 +78,24 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
 
 
+def _finger_xml(side: str, sign: int) -> str:
+    """One finger body: ``sign`` +1 sits at +y (closes towards -y), -1 the mirror image.
+
+    The finger box collides with rigid bodies; a thin pad on its inner face is the only part
+    the cloth touches (collision bit 2).
+    """
+    fx, fy, fz = _FINGER_HALF
+    return f"""      <body name="finger_{side}" pos="0 {sign * (_OPEN_GAP / 2 + fy):g} 0" gravcomp="1">
+        <joint name="finger_{side}" type="slide" axis="0 {-sign} 0" range="0 {_FINGER_TRAVEL:g}"
+               damping="60" armature="0.01" solreflimit="0.01 1"/>
+        <geom name="finger_{side}" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
+              mass="0.02"/>
+        <geom name="finger_{side}_pad" class="finger" pos="0 {-sign * (fy - _PAD_HALF_Y):g} {fz:g}"
+              size="{fx:g} {_PAD_HALF_Y:g} {fz:g}" contype="2" conaffinity="2" mass="0"
+              group="3"/>
+      </body>"""
+
+
 def build_xml(config: TabletopConfig) -> str:
     """MJCF of the scene for a configuration (object bodies with placeholder shapes).
 
@@ -86,8 +104,7 @@ def build_xml(config: TabletopConfig) -> str:
     """
     lo, hi = np.asarray(config.workspace_low), np.asarray(config.workspace_high)
     slack = 0.02
-    fx, fy, fz = _FINGER_HALF
-    finger_y = _OPEN_GAP / 2 + fy
+    fz = _FINGER_HALF[2]
     objects = []
     for i in range(config.num_objects):
         objects.append(
@@ -121,6 +138,7 @@ def build_xml(config: TabletopConfig) -> str:
                contype="2" conaffinity="2"/>
     </flexcomp>"""
     camera_xml = "\n    ".join(cams.camera_xml(name) for name in cams.CAMERAS)
+    fingers = "\n".join(_finger_xml(side, sign) for side, sign in (("left", 1), ("right", -1)))
     opt_w = max(config.image_width, 64)
     opt_h = max(config.image_height, 48)
     kp_xyz, kv_xyz = 1500.0, 60.0
@@ -172,24 +190,7 @@ def build_xml(config: TabletopConfig) -> str:
             rgba="0.3 0.3 0.33 1" condim="3"/>
       <geom name="wrist" type="cylinder" pos="0 0 {2 * fz + 0.1:g}" size="0.012 0.09"
             rgba="0.35 0.35 0.38 1" contype="0" conaffinity="0" mass="0"/>
-      <body name="finger_left" pos="0 {finger_y:g} 0" gravcomp="1">
-        <joint name="finger_left" type="slide" axis="0 -1 0" range="0 {_FINGER_TRAVEL:g}"
-               damping="60" armature="0.01" solreflimit="0.01 1"/>
-        <geom name="finger_left" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
-              mass="0.02"/>
-        <geom name="finger_left_pad" class="finger" pos="0 {-(fy - _PAD_HALF_Y):g} {fz:g}"
-              size="{fx:g} {_PAD_HALF_Y:g} {fz:g}" contype="2" conaffinity="2" mass="0"
-              group="3"/>
-      </body>
-      <body name="finger_right" pos="0 {-finger_y:g} 0" gravcomp="1">
-        <joint name="finger_right" type="slide" axis="0 1 0" range="0 {_FINGER_TRAVEL:g}"
-               damping="60" armature="0.01" solreflimit="0.01 1"/>
-        <geom name="finger_right" class="finger" pos="0 0 {fz:g}" size="{_fmt(_FINGER_HALF)}"
-              mass="0.02"/>
-        <geom name="finger_right_pad" class="finger" pos="0 {fy - _PAD_HALF_Y:g} {fz:g}"
-              size="{fx:g} {_PAD_HALF_Y:g} {fz:g}" contype="2" conaffinity="2" mass="0"
-              group="3"/>
-      </body>
+{fingers}
     </body>{"".join(objects)}{cloth}
   </worldbody>
   <contact>
