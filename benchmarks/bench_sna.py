@@ -25,6 +25,11 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from vf_lightning.models.sna import SNAPredictor
 
+#: the clock of every timing: CPU time of this process with one thread (the machine is shared
+#: by several engineers, so wall time mostly measures the others; CPU time excludes steal and
+#: waiting), wall time with more threads. Set in main().
+clock = time.process_time
+
 
 def gemm_flops(n: int, dtype: torch.dtype, seconds: float = 1.0) -> float:
     """Achieved FLOP/s of an ``n x n`` matrix product in ``dtype``."""
@@ -32,11 +37,11 @@ def gemm_flops(n: int, dtype: torch.dtype, seconds: float = 1.0) -> float:
     b = torch.randn(n, n, dtype=dtype)
     for _ in range(3):
         a @ b
-    reps, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
+    reps, t0 = 0, clock()
+    while clock() - t0 < seconds:
         a @ b
         reps += 1
-    return 2 * n**3 * reps / (time.perf_counter() - t0)
+    return 2 * n**3 * reps / (clock() - t0)
 
 
 def to_memory_format(x: torch.Tensor, channels_last: bool) -> torch.Tensor:
@@ -67,7 +72,7 @@ def time_training(net, images, actions, bf16: bool, steps: int) -> float:
     opt = torch.optim.Adam(net.parameters(), 1e-3)
     times = []
     for i in range(steps + 1):
-        t0 = time.perf_counter()
+        t0 = clock()
         with autocast(bf16):
             out = net(images, actions)
             loss = (
@@ -77,18 +82,20 @@ def time_training(net, images, actions, bf16: bool, steps: int) -> float:
         loss.backward()
         opt.step()
         if i:  # first step warms up
-            times.append(time.perf_counter() - t0)
+            times.append(clock() - t0)
     return sorted(times)[len(times) // 2]
 
 
 def time_rollout(net, context, actions, pixels, bf16: bool, reps: int) -> float:
+    """Median time of ``reps`` batched rollouts, after a warm-up rollout of 2 samples."""
+    with autocast(bf16):
+        net.rollout(context, None, actions[:2], pixels)
     times = []
-    for i in range(reps + 1):
-        t0 = time.perf_counter()
+    for _ in range(reps):
+        t0 = clock()
         with autocast(bf16):
             net.rollout(context, None, actions, pixels)
-        if i:
-            times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return sorted(times)[len(times) // 2]
 
 
@@ -111,7 +118,7 @@ def main(argv: list[str] | None = None) -> None:
         "--pixels", type=int, default=1, help="designated pixels advected in the rollout"
     )
     parser.add_argument("--train-steps", type=int, default=3)
-    parser.add_argument("--rollout-reps", type=int, default=2)
+    parser.add_argument("--rollout-reps", type=int, default=1)
     parser.add_argument("--gemm", type=int, default=1024)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
@@ -121,6 +128,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
+    global clock
+    clock = time.process_time if args.threads == 1 else time.perf_counter
     torch.manual_seed(0)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} thread(s) "

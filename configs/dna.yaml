@@ -11,7 +11,7 @@ trainer:
   accelerator: cpu
   devices: 1
   precision: bf16-mixed
-  max_steps: 1200
+  max_steps: 1000
   max_time: "00:00:50:00"          # safety net on a slower/busier machine (last.ckpt is kept)
   check_val_every_n_epoch: null
   val_check_interval: 200
@@ -67,9 +67,9 @@ model:
         dependent_mask: true
     loss: l1
     tv_weight: 0.001
-    schedule_sampling_k: 100.0
+    schedule_sampling_k: 80.0
     lr: 0.001
-    lr_decay_steps: [800, 1200]
+    lr_decay_steps: [700, 1000]
     end_lr: 0.0001
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule

@@ -9,13 +9,15 @@
 #
 # CPU sizing (measured, see the issue-5 report and benchmarks/bench_sna.py):
 # * ngf 8 (the original uses 16-32): 165 MFLOP per predicted frame forward, 493 fwd+bwd;
-#   ngf 16 costs ~3.5x more.
-# * bf16-mixed autocast: ~2x faster than fp32 on this CPU (AMX), same quality in a short run.
+#   ngf 16: 546 MFLOP (3.3x), ngf 32: 2016 MFLOP (12x).
+# * bf16-mixed autocast: training step 1.2x and rollouts 1.6x faster than fp32 on this CPU
+#   (AMX; CPU time, 1 thread); a short run reached the same PSNR as fp32 evaluation.
 # * both cameras at 48x64: views share the weights, so they are extra training images.
-# * ~2.0 CPU-seconds per step at 1 thread (batch 4 x 2 views x 14 frames): 1200 steps ~40 min,
-#   + collection of 1000 trajectories (~2.5 min) + validations; max_time caps training at 50 min.
-# * scheduled sampling k=100 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
-#   k ln k = 460, ~0.01 at 900, so the last quarter of training is open loop.
+# * 2.0-2.5 CPU-seconds per step at 1 thread (batch 4 x 2 views x 14 frames): 1000 steps take
+#   ~35-42 min on one core (less on both), + collection of 1000 trajectories (~2.5 CPU-min)
+#   + 5 validations (~15 CPU-s each); max_time caps training at 50 min on a busier machine.
+# * scheduled sampling k=80 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
+#   k ln k = 350, ~0.01 at 700, so the last 30% of training is open loop.
 # * a 7-min contended test run (45 steps, 200 trajectories) already reached val PSNR 27.09 dB
 #   vs copy-last 25.34 dB (+1.75 dB) over the 13 predicted frames.
 seed_everything: 0
@@ -23,7 +25,7 @@ trainer:
   accelerator: cpu
   devices: 1
   precision: bf16-mixed
-  max_steps: 1200
+  max_steps: 1000
   max_time: "00:00:50:00"          # safety net on a slower/busier machine (last.ckpt is kept)
   check_val_every_n_epoch: null
   val_check_interval: 200
@@ -79,9 +81,9 @@ model:
         dependent_mask: true
     loss: l1
     tv_weight: 0.001
-    schedule_sampling_k: 100.0
+    schedule_sampling_k: 80.0
     lr: 0.001
-    lr_decay_steps: [800, 1200]
+    lr_decay_steps: [700, 1000]
     end_lr: 0.0001
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule
