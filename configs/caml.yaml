@@ -5,8 +5,9 @@
 # Sized for the shared 2-core CPU: the first run renders the relative-arrangement data set
 # (40 training pairs with training objects + 6 validation pairs with held-out objects,
 # 12 images per pair and direction, ~10 s) into data/relative/, then meta-trains for 300
-# steps of 8 tasks: 2-3.3 s per step single-threaded (measured by benchmarks/bench_caml.py
-# on the shared, loaded 2-core CPU), i.e. ~10-17 min plus 3 validations of ~40 s.
+# steps of 8 tasks: 0.74 s per step single-threaded at load ~3, 2-3.3 s at load ~8
+# (benchmarks/bench_caml.py on the shared 2-core CPU), i.e. ~4-17 min plus 3 validations
+# of 10-40 s.
 # OMP_NUM_THREADS=1 matters: with 2 threads on the loaded machine a step took 40-60 s.
 # Checkpoints (best val/acc_after, i.e. after the 1-step adaptation used in training, and
 # last) go to lightning_logs/caml/version_*/checkpoints/; ClassifierCost loads them with
