@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> None:
     torch.manual_seed(0)
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} thread(s) "
-        f"(set with --threads; default 1 because the machine is shared)"
+        f"(set with --threads; default 1 because the machine is shared); timings in "
+        f"{'process CPU seconds' if args.threads == 1 else 'wall seconds'}"
     )
     print(
         f"model: SNA ngf={args.ngf}, images {args.views}x{args.height}x{args.width}, action_dim={args.action_dim}"
@@ -174,9 +175,7 @@ def main(argv: list[str] | None = None) -> None:
         bf16 = variant.startswith("bf16")
         cl = variant.endswith("+cl")
         torch.manual_seed(0)
-        net = SNAPredictor(action_dim=args.action_dim, ngf=args.ngf)
-        if cl:
-            net = net.to(memory_format=torch.channels_last)
+        net = SNAPredictor(action_dim=args.action_dim, ngf=args.ngf, channels_last=cl)
         x = to_memory_format(images, cl)
         ctx = to_memory_format(context, cl)
         step = time_training(net, x, actions, bf16, args.train_steps)

@@ -241,3 +241,15 @@ def test_warp_signature_unchanged():
     image = torch.rand(1, 2, 8, 8)
     flow = torch.zeros(1, 2, 8, 8)
     assert torch.allclose(warp(image, flow), image, atol=1e-6)
+
+
+def test_channels_last_same_predictions():
+    plain = tiny("sna")
+    fast = SNAPredictor(action_dim=4, ngf=4, channels_last=True)
+    fast.load_state_dict(plain.state_dict())
+    assert fast.flow_head.weight.is_contiguous(memory_format=torch.channels_last)
+    images, actions = torch.rand(1, 4, 2, 3, 32, 32), torch.randn(1, 3, 4)
+    p = one_hot(1, 2, [(9, 9)])
+    a, b = plain(images, actions, pixel_distributions=p), fast(images, actions, pixel_distributions=p)
+    assert torch.allclose(a.images, b.images, atol=1e-5)
+    assert torch.allclose(a.pixel_distributions, b.pixel_distributions, atol=1e-6)

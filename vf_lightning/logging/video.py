@@ -181,7 +181,7 @@ class PredictionVideoLogger(Callback):
         step = trainer.global_step
         gif_path = None
         if self.save_gif or any(type(lg).__name__ == "WandbLogger" for lg in trainer.loggers):
-            media = Path(trainer.log_dir or trainer.default_root_dir) / "media"
+            media = _media_dir(trainer)
             media.mkdir(parents=True, exist_ok=True)
             gif_path = media / f"predictions_step{step:07d}.gif"
             _write_gif(gif_path, video, self.fps)
@@ -201,6 +201,19 @@ class PredictionVideoLogger(Callback):
                 logger.log_video(self.tag, videos=[str(gif_path)], step=step, format=["gif"])
             else:
                 log.debug("logger %s has no video support; predictions saved to %s", name, gif_path)
+
+
+def _media_dir(trainer: Trainer) -> Path:
+    """``<first logger's log_dir>/media`` (else ``<default_root_dir>/media``).
+
+    Not ``trainer.log_dir``: that broadcasts from rank 0, and this runs on rank 0 only, so
+    under DDP it would wait forever for the other ranks.
+    """
+    for logger in trainer.loggers:
+        log_dir = getattr(logger, "log_dir", None)
+        if log_dir:
+            return Path(log_dir) / "media"
+    return Path(trainer.default_root_dir) / "media"
 
 
 def _write_gif(path: os.PathLike, video: torch.Tensor, fps: int) -> None:

@@ -211,6 +211,8 @@ class SNAPredictor(nn.Module):
         action_scale: actions are multiplied by this before they enter the network (e.g.
             ``1 / max_delta`` so pushes of ±5 cm become ±1); callers always pass raw actions.
         state_scale: the same for states (inputs only; predicted states stay in raw units).
+        channels_last: keep conv weights (hence activations) in ``torch.channels_last`` memory
+            format; on this CPU 1.3x (fp32) to 1.5x (bf16) faster training, same numbers.
     """
 
     def __init__(
@@ -235,6 +237,7 @@ class SNAPredictor(nn.Module):
         flow_init_std: float = 1e-3,
         action_scale: float = 1.0,
         state_scale: float = 1.0,
+        channels_last: bool = False,
     ) -> None:
         super().__init__()
         if variant not in ("sna", "dna"):
@@ -284,7 +287,9 @@ class SNAPredictor(nn.Module):
             "lstm_kernel_size": lstm_kernel_size, "use_state": use_state,
             "dependent_mask": dependent_mask, "flow_init_std": flow_init_std,
             "action_scale": action_scale, "state_scale": state_scale,
+            "channels_last": channels_last,
         }  # fmt: skip
+        self.channels_last = bool(channels_last)
         self.action_scale = float(action_scale)
         self.state_scale = float(state_scale)
         self.action_dim = action_dim
@@ -332,6 +337,9 @@ class SNAPredictor(nn.Module):
             nn.init.zeros_(self.state_head.weight)
             nn.init.zeros_(self.state_head.bias)
         self.num_lstm = sum(encoder_lstm) + sum(decoder_lstm)
+        if self.channels_last:
+            # 4-D conv weights only; .to(device) and load_state_dict keep these strides.
+            self.to(memory_format=torch.channels_last)
 
     # ------------------------------------------------------------------ one step
     def step(
