@@ -11,7 +11,7 @@ trainer:
   accelerator: cpu
   devices: 1
   precision: bf16-mixed
-  max_steps: 1000
+  max_steps: 1200
   max_time: "00:00:50:00"          # safety net on a slower/busier machine (last.ckpt is kept)
   check_val_every_n_epoch: null
   val_check_interval: 200
@@ -27,14 +27,22 @@ trainer:
       name: tensorboard
       default_hp_metric: false
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # the best val/psnr
       init_args:
         dirpath: outputs/dna/checkpoints
         filename: best-{step}
         monitor: val/psnr
         mode: max
         save_top_k: 1
+    # The latest weights every 50 steps, and last.ckpt for `--ckpt_path last` (Lightning
+    # 2.6 refreshes last.ckpt only when its callback saves, so the best one cannot do it).
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: outputs/dna/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
         save_last: true
+        every_n_train_steps: 50
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
@@ -65,11 +73,12 @@ model:
         decoder_lstm: [true, true, false]
         lstm_kernel_size: 5
         dependent_mask: true
+        channels_last: true
     loss: l1
     tv_weight: 0.001
-    schedule_sampling_k: 80.0
+    schedule_sampling_k: 100.0
     lr: 0.001
-    lr_decay_steps: [700, 1000]
+    lr_decay_steps: [800, 1200]
     end_lr: 0.0001
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule

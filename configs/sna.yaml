@@ -10,14 +10,16 @@
 # CPU sizing (measured, see the issue-5 report and benchmarks/bench_sna.py):
 # * ngf 8 (the original uses 16-32): 165 MFLOP per predicted frame forward, 493 fwd+bwd;
 #   ngf 16: 546 MFLOP (3.3x), ngf 32: 2016 MFLOP (12x).
-# * bf16-mixed autocast: training step 1.2x and rollouts 1.6x faster than fp32 on this CPU
-#   (AMX; CPU time, 1 thread); a short run reached the same PSNR as fp32 evaluation.
+# * bf16-mixed autocast + channels_last weights: training step 1.8x and M=200 rollouts 2.0x
+#   faster than fp32 NCHW on this CPU (AMX; CPU time, 1 thread; bf16 alone 1.2x / 1.6x,
+#   channels_last alone 1.3x / 1.2x); a short bf16 run evaluated in fp32 gave the same PSNR.
 # * both cameras at 48x64: views share the weights, so they are extra training images.
-# * 2.0-2.5 CPU-seconds per step at 1 thread (batch 4 x 2 views x 14 frames): 1000 steps take
-#   ~35-42 min on one core (less on both), + collection of 1000 trajectories (~2.5 CPU-min)
-#   + 5 validations (~15 CPU-s each); max_time caps training at 50 min on a busier machine.
-# * scheduled sampling k=80 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
-#   k ln k = 350, ~0.01 at 700, so the last 30% of training is open loop.
+# * ~2.0 CPU-s per step measured in a real bf16 fit at 1 thread (batch 4 x 2 views x 14
+#   frames), ~1.4 with channels_last: 1200 steps ~28-40 min on one core (less on both), +
+#   collection of 1000 trajectories (~2.5 CPU-min) + 6 validations (~15 CPU-s each);
+#   max_time caps training at 50 min on a busier machine (last.ckpt is still written).
+# * scheduled sampling k=100 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
+#   k ln k = 460, ~0.01 at 900, so the last quarter of training is open loop.
 # * a 7-min contended test run (45 steps, 200 trajectories) already reached val PSNR 27.09 dB
 #   vs copy-last 25.34 dB (+1.75 dB) over the 13 predicted frames.
 seed_everything: 0
@@ -25,7 +27,7 @@ trainer:
   accelerator: cpu
   devices: 1
   precision: bf16-mixed
-  max_steps: 1000
+  max_steps: 1200
   max_time: "00:00:50:00"          # safety net on a slower/busier machine (last.ckpt is kept)
   check_val_every_n_epoch: null
   val_check_interval: 200
@@ -41,14 +43,22 @@ trainer:
       name: tensorboard
       default_hp_metric: false
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # the best val/psnr
       init_args:
         dirpath: outputs/sna/checkpoints
         filename: best-{step}
         monitor: val/psnr
         mode: max
         save_top_k: 1
+    # The latest weights every 50 steps, and last.ckpt for `--ckpt_path last` (Lightning
+    # 2.6 refreshes last.ckpt only when its callback saves, so the best one cannot do it).
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: outputs/sna/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
         save_last: true
+        every_n_train_steps: 50
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args:
         logging_interval: step
@@ -79,11 +89,12 @@ model:
         decoder_lstm: [true, true, false]
         lstm_kernel_size: 5
         dependent_mask: true
+        channels_last: true
     loss: l1
     tv_weight: 0.001
-    schedule_sampling_k: 80.0
+    schedule_sampling_k: 100.0
     lr: 0.001
-    lr_decay_steps: [700, 1000]
+    lr_decay_steps: [800, 1200]
     end_lr: 0.0001
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule

@@ -21,12 +21,19 @@ trainer:
       name: tensorboard
       default_hp_metric: false
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # the best val/psnr
       init_args:
         dirpath: outputs/sna_paper/checkpoints
         filename: best-{step}
         monitor: val/psnr
         mode: max
+        save_top_k: 1
+    # The latest weights every 5000 steps, and last.ckpt for `--ckpt_path last` (Lightning
+    # 2.6 refreshes last.ckpt only when its callback saves, so the best one cannot do it).
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: outputs/sna_paper/checkpoints
+        filename: latest-{step}
         save_top_k: 1
         save_last: true
         every_n_train_steps: 5000

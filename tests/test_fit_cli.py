@@ -1,7 +1,8 @@
 """``python -m vf_lightning fit`` end to end in subprocesses: tiny fit, resume from last.ckpt, DDP.
 
 The DataModule collects 4 trajectories at 32x32 into the temporary run directory the first
-time (tests/configs/sna_tiny.yaml); the three runs share that directory.
+time (tests/configs/sna_tiny.yaml); fit and resume share that directory. The 2-process DDP
+run takes ~30 s here (not marked slow).
 """
 
 from __future__ import annotations
@@ -81,7 +82,6 @@ def test_resume_from_last_ckpt_continues_training(run_dir):
     assert changed, "weights did not change after resuming"
 
 
-@pytest.mark.slow
 def test_ddp_two_cpu_processes(run_dir):
     cwd = run_dir / "ddp"
     cwd.mkdir(exist_ok=True)

@@ -4,6 +4,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
+  precision: bf16-mixed             # the product configs' settings
   max_steps: 2
   check_val_every_n_epoch: 1
   limit_val_batches: 1
@@ -17,13 +18,22 @@ trainer:
       save_dir: outputs
       name: csv
   callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # the best val/psnr
       init_args:
         dirpath: outputs/checkpoints
         filename: best-{step}
         monitor: val/psnr
         mode: max
+        save_top_k: 1
+    # The latest weights every 1 steps, and last.ckpt for `--ckpt_path last` (Lightning
+    # 2.6 refreshes last.ckpt only when its callback saves, so the best one cannot do it).
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        dirpath: outputs/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
         save_last: true
+        every_n_train_steps: 1
     - class_path: vf_lightning.logging.video.PredictionVideoLogger
       init_args:
         num_sequences: 2
@@ -37,6 +47,7 @@ model:
         action_dim: 2
         action_scale: 20.0
         ngf: 4
+        channels_last: true
     schedule_sampling_k: 10.0
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule
