@@ -1,7 +1,7 @@
 """Full CPU training run of the SNA predictor, then its validation PSNR/SSIM vs copy-last-frame.
 
 Runs ``python -m vf_lightning fit --config configs/sna.yaml`` (collecting ``data/push`` first
-when it is missing), then evaluates ``last.ckpt`` open loop on the validation split and prints
+when it is missing), then evaluates the newest checkpoint open loop on the validation split and prints
 per-step and overall PSNR/SSIM of SNA, of the copy-last-frame baseline and (``--dna``) of the
 DNA baseline trained with ``configs/dna.yaml`` on the same data and budget. The issue-5 target:
 the fit finishes in <= 60 min on the 2-core CPU and SNA beats copy-last by >= 2 dB over the 13
@@ -40,11 +40,27 @@ def fit(config: Path, extra: list[str]) -> float:
 
 
 def checkpoint_of(config: Path) -> Path:
+    """The most recently written checkpoint of ``config``'s run (last, latest or best).
+
+    After a ``max_time`` stop the newest weights can be in the best-val checkpoint rather
+    than in last.ckpt (written every ``every_n_train_steps``), so take the newest file.
+    """
     cfg = yaml.safe_load(config.read_text())
-    for cb in cfg["trainer"].get("callbacks") or []:
-        if cb["class_path"].endswith("ModelCheckpoint"):
-            return REPO / cb["init_args"]["dirpath"] / "last.ckpt"
-    raise ValueError(f"{config} configures no ModelCheckpoint with a dirpath")
+    dirs = {
+        REPO / cb["init_args"]["dirpath"]
+        for cb in cfg["trainer"].get("callbacks") or []
+        if cb["class_path"].endswith("ModelCheckpoint") and cb.get("init_args", {}).get("dirpath")
+    }
+    ckpts = [p for d in dirs for p in d.glob("*.ckpt")]
+    if not ckpts:
+        raise FileNotFoundError(
+            f"no checkpoint in {sorted(map(str, dirs))} (from {config}); run the fit first"
+        )
+    newest = max(ckpts, key=lambda p: p.stat().st_mtime)
+    print(
+        f"evaluating {newest} (global step {torch.load(newest, map_location='cpu', weights_only=True)['global_step']})"
+    )
+    return newest
 
 
 def val_loader(config: Path):

@@ -14,14 +14,15 @@
 #   faster than fp32 NCHW on this CPU (AMX; CPU time, 1 thread; bf16 alone 1.2x / 1.6x,
 #   channels_last alone 1.3x / 1.2x); a short bf16 run evaluated in fp32 gave the same PSNR.
 # * both cameras at 48x64: views share the weights, so they are extra training images.
-# * ~2.0 CPU-s per step measured in a real bf16 fit at 1 thread (batch 4 x 2 views x 14
-#   frames), ~1.4 with channels_last: 1200 steps ~28-40 min on one core (less on both), +
-#   collection of 1000 trajectories (~2.5 CPU-min) + 6 validations (~15 CPU-s each);
-#   max_time caps training at 50 min on a busier machine (last.ckpt is still written).
+# * ~1.5 CPU-s per step measured in a real fit of this config at 1 thread (batch 4 x 2 views
+#   x 14 frames; ~2.0 without channels_last): 1200 steps ~30 min on one core (less on both),
+#   + collection of 1000 trajectories (~2.5 CPU-min) + 6 validations of 100 windows (~50 CPU-s
+#   each) = ~38 min; max_time caps training at 50 min on a busier machine.
 # * scheduled sampling k=100 (orig 900 over 300k steps): p(ground truth) = 1/2 at step
 #   k ln k = 460, ~0.01 at 900, so the last quarter of training is open loop.
-# * a 7-min contended test run (45 steps, 200 trajectories) already reached val PSNR 27.09 dB
-#   vs copy-last 25.34 dB (+1.75 dB) over the 13 predicted frames.
+# * short runs on 200 trajectories (20 val windows): val PSNR over the 13 predicted frames
+#   27.09 dB vs copy-last 25.34 dB (+1.75) after 45 steps; 27.14 dB (+1.80) after 69 steps
+#   (this config, 4 min at 1 thread); DNA after 40 steps: 27.05 dB (+1.71).
 seed_everything: 0
 trainer:
   accelerator: cpu
