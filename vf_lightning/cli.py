@@ -46,8 +46,12 @@ def _lightning_cli_class():
     return VFLightningCLI
 
 
-def run_lightning(argv: list[str]):
-    """Build and run the LightningCLI on ``argv`` (the command first, e.g. ``['fit', ...]``)."""
+def run_lightning(argv: list[str] | None):
+    """Build and run the LightningCLI on ``argv`` (the command first, e.g. ``['fit', ...]``).
+
+    ``None`` lets LightningCLI read ``sys.argv`` itself (passing a copy of it as ``args``
+    makes Lightning warn that both were given).
+    """
     from lightning.pytorch import LightningDataModule, LightningModule
 
     cli_class = _lightning_cli_class()
@@ -86,7 +90,7 @@ def main(args: Sequence[str] | None = None) -> int | None:
         return 0
     command = argv[0]
     if command in LIGHTNING_COMMANDS:
-        run_lightning(argv)
+        run_lightning(None if args is None else argv)
         return 0
     if command in OTHER_COMMANDS:
         module_name, func_name, _desc = OTHER_COMMANDS[command]
