@@ -253,3 +253,16 @@ def test_channels_last_same_predictions():
     a, b = plain(images, actions, pixel_distributions=p), fast(images, actions, pixel_distributions=p)
     assert torch.allclose(a.images, b.images, atol=1e-5)
     assert torch.allclose(a.pixel_distributions, b.pixel_distributions, atol=1e-6)
+
+
+def test_per_dimension_action_scale():
+    scalar = tiny("sna", action_scale=20.0)
+    vector = tiny("sna", action_scale=[20.0, 20.0, 20.0, 20.0])
+    other = tiny("sna", action_scale=[20.0, 20.0, 20.0, 1.0])
+    images, actions = torch.rand(1, 4, 1, 3, 32, 32), torch.randn(1, 3, 4)
+    a, b, c = scalar(images, actions), vector(images, actions), other(images, actions)
+    assert torch.allclose(a.images, b.images)
+    assert not torch.allclose(a.images, c.images)
+    assert vector.init_kwargs["action_scale"] == [20.0, 20.0, 20.0, 20.0]
+    with pytest.raises(ValueError, match=r"action_scale has 2 values \[1.0, 2.0\].*action_dim=4"):
+        tiny("sna", action_scale=[1.0, 2.0])

@@ -21,7 +21,7 @@ env:
   cameras: [front, side]
   action_space: xyz_yaw_grasp
 predictor:
-  checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # configs/sna.yaml on data/grasp, action_dim 5
+  checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # python -m vf_lightning fit --config configs/sna_grasp.yaml
   device: cpu
   precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
 registration:

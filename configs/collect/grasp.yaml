@@ -1,7 +1,7 @@
 # Push-and-grasp play data with the grasp reflex (paper §5): the gripper closes whenever the
 # fingertips drop below z_threshold, carries what it caught, and lets go at random
-# (release_probability per step). With 4 L-blocks about 18% of trajectories grasp and lift
-# one (paper: ~20%); measure with benchmarks/bench_collect.py.
+# (release_probability per step). With 4 L-blocks 12-14% of trajectories grasp and lift
+# one (measured; paper: ~20%); measure with benchmarks/bench_collect.py.
 # python -m vf_lightning collect --config configs/collect/grasp.yaml
 env:
   num_objects: 4

@@ -210,6 +210,8 @@ class SNAPredictor(nn.Module):
         flow_init_std: std of the flow head's initial weights; small, so flows start near zero.
         action_scale: actions are multiplied by this before they enter the network (e.g.
             ``1 / max_delta`` so pushes of ±5 cm become ±1); callers always pass raw actions.
+            One float for every dimension, or one per action dimension (for action spaces
+            whose dimensions have different ranges, e.g. ``(dx, dy, dz, dyaw, grasp)``).
         state_scale: the same for states (inputs only; predicted states stay in raw units).
         channels_last: keep conv weights (hence activations) in ``torch.channels_last`` memory
             format; on this CPU 1.3x (fp32) to 1.5x (bf16) faster training, same numbers.
@@ -235,7 +237,7 @@ class SNAPredictor(nn.Module):
         use_state: bool = False,
         dependent_mask: bool = True,
         flow_init_std: float = 1e-3,
-        action_scale: float = 1.0,
+        action_scale: float | list[float] = 1.0,
         state_scale: float = 1.0,
         channels_last: bool = False,
     ) -> None:
@@ -290,7 +292,17 @@ class SNAPredictor(nn.Module):
             "channels_last": channels_last,
         }  # fmt: skip
         self.channels_last = bool(channels_last)
-        self.action_scale = float(action_scale)
+        if isinstance(action_scale, int | float):
+            scale = [float(action_scale)] * action_dim
+        else:
+            scale = [float(v) for v in action_scale]
+            if len(scale) != action_dim:
+                raise ValueError(
+                    f"action_scale has {len(scale)} values {scale}, expected one float or "
+                    f"action_dim={action_dim} values"
+                )
+        # [A], broadcast over the batch; not persistent, so it is rebuilt from the init args.
+        self.register_buffer("action_scale", torch.tensor(scale), persistent=False)
         self.state_scale = float(state_scale)
         self.action_dim = action_dim
         self.state_dim = state_dim
