@@ -212,7 +212,7 @@ def build(group: str, spec: Any) -> Any:
     if isinstance(spec, Mapping):
         spec = dict(spec)
         if "class_path" in spec:
-            cls = _import_class_path(spec["class_path"])
+            cls = import_class_path(spec["class_path"])
             if not (isinstance(cls, type) and issubclass(cls, base)):
                 raise TypeError(
                     f"class_path {spec['class_path']!r} is not a subclass of {base.__qualname__}"
@@ -232,7 +232,8 @@ def build(group: str, spec: Any) -> Any:
     )
 
 
-def _import_class_path(path: str) -> Any:
+def import_class_path(path: str) -> Any:
+    """The object named by a dotted ``package.module.Attr`` path (errors name the path)."""
     import importlib
 
     module_name, _, attr = path.rpartition(".")

@@ -623,9 +623,9 @@ def _loggers(cfg: BenchmarkConfig) -> list[Any]:
     for spec in cfg.loggers:
         if "class_path" not in spec:
             raise ValueError(f"loggers entries need class_path (e.g. lightning.pytorch.loggers.TensorBoardLogger); got {spec}")
-        from vf_lightning.planning.predictor import _import
+        from vf_lightning.registry import import_class_path
 
-        out.append(_import(spec["class_path"])(**dict(spec.get("init_args") or {})))
+        out.append(import_class_path(spec["class_path"])(**dict(spec.get("init_args") or {})))
     return out
 
 

@@ -22,7 +22,6 @@ module exposes the network as an attribute, or the network itself.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from torch import nn
 
 from vf_lightning.base import Rollout
 from vf_lightning.planning.pixels import points_to_distributions
+from vf_lightning.registry import import_class_path
 
 __all__ = [
     "PlanningContext",
@@ -92,17 +92,6 @@ class Predictor(ABC):
         """
 
 
-def _import(path: str) -> Any:
-    module_name, _, attr = path.rpartition(".")
-    if not module_name:
-        raise ValueError(f"class path {path!r} must be 'package.module.Class'")
-    module = importlib.import_module(module_name)
-    try:
-        return getattr(module, attr)
-    except AttributeError as exc:
-        raise ValueError(f"class path {path!r}: module {module_name!r} has no attribute {attr!r}") from exc
-
-
 def load_module(path: str | Path, class_path: str | None = None, map_location: str = "cpu") -> nn.Module:
     """Load a trained module from a checkpoint file, in eval mode.
 
@@ -120,7 +109,7 @@ def load_module(path: str | Path, class_path: str | None = None, map_location: s
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {str(path)!r} does not exist")
     if class_path is not None:
-        cls = _import(class_path)
+        cls = import_class_path(class_path)
         if not hasattr(cls, "load_from_checkpoint"):
             raise TypeError(f"{class_path!r} is not a LightningModule (no load_from_checkpoint)")
         module = cls.load_from_checkpoint(str(path), map_location=map_location)
