@@ -111,7 +111,7 @@ def main() -> None:
     parser.add_argument("--mil_upscale", type=int, default=4)
     parser.add_argument("--mil_box", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--throughput_steps", type=int, default=10)
+    parser.add_argument("--throughput_steps", type=int, default=10, help="0 = skip the throughput measurement")
     parser.add_argument("--throughput_only", action="store_true")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     parser.add_argument(
@@ -122,19 +122,24 @@ def main() -> None:
         "methods it has from there instead of recomputing them (the trackers are slow on a shared CPU)",
     )
     args = parser.parse_args()
+    if args.throughput_steps < 0:
+        parser.error(f"--throughput_steps must be >= 0, got {args.throughput_steps}")
+    if args.throughput_only and args.throughput_steps == 0:
+        parser.error("--throughput_only needs --throughput_steps >= 1")
 
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
     print(f"torch threads: {torch.get_num_threads()} (set with --threads; the CPU is shared)")
     results: dict = {}
-    tp = throughput(args.config, args.throughput_steps)
-    results["throughput"] = tp
-    print(
-        f"training throughput ({args.config}): {tp['seconds_per_step']:.3f} s/step, "
-        f"{tp['pairs_per_second']:.1f} pairs/s ({tp['pairs_per_step']} pairs/step, both directions, "
-        f"{tp['image_size'][0]}x{tp['image_size'][1]}, {tp['parameters']} parameters); "
-        f"max_steps={tp['config_max_steps']} -> about {tp['projected_train_minutes']:.1f} min of model time"
-    )
+    if args.throughput_steps:
+        tp = throughput(args.config, args.throughput_steps)
+        results["throughput"] = tp
+        print(
+            f"training throughput ({args.config}): {tp['seconds_per_step']:.3f} s/step, "
+            f"{tp['pairs_per_second']:.1f} pairs/s ({tp['pairs_per_step']} pairs/step, both directions, "
+            f"{tp['image_size'][0]}x{tp['image_size'][1]}, {tp['parameters']} parameters); "
+            f"max_steps={tp['config_max_steps']} -> about {tp['projected_train_minutes']:.1f} min of model time"
+        )
     if not args.throughput_only:
         reused = json.loads(args.reuse.read_text())["accuracy"] if args.reuse else None
         methods = [m for m in args.methods if reused is None or m == "identity" or m not in reused["methods"]]

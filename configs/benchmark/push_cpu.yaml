@@ -1,0 +1,84 @@
+# Long-distance pushing sized for a 2-core CPU (issue 7): the push suite of push.yaml with the
+# planner cut to what one core runs in minutes per task. Differences from push.yaml (the paper's
+# settings), each measured or taken from the original code:
+#   * max_steps 45 (orig benchmark agents: T = 50 commands per episode; push.yaml keeps 120);
+#   * replan_every 3 = one repeated action (the original registration benchmark's
+#     replan_interval 3; Alg. 1 replans every step);
+#   * M = 50 samples, 5 elites (orig M = 200, 10 elites: selection fraction 0.05 -> 0.1).
+# One replan (3 CEM iterations x 50 samples x 2 views x 15 frames, bf16, 1 thread) is about
+# 15-18 s here, ~15 replans per task: ~4-5 min per task and learned-model row.
+#   python -m vf_lightning evaluate --config configs/benchmark/push_cpu.yaml --tasks 0:10 \
+#       --only '[predictor_propagation]' [--shard_index i --num_shards n]
+suite:
+  name: push
+  families:
+    - name: push
+      num_tasks: 50
+  seed: 1000
+  max_steps: 45
+env:
+  num_objects: 1
+  image_height: 48
+  image_width: 64
+  cameras: [front, side]
+  action_space: xy
+predictor:
+  checkpoint: outputs/sna/checkpoints/last.ckpt
+  device: cpu
+  precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
+  chunk_size: null
+registration:
+  checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
+  window: 2
+  use_start: true
+  use_goal: true
+planner:
+  horizon: 13                 # 15-frame sequences, 2 context frames (orig)
+  replan_every: 3             # orig registration benchmark (Alg. 1: every step)
+  warm_start: true            # paper appendix
+  pixel_sigma: 0.0
+  optimizer:
+    name: cem
+    num_samples: 50           # M (orig 200)
+    num_iterations: 3
+    num_elites: 5             # orig 10 of 200
+    action_repeat: 3          # 5 actions x repeat 3 (orig)
+    initial_std: [0.05, 0.05]
+    warm_start_std_factor: 0.5
+    action_low: [-0.05, -0.05]
+    action_high: [0.05, 0.05]
+    inadmissible: resample
+  sampler:                    # the push play-data distribution (configs/collect/push.yaml)
+    name: gaussian
+    std: [0.05, 0.05]
+    action_repeat: 3
+    low: [-0.05, -0.05]
+    high: [0.05, 0.05]
+rows:
+  - name: random
+    mode: random
+  - name: calibrated_camera
+    mode: scripted
+  - name: predictor_propagation
+    tracker: predictor
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+  - name: registration
+    tracker: registration
+    cost: {name: registration, final_step_weight: 10.0}
+  - name: opencv
+    tracker: opencv
+    tracker_options: {box_size: 10, upscale: 4}
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+  - name: ground_truth_registration
+    tracker: ground_truth
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+  - name: simulator_oracle
+    model: simulator
+    tracker: ground_truth
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+output_dir: outputs/benchmark/push_cpu
+num_gifs: 3
+num_threads: 1                # 2 shared cores: one intra-op thread is faster than two
+loggers:
+  - class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args: {save_dir: outputs/benchmark/push_cpu, name: tensorboard}
