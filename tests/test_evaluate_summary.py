@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -60,3 +61,20 @@ def test_multiobjective_rows_report_moved_and_stationary_improvement():
     assert s["moved_pixel_improvement"] == pytest.approx(11.0) and s["stationary_pixel_improvement"] == pytest.approx(-1.5)
     table = markdown_table("multiobj", {"sna": s})
     assert "| sna | 11.0 ± 1.0 | -1.5 ± 0.5 |" in table
+
+
+@pytest.mark.parametrize(
+    "config", sorted(p.name for p in (Path(__file__).resolve().parents[1] / "configs" / "benchmark").glob("*.yaml"))
+)
+def test_every_shipped_benchmark_config_parses(config):
+    """Each configs/benchmark/*.yaml parses into the evaluate CLI's types, rows named uniquely."""
+    from vf_lightning.evaluation.benchmark import _parser, num_tasks
+
+    parser = _parser()
+    path = Path(__file__).resolve().parents[1] / "configs" / "benchmark" / config
+    args = parser.parse_args(["--config", str(path)])
+    init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
+    names = [row.name for row in init["rows"]]
+    assert names and len(names) == len(set(names)), names
+    assert num_tasks(init["suite"]) > 0 and init["suite"].max_steps > 0
+    assert init["planner"].replan_every >= 1 and init["planner"].optimizer["num_samples"] >= 1
