@@ -57,7 +57,7 @@ def free_flow_optimum(first, second, loss: UnFlowLoss, iterations: int, lr: floa
         opt.zero_grad()
         terms["loss"].backward()
         opt.step()
-        value = float(terms["loss"])
+        value = float(terms["loss"].detach())
     return flow_ab.detach(), value
 
 
