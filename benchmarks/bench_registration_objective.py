@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vf_lightning.evaluation.registration_eval import collect_pairs, load_heldout
+from vf_lightning.evaluation.registration_eval import collect_pairs, load_heldout, track_mil
 from vf_lightning.models.registration import UnFlowLoss, locate
 
 
@@ -88,6 +88,7 @@ def main() -> None:
     p.add_argument("--lr", type=float, default=0.1)
     p.add_argument("--windows", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--no_mil", action="store_true", help="skip the OpenCV MIL tracker on the same pairs")
     p.add_argument("--json", type=Path, default=None)
     args = p.parse_args()
     if args.pairs < 1 or args.iterations < 1 or args.gap < 1:
@@ -103,9 +104,20 @@ def main() -> None:
     reference = torch.as_tensor(pairs.reference_points[index], dtype=torch.float32)
     target = torch.as_tensor(pairs.target_points[index], dtype=torch.float32)
     identity = float((reference - target).norm(dim=-1).mean())
-    print(f"{len(index)} moving pairs at h={args.gap} from {len(trajectories)} held-out trajectories; identity error {identity:.2f} px")
+    mil = float("nan")
+    if not args.no_mil:  # the paper's baseline on the same pairs, sequential through t..t+h
+        found = []
+        for k in index:
+            traj = trajectories[pairs.trajectory[k]]
+            frames = traj.images[pairs.start[k] : pairs.start[k] + args.gap + 1, pairs.view[k]]
+            found.append(track_mil(frames, pairs.reference_points[k]))
+        mil = float(np.linalg.norm(np.asarray(found) - pairs.target_points[index], axis=-1).mean())
+    print(
+        f"{len(index)} moving pairs at h={args.gap} from {len(trajectories)} held-out trajectories; "
+        f"identity error {identity:.2f} px, OpenCV MIL {mil:.2f} px"
+    )
 
-    results = {"gap": args.gap, "pairs": int(len(index)), "identity_error": identity, "settings": []}
+    results = {"gap": args.gap, "pairs": int(len(index)), "identity_error": identity, "mil_error": mil, "settings": []}
     for smooth, radius in itertools.product(args.smoothness, args.census_radius):
         loss = UnFlowLoss(smoothness_weight=smooth, census_weight=args.census_weight, census_radius=radius, scales=args.scales)
         zero = torch.zeros(len(index), 2, *first.shape[-2:])
@@ -129,7 +141,7 @@ def main() -> None:
         errs = ", ".join(f"w={w}: {e:.2f}" for w, e in errors.items())
         print(
             f"smoothness {smooth} census r={radius}: loss zero {at_zero:.4f} / GT disk {at_disk:.4f} / "
-            f"optimum {final:.4f}; locate error at the optimum {errs} px (identity {identity:.2f})",
+            f"optimum {final:.4f}; locate error at the optimum {errs} px (identity {identity:.2f}, MIL {mil:.2f})",
             flush=True,
         )
     if args.json is not None:
