@@ -5,8 +5,10 @@
 #   * replan_every 3 = one repeated action (the original registration benchmark's
 #     replan_interval 3; Alg. 1 replans every step);
 #   * M = 50 samples, 5 elites (orig M = 200, 10 elites: selection fraction 0.05 -> 0.1).
-# One replan (3 CEM iterations x 50 samples x 2 views x 15 frames, bf16, 1 thread) is about
-# 15-18 s here, ~15 replans per task: ~4-5 min per task and learned-model row.
+# One replan (3 CEM iterations x 50 samples x 2 views x 15 frames, bf16, 1 thread) took
+# 17-50 s wall with two jobs on this VM's steal-heavy cores (~17 s idle: 3 rollouts of ~5.5 s);
+# 15 replans per task: 4-13 min per task and learned-model row; the oracle row 2.6 s per
+# replan. Results: benchmarks/planning_results.md.
 #   python -m vf_lightning evaluate --config configs/benchmark/push_cpu.yaml --tasks 0:10 \
 #       --only '[predictor_propagation]' [--shard_index i --num_shards n]
 suite:
