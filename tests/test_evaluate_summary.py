@@ -63,16 +63,16 @@ def test_multiobjective_rows_report_moved_and_stationary_improvement():
     assert "| sna | 11.0 ± 1.0 | -1.5 ± 0.5 |" in table
 
 
-@pytest.mark.parametrize(
-    "config", sorted(p.name for p in (Path(__file__).resolve().parents[1] / "configs" / "benchmark").glob("*.yaml"))
-)
+BENCHMARK_CONFIGS = Path(__file__).resolve().parents[1] / "configs" / "benchmark"
+
+
+@pytest.mark.parametrize("config", sorted(p.name for p in BENCHMARK_CONFIGS.glob("*.yaml")))
 def test_every_shipped_benchmark_config_parses(config):
     """Each configs/benchmark/*.yaml parses into the evaluate CLI's types, rows named uniquely."""
     from vf_lightning.evaluation.benchmark import _parser, num_tasks
 
     parser = _parser()
-    path = Path(__file__).resolve().parents[1] / "configs" / "benchmark" / config
-    args = parser.parse_args(["--config", str(path)])
+    args = parser.parse_args(["--config", str(BENCHMARK_CONFIGS / config)])
     init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
     names = [row.name for row in init["rows"]]
     assert names and len(names) == len(set(names)), names
