@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from vf_lightning.evaluation.registration_eval import collect_pairs, load_heldout, track_mil
+from vf_lightning.evaluation.registration_eval import collect_pairs, load_heldout, locate_sequential
 from vf_lightning.models.registration import UnFlowLoss, locate
 
 
@@ -106,12 +106,8 @@ def main() -> None:
     identity = float((reference - target).norm(dim=-1).mean())
     mil = float("nan")
     if not args.no_mil:  # the paper's baseline on the same pairs, sequential through t..t+h
-        found = []
-        for k in index:
-            traj = trajectories[pairs.trajectory[k]]
-            frames = traj.images[pairs.start[k] : pairs.start[k] + args.gap + 1, pairs.view[k]]
-            found.append(track_mil(frames, pairs.reference_points[k]))
-        mil = float(np.linalg.norm(np.asarray(found) - pairs.target_points[index], axis=-1).mean())
+        found = locate_sequential(trajectories, pairs.subset(index), "mil", {})
+        mil = float(np.linalg.norm(found - pairs.target_points[index], axis=-1).mean())
     print(
         f"{len(index)} moving pairs at h={args.gap} from {len(trajectories)} held-out trajectories; "
         f"identity error {identity:.2f} px, OpenCV MIL {mil:.2f} px"

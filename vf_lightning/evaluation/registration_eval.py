@@ -43,6 +43,7 @@ __all__ = [
     "evaluate_registration",
     "format_report",
     "load_heldout",
+    "locate_sequential",
     "track_lk",
     "track_mil",
 ]
@@ -142,6 +143,11 @@ class EvalPairs:
 
     def __len__(self) -> int:
         return len(self.start)
+
+    def subset(self, keep: np.ndarray) -> EvalPairs:
+        """The pairs selected by ``keep`` (a boolean mask or an index array)."""
+        fields = ("trajectory", "start", "view", "obj", "reference_points", "target_points", "moving")
+        return EvalPairs(self.gap, *(getattr(self, f)[keep] for f in fields))
 
 
 def collect_pairs(
@@ -305,7 +311,8 @@ def track_lk(frames: np.ndarray, point: np.ndarray, window: int = 9, levels: int
     return np.array([min(max(float(y), 0), h - 1), min(max(float(x), 0), w - 1)])
 
 
-def _locate_sequential(trajectories, pairs: EvalPairs, method: str, options: dict[str, Any]) -> np.ndarray:
+def locate_sequential(trajectories, pairs: EvalPairs, method: str, options: dict[str, Any]) -> np.ndarray:
+    """``[K, 2]`` estimates of a sequential tracker (``"mil"`` or ``"lk"``) run through ``t .. t+h``."""
     fn = track_mil if method == "mil" else track_lk
     out = np.zeros((len(pairs), 2))
     for k in range(len(pairs)):
@@ -417,9 +424,7 @@ def evaluate_registration(
             drop = rng.choice(moving_idx, len(moving_idx) - max_moving_pairs_per_gap, replace=False)
             keep = np.ones(len(pairs), dtype=bool)
             keep[drop] = False
-            pairs = EvalPairs(
-                gap, *(getattr(pairs, f)[keep] for f in ("trajectory", "start", "view", "obj", "reference_points", "target_points", "moving"))
-            )
+            pairs = pairs.subset(keep)
         report.moving_count[gap] = int(pairs.moving.sum())
         report.static_count[gap] = int((~pairs.moving).sum())
         motion = np.linalg.norm(pairs.target_points - pairs.reference_points, axis=-1)
@@ -431,9 +436,9 @@ def evaluate_registration(
             elif method == "identity":
                 est = pairs.reference_points.copy()
             elif method == "mil":
-                est = _locate_sequential(trajectories, pairs, "mil", {"box_size": mil_box_size, "upscale": mil_upscale})
+                est = locate_sequential(trajectories, pairs, "mil", {"box_size": mil_box_size, "upscale": mil_upscale})
             else:
-                est = _locate_sequential(trajectories, pairs, "lk", {"window": lk_window, "upscale": lk_upscale})
+                est = locate_sequential(trajectories, pairs, "lk", {"window": lk_window, "upscale": lk_upscale})
             report.seconds[method] += time.perf_counter() - t0
             err = np.linalg.norm(est - pairs.target_points, axis=-1)
             report.moving_error[method][gap] = _mean(err[pairs.moving])
