@@ -122,3 +122,62 @@ def test_window_longer_than_trajectory(tmp_path):
     write_dataset(tmp_path, num_trajectories=2, per_shard=2, length=6)
     with pytest.raises(ValueError, match="window of 15 frames is longer than trajectory traj-000000[01] .*\\(6 frames\\)"):
         PlayDataModule(data_dir=str(tmp_path), num_workers=0).setup()
+
+
+def _write_motion_dataset(directory, length=10, move_at=6):
+    """4 trajectories; in 0 and 1 one object moves 2 cm during step ``move_at`` only, 2 and 3 are still."""
+    from test_data_store import SPEC, make_trajectory
+
+    from vf_lightning.data import store
+    from vf_lightning.data.store import ShardWriter
+
+    spec = dict(SPEC, num_trajectories=4, trajectory_length=length)
+    with ShardWriter(directory, 0) as writer:
+        for i in range(4):
+            traj = make_trajectory(i, length)
+            traj.states[:, 0] = 100 * i + np.arange(length)  # the frame index, to find the window start
+            positions = np.zeros((length, 2, 3))
+            if i < 2:
+                positions[move_at + 1 :, 0, 0] = 0.02
+            traj.ground_truth["object_positions"] = positions
+            writer.add(traj)
+    entry = {"trajectories": [0, 1, 2, 3], "sha256": writer.sha256, "bytes": writer.num_bytes, "seeds": [[100 + i, 200 + i] for i in range(4)]}
+    extra = {"shapes": {"images": [length, 2, 32, 32, 3], "actions": [length - 1, 4], "states": [length, 5]}, "camera_names": ["front", "side"]}
+    store.update_manifest(directory, spec, {store.shard_name(0): entry}, extra)
+
+
+def test_motion_weight_oversamples_windows_in_which_an_object_moves(tmp_path):
+    _write_motion_dataset(tmp_path)
+    kwargs = dict(data_dir=str(tmp_path), context_frames=1, horizon=2, batch_size=8, num_workers=0, val_fraction=0.0)
+    dm = PlayDataModule(motion_weight=30.0, **kwargs)
+    dm.setup()
+    # windows of 3 frames span steps s, s+1: the move at step 6 is inside for starts 5 and 6
+    weights = {key: w for (_, key, _), w in zip(dm.train_trajectories, dm.train_start_weights)}
+    np.testing.assert_array_equal(weights["traj-0000000"], [1, 1, 1, 1, 1, 30, 30, 1])
+    np.testing.assert_array_equal(weights["traj-0000003"], np.ones(8))
+    expected = 4 * 30 / (4 * 30 + 28)
+    assert dm.motion_fraction() == pytest.approx(expected)
+    torch.manual_seed(0)
+    starts = []
+    for _ in range(40):
+        batch = next(iter(dm.train_dataloader()))
+        starts += [(int(s) // 100, int(s) % 100) for s in batch["states"][:, 0, 0]]
+    moving = np.mean([traj < 2 and start in (5, 6) for traj, start in starts])
+    assert abs(moving - expected) < 0.06, moving
+    # uniform sampling (the default) sees motion in 4 of 32 windows
+    uniform = PlayDataModule(**kwargs)
+    uniform.setup()
+    assert uniform.train_start_weights is None and np.isnan(uniform.motion_fraction())
+    starts = [int(s) for _ in range(40) for s in next(iter(uniform.train_dataloader()))["states"][:, 0, 0]]
+    assert np.mean([s // 100 < 2 and s % 100 in (5, 6) for s in starts]) < 0.25
+
+
+def test_motion_weight_needs_object_positions_and_a_positive_value(tmp_path):
+    write_dataset(tmp_path, num_trajectories=2, per_shard=2, length=8)
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=2, num_workers=0, val_fraction=0.5, motion_weight=4.0)
+    with pytest.raises(ValueError, match="motion_weight=4.0 needs ground_truth/object_positions, which trajectory traj-000000[01]"):
+        dm.setup()
+    with pytest.raises(ValueError, match="motion_weight must be a finite number > 0, got 0.0"):
+        PlayDataModule(motion_weight=0.0)
+    with pytest.raises(ValueError, match="motion_threshold must be a finite number >= 0 \\(m\\), got -1.0"):
+        PlayDataModule(motion_threshold=-1.0)

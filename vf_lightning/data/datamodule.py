@@ -65,6 +65,9 @@ class PlayWindowDataset(Dataset):
             same for every frame and view so the dynamics are unchanged).
         brightness: maximum additive brightness shift, in [0, 1] image units.
         contrast: maximum relative contrast change.
+        start_weights: per trajectory, a weight for every window start (``T - window + 1``
+            values, not all zero); random starts are drawn in proportion to them. ``None`` =
+            uniform starts.
     """
 
     def __init__(
@@ -79,6 +82,7 @@ class PlayWindowDataset(Dataset):
         augment: bool = False,
         brightness: float = 0.1,
         contrast: float = 0.1,
+        start_weights: Sequence[np.ndarray] | None = None,
     ) -> None:
         self.directory = Path(directory)
         self.trajectories = list(trajectories)
@@ -95,6 +99,21 @@ class PlayWindowDataset(Dataset):
                 f"window of {self.window} frames is longer than trajectory {short[0][1]} in "
                 f"{self.directory / short[0][0]} ({short[0][2]} frames)"
             )
+        self.start_probs: list[np.ndarray] | None = None
+        if start_weights is not None:
+            if len(start_weights) != len(self.trajectories):
+                raise ValueError(
+                    f"start_weights has {len(start_weights)} entries for {len(self.trajectories)} trajectories"
+                )
+            self.start_probs = []
+            for (_s, key, length), w in zip(self.trajectories, start_weights):
+                w = np.asarray(w, dtype=np.float64)
+                if w.shape != (length - self.window + 1,) or (w < 0).any() or w.sum() <= 0:
+                    raise ValueError(
+                        f"start_weights of trajectory {key} must be {length - self.window + 1} "
+                        f"non-negative values, not all zero; got shape {w.shape}"
+                    )
+                self.start_probs.append(np.cumsum(w) / w.sum())
         self._fixed_starts = [
             int(np.random.default_rng([int(seed), i]).integers(0, t - self.window + 1))
             for i, (_s, _k, t) in enumerate(self.trajectories * self.windows_per_trajectory)
@@ -131,7 +150,10 @@ class PlayWindowDataset(Dataset):
         if not 0 <= item < len(self):
             raise IndexError(f"index {item} out of range for {len(self)} windows")
         shard, key, length = self.trajectories[item % len(self.trajectories)]
-        if self.random_windows:
+        if self.random_windows and self.start_probs is not None:
+            cdf = self.start_probs[item % len(self.trajectories)]
+            start = min(int(np.searchsorted(cdf, torch.rand(()).item(), side="right")), len(cdf) - 1)
+        elif self.random_windows:
             start = int(torch.randint(0, length - self.window + 1, ()).item())
         else:
             start = self._fixed_starts[item]
@@ -167,6 +189,15 @@ class PlayDataModule(LightningDataModule):
         brightness: maximum brightness shift when ``augment``.
         contrast: maximum contrast change when ``augment``.
         windows_per_trajectory: training windows per trajectory and epoch.
+        motion_weight: sampling weight of a training window in which a task object moves,
+            relative to weight 1 for a window in which none does (1 = uniform, the original's
+            sampling). Random play touches an object in few steps (push data: 4 % of steps,
+            40 % of trajectories), so a weight > 1 shows the predictor more pushes per step of
+            training. Trajectories and window starts are both drawn in proportion to the
+            weights. Uses the simulator's ``ground_truth/object_positions`` to decide which
+            windows contain motion (data curation only: the model never sees them).
+        motion_threshold: a window "contains motion" when the summed per-step displacement of
+            its most-moved object in the table plane exceeds this (m).
         verify_checksums: check every shard's sha256 against the manifest in ``setup``.
         pin_memory: pin batches in page-locked memory (for GPU training).
         collection: how to collect the data set when ``data_dir`` has none (env config,
@@ -187,6 +218,8 @@ class PlayDataModule(LightningDataModule):
         brightness: float = 0.1,
         contrast: float = 0.1,
         windows_per_trajectory: int = 1,
+        motion_weight: float = 1.0,
+        motion_threshold: float = 0.005,
         verify_checksums: bool = True,
         pin_memory: bool = False,
         collection: CollectionConfig | None = None,
@@ -204,6 +237,10 @@ class PlayDataModule(LightningDataModule):
             raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
         if windows_per_trajectory < 1:
             raise ValueError(f"windows_per_trajectory must be >= 1, got {windows_per_trajectory!r}")
+        if not (np.isfinite(motion_weight) and motion_weight > 0):
+            raise ValueError(f"motion_weight must be a finite number > 0, got {motion_weight!r}")
+        if not (np.isfinite(motion_threshold) and motion_threshold >= 0):
+            raise ValueError(f"motion_threshold must be a finite number >= 0 (m), got {motion_threshold!r}")
         self.save_hyperparameters(ignore=["collection"])
         self.data_dir = Path(data_dir)
         self.context_frames = int(context_frames)
@@ -217,6 +254,9 @@ class PlayDataModule(LightningDataModule):
         self.brightness = float(brightness)
         self.contrast = float(contrast)
         self.windows_per_trajectory = int(windows_per_trajectory)
+        self.motion_weight = float(motion_weight)
+        self.motion_threshold = float(motion_threshold)
+        self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
         self.collection = collection
@@ -317,6 +357,11 @@ class PlayDataModule(LightningDataModule):
         self.val_trajectories = [refs[i] for i in sorted(order[:num_val])]
         self.train_trajectories = [refs[i] for i in sorted(order[num_val:])]
         common = {"directory": self.data_dir, "window": self.sequence_length, "views": self.view_indices}
+        self.train_start_weights = None
+        if self.motion_weight != 1.0:
+            self.train_start_weights = [
+                self._motion_start_weights(name, key, length) for name, key, length in self.train_trajectories
+            ]
         self.train_set = PlayWindowDataset(
             trajectories=self.train_trajectories,
             random_windows=True,
@@ -325,10 +370,38 @@ class PlayDataModule(LightningDataModule):
             augment=self.augment,
             brightness=self.brightness,
             contrast=self.contrast,
+            start_weights=self.train_start_weights,
             **common,
         )
         self.val_set = PlayWindowDataset(trajectories=self.val_trajectories, random_windows=False, seed=self.seed, **common)
         self.manifest = manifest
+
+    def _motion_start_weights(self, shard: str, key: str, length: int) -> np.ndarray:
+        """Weight of each window start of one trajectory: ``motion_weight`` where an object moves."""
+        with h5py.File(self.data_dir / shard, "r") as fh:
+            group = fh[key]
+            if "ground_truth/object_positions" not in group:
+                raise ValueError(
+                    f"motion_weight={self.motion_weight} needs ground_truth/object_positions, which "
+                    f"trajectory {key} in {self.data_dir / shard} lacks; use motion_weight=1"
+                )
+            positions = np.asarray(group["ground_truth/object_positions"][:], dtype=np.float64)
+        window = self.sequence_length
+        if positions.ndim != 3 or positions.shape[1] == 0:  # no objects (cloth only): uniform
+            return np.ones(length - window + 1)
+        step = np.linalg.norm(np.diff(positions[..., :2], axis=0), axis=-1)  # [T-1, objects]
+        path = np.concatenate([[0.0], np.cumsum(step.max(axis=1))])  # [T]
+        # a window [s, s + window) spans the steps s .. s + window - 2
+        moved = (path[window - 1 :] - path[: length - window + 1]) > self.motion_threshold
+        return np.where(moved, self.motion_weight, 1.0)
+
+    def motion_fraction(self) -> float:
+        """Expected fraction of training windows with object motion under the current weights."""
+        if self.train_start_weights is None:
+            return float("nan")
+        total = sum(w.sum() for w in self.train_start_weights)
+        moving = sum(w[w != 1.0].sum() for w in self.train_start_weights)
+        return float(moving / total)
 
     # ------------------------------------------------------------------ what the models need
     @property
@@ -373,7 +446,22 @@ class PlayDataModule(LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader(self.train_set, shuffle=True)
+        if self.train_start_weights is None:
+            return self._loader(self.train_set, shuffle=True)
+        assert self.train_set is not None
+        # trajectories in proportion to their summed start weights (windows_per_trajectory
+        # copies share one weight list), then the start inside the dataset
+        weights = [float(w.sum()) for w in self.train_start_weights] * self.windows_per_trajectory
+        sampler = torch.utils.data.WeightedRandomSampler(weights, num_samples=len(self.train_set), replacement=True)
+        return DataLoader(
+            self.train_set,
+            batch_size=self.batch_size,
+            sampler=sampler,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            drop_last=False,
+            persistent_workers=self.num_workers > 0,
+        )
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_set, shuffle=False)
