@@ -266,3 +266,52 @@ def test_per_dimension_action_scale():
     assert vector.init_kwargs["action_scale"] == [20.0, 20.0, 20.0, 20.0]
     with pytest.raises(ValueError, match=r"action_scale has 2 values \[1.0, 2.0\].*action_dim=4"):
         tiny("sna", action_scale=[1.0, 2.0])
+
+
+def test_instance_norm_attenuates_a_tiled_action_and_film_restores_it():
+    """Why ``action_film`` exists: conv over [features, tiled action] -> instance norm removes
+    the action's per-channel constant; only the zero-padded border and the statistics it
+    shifts carry the action on. FiLM after the norm keeps it."""
+    torch.manual_seed(0)
+    x = torch.randn(2, 5, 48, 48)
+    a, b = torch.randn(2, 3), torch.randn(2, 3)
+    plain = ConvNormReLU(5 + 3, 6, 3)
+    interior = (slice(None), slice(None), slice(1, -1), slice(1, -1))
+    pre_a, pre_b = plain.conv(tile_concat(x, a)), plain.conv(tile_concat(x, b))
+    before = ((pre_a - pre_b)[interior].abs().mean() / pre_a[interior].std()).item()
+    after = (plain.norm(pre_a) - plain.norm(pre_b))[interior].abs().mean().item()  # unit std
+    assert before > 0.3 and after < 0.1 * before, (before, after)  # measured: 0.55 -> 0.023
+    film = ConvNormReLU(5 + 3, 6, 3, film_dim=3)
+    film.load_state_dict(plain.state_dict(), strict=False)
+    # zero-initialised: a fresh FiLM layer is the paper's layer
+    torch.testing.assert_close(film(tile_concat(x, a), a), plain(tile_concat(x, a)))
+    torch.nn.init.normal_(film.film.linear.weight)
+    diff = (film(tile_concat(x, a), a)[interior] - film(tile_concat(x, b), b)[interior]).abs()
+    assert diff.mean() > 0.1
+    with pytest.raises(ValueError, match="has FiLM .*pass cond"):
+        film(tile_concat(x, a))
+    cell = ConvLSTMCell(5, 4, 3, film_dim=3)
+    h, (h2, c) = cell(x, None, a)
+    assert h.shape == (2, 4, 48, 48) and torch.equal(h, h2)
+    with pytest.raises(ValueError, match="has FiLM .*pass cond"):
+        cell(x)
+
+
+def test_action_film_predictor_starts_as_the_paper_network_and_learns_to_use_actions():
+    torch.manual_seed(0)
+    paper = tiny()
+    film = tiny(action_film=True)
+    missing, unexpected = film.load_state_dict(paper.state_dict(), strict=False)
+    assert not unexpected and missing and all(".film." in k for k in missing)
+    images = torch.rand(2, 4, 2, 3, 32, 32)
+    actions = torch.randn(2, 3, 4)
+    with torch.no_grad():
+        torch.testing.assert_close(film(images, actions).images, paper(images, actions).images)
+    assert film.init_kwargs["action_film"] is True
+    rebuilt = SNAPredictor(**film.init_kwargs)
+    rebuilt.load_state_dict(film.state_dict())  # checkpoints rebuild the FiLM layers
+    # the FiLM layers get gradients from the prediction loss
+    loss = film(images, actions).images.mean()
+    loss.backward()
+    grads = [p.grad for n, p in film.named_parameters() if ".film." in n]
+    assert grads and all(g is not None for g in grads) and sum(g.abs().sum() for g in grads) > 0

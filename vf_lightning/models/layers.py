@@ -80,6 +80,37 @@ def tile_concat(features: torch.Tensor, vector: torch.Tensor | None) -> torch.Te
     return torch.cat((features, tiled), dim=1)
 
 
+class FiLM(nn.Module):
+    """Per-channel scale and shift from a conditioning vector, applied after a normalisation.
+
+    ``x * (1 + gamma(cond)) + beta(cond)`` with one linear layer giving ``gamma, beta``,
+    initialised to zero so a fresh layer is the identity. Instance normalisation removes every
+    per-channel constant, and an action tiled over space and concatenated to a conv input is
+    such a constant except at the zero-padded border: at 48x48 the norm shrinks the action's
+    effect on the interior features about 20x (``tests/test_models_sna.py``). After a norm,
+    FiLM is a direct path by which the action reaches the features.
+
+    Args:
+        cond_dim: size ``D`` of the conditioning vector.
+        channels: channels ``C`` of the modulated features.
+    """
+
+    def __init__(self, cond_dim: int, channels: int) -> None:
+        super().__init__()
+        self.linear = nn.Linear(cond_dim, 2 * channels)
+        nn.init.zeros_(self.linear.weight)
+        nn.init.zeros_(self.linear.bias)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """``x: [B, C, H, W]``, ``cond: [B, D]`` -> ``[B, C, H, W]``."""
+        if cond.dim() != 2 or cond.shape[0] != x.shape[0]:
+            raise ValueError(
+                f"FiLM expects cond [B, D] with B = {x.shape[0]}; got {tuple(cond.shape)}"
+            )
+        gamma, beta = self.linear(cond).to(x.dtype)[:, :, None, None].chunk(2, dim=1)
+        return x * (1 + gamma) + beta
+
+
 class ConvNormReLU(nn.Module):
     """Stride-1 convolution, instance normalisation (affine) and ReLU (SAVP conv block).
 
@@ -89,9 +120,13 @@ class ConvNormReLU(nn.Module):
         in_channels: input channels ``C_in``.
         out_channels: output channels ``C_out``.
         kernel_size: odd square kernel size; padding keeps ``H, W``.
+        film_dim: size of a conditioning vector that modulates the normalised features
+            (:class:`FiLM`) before the ReLU; 0 = none (SAVP).
     """
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 3) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size: int = 3, film_dim: int = 0
+    ) -> None:
         super().__init__()
         if kernel_size % 2 != 1:
             raise ValueError(f"kernel_size must be odd to keep the spatial size; got {kernel_size}")
@@ -99,10 +134,16 @@ class ConvNormReLU(nn.Module):
             in_channels, out_channels, kernel_size, padding=kernel_size // 2, bias=False
         )
         self.norm = nn.InstanceNorm2d(out_channels, affine=True)
+        self.film = FiLM(film_dim, out_channels) if film_dim > 0 else None
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """``x: [B, C_in, H, W]`` -> ``[B, C_out, H, W]``."""
-        return F.relu(self.norm(self.conv(x)))
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None = None) -> torch.Tensor:
+        """``x: [B, C_in, H, W]`` (``cond: [B, film_dim]`` with FiLM) -> ``[B, C_out, H, W]``."""
+        h = self.norm(self.conv(x))
+        if self.film is not None:
+            if cond is None:
+                raise ValueError("this ConvNormReLU has FiLM (film_dim > 0): pass cond [B, film_dim]")
+            h = self.film(h, cond)
+        return F.relu(h)
 
 
 class Downsample(nn.Module):
@@ -147,10 +188,17 @@ class ConvLSTMCell(nn.Module):
         hidden_channels: channels ``C_h`` of ``h`` and ``c``.
         kernel_size: odd square kernel (5 in the original).
         forget_bias: added to the forget pre-activation so the cell starts by remembering.
+        film_dim: size of a conditioning vector that modulates the normalised gate
+            pre-activations (:class:`FiLM`); 0 = none (SAVP).
     """
 
     def __init__(
-        self, in_channels: int, hidden_channels: int, kernel_size: int = 5, forget_bias: float = 1.0
+        self,
+        in_channels: int,
+        hidden_channels: int,
+        kernel_size: int = 5,
+        forget_bias: float = 1.0,
+        film_dim: int = 0,
     ) -> None:
         super().__init__()
         if kernel_size % 2 != 1:
@@ -167,6 +215,7 @@ class ConvLSTMCell(nn.Module):
         # Instance norm is per channel, so one norm over the 4 stacked gates equals one per gate.
         self.gate_norm = nn.InstanceNorm2d(4 * hidden_channels, affine=True)
         self.cell_norm = nn.InstanceNorm2d(hidden_channels, affine=True)
+        self.film = FiLM(film_dim, 4 * hidden_channels) if film_dim > 0 else None
 
     def initial_state(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Zero ``(h, c)``, each ``[B, C_h, H, W]``, matching ``x: [B, C_in, H, W]``."""
@@ -175,13 +224,17 @@ class ConvLSTMCell(nn.Module):
         return zeros, zeros
 
     def forward(
-        self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None = None
+        self,
+        x: torch.Tensor,
+        state: tuple[torch.Tensor, torch.Tensor] | None = None,
+        cond: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """One step.
 
         Args:
             x: ``[B, C_in, H, W]``.
             state: ``(h, c)`` each ``[B, C_h, H, W]``, or ``None`` for zeros.
+            cond: ``[B, film_dim]`` when the cell has FiLM.
 
         Returns:
             ``h'`` ``[B, C_h, H, W]`` and the new state ``(h', c')``.
@@ -190,6 +243,10 @@ class ConvLSTMCell(nn.Module):
             state = self.initial_state(x)
         h, c = state
         gates = self.gate_norm(self.conv(torch.cat((x, h), dim=1)))
+        if self.film is not None:
+            if cond is None:
+                raise ValueError("this ConvLSTMCell has FiLM (film_dim > 0): pass cond [B, film_dim]")
+            gates = self.film(gates, cond)
         i, j, f, o = gates.chunk(4, dim=1)
         c = self.cell_norm(
             torch.sigmoid(f + self.forget_bias) * c + torch.sigmoid(i) * torch.tanh(j)

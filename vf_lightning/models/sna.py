@@ -131,12 +131,14 @@ class _EncoderLayer(nn.Module):
         kernel_size: int,
         lstm_kernel_size: int,
         use_lstm: bool,
+        film: bool = False,
     ) -> None:
         super().__init__()
-        self.conv = ConvNormReLU(in_channels + cond_dim, out_channels, kernel_size)
+        film_dim = cond_dim if film else 0
+        self.conv = ConvNormReLU(in_channels + cond_dim, out_channels, kernel_size, film_dim)
         self.down = Downsample(2)
         self.lstm = (
-            ConvLSTMCell(out_channels + cond_dim, out_channels, lstm_kernel_size)
+            ConvLSTMCell(out_channels + cond_dim, out_channels, lstm_kernel_size, film_dim=film_dim)
             if use_lstm
             else None
         )
@@ -144,9 +146,9 @@ class _EncoderLayer(nn.Module):
     def forward(
         self, h: torch.Tensor, cond: torch.Tensor | None, state: LSTMState
     ) -> tuple[torch.Tensor, LSTMState]:
-        h = self.down(self.conv(tile_concat(h, cond)))
+        h = self.down(self.conv(tile_concat(h, cond), cond))
         if self.lstm is not None:
-            h, state = self.lstm(tile_concat(h, cond), state)
+            h, state = self.lstm(tile_concat(h, cond), state, cond)
         return h, state
 
 
@@ -161,12 +163,14 @@ class _DecoderLayer(nn.Module):
         kernel_size: int,
         lstm_kernel_size: int,
         use_lstm: bool,
+        film: bool = False,
     ) -> None:
         super().__init__()
+        film_dim = cond_dim if film else 0
         self.up = Upsample(2)
-        self.conv = ConvNormReLU(in_channels + cond_dim, out_channels, kernel_size)
+        self.conv = ConvNormReLU(in_channels + cond_dim, out_channels, kernel_size, film_dim)
         self.lstm = (
-            ConvLSTMCell(out_channels + cond_dim, out_channels, lstm_kernel_size)
+            ConvLSTMCell(out_channels + cond_dim, out_channels, lstm_kernel_size, film_dim=film_dim)
             if use_lstm
             else None
         )
@@ -174,9 +178,9 @@ class _DecoderLayer(nn.Module):
     def forward(
         self, h: torch.Tensor, cond: torch.Tensor | None, state: LSTMState
     ) -> tuple[torch.Tensor, LSTMState]:
-        h = self.conv(tile_concat(self.up(h), cond))
+        h = self.conv(tile_concat(self.up(h), cond), cond)
         if self.lstm is not None:
-            h, state = self.lstm(tile_concat(h, cond), state)
+            h, state = self.lstm(tile_concat(h, cond), state, cond)
         return h, state
 
 
@@ -215,6 +219,12 @@ class SNAPredictor(nn.Module):
         state_scale: the same for states (inputs only; predicted states stay in raw units).
         channels_last: keep conv weights (hence activations) in ``torch.channels_last`` memory
             format; on this CPU 1.3x (fp32) to 1.5x (bf16) faster training, same numbers.
+        action_film: also modulate every normalised conv and ConvLSTM-gate output with a
+            per-channel scale and shift computed from the action (and state) (:class:`FiLM`,
+            zero-initialised). The paper/SAVP only concatenate the tiled action to the conv
+            inputs; instance normalisation then subtracts that per-channel constant again, so
+            the action reaches the features only through the zero-padded borders (about 20x
+            weaker at 48x48) and the flow head. False = the paper's network.
     """
 
     def __init__(
@@ -240,6 +250,7 @@ class SNAPredictor(nn.Module):
         action_scale: float | list[float] = 1.0,
         state_scale: float = 1.0,
         channels_last: bool = False,
+        action_film: bool = False,
     ) -> None:
         super().__init__()
         if variant not in ("sna", "dna"):
@@ -289,7 +300,7 @@ class SNAPredictor(nn.Module):
             "lstm_kernel_size": lstm_kernel_size, "use_state": use_state,
             "dependent_mask": dependent_mask, "flow_init_std": flow_init_std,
             "action_scale": action_scale, "state_scale": state_scale,
-            "channels_last": channels_last,
+            "channels_last": channels_last, "action_film": action_film,
         }  # fmt: skip
         self.channels_last = bool(channels_last)
         if isinstance(action_scale, int | float):
@@ -322,7 +333,9 @@ class SNAPredictor(nn.Module):
         for i, (mult, lstm) in enumerate(zip(encoder_multipliers, encoder_lstm)):
             out = ngf * mult
             k = first_kernel_size if i == 0 else kernel_size
-            self.encoder.append(_EncoderLayer(in_ch, out, cond_dim, k, lstm_kernel_size, lstm))
+            self.encoder.append(
+                _EncoderLayer(in_ch, out, cond_dim, k, lstm_kernel_size, lstm, action_film)
+            )
             enc_out.append(out)
             in_ch = out
         self.decoder = nn.ModuleList()
@@ -330,7 +343,9 @@ class SNAPredictor(nn.Module):
             out = ngf * mult
             skip = enc_out[self.num_layers - i - 1] if i > 0 else 0
             self.decoder.append(
-                _DecoderLayer(in_ch + skip, out, cond_dim, kernel_size, lstm_kernel_size, lstm)
+                _DecoderLayer(
+                    in_ch + skip, out, cond_dim, kernel_size, lstm_kernel_size, lstm, action_film
+                )
             )
             in_ch = out
 
@@ -341,7 +356,9 @@ class SNAPredictor(nn.Module):
         nn.init.normal_(self.flow_head.weight, std=flow_init_std)
         nn.init.zeros_(self.flow_head.bias)
         self.num_masks = num_flows + (2 if variant == "sna" else 0)
-        self.mask_features = ConvNormReLU(in_ch + cond_dim, ngf, kernel_size)
+        self.mask_features = ConvNormReLU(
+            in_ch + cond_dim, ngf, kernel_size, cond_dim if action_film else 0
+        )
         mask_in = ngf + (self.num_masks * image_channels if dependent_mask else 0)
         self.mask_head = nn.Conv2d(mask_in, self.num_masks, kernel_size, padding=kernel_size // 2)
         self.state_head = nn.Linear(state_dim + action_dim, state_dim) if use_state else None
@@ -425,7 +442,7 @@ class SNAPredictor(nn.Module):
             candidates.append(torch.stack((image, first_image), dim=1))
         candidates = torch.cat(candidates, dim=1) if len(candidates) > 1 else candidates[0]
 
-        mask_h = self.mask_features(h)
+        mask_h = self.mask_features(h, cond)
         if self.dependent_mask:
             mask_h = torch.cat((mask_h, candidates.flatten(1, 2).to(mask_h.dtype)), dim=1)
         masks = torch.softmax(self.mask_head(mask_h).float(), dim=1)
