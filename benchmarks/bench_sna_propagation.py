@@ -13,7 +13,11 @@ windows in which an object moves (simulator ground truth):
   true pixel, against the ``static`` baseline (the pixel does not move: what a predictor that
   never predicts contact gives);
 * the ``motion captured``: the predicted displacement projected on the true one, over the
-  true displacement's length, at the last frame (1 = the push predicted in full, 0 = none).
+  true displacement's length, at the last frame (1 = the push predicted in full, 0 = none);
+* the ``action effect``: the mean absolute change of the predicted frames when the recorded
+  future actions are replaced by zeros, over the mean absolute change of the real frames
+  from the last context frame (0 = the predictor ignores its actions; a model that moves the
+  gripper as commanded is well above 0).
 
 Uses the validation trajectories of ``PlayDataModule`` (same data set, split and seed as
 training), so nothing here was trained on. Run::
@@ -79,7 +83,7 @@ def evaluate(checkpoint: str, windows: list[dict[str, np.ndarray]], context_fram
     net = load_predictor(checkpoint, "cpu")
     if net.context_frames != context_frames:
         raise ValueError(f"{checkpoint} has context_frames={net.context_frames}, the data windows {context_frames}")
-    errors, static_errors, captured = [], [], []
+    errors, static_errors, captured, effect, change = [], [], [], [], []
     t0 = time.process_time()
     for i in range(0, len(windows), batch):
         chunk = windows[i : i + batch]
@@ -97,6 +101,15 @@ def evaluate(checkpoint: str, windows: list[dict[str, np.ndarray]], context_fram
             pd,
             context_actions=actions[:, : context_frames - 1],
         )
+        still = net.rollout(
+            images[:, :context_frames],
+            None,
+            torch.zeros_like(actions[:, context_frames - 1 :]),
+            None,
+            context_actions=actions[:, : context_frames - 1],
+        )
+        effect.append((out.images - still.images).abs().mean().item())
+        change.append((images[:, context_frames:] - images[:, context_frames - 1 : context_frames]).abs().mean().item())
         pred = distribution_mean(out.pixel_distributions[:, :, :, 0])  # [B, H, V, 2]
         true = pixels[:, context_frames:]  # [B, H, V, 2]
         vis = visible[:, context_frames:].float()
@@ -121,6 +134,7 @@ def evaluate(checkpoint: str, windows: list[dict[str, np.ndarray]], context_fram
         "static_px_mean": round(static.mean().item(), 3),
         "motion_captured_median": round(cap.median().item(), 3) if cap.numel() else float("nan"),
         "motion_captured_mean": round(cap.mean().item(), 3) if cap.numel() else float("nan"),
+        "action_effect": round(float(np.mean(effect)) / float(np.mean(change)), 3),
         "cpu_s": round(time.process_time() - t0, 1),
     }
 
@@ -143,12 +157,12 @@ def main() -> None:
         raise SystemExit(f"no held-out window in {args.data_dir} moves an object >= {args.min_motion} m")
     print(f"{len(windows)} held-out windows, object travel {np.mean([w['motion_m'] for w in windows]) * 100:.1f} cm on average")
     results = [evaluate(c, windows, dm.context_frames, args.batch) for c in args.checkpoint]
-    print("| checkpoint | error (px) | static (px) | error at step 13 | static at step 13 | motion captured (median) |")
-    print("|---|---|---|---|---|---|")
+    print("| checkpoint | error (px) | static (px) | error at step 13 | static at step 13 | motion captured (median) | action effect |")
+    print("|---|---|---|---|---|---|---|")
     for r in results:
         print(
             f"| {r['checkpoint']} | {r['error_px_mean']} | {r['static_px_mean']} | {r['error_px_per_step'][-1]} | "
-            f"{r['static_px_per_step'][-1]} | {r['motion_captured_median']} |"
+            f"{r['static_px_per_step'][-1]} | {r['motion_captured_median']} | {r['action_effect']} |"
         )
     if args.json:
         with open(args.json, "w") as fh:
