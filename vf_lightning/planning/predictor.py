@@ -152,7 +152,8 @@ class VideoPredictor(Predictor):
             once); each chunk is one batched call.
         return_images: keep the predicted frames (needed by image costs and GIFs).
         precision: ``"32"`` (fp32) or ``"bf16"`` (autocast to bfloat16: ~1.7x faster here on
-            CPUs with AMX/AVX512-bf16; pixel distributions stay within ~1e-6 of fp32).
+            CPUs with AMX/AVX512-bf16; the expected designated pixel stays within 0.03 px of fp32,
+            single map entries within 0.02, measured on the trained 291-step SNA).
     """
 
     def __init__(
