@@ -432,13 +432,19 @@ class PlayDataModule(LightningDataModule):
         return self.manifest["shapes"]
 
     # ------------------------------------------------------------------ loaders
-    def _loader(self, dataset: PlayWindowDataset | None, shuffle: bool) -> DataLoader:
+    def _loader(
+        self,
+        dataset: PlayWindowDataset | None,
+        shuffle: bool,
+        sampler: torch.utils.data.Sampler | None = None,
+    ) -> DataLoader:
         if dataset is None:
             raise RuntimeError("call setup() before asking for a dataloader")
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
             shuffle=shuffle,
+            sampler=sampler,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             drop_last=False,
@@ -448,20 +454,11 @@ class PlayDataModule(LightningDataModule):
     def train_dataloader(self) -> DataLoader:
         if self.train_start_weights is None:
             return self._loader(self.train_set, shuffle=True)
-        assert self.train_set is not None
         # trajectories in proportion to their summed start weights (windows_per_trajectory
         # copies share one weight list), then the start inside the dataset
         weights = [float(w.sum()) for w in self.train_start_weights] * self.windows_per_trajectory
-        sampler = torch.utils.data.WeightedRandomSampler(weights, num_samples=len(self.train_set), replacement=True)
-        return DataLoader(
-            self.train_set,
-            batch_size=self.batch_size,
-            sampler=sampler,
-            num_workers=self.num_workers,
-            pin_memory=self.pin_memory,
-            drop_last=False,
-            persistent_workers=self.num_workers > 0,
-        )
+        sampler = torch.utils.data.WeightedRandomSampler(weights, num_samples=len(weights), replacement=True)
+        return self._loader(self.train_set, shuffle=False, sampler=sampler)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self.val_set, shuffle=False)
