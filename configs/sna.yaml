@@ -91,6 +91,10 @@ model:
         lstm_kernel_size: 5
         dependent_mask: true
         channels_last: true
+        # FiLM from the action after every instance norm (the norm cancels most of the tiled
+        # action; docs/DESIGN.md). Measured with benchmarks/bench_sna_propagation.py: action
+        # effect 0.058 vs 0.016 at step 800. false = the paper's network.
+        action_film: false
     loss: l1
     tv_weight: 0.001
     schedule_sampling_k: 100.0
@@ -109,6 +113,7 @@ data:
     val_fraction: 0.1
     seed: 0
     windows_per_trajectory: 1
+    motion_weight: 1.0                # >1 draws windows in which an object moves more often (4: 28% -> 61%)
     collection:
       env:
         num_objects: 2
