@@ -359,9 +359,7 @@ class PlayDataModule(LightningDataModule):
         common = {"directory": self.data_dir, "window": self.sequence_length, "views": self.view_indices}
         self.train_start_weights = None
         if self.motion_weight != 1.0:
-            self.train_start_weights = [
-                self._motion_start_weights(name, key, length) for name, key, length in self.train_trajectories
-            ]
+            self.train_start_weights = self._motion_start_weights(self.train_trajectories)
         self.train_set = PlayWindowDataset(
             trajectories=self.train_trajectories,
             random_windows=True,
@@ -376,24 +374,34 @@ class PlayDataModule(LightningDataModule):
         self.val_set = PlayWindowDataset(trajectories=self.val_trajectories, random_windows=False, seed=self.seed, **common)
         self.manifest = manifest
 
-    def _motion_start_weights(self, shard: str, key: str, length: int) -> np.ndarray:
-        """Weight of each window start of one trajectory: ``motion_weight`` where an object moves."""
-        with h5py.File(self.data_dir / shard, "r") as fh:
-            group = fh[key]
-            if "ground_truth/object_positions" not in group:
-                raise ValueError(
-                    f"motion_weight={self.motion_weight} needs ground_truth/object_positions, which "
-                    f"trajectory {key} in {self.data_dir / shard} lacks; use motion_weight=1"
-                )
-            positions = np.asarray(group["ground_truth/object_positions"][:], dtype=np.float64)
+    def _motion_start_weights(self, trajectories: Sequence[TrajectoryRef]) -> list[np.ndarray]:
+        """Weight of each window start per trajectory: ``motion_weight`` where an object moves.
+
+        Each shard is opened once; trajectories keep their order.
+        """
         window = self.sequence_length
-        if positions.ndim != 3 or positions.shape[1] == 0:  # no objects (cloth only): uniform
-            return np.ones(length - window + 1)
-        step = np.linalg.norm(np.diff(positions[..., :2], axis=0), axis=-1)  # [T-1, objects]
-        path = np.concatenate([[0.0], np.cumsum(step.max(axis=1))])  # [T]
-        # a window [s, s + window) spans the steps s .. s + window - 2
-        moved = (path[window - 1 :] - path[: length - window + 1]) > self.motion_threshold
-        return np.where(moved, self.motion_weight, 1.0)
+        weights: dict[tuple[str, str], np.ndarray] = {}
+        for shard in dict.fromkeys(name for name, _k, _t in trajectories):
+            with h5py.File(self.data_dir / shard, "r") as fh:
+                for name, key, length in trajectories:
+                    if name != shard:
+                        continue
+                    group = fh[key]
+                    if "ground_truth/object_positions" not in group:
+                        raise ValueError(
+                            f"motion_weight={self.motion_weight} needs ground_truth/object_positions, which "
+                            f"trajectory {key} in {self.data_dir / shard} lacks; use motion_weight=1"
+                        )
+                    positions = np.asarray(group["ground_truth/object_positions"][:], dtype=np.float64)
+                    if positions.ndim != 3 or positions.shape[1] == 0:  # no objects (cloth only)
+                        weights[shard, key] = np.ones(length - window + 1)
+                        continue
+                    step = np.linalg.norm(np.diff(positions[..., :2], axis=0), axis=-1)  # [T-1, N]
+                    path = np.concatenate([[0.0], np.cumsum(step.max(axis=1))])  # [T]
+                    # a window [s, s + window) spans the steps s .. s + window - 2
+                    moved = (path[window - 1 :] - path[: length - window + 1]) > self.motion_threshold
+                    weights[shard, key] = np.where(moved, self.motion_weight, 1.0)
+        return [weights[name, key] for name, key, _t in trajectories]
 
     def motion_fraction(self) -> float:
         """Expected fraction of training windows with object motion under the current weights."""

@@ -101,8 +101,10 @@ class FiLM(nn.Module):
         nn.init.zeros_(self.linear.weight)
         nn.init.zeros_(self.linear.bias)
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cond: torch.Tensor | None) -> torch.Tensor:
         """``x: [B, C, H, W]``, ``cond: [B, D]`` -> ``[B, C, H, W]``."""
+        if cond is None:
+            raise ValueError("this layer has FiLM (film_dim > 0): pass cond [B, film_dim]")
         if cond.dim() != 2 or cond.shape[0] != x.shape[0]:
             raise ValueError(
                 f"FiLM expects cond [B, D] with B = {x.shape[0]}; got {tuple(cond.shape)}"
@@ -140,8 +142,6 @@ class ConvNormReLU(nn.Module):
         """``x: [B, C_in, H, W]`` (``cond: [B, film_dim]`` with FiLM) -> ``[B, C_out, H, W]``."""
         h = self.norm(self.conv(x))
         if self.film is not None:
-            if cond is None:
-                raise ValueError("this ConvNormReLU has FiLM (film_dim > 0): pass cond [B, film_dim]")
             h = self.film(h, cond)
         return F.relu(h)
 
@@ -244,8 +244,6 @@ class ConvLSTMCell(nn.Module):
         h, c = state
         gates = self.gate_norm(self.conv(torch.cat((x, h), dim=1)))
         if self.film is not None:
-            if cond is None:
-                raise ValueError("this ConvLSTMCell has FiLM (film_dim > 0): pass cond [B, film_dim]")
             gates = self.film(gates, cond)
         i, j, f, o = gates.chunk(4, dim=1)
         c = self.cell_norm(
