@@ -325,3 +325,72 @@ def test_env_step_rejects_bad_actions(env2):
         env2.step(np.array([0.0, 0.0, 0.0, np.nan, 0.0]))
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         env2.step(np.zeros(3))
+
+
+def test_object_scale_scales_the_same_draws_and_rejects_bad_values():
+    from vf_lightning.envs.objects import sample_lblock
+
+    a = sample_lblock(np.random.RandomState(5), "train", 1.0)
+    b = sample_lblock(np.random.RandomState(5), "train", 1.5)
+    assert b.long_length == pytest.approx(1.5 * a.long_length)
+    assert b.short_length == pytest.approx(1.5 * a.short_length)
+    assert b.width == pytest.approx(1.5 * a.width)
+    assert b.height == pytest.approx(a.height)
+    np.testing.assert_array_equal(a.rgba, b.rgba)
+    for bad in (0.0, float("nan"), 5.0):
+        with pytest.raises(ValueError, match=f"object_scale={bad}"):
+            TabletopConfig(object_scale=bad).validate()
+
+
+def _block_pixels(scale: float, two_tone: bool) -> tuple[int, np.ndarray, np.ndarray]:
+    """Pixels that differ from the bare table in the top view, and the two arms' colours."""
+    env = make_env(
+        num_objects=1, cameras=("top",), object_scale=scale, object_two_tone=two_tone, seed=11
+    )
+    images = env.reset().observation["images"][0].astype(int)
+    # the table colour is the most common pixel
+    table = np.array([np.bincount(images[..., c].ravel()).argmax() for c in range(3)])
+    geoms = [env.physics.model.geom(f"object0_{arm}").id for arm in ("long", "short")]
+    rgba = env.physics.model.geom_rgba[geoms]
+    env.close()
+    moving = np.any(np.abs(images - table) > 12, axis=-1)
+    # drop the gripper's pixels: they are grey and the blocks never are (colour U(0.3, 1)^3)
+    grey = np.ptp(images, axis=-1) < 10
+    return int(np.sum(moving & ~grey)), rgba[0], rgba[1]
+
+
+@render
+@needs_gl
+def test_object_scale_enlarges_rendered_blocks_and_two_tone_shades_the_short_arm():
+    small, long_rgba, short_rgba = _block_pixels(1.0, two_tone=False)
+    large, _, _ = _block_pixels(1.5, two_tone=False)
+    _, long2, short2 = _block_pixels(1.5, two_tone=True)
+    np.testing.assert_allclose(short_rgba, long_rgba)  # flat colour
+    np.testing.assert_allclose(short2[:3], 0.6 * long2[:3])  # darker short arm
+    np.testing.assert_allclose(long2, long_rgba)  # same draw, same colour
+    # the top faces grow by scale^2 = 2.25, the visible side faces (same height) by 1.5
+    assert 1.4 < large / small < 2.5, (small, large)
+
+
+def test_env_default_yaml_lists_every_field_at_its_default():
+    import dataclasses
+    import math
+    from pathlib import Path
+
+    import yaml
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "env" / "default.yaml"
+    listed = yaml.safe_load(path.read_text())
+    fields = {f.name: f for f in dataclasses.fields(TabletopConfig)}
+    assert set(listed) == set(fields)
+    default = TabletopConfig()
+    for name, value in listed.items():
+        expected = getattr(default, name)
+        if isinstance(expected, tuple):
+            value = tuple(value)
+        if isinstance(expected, float) and math.isinf(expected):
+            assert math.isinf(float(value)), name
+        elif isinstance(expected, float) or isinstance(value, float):
+            assert float(value) == pytest.approx(expected, rel=1e-9), name
+        else:
+            assert value == expected, name

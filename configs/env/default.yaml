@@ -5,6 +5,8 @@
 num_objects: 1            # L-blocks, 0-4 (0 only with cloth)
 num_distractors: 0        # cylinders no task refers to, 0-4
 object_split: train       # train | heldout (disjoint block sizes and colours)
+object_scale: 1.5         # block arm lengths and width x this (1.0: the first, 2-3 px wide blocks)
+object_two_tone: true     # short arm in a darker shade (false: one flat colour)
 cloth: false              # add a flexcomp cloth sheet
 cloth_count: 9            # cloth vertices per side
 cloth_spacing: 0.025      # distance between cloth vertices

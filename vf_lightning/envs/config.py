@@ -68,6 +68,12 @@ class TabletopConfig:
         object_split: ``"train"`` or ``"heldout"``: disjoint ranges of L-block sizes and
             colours; training data must only use ``"train"`` (generalisation tests use
             ``"heldout"``).
+        object_scale: multiplies the L-blocks' arm lengths and width (not their height) in
+            both splits, so the splits stay disjoint. At 48x64 a 1.0 block is 2-3 px wide in
+            the front view; see docs/DESIGN.md for the measurement behind the default.
+        object_two_tone: the short arm is drawn in a darker shade of the block's colour
+            (factor 0.6), so a block has an edge inside it for registration and prediction
+            to lock onto; ``False`` = one flat colour.
         cloth: add a graspable MuJoCo ``flexcomp`` cloth sheet.
         cloth_count: cloth grid vertices per side (``count="n n 1"``).
         cloth_spacing: distance between neighbouring cloth vertices (m).
@@ -105,6 +111,8 @@ class TabletopConfig:
     num_objects: int = 1
     num_distractors: int = 0
     object_split: ObjectSplit = "train"
+    object_scale: float = 1.5
+    object_two_tone: bool = True
     cloth: bool = False
     cloth_count: int = 9
     cloth_spacing: float = 0.025
@@ -177,6 +185,8 @@ class TabletopConfig:
             )
         if not 0 <= self.num_objects <= 4:
             raise ValueError(f"num_objects={self.num_objects} must be in 0..4")
+        if not (math.isfinite(self.object_scale) and 0.25 <= self.object_scale <= 3.0):
+            raise ValueError(f"object_scale={self.object_scale} must be in [0.25, 3.0]")
         if self.num_objects == 0 and not self.cloth:
             raise ValueError("num_objects=0 needs cloth=True (an empty scene has no task)")
         if not 0 <= self.num_distractors <= 4:

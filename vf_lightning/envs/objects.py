@@ -26,6 +26,7 @@ import numpy as np
 
 __all__ = [
     "CLOTH_NAME",
+    "TWO_TONE_SHADE",
     "Distractor",
     "LBlock",
     "SceneParams",
@@ -37,6 +38,9 @@ __all__ = [
 ]
 
 CLOTH_NAME = "cloth"
+
+#: Brightness of a two-tone block's short arm relative to its colour.
+TWO_TONE_SHADE = 0.6
 
 #: (low, high) ranges per split, metres.
 _LONG = {"train": (0.06, 0.09), "heldout": (0.095, 0.11)}
@@ -95,12 +99,13 @@ def _colour(rng: np.random.RandomState, split: str) -> np.ndarray:
     raise RuntimeError("colour rejection sampling failed")  # pragma: no cover
 
 
-def sample_lblock(rng: np.random.RandomState, split: str) -> LBlock:
-    """Draw an L-block of a split (see module docstring)."""
+def sample_lblock(rng: np.random.RandomState, split: str, scale: float = 1.0) -> LBlock:
+    """Draw an L-block of a split (see module docstring); ``scale`` multiplies its arm lengths
+    and width (the same random draws, so a seed gives the same block at every scale)."""
     return LBlock(
-        long_length=float(rng.uniform(*_LONG[split])),
-        short_length=float(rng.uniform(*_SHORT[split])),
-        width=float(rng.uniform(*_WIDTH[split])),
+        long_length=scale * float(rng.uniform(*_LONG[split])),
+        short_length=scale * float(rng.uniform(*_SHORT[split])),
+        width=scale * float(rng.uniform(*_WIDTH[split])),
         height=float(rng.uniform(*_HEIGHT)),
         rgba=_colour(rng, split),
     )

@@ -33,6 +33,7 @@ from vf_lightning.envs import cameras as cams
 from vf_lightning.envs.config import TabletopConfig
 from vf_lightning.envs.objects import (
     CLOTH_NAME,
+    TWO_TONE_SHADE,
     SceneParams,
     lblock_boxes,
     lblock_inertia,
@@ -484,7 +485,10 @@ class TabletopTask(base.Task):
         cfg = self.config
         rng = self.random
         scene = SceneParams(
-            blocks=[sample_lblock(rng, cfg.object_split) for _ in range(cfg.num_objects)],
+            blocks=[
+                sample_lblock(rng, cfg.object_split, cfg.object_scale)
+                for _ in range(cfg.num_objects)
+            ],
             distractors=[sample_distractor(rng) for _ in range(cfg.num_distractors)],
         )
         self.apply_scene(physics, scene)
@@ -558,10 +562,11 @@ class TabletopTask(base.Task):
             body = ids["object_body"][i]
             ga, gb = ids["object_geoms"][i]
             size_a, pos_a, size_b, pos_b = lblock_boxes(block)
-            for g, size, pos in ((ga, size_a, pos_a), (gb, size_b, pos_b)):
+            shade_b = TWO_TONE_SHADE if self.config.object_two_tone else 1.0
+            for g, size, pos, shade in ((ga, size_a, pos_a, 1.0), (gb, size_b, pos_b, shade_b)):
                 m.geom_size[g] = size
                 m.geom_pos[g] = pos
-                m.geom_rgba[g] = block.rgba
+                m.geom_rgba[g] = np.concatenate([block.rgba[:3] * shade, block.rgba[3:]])
                 m.geom_rbound[g] = float(np.linalg.norm(size))
                 m.geom_aabb[g] = np.concatenate([np.zeros(3), size])
             mass, com, inertia, quat = lblock_inertia(block, density)

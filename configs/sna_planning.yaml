@@ -1,0 +1,56 @@
+# The SNA predictor the planning benchmark uses (issue 7), layered on configs/sna.yaml:
+#   python -m vf_lightning fit --config configs/sna.yaml --config configs/sna_planning.yaml
+# What differs from sna.yaml, and why (measured with benchmarks/bench_sna_propagation.py,
+# benchmarks/planning_results.md, session 3):
+# * action_film: instance norm cancels the tiled action; FiLM after every norm restores it
+#   (action effect 0.058 vs 0.016 at step 800).
+# * motion_weight 4: windows in which a block moves are drawn 4x as often (28% -> 61%).
+# * scheduled sampling k=400: p(ground truth) = 1/2 at step k ln k = 2400, ~0 by 4000. With
+#   k=100 the model went open loop at step ~900, before it had learned the gripper, and then
+#   learned to erase it; k=300 kept it (action effect 0.33 at step 1300).
+# * 6000 steps (~1.7 h at ~1 it/s on the idle 2 cores), a snapshot every 500 steps, so the
+#   checkpoint for planning can be picked by action effect rather than by val PSNR.
+trainer:
+  max_steps: 6000
+  max_time: "00:03:00:00"
+  val_check_interval: 500
+  limit_val_batches: 10
+  default_root_dir: outputs/sna_planning
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: outputs/sna_planning
+      name: tensorboard
+      default_hp_metric: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
+      init_args:
+        dirpath: outputs/sna_planning/checkpoints
+        filename: step-{step}
+        save_top_k: -1
+        every_n_train_steps: 500
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
+      init_args:
+        dirpath: outputs/sna_planning/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
+        save_last: true
+        every_n_train_steps: 50
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+    - class_path: vf_lightning.logging.video.PredictionVideoLogger
+      init_args:
+        every_n_epochs: 2
+        num_sequences: 4
+        fps: 4
+model:
+  init_args:
+    net:
+      init_args:
+        action_film: true
+    schedule_sampling_k: 400.0
+    lr_decay_steps: [4500, 6000]
+data:
+  init_args:
+    motion_weight: 4.0
