@@ -143,9 +143,10 @@ def main() -> None:
     if not args.throughput_only:
         reused = json.loads(args.reuse.read_text())["accuracy"] if args.reuse else None
         methods = [m for m in args.methods if reused is None or m == "identity" or m not in reused["methods"]]
-        if "network" in methods and args.checkpoint is None:
+        uses_net = any(m.startswith("network") for m in methods)
+        if uses_net and args.checkpoint is None:
             parser.error("--checkpoint is required to evaluate the network")
-        network = load_registration_network(args.checkpoint) if "network" in methods else None
+        network = load_registration_network(args.checkpoint) if uses_net else None
         t0 = time.perf_counter()
         trajectories = load_heldout(args.data_dir, args.val_fraction, args.seed, args.max_trajectories)
         print(f"{len(trajectories)} held-out trajectories from {args.data_dir} ({time.perf_counter() - t0:.1f} s)")
@@ -165,18 +166,19 @@ def main() -> None:
             _merge(report, reused, [m for m in args.methods if m not in methods])
         print(format_report(report))
         results["accuracy"] = report.as_dict()
-        if "network" in args.methods:
+        baselines = [m for m in report.methods if not m.startswith("network")]
+        for net in (m for m in report.methods if m.startswith("network")):
             better = [
                 g
                 for g in report.gaps
                 if g >= 4
                 and all(
-                    report.moving_error["network"][g] < report.moving_error[m][g]
-                    for m in report.methods
-                    if m != "network" and not math.isnan(report.moving_error[m][g])
+                    report.moving_error[net][g] < report.moving_error[m][g]
+                    for m in baselines
+                    if not math.isnan(report.moving_error[m][g])
                 )
             ]
-            print(f"network better than every baseline on moving pairs for h >= 4 at h = {better}")
+            print(f"{net} better than every baseline on moving pairs for h >= 4 at h = {better}")
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=2, default=float))
 

@@ -87,6 +87,28 @@ def test_evaluate_identity_and_untrained_network():
         evaluate_registration([traj], None, methods=["network"])
 
 
+class _ConstantFlow(RegistrationNetwork):
+    """Registers every pair with the same flow (0, 2) px: the synthetic block's per-frame motion."""
+
+    def register(self, current, reference):
+        flow = torch.zeros(current.shape[0], 2, *current.shape[2:])
+        flow[:, 1] = 2.0
+        return flow
+
+
+def test_network_sequential_chains_the_consecutive_flows():
+    traj = moving_block_trajectory()
+    report = evaluate_registration(
+        [traj], _ConstantFlow(**SMALL), gaps=[1, 3], methods=["network", "network_sequential"]
+    )
+    # chained through 3 frames, (0, 2) per frame adds up to the block's 6 px; one direct
+    # registration of the same network moves the point 2 px only
+    assert report.moving_error["network_sequential"][3] == pytest.approx(0.0, abs=1e-5)
+    assert report.moving_error["network"][3] == pytest.approx(4.0, abs=1e-5)
+    assert report.static_error["network_sequential"][3] == pytest.approx(6.0, abs=1e-5)
+    assert report.moving_error["network_sequential"][1] == pytest.approx(0.0, abs=1e-5)
+
+
 def test_load_heldout_from_play_data(tmp_path):
     """The held-out split of a real (tiny) collection carries images and GT object pixels."""
     from vf_lightning.data.collect import CollectionConfig, collect

@@ -8,6 +8,9 @@ point ``d_t`` is marked in the reference ``I_t`` and must be found in the curren
 ``I_{t+h}``. Methods:
 
 * ``network``: ``d_t + median F_{t <- t+h}`` with ``F = R(I_{t+h}, I_t)`` (:func:`locate`);
+* ``network_sequential``: the network chained through the frames in between, like the
+  sequential trackers: ``d_{s+1} = locate(d_s, R(I_{s+1}, I_s))`` for ``s = t .. t+h-1``
+  (the information MIL gets, and what a closed-loop controller has: it sees every frame);
 * ``identity``: ``d_t`` (no motion);
 * ``mil``: OpenCV's MIL tracker (Babenko et al. 2009, the paper's baseline), initialised on a
   box around ``d_t`` in ``I_t`` and updated on every frame ``t+1 .. t+h`` (sequential
@@ -48,7 +51,7 @@ __all__ = [
     "track_mil",
 ]
 
-METHODS = ("network", "identity", "mil", "lk")
+METHODS = ("network", "network_sequential", "identity", "mil", "lk")
 
 
 @dataclass
@@ -243,6 +246,41 @@ def _locate_network(
     return out
 
 
+@torch.no_grad()
+def _consecutive_flows(
+    network: RegistrationNetwork,
+    trajectories: Sequence[HeldoutTrajectory],
+    batch_size: int,
+    device: torch.device,
+) -> list[torch.Tensor]:
+    """``F_{s <- s+1} = R(I_{s+1}, I_s)`` of every trajectory: ``[T-1, V, 2, H, W]`` each (CPU)."""
+    out = []
+    for traj in trajectories:
+        t_len, v, h, w, _ = traj.images.shape
+        imgs = torch.from_numpy(traj.images).permute(0, 1, 4, 2, 3).float().div(255.0)
+        cur = imgs[1:].reshape(-1, 3, h, w)
+        ref = imgs[:-1].reshape(-1, 3, h, w)
+        flows = [
+            network.register(cur[lo : lo + batch_size].to(device), ref[lo : lo + batch_size].to(device)).cpu()
+            for lo in range(0, len(cur), batch_size)
+        ]
+        out.append(torch.cat(flows).reshape(t_len - 1, v, 2, h, w))
+    return out
+
+
+def _locate_network_sequential(
+    flows: list[torch.Tensor], pairs: EvalPairs, window: int
+) -> np.ndarray:
+    """Chain :func:`locate` through the consecutive flows ``t .. t+h`` of each pair: ``[K, 2]``."""
+    points = torch.from_numpy(pairs.reference_points).float()[:, None]  # [K, 1, 2]
+    for j in range(pairs.gap):
+        step = torch.stack(
+            [flows[i][t + j, v] for i, t, v in zip(pairs.trajectory, pairs.start, pairs.view)]
+        )
+        points = locate(points, step, window)
+    return points[:, 0].numpy().astype(np.float64)
+
+
 def _bgr_upscaled(image: np.ndarray, upscale: int) -> np.ndarray:
     import cv2
 
@@ -407,15 +445,21 @@ def evaluate_registration(
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; expected any of {METHODS}")
-    if "network" in methods and network is None:
-        raise ValueError("method 'network' needs a registration network")
+    needs_net = [m for m in methods if m.startswith("network")]
+    if needs_net and network is None:
+        raise ValueError(f"{needs_net}: each needs a registration network")
     device = torch.device(device)
     if network is not None:
         network = network.to(device).eval()
     report = RegistrationReport(gaps=[int(g) for g in gaps], methods=list(methods))
+    consecutive = None
+    if "network_sequential" in methods:
+        t0 = time.perf_counter()
+        consecutive = _consecutive_flows(network, trajectories, batch_size, device)
+        report.seconds["network_sequential"] = time.perf_counter() - t0
     for m in methods:
         report.moving_error[m], report.static_error[m], report.moving_median[m] = {}, {}, {}
-        report.seconds[m] = 0.0
+        report.seconds.setdefault(m, 0.0)
     for gap in report.gaps:
         pairs = collect_pairs(trajectories, gap, moving_threshold, max_static_pairs_per_gap, seed=seed)
         if max_moving_pairs_per_gap is not None and pairs.moving.sum() > max_moving_pairs_per_gap:
@@ -433,6 +477,8 @@ def evaluate_registration(
             t0 = time.perf_counter()
             if method == "network":
                 est = _locate_network(network, trajectories, pairs, window, batch_size, device)
+            elif method == "network_sequential":
+                est = _locate_network_sequential(consecutive, pairs, window)
             elif method == "identity":
                 est = pairs.reference_points.copy()
             elif method == "mil":
