@@ -78,3 +78,29 @@ def test_every_shipped_benchmark_config_parses(config):
     assert names and len(names) == len(set(names)), names
     assert num_tasks(init["suite"]) > 0 and init["suite"].max_steps > 0
     assert init["planner"].replan_every >= 1 and init["planner"].optimizer["num_samples"] >= 1
+
+
+def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):
+    """`evaluate` warns when a checkpoint's play data came from another scene than the suite's."""
+    import torch
+
+    from vf_lightning.evaluation.benchmark import (
+        BenchmarkConfig,
+        FamilyConfig,
+        SuiteConfig,
+        training_scene_warnings,
+    )
+
+    cfg = BenchmarkConfig(suite=SuiteConfig(families=[FamilyConfig(name="push", num_tasks=1)]), env={"num_objects": 1})
+    same = tmp_path / "same.ckpt"
+    torch.save({"PlayDataModule": {"data_env": {"num_objects": 2, "object_scale": 1.5, "object_two_tone": True}}}, same)
+    assert training_scene_warnings(same, cfg) == []  # object counts are a task choice
+    old = tmp_path / "old.ckpt"  # data collected before object_scale existed: the 1.0 scene
+    torch.save({"PlayDataModule": {"data_env": {"num_objects": 2, "image_height": 48}}}, old)
+    (line,) = training_scene_warnings(old, cfg)
+    assert "'push'" in line and "object_scale: trained=1.0 used=1.5" in line
+    assert "object_two_tone: trained=False used=True" in line
+    bare = tmp_path / "bare.ckpt"
+    torch.save({"state_dict": {}}, bare)
+    (line,) = training_scene_warnings(bare, cfg)
+    assert "does not record the scene" in line

@@ -56,6 +56,9 @@ def test_fit_writes_checkpoints_metrics_and_video(run_dir):
         r.get("val_step/psnr_03") for r in rows
     )  # per-step metrics for the 3 predicted frames
     assert list((run_dir / "outputs" / "csv").glob("version_*/media/predictions_step*.gif"))
+    # the checkpoint records the scene its data came from (checked by `evaluate`)
+    scene = torch.load(last, map_location="cpu", weights_only=False)["PlayDataModule"]["data_env"]
+    assert scene["image_height"] == 32 and scene["object_scale"] == 1.5
     # the checkpoint rebuilds a predictor for planning
     from vf_lightning.models.video_prediction import load_predictor
 

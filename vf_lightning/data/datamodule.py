@@ -439,6 +439,22 @@ class PlayDataModule(LightningDataModule):
             raise RuntimeError("call setup() first: shapes come from the data set's manifest")
         return self.manifest["shapes"]
 
+    # ------------------------------------------------------------------ checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """Saved in every checkpoint: the scene the data was collected in.
+
+        ``{"data_env": spec["env"]}`` of the data set's manifest, so that a benchmark can
+        check that it plans in the scene the model was trained on
+        (:func:`vf_lightning.envs.config.scene_differences`). Empty before :meth:`setup`.
+        """
+        if self.manifest is None:
+            return {}
+        env = (self.manifest.get("spec") or {}).get("env")
+        return {"data_env": env} if env is not None else {}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Nothing to restore: the scene is re-read from the data set at :meth:`setup`."""
+
     # ------------------------------------------------------------------ loaders
     def _loader(
         self,

@@ -22,6 +22,8 @@ __all__ = [
     "TabletopConfig",
     "action_dim",
     "max_objects_for_spacing",
+    "SCENE_FIELDS",
+    "scene_differences",
 ]
 
 ActionSpace = Literal["xy", "xyz", "xyz_yaw_grasp"]
@@ -36,6 +38,48 @@ ACTION_SPACES: dict[str, tuple[str, ...]] = {
 
 #: Cameras the scene defines (see :mod:`vf_lightning.envs.cameras`).
 CAMERA_NAMES: tuple[str, ...] = ("front", "side", "top")
+
+
+#: Settings that change what a model trained on play data sees or what its actions do; a
+#: benchmark scene that differs from the training scene in any of them is a different domain.
+#: (Object counts, cameras, splits and time limits are task choices and may differ.)
+SCENE_FIELDS: tuple[str, ...] = (
+    "object_scale",
+    "object_two_tone",
+    "image_height",
+    "image_width",
+    "action_space",
+    "max_delta_xy",
+    "max_delta_z",
+    "max_delta_yaw",
+    "physics_timestep",
+    "substeps",
+    "push_height",
+    "object_density",
+    "finger_force",
+)
+
+
+#: What the scene was before a field existed (data collected then does not name it).
+_BEFORE_FIELD: dict[str, object] = {"object_scale": 1.0, "object_two_tone": False}
+
+
+def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
+    """``["field: trained=... used=..."]`` for each :data:`SCENE_FIELDS` entry that differs.
+
+    ``trained`` is the ``env`` section of a play-data collection spec (a dict). A field it
+    lacks was collected before the field existed: it counts as :data:`_BEFORE_FIELD`'s value,
+    and is skipped when that is unknown.
+    """
+    out = []
+    for name in SCENE_FIELDS:
+        if name not in trained and name not in _BEFORE_FIELD:
+            continue
+        a, b = trained.get(name, _BEFORE_FIELD.get(name)), getattr(used, name)
+        same = math.isclose(float(a), float(b), rel_tol=1e-9) if isinstance(b, float) else a == b
+        if not same:
+            out.append(f"{name}: trained={a!r} used={b!r}")
+    return out
 
 
 def action_dim(action_space: str) -> int:

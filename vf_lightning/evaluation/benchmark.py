@@ -399,6 +399,26 @@ def _observation(env, timestep, with_ground_truth: bool = True):
     return Observation(images, state, env.ground_truth() if with_ground_truth else None)
 
 
+def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig) -> list[str]:
+    """Where the suite's scenes differ from the scene a checkpoint's play data came from.
+
+    Reads the ``data_env`` that :class:`~vf_lightning.data.datamodule.PlayDataModule` saves in
+    each checkpoint; checkpoints written before it did yield one "not recorded" line.
+    """
+    from vf_lightning.envs.config import scene_differences
+
+    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    trained = next((v.get("data_env") for v in ckpt.values() if isinstance(v, dict) and "data_env" in v), None)
+    if trained is None:
+        return [f"{checkpoint} does not record the scene its training data came from; cannot check it"]
+    out = []
+    for family in cfg.suite.families:
+        diffs = scene_differences(trained, _env_config(cfg, family))
+        if diffs:
+            out.append(f"family {family.name!r} plans in another scene than {checkpoint} was trained on: " + "; ".join(diffs))
+    return out
+
+
 # ------------------------------------------------------------------------------ rows
 class _RowRunner:
     """Builds what a row needs once (models), then runs it task by task."""
@@ -434,6 +454,8 @@ class _RowRunner:
                 checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True,
                 precision=cfg.predictor.precision,
             )
+            for line in training_scene_warnings(checkpoint, cfg):
+                print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
         elif row.tracker == "predictor":
             raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
         if row.tracker == "registration":
@@ -443,6 +465,8 @@ class _RowRunner:
             if rc.checkpoint is None:
                 raise ValueError(f"row {row.name!r} uses the registration tracker but registration.checkpoint is not set")
             self.registration = RegistrationModel.from_checkpoint(rc.checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+            for line in training_scene_warnings(rc.checkpoint, cfg):
+                print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
 
     def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
         from vf_lightning.envs import tasks as env_tasks
