@@ -10,6 +10,9 @@
 #   learned to erase it; k=300 kept it (action effect 0.33 at step 1300).
 # * 6000 steps (~1.7 h at ~1 it/s on the idle 2 cores), a snapshot every 500 steps, so the
 #   checkpoint for planning can be picked by action effect rather than by val PSNR.
+# Measured (session 4, benchmarks/planning_results.md): step 3000 was the best snapshot
+# (designated pixel 7% closer than a static one on held-out pushes, action effect 0.31). Once
+# p(ground truth) < 0.1 (step ~3500 on), the action effect collapsed (0.046 at step 4000).
 trainer:
   max_steps: 6000
   max_time: "00:03:00:00"
