@@ -49,6 +49,12 @@ def test_ground_truth_probability_inverse_sigmoid():
     assert ground_truth_probability(int(half), 900) == pytest.approx(0.5, abs=1e-3)
     assert ground_truth_probability(10**9, 900) == 0.0
     assert ground_truth_probability(0, 0) == 0.0
+    # a floor keeps some teacher forcing for the whole run, and leaves the early schedule alone
+    assert ground_truth_probability(10**9, 900, floor=0.25) == 0.25
+    assert ground_truth_probability(0, 0, floor=0.25) == 0.25
+    assert ground_truth_probability(0, 900, floor=0.25) == pytest.approx(900 / 901)
+    with pytest.raises(ValueError, match="schedule_sampling_floor must be in \\[0, 1\\); got 1.0"):
+        ground_truth_probability(0, 900, floor=1.0)
     with pytest.raises(ValueError, match="0.5"):
         ground_truth_probability(0, 0.5)
 

@@ -36,8 +36,9 @@ __all__ = [
 ]
 
 
-def ground_truth_probability(step: int, k: float | None) -> float:
-    """Scheduled sampling: probability of feeding the real frame, ``k / (k + exp(step / k))``.
+def ground_truth_probability(step: int, k: float | None, floor: float = 0.0) -> float:
+    """Scheduled sampling: probability of feeding the real frame, ``k / (k + exp(step / k))``,
+    never below ``floor``.
 
     Inverse-sigmoid decay (Bengio et al. 2015), as in the original DNA/SAVP code (k = 900).
 
@@ -45,15 +46,18 @@ def ground_truth_probability(step: int, k: float | None) -> float:
         step: global training step.
         k: decay constant; the probability is 1/2 at ``step = k ln k``. ``None`` or ``0``:
             never feed ground truth (pure open-loop training).
+        floor: lower bound of the probability in [0, 1) (0: anneal to fully open loop).
     """
+    if not 0.0 <= floor < 1.0:
+        raise ValueError(f"schedule_sampling_floor must be in [0, 1); got {floor}")
     if not k:
-        return 0.0
+        return floor
     if k < 1:
         raise ValueError(f"schedule_sampling_k must be >= 1 (or 0/None to disable); got {k}")
     exponent = step / k
     if exponent > 700:  # exp overflow; the probability is 0 to double precision anyway
-        return 0.0
-    return k / (k + math.exp(exponent))
+        return floor
+    return max(floor, k / (k + math.exp(exponent)))
 
 
 class SequenceImageMetrics(Metric):
@@ -139,6 +143,10 @@ class VideoPredictionModule(LightningModule):
         state_weight: weight of the L2 loss on predicted states (only when ``net.use_state``).
         schedule_sampling_k: inverse-sigmoid scheduled-sampling constant ``k`` (orig 900; see
             :func:`ground_truth_probability`); ``0`` disables teacher forcing.
+        schedule_sampling_floor: the ground-truth probability never falls below this (0: the
+            schedule ends fully open loop, as the original). Measured reason for a floor:
+            once open loop, the CPU-trained predictors learned to erase the gripper
+            (benchmarks/planning_results.md, session 4).
         lr: Adam learning rate (1e-3).
         betas: Adam betas.
         weight_decay: Adam weight decay.
@@ -159,6 +167,7 @@ class VideoPredictionModule(LightningModule):
         tv_weight: float = 1e-3,
         state_weight: float = 1e-4,
         schedule_sampling_k: float = 900.0,
+        schedule_sampling_floor: float = 0.0,
         lr: float = 1e-3,
         betas: tuple[float, float] = (0.9, 0.999),
         weight_decay: float = 0.0,
@@ -178,7 +187,7 @@ class VideoPredictionModule(LightningModule):
             raise ValueError(
                 f"loss weights must be >= 0; got tv_weight={tv_weight}, state_weight={state_weight}"
             )
-        ground_truth_probability(0, schedule_sampling_k)  # validates k
+        ground_truth_probability(0, schedule_sampling_k, schedule_sampling_floor)  # validates both
         # The network is saved as its YAML config (class_path + init_args), never pickled, and
         # rebuilt by LightningCLI's instantiator: checkpoints load with weights_only=True,
         # whether they were written by ``python -m vf_lightning fit`` or a plain Trainer.
@@ -193,6 +202,7 @@ class VideoPredictionModule(LightningModule):
         self.tv_weight = tv_weight
         self.state_weight = state_weight
         self.schedule_sampling_k = schedule_sampling_k
+        self.schedule_sampling_floor = schedule_sampling_floor
         self.lr = lr
         self.betas = tuple(betas)
         self.weight_decay = weight_decay
@@ -265,7 +275,7 @@ class VideoPredictionModule(LightningModule):
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         images, actions, states = self._unpack(batch)
         b, t = images.shape[:2]
-        p = ground_truth_probability(self.global_step, self.schedule_sampling_k)
+        p = ground_truth_probability(self.global_step, self.schedule_sampling_k, self.schedule_sampling_floor)
         # Exactly round(B * p) sequences get the real frame at each step (original DNA code).
         num_gt = int(round(b * p))
         ranks = torch.rand(b, t - 1, device=images.device).argsort(dim=0).argsort(dim=0)
