@@ -45,7 +45,7 @@ def ground_truth_probability(step: int, k: float | None, floor: float = 0.0) -> 
     Args:
         step: global training step.
         k: decay constant; the probability is 1/2 at ``step = k ln k``. ``None`` or ``0``:
-            never feed ground truth (pure open-loop training).
+            no schedule, the probability is ``floor`` throughout (0: pure open-loop training).
         floor: lower bound of the probability in [0, 1) (0: anneal to fully open loop).
     """
     if not 0.0 <= floor < 1.0:
