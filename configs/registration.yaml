@@ -35,6 +35,9 @@ model:
         fb_weight: 0.2
         mask_out_of_bounds: true
         scales: [1.0, 0.5, 0.25]       # full, 1/2 and 1/4 resolution terms
+        change_weight: 0.0             # >0: data terms weigh pixels where |I_t - I_t+h| > threshold 1 + w times
+        change_threshold: 0.05
+        change_radius: 2               # dilation of the changed mask (px)
     learning_rate: 0.001
     h_min: 1
     h_max: 8                           # orig

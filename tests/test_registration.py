@@ -238,3 +238,49 @@ def test_unflow_loss_bad_weights_name_value():
         UnFlowLoss(photometric_weight=0.0, census_weight=0.0)
     with pytest.raises(ValueError, match="scales"):
         UnFlowLoss(scales=())
+
+
+def moving_square_pair(size: int = 24, shift: int = 3) -> tuple[torch.Tensor, torch.Tensor]:
+    """A grey 4x4 square on a flat background at column 6 in ``a`` and ``6 + shift`` in ``b``."""
+    a = torch.full((1, 3, size, size), 0.6)
+    b = a.clone()
+    a[..., 10:14, 6:10] = 0.2
+    b[..., 10:14, 6 + shift : 10 + shift] = 0.2
+    return a, b
+
+
+def test_change_weights_cover_old_and_new_place_dilated():
+    a, b = moving_square_pair()
+    assert UnFlowLoss().change_weights(a, b) is None  # default: UnFlow's uniform weights
+    w = UnFlowLoss(change_weight=9.0, change_radius=1).change_weights(a, b)
+    assert w.shape == (1, 1, 24, 24)
+    changed = torch.zeros(24, 24, dtype=torch.bool)
+    changed[10:14, 6:9] = changed[10:14, 10:13] = True  # |a - b| > 0: the square minus the overlap
+    dilated = F.max_pool2d(changed.float()[None, None], 3, stride=1, padding=1)[0, 0] > 0
+    assert torch.equal(w[0, 0] == 10.0, dilated) and torch.equal(w[0, 0] == 1.0, ~dilated)
+
+
+def test_change_weight_is_a_weighted_mean_of_the_data_terms():
+    """With ``change_weight`` the photometric term is the mean of the Charbonnier errors under those weights."""
+    a, b = moving_square_pair()
+    flow = torch.zeros(1, 2, 24, 24)
+    flow[:, 1] = 0.5  # some non-trivial flow in both directions
+    loss = UnFlowLoss(census_weight=0.0, smoothness_weight=0.0, scales=(1.0,), mask_out_of_bounds=False, change_weight=4.0)
+    w = loss.change_weights(a, b)
+    expected = 0.5 * sum(
+        float((charbonnier(t - warp(s, f)) * w).sum() / (w.sum() * 3))
+        for t, s, f in ((a, b, flow), (b, a, -flow))
+    )
+    got = loss(a, b, flow, -flow)
+    assert got["photometric"].item() == pytest.approx(expected, rel=1e-5)
+    uniform = UnFlowLoss(census_weight=0.0, smoothness_weight=0.0, scales=(1.0,), mask_out_of_bounds=False)
+    assert uniform(a, b, flow, -flow)["photometric"].item() < got["photometric"].item()  # the square's errors weigh more
+
+
+def test_change_weight_bad_values_name_value():
+    with pytest.raises(ValueError, match="change_weight.*-2"):
+        UnFlowLoss(change_weight=-2.0)
+    with pytest.raises(ValueError, match="change_threshold.*1.5"):
+        UnFlowLoss(change_threshold=1.5)
+    with pytest.raises(ValueError, match="change_radius.*-1"):
+        UnFlowLoss(change_radius=-1)

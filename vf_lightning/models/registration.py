@@ -564,6 +564,12 @@ def _downsample(images: torch.Tensor, factor: int) -> torch.Tensor:
     return images if factor == 1 else F.avg_pool2d(images, factor, ceil_mode=True)
 
 
+def _downsample_mask(mask: torch.Tensor, factor: int, weighted: bool) -> torch.Tensor:
+    """Pool a 0/1 validity mask (kept binary) or a weight map (averaged) to a pyramid level."""
+    pooled = _downsample(mask, factor)
+    return pooled if weighted else (pooled > 0.5).float()
+
+
 class UnFlowLoss(nn.Module):
     """Bidirectional UnFlow loss for a pair of images and the two predicted flows.
 
@@ -592,6 +598,14 @@ class UnFlowLoss(nn.Module):
         mask_out_of_bounds: drop pixels whose flow samples outside the image from the data terms.
         scales: per-level weights of a pyramid (level ``k`` pools by ``2^k``); ``[1.0]`` is
             full resolution only.
+        change_weight: extra weight of the data terms on pixels where the two images differ
+            (self-supervised: no labels, only ``|a - b|``). ``0`` is UnFlow's uniform weighting.
+            With a static, textureless background the moving gripper and objects are a few
+            percent of the pixels; ``w`` gives them ``1 + w`` times the weight of the rest.
+        change_threshold: per-pixel max over channels of ``|a - b|`` (images in [0, 1]) above
+            which a pixel counts as changed.
+        change_radius: the changed mask is dilated by this many pixels (a ``2r+1`` max pool),
+            so it covers an object's old and new place and their surroundings.
     """
 
     def __init__(
@@ -608,6 +622,9 @@ class UnFlowLoss(nn.Module):
         fb_weight: float = 0.2,
         mask_out_of_bounds: bool = True,
         scales: Sequence[float] = (1.0,),
+        change_weight: float = 0.0,
+        change_threshold: float = 0.05,
+        change_radius: int = 2,
     ) -> None:
         super().__init__()
         weights = {
@@ -615,6 +632,7 @@ class UnFlowLoss(nn.Module):
             "census_weight": census_weight,
             "smoothness_weight": smoothness_weight,
             "fb_weight": fb_weight,
+            "change_weight": change_weight,
         }
         for name, value in weights.items():
             if value < 0 or not math.isfinite(value):
@@ -638,8 +656,25 @@ class UnFlowLoss(nn.Module):
         self.occlusion_alpha1 = occlusion_alpha1
         self.occlusion_alpha2 = occlusion_alpha2
         self.fb_weight = fb_weight
+        if not 0 < change_threshold < 1:
+            raise ValueError(f"change_threshold must be in (0, 1) (images in [0, 1]), got {change_threshold}")
+        if change_radius < 0:
+            raise ValueError(f"change_radius must be >= 0, got {change_radius}")
         self.mask_out_of_bounds = mask_out_of_bounds
         self.scales = scales
+        self.change_weight = change_weight
+        self.change_threshold = change_threshold
+        self.change_radius = change_radius
+
+    def change_weights(self, image_a: torch.Tensor, image_b: torch.Tensor) -> torch.Tensor | None:
+        """``[B, 1, H, W]`` data-term weights ``1 + change_weight * changed`` (``None`` if uniform)."""
+        if self.change_weight == 0:
+            return None
+        changed = ((image_a - image_b).abs().amax(1, keepdim=True) > self.change_threshold).float()
+        if self.change_radius > 0:
+            k = 2 * self.change_radius + 1
+            changed = F.max_pool2d(changed, k, stride=1, padding=self.change_radius)
+        return (1.0 + self.change_weight * changed).detach()
 
     def _direction(
         self, target: torch.Tensor, source: torch.Tensor, flow: torch.Tensor, mask: torch.Tensor | None
@@ -708,6 +743,10 @@ class UnFlowLoss(nn.Module):
                 + _masked_mean(charbonnier(mismatch_b, self.alpha, self.epsilon), mask_b)
             )
             occluded = 0.5 * (occ_a.mean() + occ_b.mean())
+        weights = self.change_weights(image_a, image_b)
+        if weights is not None:
+            mask_a = weights if mask_a is None else mask_a * weights
+            mask_b = weights if mask_b is None else mask_b * weights
         photo = census = smooth = zero
         total_scale = sum(self.scales)
         for level, scale in enumerate(self.scales):
@@ -716,8 +755,8 @@ class UnFlowLoss(nn.Module):
             factor = 2**level
             a, b = _downsample(image_a, factor), _downsample(image_b, factor)
             fab, fba = _downsample(flow_ab, factor) / factor, _downsample(flow_ba, factor) / factor
-            ma = None if mask_a is None else (_downsample(mask_a, factor) > 0.5).float()
-            mb = None if mask_b is None else (_downsample(mask_b, factor) > 0.5).float()
+            ma = None if mask_a is None else _downsample_mask(mask_a, factor, weights is not None)
+            mb = None if mask_b is None else _downsample_mask(mask_b, factor, weights is not None)
             p1, c1, s1 = self._direction(a, b, fab, ma)
             p2, c2, s2 = self._direction(b, a, fba, mb)
             w = scale / total_scale
