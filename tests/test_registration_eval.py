@@ -88,12 +88,18 @@ def test_evaluate_identity_and_untrained_network():
 
 
 class _ConstantFlow(RegistrationNetwork):
-    """Registers every pair with the same flow (0, 2) px: the synthetic block's per-frame motion."""
+    """Registers every pair with the same flow (0, ``cols``) px; 2 is the synthetic block's per-frame motion."""
+
+    cols = 2.0
 
     def register(self, current, reference):
         flow = torch.zeros(current.shape[0], 2, *current.shape[2:])
-        flow[:, 1] = 2.0
+        flow[:, 1] = self.cols
         return flow
+
+
+class _FastFlow(_ConstantFlow):
+    cols = 5.0
 
 
 def test_network_sequential_chains_the_consecutive_flows():
@@ -107,6 +113,16 @@ def test_network_sequential_chains_the_consecutive_flows():
     assert report.moving_error["network"][3] == pytest.approx(4.0, abs=1e-5)
     assert report.static_error["network_sequential"][3] == pytest.approx(6.0, abs=1e-5)
     assert report.moving_error["network_sequential"][1] == pytest.approx(0.0, abs=1e-5)
+
+
+def test_network_sequential_stops_a_point_at_the_image_border():
+    """A chained point that the flows carry out of the image stays on its border column."""
+    traj = moving_block_trajectory()
+    pairs = collect_pairs([traj], 5)
+    report = evaluate_registration([traj], _FastFlow(**SMALL), gaps=[5], methods=["network_sequential"])
+    # the still block at col 52.5 is carried 5 px per frame: clamped at col 63 after 3 frames
+    still = int(np.nonzero(~pairs.moving)[0][0])
+    assert report.static_error["network_sequential"][5] == pytest.approx(63.0 - pairs.target_points[still, 1], abs=1e-5)
 
 
 def test_load_heldout_from_play_data(tmp_path):

@@ -271,13 +271,20 @@ def _consecutive_flows(
 def _locate_network_sequential(
     flows: list[torch.Tensor], pairs: EvalPairs, window: int
 ) -> np.ndarray:
-    """Chain :func:`locate` through the consecutive flows ``t .. t+h`` of each pair: ``[K, 2]``."""
+    """Chain :func:`locate` through the consecutive flows ``t .. t+h`` of each pair: ``[K, 2]``.
+
+    A point that a flow carries out of the image is stopped at the border (the object is at
+    the edge of the view), as a tracker's box would be, so the chain can go on.
+    """
     points = torch.from_numpy(pairs.reference_points).float()[:, None]  # [K, 1, 2]
     for j in range(pairs.gap):
         step = torch.stack(
             [flows[i][t + j, v] for i, t, v in zip(pairs.trajectory, pairs.start, pairs.view)]
         )
+        h, w = step.shape[-2:]
         points = locate(points, step, window)
+        points[..., 0].clamp_(0.0, h - 1.0)
+        points[..., 1].clamp_(0.0, w - 1.0)
     return points[:, 0].numpy().astype(np.float64)
 
 
