@@ -13,6 +13,8 @@
 # Measured (session 4, benchmarks/planning_results.md): step 3000 was the best snapshot
 # (designated pixel 7% closer than a static one on held-out pushes, action effect 0.31). Once
 # p(ground truth) < 0.1 (step ~3500 on), the action effect collapsed (0.046 at step 4000).
+# Resuming with --ckpt_path: Lightning's Timer restores the time already trained, so a resumed
+# run past 3 h in total stops at once, cleanly (exit 0). Raise trainer.max_time when resuming.
 trainer:
   max_steps: 6000
   max_time: "00:03:00:00"
