@@ -85,6 +85,23 @@ def test_resume_from_last_ckpt_continues_training(run_dir):
     assert changed, "weights did not change after resuming"
 
 
+def test_resume_past_max_time_fails_with_a_clear_error(run_dir):
+    """A checkpoint that already trained longer than trainer.max_time: an error, not a silent stop."""
+    last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
+    if not last.is_file():
+        run_fit(run_dir)
+    ckpt = torch.load(last, map_location="cpu", weights_only=False)
+    ckpt.setdefault("callbacks", {})["Timer"] = {"time_elapsed": {"train": 7200.0}}
+    old = run_dir / "two_hours.ckpt"
+    torch.save(ckpt, old)
+    step_before = ckpt_step(last)
+    with pytest.raises(AssertionError) as err:
+        run_fit(run_dir, "--ckpt_path", str(old), "--trainer.max_steps", "6", "--trainer.max_time", "00:01:00:00")
+    assert "trainer.max_time 1:00:00 is already used up" in str(err.value)
+    assert "trained for 2:00:00" in str(err.value) and "--trainer.max_time" in str(err.value)
+    assert ckpt_step(last) == step_before  # nothing trained, nothing overwritten
+
+
 def test_ddp_two_cpu_processes(run_dir):
     cwd = run_dir / "ddp"
     cwd.mkdir(exist_ok=True)

@@ -37,11 +37,42 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def _time_budget_check():
+    """A callback that stops a resumed fit whose ``trainer.max_time`` the checkpoint already used up.
+
+    Lightning's ``Timer`` restores the training time of the checkpoint, so without this a
+    resumed run past ``max_time`` in total stops after one batch with exit status 0.
+    """
+    from datetime import timedelta
+
+    from lightning.pytorch.callbacks import Callback, Timer
+
+    class TimeBudgetCheck(Callback):
+        def on_fit_start(self, trainer, pl_module) -> None:  # after the checkpoint's state is restored
+            for timer in trainer.callbacks:
+                if not isinstance(timer, Timer):
+                    continue
+                remaining = timer.time_remaining()
+                if remaining is not None and remaining <= 0:
+                    trained = timedelta(seconds=int(timer.time_elapsed()))
+                    budget = timedelta(seconds=int(timer.time_elapsed() + remaining))
+                    raise ValueError(
+                        f"trainer.max_time {budget} is already used up: the checkpoint "
+                        f"{trainer.ckpt_path} has trained for {trained}. Resume with a larger "
+                        "--trainer.max_time (it counts the checkpoint's training time too)."
+                    )
+
+    return TimeBudgetCheck()
+
+
 def _lightning_cli_class():
     from lightning.pytorch.cli import LightningCLI
 
     class VFLightningCLI(LightningCLI):
         """LightningCLI with the project's defaults (DESIGN.md §3)."""
+
+        def before_fit(self) -> None:
+            self.trainer.callbacks.append(_time_budget_check())
 
     return VFLightningCLI
 
