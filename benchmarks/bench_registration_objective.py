@@ -18,6 +18,7 @@ Run::
 
     python benchmarks/bench_registration_objective.py --gap 4 --pairs 24
     python benchmarks/bench_registration_objective.py --gap 4 --smoothness 0.1 1.0 --census_radius 2 3
+    python benchmarks/bench_registration_objective.py --gap 4 --coarse_to_fine 4   # 1/8 res first
 """
 
 from __future__ import annotations
@@ -45,20 +46,34 @@ def _pair_images(trajectories, pairs, index: np.ndarray, gap: int) -> tuple[torc
     return first, second
 
 
-def free_flow_optimum(first, second, loss: UnFlowLoss, iterations: int, lr: float) -> tuple[torch.Tensor, float]:
-    """Adam on per-pixel flows ``F_{a<-b}``, ``F_{b<-a}`` from zero; returns ``F_{a<-b}`` and the final loss."""
+def free_flow_optimum(
+    first, second, loss: UnFlowLoss, iterations: int, lr: float, stages: list[UnFlowLoss] | None = None
+) -> tuple[torch.Tensor, float]:
+    """Adam on per-pixel flows ``F_{a<-b}``, ``F_{b<-a}`` from zero; returns ``F_{a<-b}`` and the final loss.
+
+    With ``stages`` (coarse-to-fine), the iterations are split evenly over those losses and
+    then ``loss`` itself, in order; the returned loss value is always ``loss``'s.
+    """
     n, _, h, w = first.shape
     flow_ab = torch.zeros(n, 2, h, w, requires_grad=True)
     flow_ba = torch.zeros(n, 2, h, w, requires_grad=True)
     opt = torch.optim.Adam([flow_ab, flow_ba], lr=lr)
-    value = float("nan")
-    for _ in range(iterations):
-        terms = loss(first, second, flow_ab, flow_ba)
-        opt.zero_grad()
-        terms["loss"].backward()
-        opt.step()
-        value = float(terms["loss"].detach())
+    schedule = [*(stages or []), loss]
+    for k, stage in enumerate(schedule):
+        steps = iterations // len(schedule) + (1 if k < iterations % len(schedule) else 0)
+        for _ in range(steps):
+            terms = stage(first, second, flow_ab, flow_ba)
+            opt.zero_grad()
+            terms["loss"].backward()
+            opt.step()
+    with torch.no_grad():
+        value = float(loss(first, second, flow_ab, flow_ba)["loss"])
     return flow_ab.detach(), value
+
+
+def coarse_to_fine_stages(levels: int, **loss_kwargs) -> list[UnFlowLoss]:
+    """Losses on pyramid levels ``>= k`` only (equal weights), for ``k = levels-1 .. 1``."""
+    return [UnFlowLoss(scales=[0.0] * k + [1.0] * (levels - k), **loss_kwargs) for k in range(levels - 1, 0, -1)]
 
 
 def disk_flows(reference: torch.Tensor, target: torch.Tensor, h: int, w: int, radius: float = 3.0):
@@ -87,6 +102,12 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=400)
     p.add_argument("--lr", type=float, default=0.1)
     p.add_argument("--windows", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument(
+        "--coarse_to_fine",
+        type=int,
+        default=0,
+        help="pyramid levels of a coarse-to-fine schedule before the loss itself (0: off; 4: 1/8 res first)",
+    )
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no_mil", action="store_true", help="skip the OpenCV MIL tracker on the same pairs")
     p.add_argument("--json", type=Path, default=None)
@@ -115,18 +136,21 @@ def main() -> None:
 
     results = {"gap": args.gap, "pairs": int(len(index)), "identity_error": identity, "mil_error": mil, "settings": []}
     for smooth, radius in itertools.product(args.smoothness, args.census_radius):
-        loss = UnFlowLoss(smoothness_weight=smooth, census_weight=args.census_weight, census_radius=radius, scales=args.scales)
+        kwargs = {"smoothness_weight": smooth, "census_weight": args.census_weight, "census_radius": radius}
+        loss = UnFlowLoss(scales=args.scales, **kwargs)
+        stages = coarse_to_fine_stages(args.coarse_to_fine, **kwargs) if args.coarse_to_fine > 1 else None
         zero = torch.zeros(len(index), 2, *first.shape[-2:])
         gt_ab, gt_ba = disk_flows(reference, target, *first.shape[-2:])
         with torch.no_grad():
             at_zero = float(loss(first, second, zero, zero)["loss"])
             at_disk = float(loss(first, second, gt_ab, gt_ba)["loss"])
         t0 = time.perf_counter()
-        flow, final = free_flow_optimum(first, second, loss, args.iterations, args.lr)
+        flow, final = free_flow_optimum(first, second, loss, args.iterations, args.lr, stages)
         errors = {w: float((locate(reference[:, None], flow, window=w)[:, 0] - target).norm(dim=-1).mean()) for w in args.windows}
         row = {
             "smoothness_weight": smooth,
             "census_radius": radius,
+            "coarse_to_fine_levels": args.coarse_to_fine,
             "loss_zero_flow": at_zero,
             "loss_gt_disk_flow": at_disk,
             "loss_free_flow_optimum": final,
