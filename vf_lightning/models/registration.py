@@ -564,10 +564,11 @@ def _downsample(images: torch.Tensor, factor: int) -> torch.Tensor:
     return images if factor == 1 else F.avg_pool2d(images, factor, ceil_mode=True)
 
 
-def _downsample_mask(mask: torch.Tensor, factor: int, weighted: bool) -> torch.Tensor:
-    """Pool a 0/1 validity mask (kept binary) or a weight map (averaged) to a pyramid level."""
-    pooled = _downsample(mask, factor)
-    return pooled if weighted else (pooled > 0.5).float()
+def _times(mask: torch.Tensor | None, weights: torch.Tensor | None) -> torch.Tensor | None:
+    """A validity mask times data-term weights, either of which may be absent."""
+    if mask is None or weights is None:
+        return weights if mask is None else mask
+    return mask * weights
 
 
 class UnFlowLoss(nn.Module):
@@ -744,9 +745,6 @@ class UnFlowLoss(nn.Module):
             )
             occluded = 0.5 * (occ_a.mean() + occ_b.mean())
         weights = self.change_weights(image_a, image_b)
-        if weights is not None:
-            mask_a = weights if mask_a is None else mask_a * weights
-            mask_b = weights if mask_b is None else mask_b * weights
         photo = census = smooth = zero
         total_scale = sum(self.scales)
         for level, scale in enumerate(self.scales):
@@ -755,8 +753,10 @@ class UnFlowLoss(nn.Module):
             factor = 2**level
             a, b = _downsample(image_a, factor), _downsample(image_b, factor)
             fab, fba = _downsample(flow_ab, factor) / factor, _downsample(flow_ba, factor) / factor
-            ma = None if mask_a is None else _downsample_mask(mask_a, factor, weights is not None)
-            mb = None if mask_b is None else _downsample_mask(mask_b, factor, weights is not None)
+            ma = None if mask_a is None else (_downsample(mask_a, factor) > 0.5).float()
+            mb = None if mask_b is None else (_downsample(mask_b, factor) > 0.5).float()
+            wt = None if weights is None else _downsample(weights, factor)
+            ma, mb = _times(ma, wt), _times(mb, wt)
             p1, c1, s1 = self._direction(a, b, fab, ma)
             p2, c2, s2 = self._direction(b, a, fba, mb)
             w = scale / total_scale
