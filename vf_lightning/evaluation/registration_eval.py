@@ -36,7 +36,7 @@ import h5py
 import numpy as np
 import torch
 
-from vf_lightning.models.registration import RegistrationNetwork, locate
+from vf_lightning.models.registration import RegistrationNetwork, clamp_to_image, locate
 
 __all__ = [
     "METHODS",
@@ -281,10 +281,7 @@ def _locate_network_sequential(
         step = torch.stack(
             [flows[i][t + j, v] for i, t, v in zip(pairs.trajectory, pairs.start, pairs.view)]
         )
-        h, w = step.shape[-2:]
-        points = locate(points, step, window)
-        points[..., 0].clamp_(0.0, h - 1.0)
-        points[..., 1].clamp_(0.0, w - 1.0)
+        points = clamp_to_image(locate(points, step, window), *step.shape[-2:])
     return points[:, 0].numpy().astype(np.float64)
 
 

@@ -238,6 +238,11 @@ def _check_points(points: torch.Tensor, height: int, width: int) -> None:
         )
 
 
+def clamp_to_image(points: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """``(row, col)`` points ``[..., 2]`` moved onto the nearest pixel centre inside the image."""
+    return torch.stack((points[..., 0].clamp(0, height - 1), points[..., 1].clamp(0, width - 1)), -1)
+
+
 def locate(points: torch.Tensor, flow: torch.Tensor, window: int = 2) -> torch.Tensor:
     """Find reference points in the current image: ``d_t = d_r + median F_{r<-t}`` (eq. 3).
 
@@ -309,9 +314,7 @@ def photometric_errors(
     offsets = torch.arange(-window, window + 1, device=points.device, dtype=points.dtype)
     dr, dc = torch.meshgrid(offsets, offsets, indexing="ij")
     shifted = points[:, :, None, :] + torch.stack((dr, dc), -1).reshape(1, 1, -1, 2)
-    shifted = torch.stack(
-        (shifted[..., 0].clamp(0, h - 1), shifted[..., 1].clamp(0, w - 1)), dim=-1
-    ).flatten(1, 2)
+    shifted = clamp_to_image(shifted, h, w).flatten(1, 2)
     diff = _sample_points(reference, shifted) - _sample_points(warped, shifted)
     err = diff.norm(dim=-1).view(points.shape[0], points.shape[1], -1)
     return err.mean(dim=-1)

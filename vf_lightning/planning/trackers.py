@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vf_lightning.models.registration import clamp_to_image
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor, RegistrationModel
 
@@ -157,13 +158,13 @@ class RegistrationTracker(Tracker):
         h, w = observation.images.shape[-2:]
         self.references = torch.stack(refs)  # [R, V, C, H, W]
         pts = torch.stack(pts)  # [R, V, P, 2]; a goal may project just outside the frame
-        self.reference_points = torch.stack((pts[..., 0].clamp(0, h - 1), pts[..., 1].clamp(0, w - 1)), -1)
+        self.reference_points = clamp_to_image(pts, h, w)
         return self._estimate(observation)
 
     def _estimate(self, observation: Observation) -> TrackEstimate:
         points, errors = self.model.track(observation.images.float(), self.references, self.reference_points)
         h, w = observation.images.shape[-2:]
-        points = torch.stack((points[..., 0].clamp(0, h - 1), points[..., 1].clamp(0, w - 1)), -1)
+        points = clamp_to_image(points, h, w)
         r, v, p, _ = points.shape
         pixels = points.permute(1, 0, 2, 3).reshape(v, r * p, 2)  # source-major along the pixel axis
         inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, r * p)
@@ -270,7 +271,7 @@ class GroundTruthTracker(Tracker):
             raise RuntimeError("GroundTruthTracker.update called before reset")
         h, w = observation.images.shape[-2:]
         pix = self._true(observation) + self.offset
-        return TrackEstimate(torch.stack((pix[..., 0].clamp(0, h - 1), pix[..., 1].clamp(0, w - 1)), -1))
+        return TrackEstimate(clamp_to_image(pix, h, w))
 
 
 def build_tracker(
