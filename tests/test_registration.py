@@ -10,6 +10,8 @@ from vf_lightning.models.registration import (
     UnFlowLoss,
     census_loss,
     charbonnier,
+    correlation,
+    displacement_grid,
     forward_backward_occlusion,
     locate,
     photometric_errors,
@@ -96,6 +98,118 @@ def test_synthetic_translation_registered_within_one_pixel(one_thread):
     located = locate(points, net.register(b, a), window=2)
     error = (located - truth).norm(dim=-1)
     assert error.max() < 1.0, error
+
+
+# ------------------------------------------------------------------------- correlation head
+CORR = dict(SMALL, head="correlation", feature_channels=8)
+
+
+def flat_square_pair(shift: int, size: int = 32):
+    """``(a, b)``: a flat 6x6 square on a flat background, moved ``shift`` columns in ``b``."""
+    a = torch.full((1, 3, size, size), 0.3)
+    b = a.clone()
+    a[:, 0, 12:18, 10:16], a[:, 1, 12:18, 10:16] = 0.9, 0.2
+    b[:, 0, 12:18, 10 + shift : 16 + shift], b[:, 1, 12:18, 10 + shift : 16 + shift] = 0.9, 0.2
+    return a, b
+
+
+def test_correlation_volume_peaks_at_the_true_displacement():
+    features = F.normalize(torch.randn(1, 8, 12, 14), dim=1)
+    shifted = torch.roll(features, shifts=(2, -1), dims=(2, 3))  # shifted(x) = features(x - (2, -1))
+    scores = correlation(features, shifted, radius=3)
+    grid = displacement_grid(3)
+    assert scores.shape == (1, 49, 12, 14) and grid.shape == (49, 2)
+    best = grid[scores[0, :, 5, 6].argmax()]  # features(x) = shifted(x + (2, -1))
+    assert best.tolist() == [2.0, -1.0]
+    assert scores[0, :, 5, 6].max() == pytest.approx(1.0, abs=1e-5)
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+@pytest.mark.parametrize("size", [(32, 32), (30, 44)])
+def test_correlation_head_outputs_a_distribution_and_its_mean(stride, size):
+    net = RegistrationNetwork(**CORR, max_displacement=4, correlation_stride=stride)
+    cur, ref = torch.rand(2, 3, *size), torch.rand(2, 3, *size)
+    flow, probs = net.match(cur, ref)
+    grid = (-(-size[0] // stride), -(-size[1] // stride))
+    k = (2 * -(-4 // stride) + 1) ** 2
+    assert flow.shape == (2, 2, *size) and probs.shape == (2, k, *grid)
+    assert torch.allclose(probs.sum(1), torch.ones(2, *grid), atol=1e-5)
+    # no mass on candidates outside the image: at the top-left cell, d_y < 0 or d_x < 0
+    out = (net.displacements[:, 0] < 0) | (net.displacements[:, 1] < 0)
+    assert probs[:, out, 0, 0].abs().max() == 0
+    assert flow.abs().max() <= 4 + 1e-4
+    assert torch.allclose(net(cur, ref), flow) and torch.allclose(net.register(cur, ref), flow)
+    assert RegistrationNetwork(**net.config).config == net.config
+
+
+def test_correlation_head_bad_config_names_value():
+    with pytest.raises(ValueError, match="'cost'"):
+        RegistrationNetwork(head="cost")
+    with pytest.raises(ValueError, match="max_displacement"):
+        RegistrationNetwork(head="correlation", max_displacement=0)
+    with pytest.raises(ValueError, match="correlation_stride"):
+        RegistrationNetwork(head="correlation", correlation_stride=0)
+    with pytest.raises(ValueError, match="head='correlation'.*'flow'"):
+        RegistrationNetwork(**SMALL).match(torch.rand(1, 3, 8, 8), torch.rand(1, 3, 8, 8))
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+def test_match_cost_is_lowest_at_the_true_displacement(stride):
+    shift = (2, -4)  # b(x) = a(x + shift), so a(x) = b(x - shift)
+    a, b = translated_pair(32, shift)
+    loss = UnFlowLoss(match_weight=1.0, match_pixels=0)
+    grid = displacement_grid(4)
+    h = w = -(-32 // stride)
+
+    def one_hot(d):
+        probs = torch.zeros(1, len(grid), h, w)
+        probs[:, int(((grid - torch.tensor(d)).abs().sum(1) == 0).nonzero())] = 1.0
+        return probs
+
+    true = [-s / stride for s in shift]
+    true_cost = float(loss.match_cost(a, b, one_hot(true), grid, stride=stride))
+    for d in ([0.0, 0.0], [1.0, 1.0], [-1.0, 0.0]):
+        assert true_cost < float(loss.match_cost(a, b, one_hot(d), grid, stride=stride)), d
+    with pytest.raises(ValueError, match=r"probs must be \[B, K, H, W\]"):
+        loss.match_cost(a, b, torch.zeros(1, 3, h, w), grid, stride=stride)
+
+
+def test_correlation_head_registers_a_flat_square_moved_its_own_width(one_thread):
+    """The case the flow head cannot learn (benchmarks/registration_results.md, session 5):
+    a flat 6x6 square moved 6 px. The matching term finds it within 1 px."""
+    torch.manual_seed(0)
+    net = RegistrationNetwork(**CORR, max_displacement=8, correlation_stride=2)
+    loss_fn = UnFlowLoss(census_radius=2, scales=[1.0], smoothness_weight=0.1, match_weight=1.0, warp_weight=0.0, match_pixels=0)
+    opt = torch.optim.Adam(net.parameters(), 3e-3)
+    pairs = [flat_square_pair(s) for s in (2, 4, 6)]
+    a, b = torch.cat([p[0] for p in pairs]), torch.cat([p[1] for p in pairs])
+    for _ in range(150):
+        flows, probs = net.match(torch.cat((b, a)), torch.cat((a, b)))
+        out = loss_fn(a, b, *flows.chunk(2), *probs.chunk(2), net.displacements, net.correlation_stride)
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+    points = torch.tensor([[[14.5, 12.5]]]).repeat(3, 1, 1)
+    truth = points + torch.tensor([[[0.0, 2.0]], [[0.0, 4.0]], [[0.0, 6.0]]])
+    error = (locate(points, net.register(b, a), window=1) - truth).norm(dim=-1)
+    assert error.max() < 1.0, error
+
+
+def test_match_weight_needs_the_distribution_and_valid_settings():
+    a, b = torch.rand(1, 3, 16, 16), torch.rand(1, 3, 16, 16)
+    zero = torch.zeros(1, 2, 16, 16)
+    with pytest.raises(ValueError, match="match_weight=1.0 needs probs_ab"):
+        UnFlowLoss(match_weight=1.0)(a, b, zero, zero)
+    with pytest.raises(ValueError, match="match_pixels.*-1"):
+        UnFlowLoss(match_pixels=-1)
+    with pytest.raises(ValueError, match="warp_weight.*-1"):
+        UnFlowLoss(warp_weight=-1.0)
+    # warp_weight 0 leaves only smoothness and matching: the warped data terms are not computed
+    net = RegistrationNetwork(**CORR, max_displacement=2, correlation_stride=1)
+    flows, probs = net.match(torch.cat((b, a)), torch.cat((a, b)))
+    out = UnFlowLoss(match_weight=1.0, warp_weight=0.0)(a, b, *flows.chunk(2), *probs.chunk(2), net.displacements)
+    assert out["photometric"] == 0 and out["census"] == 0 and out["match"] > 0
+    assert float(out["loss"]) == pytest.approx(float(out["smoothness"] + out["match"]))
 
 
 # ------------------------------------------------------------------------------------ locate

@@ -140,6 +140,44 @@ def test_training_logs_curriculum_panels_and_checkpoint_roundtrip(tmp_path):
     assert torch.allclose(net.register(x, y), module.register(x, y))
 
 
+def test_correlation_head_trains_logs_match_and_roundtrips(tmp_path):
+    torch.manual_seed(0)
+    network = RegistrationNetwork(**SMALL, head="correlation", max_displacement=4, feature_channels=4)
+    module = RegistrationModule(
+        network=network, loss=UnFlowLoss(match_weight=1.0, change_weight=5.0, match_pixels=32), h_max=8
+    )
+    logger = ImageLogger()
+    trainer = pl.Trainer(
+        max_steps=3,
+        logger=logger,
+        log_every_n_steps=1,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        enable_checkpointing=False,
+        default_root_dir=tmp_path,
+        num_sanity_val_steps=0,
+        limit_val_batches=1,
+        accelerator="cpu",
+    )
+    before = [p.detach().clone() for p in network.parameters()]
+    loader = DataLoader(MovingSquares(), batch_size=2)
+    trainer.fit(module, loader, loader)
+    matches = [m["train/match"] for m in logger.metrics if "train/match" in m]
+    assert len(matches) == 3 and all(m > 0 for m in matches)
+    assert any(not torch.equal(a, b) for a, b in zip(before, network.parameters()))
+    ckpt = tmp_path / "corr.ckpt"
+    trainer.save_checkpoint(ckpt)
+    net = load_registration_network(ckpt)
+    assert net.head == "correlation" and net.config == network.config
+    x, y = torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32)
+    assert torch.allclose(net.register(x, y), module.register(x, y))
+
+
+def test_match_weight_needs_the_correlation_head():
+    with pytest.raises(ValueError, match="match_weight=1.0 needs network.head='correlation'.*'flow'"):
+        RegistrationModule(network=RegistrationNetwork(**SMALL), loss=UnFlowLoss(match_weight=1.0))
+
+
 def test_pair_sampling_respects_gap_and_window():
     module = RegistrationModule(network=RegistrationNetwork(**SMALL), gap_sampling="fixed")
     t = torch.arange(9.0).view(1, 9, 1, 1, 1, 1).expand(64, 9, 2, 3, 4, 4)  # frame index as pixel value

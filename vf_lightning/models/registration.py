@@ -38,6 +38,9 @@ __all__ = [
     "UnFlowLoss",
     "census_loss",
     "charbonnier",
+    "correlation",
+    "displacement_grid",
+    "displacement_inside",
     "forward_backward_occlusion",
     "locate",
     "photometric_errors",
@@ -47,6 +50,7 @@ __all__ = [
 ]
 
 _NORMS = ("instance", "batch", "none")
+_HEADS = ("flow", "correlation")
 
 
 def _check_images(name: str, images: torch.Tensor, ndim: int = 4) -> None:
@@ -108,7 +112,26 @@ class RegistrationNetwork(nn.Module):
         skip_connections: concatenate same-resolution encoder features in the decoder.
         leaky_relu_slope: negative slope of the leaky ReLUs.
         zero_init_flow: start from the identity registration (zero flow) by zeroing the
-            last layer, which keeps early training stable.
+            last layer, which keeps early training stable (``head="flow"`` only).
+        head: ``"flow"``: the paper's network. Both images are stacked on the input, and the
+            final convolution regresses the 2-channel flow. ``"correlation"``: the same
+            encoder-decoder runs on each image alone (shared weights) and its final
+            convolution gives ``feature_channels`` features per pixel. Every integer
+            displacement ``d`` with ``|d_y|, |d_x| <= max_displacement`` gets the logit
+            ``scale * cos(phi_ref(x), phi_cur(x + d))``. The flow is the expectation of ``d``
+            under their softmax. This makes registration a search over displacements.
+            Trained with :class:`UnFlowLoss`'s ``match_weight`` term, it escapes the narrow
+            basin of the photometric loss; see ``docs/DESIGN.md`` §6 and
+            ``benchmarks/registration_results.md``.
+        max_displacement: search radius of the correlation head in pixels: the largest
+            motion it can register.
+        feature_channels: feature width of the correlation head.
+        initial_scale: starting inverse temperature of the correlation softmax (learned).
+        correlation_stride: the correlation head compares features average-pooled by this
+            factor, with candidates ``s`` pixels apart (``(2 ceil(R/s) + 1)^2`` of them). Its
+            flow is upsampled bilinearly to full resolution; the soft-argmax gives sub-grid
+            values. With stride 2 a step costs about a tenth of stride 1, where the measured
+            accuracy of plain census block matching barely changes (benchmarks/registration_results.md).
     """
 
     def __init__(
@@ -122,6 +145,11 @@ class RegistrationNetwork(nn.Module):
         skip_connections: bool = True,
         leaky_relu_slope: float = 0.2,
         zero_init_flow: bool = True,
+        head: str = "flow",
+        max_displacement: int = 10,
+        feature_channels: int = 16,
+        initial_scale: float = 10.0,
+        correlation_stride: int = 2,
     ) -> None:
         super().__init__()
         down_channels, up_channels = tuple(down_channels), tuple(up_channels)
@@ -137,6 +165,14 @@ class RegistrationNetwork(nn.Module):
                 raise ValueError(f"{name} must be a positive odd integer, got {k}")
         if norm not in _NORMS:
             raise ValueError(f"norm must be one of {_NORMS}, got {norm!r}")
+        if head not in _HEADS:
+            raise ValueError(f"head must be one of {_HEADS}, got {head!r}")
+        if max_displacement < 1 or feature_channels < 1 or not initial_scale > 0 or correlation_stride < 1:
+            raise ValueError(
+                "need max_displacement >= 1, feature_channels >= 1, initial_scale > 0 and "
+                f"correlation_stride >= 1, got {max_displacement}, {feature_channels}, {initial_scale} "
+                f"and {correlation_stride}"
+            )
         #: the init args, stored in checkpoints to rebuild the network for planning.
         self.config = {
             "in_channels": in_channels,
@@ -148,11 +184,19 @@ class RegistrationNetwork(nn.Module):
             "skip_connections": skip_connections,
             "leaky_relu_slope": leaky_relu_slope,
             "zero_init_flow": zero_init_flow,
+            "head": head,
+            "max_displacement": max_displacement,
+            "feature_channels": feature_channels,
+            "initial_scale": initial_scale,
+            "correlation_stride": correlation_stride,
         }
+        self.head = head
+        self.max_displacement = max_displacement
+        self.correlation_stride = correlation_stride
         self.in_channels = in_channels
         self.skip_connections = skip_connections
         self.down = nn.ModuleList()
-        prev = 2 * in_channels
+        prev = 2 * in_channels if head == "flow" else in_channels
         for ch in down_channels:
             self.down.append(_ConvBlock(prev, ch, kernel_size, norm, leaky_relu_slope))
             prev = ch
@@ -163,10 +207,18 @@ class RegistrationNetwork(nn.Module):
             in_ch = prev + (skips[i - 1] if i > 0 else 0)
             self.up.append(_ConvBlock(in_ch, ch, kernel_size, norm, leaky_relu_slope))
             prev = ch
-        self.flow = nn.Conv2d(prev + skips[2], 2, flow_kernel_size, padding=flow_kernel_size // 2)
-        if zero_init_flow:
+        out_channels = 2 if head == "flow" else feature_channels
+        self.flow = nn.Conv2d(prev + skips[2], out_channels, flow_kernel_size, padding=flow_kernel_size // 2)
+        if head == "flow" and zero_init_flow:
             nn.init.zeros_(self.flow.weight)
             nn.init.zeros_(self.flow.bias)
+        if head == "correlation":
+            self.log_scale = nn.Parameter(torch.tensor(math.log(initial_scale)))
+            #: search radius in correlation-grid cells.
+            self.search_radius = math.ceil(max_displacement / correlation_stride)
+            #: ``[K, 2]`` the candidate displacements (rows, cols) in correlation-grid cells,
+            #: row-major over ``(d_y, d_x)``.
+            self.register_buffer("displacements", displacement_grid(self.search_radius), persistent=False)
 
     def forward(self, current: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
         """Predict ``F_{reference <- current}``.
@@ -179,6 +231,12 @@ class RegistrationNetwork(nn.Module):
             ``[B, 2, H, W]`` flow on the reference grid (rows, cols) with
             ``warp(current, flow) ~= reference``.
         """
+        if self.head == "correlation":
+            return self.match(current, reference)[0]
+        self._check_pair(current, reference)
+        return self._encode_decode(torch.cat((current, reference), dim=1))
+
+    def _check_pair(self, current: torch.Tensor, reference: torch.Tensor) -> None:
         _check_images("current", current)
         _check_images("reference", reference)
         if current.shape != reference.shape or current.shape[1] != self.in_channels:
@@ -186,7 +244,36 @@ class RegistrationNetwork(nn.Module):
                 f"current and reference must both be [B, {self.in_channels}, H, W]; got "
                 f"{tuple(current.shape)} and {tuple(reference.shape)}"
             )
-        x = torch.cat((current, reference), dim=1)
+
+    def match(self, current: torch.Tensor, reference: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Correlation head: the flow and the distribution over displacements it averages.
+
+        Args:
+            current: ``[B, C, H, W]`` float in [0, 1], the image the points are searched in.
+            reference: ``[B, C, H, W]`` float in [0, 1], the image the points are marked in.
+
+        Returns:
+            ``(flow, probs)``: ``[B, 2, H, W]`` ``F_{reference <- current}`` and
+            ``[B, K, H/s, W/s]`` ``p(d_k | x)`` on the correlation grid (stride
+            ``s = correlation_stride``, sizes rounded up) over :attr:`displacements` (in grid
+            cells of ``s`` pixels), zero where ``x + d_k`` leaves the image.
+        """
+        if self.head != "correlation":
+            raise ValueError(f"match() needs head='correlation', this network has head={self.head!r}")
+        self._check_pair(current, reference)
+        b = current.shape[0]
+        features = F.normalize(self._encode_decode(torch.cat((reference, current))), dim=1)
+        s, r = self.correlation_stride, self.search_radius
+        features = _downsample(features, s)
+        logits = correlation(features[:b], features[b:], r) * self.log_scale.exp()
+        inside = displacement_inside(*features.shape[-2:], r, current.device)
+        probs = torch.softmax(logits.masked_fill(~inside, float("-inf")), dim=1)
+        flow = torch.einsum("bkhw,kc->bchw", probs, self.displacements.to(probs.dtype))
+        if s > 1:
+            flow = F.interpolate(flow * s, size=current.shape[-2:], mode="bilinear", align_corners=False)
+        return flow, probs
+
+    def _encode_decode(self, x: torch.Tensor) -> torch.Tensor:
         sizes, features = [], []
         for block in self.down:
             x = block(x)
@@ -217,6 +304,42 @@ class RegistrationNetwork(nn.Module):
             ``[B, 2, H, W]`` flow (rows, cols) on the reference grid.
         """
         return self(current, reference)
+
+
+def displacement_grid(radius: int) -> torch.Tensor:
+    """``[(2r+1)^2, 2]`` integer displacements ``(d_y, d_x)`` in ``[-r, r]^2``, row-major."""
+    offsets = torch.arange(-radius, radius + 1, dtype=torch.float32)
+    dy, dx = torch.meshgrid(offsets, offsets, indexing="ij")
+    return torch.stack((dy.reshape(-1), dx.reshape(-1)), dim=-1)
+
+
+def correlation(reference: torch.Tensor, current: torch.Tensor, radius: int) -> torch.Tensor:
+    """Local correlation volume ``<reference(x), current(x + d)>`` for ``|d_y|, |d_x| <= radius``.
+
+    Args:
+        reference: ``[B, F, H, W]`` features on the reference grid.
+        current: ``[B, F, H, W]`` features of the image searched in.
+        radius: search radius ``r``.
+
+    Returns:
+        ``[B, (2r+1)^2, H, W]`` scores in the order of :func:`displacement_grid`; 0 where
+        ``x + d`` lies outside the image (see :func:`displacement_inside`).
+    """
+    b, f, h, w = reference.shape
+    k = 2 * radius + 1
+    padded = F.pad(current, (radius, radius, radius, radius))
+    rows = []
+    for dy in range(k):
+        windows = padded[:, :, dy : dy + h].unfold(3, k, 1)  # [B, F, H, W, k] over d_x
+        rows.append((windows * reference.unsqueeze(-1)).sum(1))  # [B, H, W, k]
+    return torch.stack(rows, dim=3).reshape(b, h, w, k * k).permute(0, 3, 1, 2)
+
+
+def displacement_inside(height: int, width: int, radius: int, device: torch.device | None = None) -> torch.Tensor:
+    """``[1, (2r+1)^2, H, W]`` bool: ``x + d`` lies inside the image, per :func:`displacement_grid` entry."""
+    k = 2 * radius + 1
+    inside = F.pad(torch.ones(1, 1, height, width, device=device), (radius,) * 4)
+    return F.unfold(inside, k).view(1, k * k, height, width) > 0.5
 
 
 # --------------------------------------------------------------------------------------------
@@ -610,6 +733,21 @@ class UnFlowLoss(nn.Module):
             which a pixel counts as changed.
         change_radius: the changed mask is dilated by this many pixels (a ``2r+1`` max pool),
             so it covers an object's old and new place and their surroundings.
+        match_weight: weight of the matching term, for networks with
+            ``head="correlation"``. It is the expected data cost under the predicted
+            distribution over displacements, ``E_{d ~ p(.|x)}[cost(x, d)]``. Here
+            ``cost(x, d)`` is ``photometric_weight`` times the Charbonnier and
+            ``census_weight`` times the census distance between ``target(x)`` and
+            ``source(x + d)``, which are the two data terms above at one integer displacement.
+            Every candidate displacement gets a gradient, not only the neighbours of the
+            current flow, so objects that moved farther than their own width are found.
+            ``0`` turns it off.
+        match_pixels: pixels per image pair on which the matching term is evaluated. They are
+            drawn in proportion to the change weights (uniformly if ``change_weight`` is 0), so
+            the plain mean over them estimates the weighted mean. ``0`` evaluates all pixels.
+        warp_weight: factor on UnFlow's data terms, the photometric and census terms of the
+            image warped by the flow. ``1`` is UnFlow. With a correlation head and the matching
+            term, ``0`` trains on the matching term and smoothness alone.
     """
 
     def __init__(
@@ -629,9 +767,14 @@ class UnFlowLoss(nn.Module):
         change_weight: float = 0.0,
         change_threshold: float = 0.05,
         change_radius: int = 2,
+        match_weight: float = 0.0,
+        match_pixels: int = 256,
+        warp_weight: float = 1.0,
     ) -> None:
         super().__init__()
         weights = {
+            "match_weight": match_weight,
+            "warp_weight": warp_weight,
             "photometric_weight": photometric_weight,
             "census_weight": census_weight,
             "smoothness_weight": smoothness_weight,
@@ -643,6 +786,8 @@ class UnFlowLoss(nn.Module):
                 raise ValueError(f"{name} must be a finite non-negative number, got {value}")
         if photometric_weight == 0 and census_weight == 0:
             raise ValueError("at least one of photometric_weight and census_weight must be > 0")
+        if match_pixels < 0:
+            raise ValueError(f"match_pixels must be >= 0 (0 = every pixel), got {match_pixels}")
         if not 0 < alpha <= 1 or epsilon <= 0:
             raise ValueError(f"need 0 < alpha <= 1 and epsilon > 0, got alpha={alpha}, epsilon={epsilon}")
         if census_radius < 1:
@@ -669,6 +814,9 @@ class UnFlowLoss(nn.Module):
         self.change_weight = change_weight
         self.change_threshold = change_threshold
         self.change_radius = change_radius
+        self.match_weight = match_weight
+        self.match_pixels = match_pixels
+        self.warp_weight = warp_weight
 
     def change_weights(self, image_a: torch.Tensor, image_b: torch.Tensor) -> torch.Tensor | None:
         """``[B, 1, H, W]`` data-term weights ``1 + change_weight * changed`` (``None`` if uniform)."""
@@ -679,6 +827,85 @@ class UnFlowLoss(nn.Module):
             k = 2 * self.change_radius + 1
             changed = F.max_pool2d(changed, k, stride=1, padding=self.change_radius)
         return (1.0 + self.change_weight * changed).detach()
+
+    def _descriptors(self, images: torch.Tensor) -> torch.Tensor:
+        """Per-pixel values the data terms compare: the image and its census transform."""
+        parts = []
+        if self.photometric_weight > 0:
+            parts.append(images)
+        if self.census_weight > 0:
+            parts.append(_census_transform(images, self.census_radius))
+        return torch.cat(parts, dim=1)
+
+    def _pixel_cost(self, target: torch.Tensor, source: torch.Tensor, channels: int) -> torch.Tensor:
+        """Data cost per pixel and candidate from descriptors ``[..., D]`` (D = image + census)."""
+        cost = target.new_zeros(())
+        if self.photometric_weight > 0:
+            photo = charbonnier(target[..., :channels] - source[..., :channels], self.alpha, self.epsilon)
+            cost = cost + self.photometric_weight * photo.mean(-1)
+            target, source = target[..., channels:], source[..., channels:]
+        if self.census_weight > 0:
+            sq = (target - source).pow(2)
+            distance = (sq / (0.1 + sq)).sum(-1)
+            cost = cost + self.census_weight * charbonnier(distance, self.alpha, self.epsilon)
+        return cost
+
+    def match_cost(
+        self,
+        target: torch.Tensor,
+        source: torch.Tensor,
+        probs: torch.Tensor,
+        displacements: torch.Tensor,
+        weights: torch.Tensor | None = None,
+        stride: int = 1,
+    ) -> torch.Tensor:
+        """Expected data cost ``E_{d ~ p(.|x)}[cost(x, d)]`` (the ``match_weight`` term).
+
+        Args:
+            target: ``[B, C, H, W]`` the image the distribution lives on (``a`` for ``flow_ab``).
+            source: ``[B, C, H, W]`` the image the displacements point into.
+            probs: ``[B, K, H, W]`` ``p(d_k | x)``, summing to 1 over ``K``.
+            displacements: ``[K, 2]`` integer ``(d_y, d_x)`` of the candidates.
+            weights: ``[B, 1, H, W]`` optional pixel weights (the change weights).
+            stride: the grid of ``probs``: images and weights are average-pooled by it and
+                displacements count in its cells (:attr:`RegistrationNetwork.correlation_stride`).
+
+        Returns:
+            Scalar: the mean over sampled pixels of the expected cost.
+        """
+        if stride < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        target, source = _downsample(target, stride), _downsample(source, stride)
+        weights = None if weights is None else _downsample(weights, stride)
+        b, c, h, w = target.shape
+        k = displacements.shape[0]
+        if probs.shape != (b, k, h, w) or displacements.shape != (k, 2):
+            raise ValueError(
+                f"probs must be [B, K, H, W] = [{b}, K, {h}, {w}] with displacements [K, 2]; got "
+                f"{tuple(probs.shape)} and {tuple(displacements.shape)}"
+            )
+        n = h * w if self.match_pixels == 0 or self.match_pixels >= h * w else self.match_pixels
+        with torch.no_grad():
+            if n == h * w:
+                pixels = torch.arange(h * w, device=target.device).expand(b, -1)
+            else:
+                density = torch.ones(b, h * w, device=target.device) if weights is None else weights.flatten(1)
+                pixels = torch.multinomial(density, n, replacement=True)  # [B, n]
+            radius = int(displacements.abs().max().item())
+            d = displacements.long()
+            rows = torch.div(pixels, w, rounding_mode="floor")[..., None] + d[:, 0]  # [B, n, K]
+            cols = (pixels % w)[..., None] + d[:, 1]
+            padded_w = w + 2 * radius
+            source_index = (rows + radius) * padded_w + cols + radius
+            tgt = self._descriptors(target).flatten(2)  # [B, D, HW]
+            src = F.pad(self._descriptors(source), (radius,) * 4).flatten(2)  # [B, D, (H+2r)(W+2r)]
+            dims = tgt.shape[1]
+            tgt = tgt.gather(2, pixels[:, None].expand(-1, dims, -1)).transpose(1, 2)  # [B, n, D]
+            src = src.gather(2, source_index.view(b, 1, -1).expand(-1, dims, -1))
+            src = src.view(b, dims, n, k).permute(0, 2, 3, 1)  # [B, n, K, D]
+            cost = self._pixel_cost(tgt[:, :, None], src, c)  # [B, n, K]
+        p = probs.flatten(2).gather(2, pixels[:, None].expand(-1, k, -1)).transpose(1, 2)  # [B, n, K]
+        return (p * cost).sum(-1).mean()
 
     def _direction(
         self, target: torch.Tensor, source: torch.Tensor, flow: torch.Tensor, mask: torch.Tensor | None
@@ -691,12 +918,12 @@ class UnFlowLoss(nn.Module):
         zero = target.new_zeros(())
         photo = (
             _masked_mean(charbonnier(target - warped, self.alpha, self.epsilon), mask)
-            if self.photometric_weight > 0
+            if self.photometric_weight > 0 and self.warp_weight > 0
             else zero
         )
         census = (
             census_loss(target, warped, mask, self.census_radius, self.alpha, self.epsilon)
-            if self.census_weight > 0
+            if self.census_weight > 0 and self.warp_weight > 0
             else zero
         )
         smooth = (
@@ -707,7 +934,15 @@ class UnFlowLoss(nn.Module):
         return photo, census, smooth
 
     def forward(
-        self, image_a: torch.Tensor, image_b: torch.Tensor, flow_ab: torch.Tensor, flow_ba: torch.Tensor
+        self,
+        image_a: torch.Tensor,
+        image_b: torch.Tensor,
+        flow_ab: torch.Tensor,
+        flow_ba: torch.Tensor,
+        probs_ab: torch.Tensor | None = None,
+        probs_ba: torch.Tensor | None = None,
+        displacements: torch.Tensor | None = None,
+        stride: int = 1,
     ) -> dict[str, torch.Tensor]:
         """Compute the loss terms.
 
@@ -716,10 +951,15 @@ class UnFlowLoss(nn.Module):
             image_b: ``[B, C, H, W]`` frame ``t + h``.
             flow_ab: ``[B, 2, H, W]`` ``F_{a<-b} = R(b, a)`` (warps ``b`` onto ``a``).
             flow_ba: ``[B, 2, H, W]`` ``F_{b<-a} = R(a, b)``.
+            probs_ab, probs_ba: ``[B, K, H, W]`` the correlation head's distributions behind
+                the two flows; needed when ``match_weight > 0``.
+            displacements: ``[K, 2]`` their candidate displacements.
+            stride: the grid of the distributions (see :meth:`match_cost`).
 
         Returns:
             Dict with ``loss`` (the weighted total) and the unweighted terms ``photometric``,
-            ``census``, ``smoothness``, ``fb`` and ``occluded`` (occluded pixel fraction).
+            ``census``, ``smoothness``, ``match``, ``fb`` and ``occluded`` (occluded pixel
+            fraction).
         """
         _check_images("image_a", image_a)
         if image_b.shape != image_a.shape:
@@ -767,17 +1007,29 @@ class UnFlowLoss(nn.Module):
             census = census + w * 0.5 * (c1 + c2)
             smooth = smooth + w * 0.5 * (s1 + s2)
         loss = (
-            self.photometric_weight * photo
-            + self.census_weight * census
+            self.warp_weight * (self.photometric_weight * photo + self.census_weight * census)
             + self.smoothness_weight * smooth
         )
         if self.occlusion_masking:
             loss = loss + self.fb_weight * fb
+        match = zero
+        if self.match_weight > 0:
+            if probs_ab is None or probs_ba is None or displacements is None:
+                raise ValueError(
+                    f"match_weight={self.match_weight} needs probs_ab, probs_ba and displacements from "
+                    "a network with head='correlation' (set match_weight 0 for head='flow')"
+                )
+            match = 0.5 * (
+                self.match_cost(image_a, image_b, probs_ab, displacements, weights, stride)
+                + self.match_cost(image_b, image_a, probs_ba, displacements, weights, stride)
+            )
+            loss = loss + self.match_weight * match
         return {
             "loss": loss,
             "photometric": photo,
             "census": census,
             "smoothness": smooth,
+            "match": match,
             "fb": fb,
             "occluded": occluded,
         }

@@ -166,6 +166,11 @@ class RegistrationModule(LightningModule):
         self.save_hyperparameters(ignore=["network", "loss"])
         self.network = network if network is not None else RegistrationNetwork()
         self.loss = loss if loss is not None else UnFlowLoss()
+        if self.loss.match_weight > 0 and self.network.head != "correlation":
+            raise ValueError(
+                f"loss.match_weight={self.loss.match_weight} needs network.head='correlation' (the "
+                f"network has head={self.network.head!r}); set match_weight 0 or change the head"
+            )
         self.learning_rate = learning_rate
         self.h_min = h_min
         self.h_max = h_max
@@ -233,8 +238,17 @@ class RegistrationModule(LightningModule):
 
     def _pair_loss(self, first: torch.Tensor, second: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         # One network call for both directions: F_{t<-t+h} = R(I_{t+h}, I_t), F_{t+h<-t} = R(I_t, I_{t+h}).
-        flows = self.network(torch.cat((second, first)), torch.cat((first, second)))
-        flow_ab, flow_ba = flows.chunk(2)
+        current, reference = torch.cat((second, first)), torch.cat((first, second))
+        if self.network.head == "correlation":
+            flows, probs = self.network.match(current, reference)
+            flow_ab, flow_ba = flows.chunk(2)
+            probs_ab, probs_ba = probs.chunk(2)
+            terms = self.loss(
+                first, second, flow_ab, flow_ba, probs_ab, probs_ba, self.network.displacements,
+                self.network.correlation_stride,
+            )
+            return terms, flow_ab
+        flow_ab, flow_ba = self.network(current, reference).chunk(2)
         return self.loss(first, second, flow_ab, flow_ba), flow_ab
 
     # ------------------------------------------------------------------ steps
@@ -248,7 +262,7 @@ class RegistrationModule(LightningModule):
         self.log("curriculum/h", gap, on_step=True, batch_size=bs)
         self.log("curriculum/mean_gap", gaps.float().mean(), on_step=True, batch_size=bs)
         self.log("train/loss", terms["loss"], prog_bar=True, on_step=True, batch_size=bs)
-        for name in ("photometric", "census", "smoothness", "fb", "occluded"):
+        for name in ("photometric", "census", "smoothness", "match", "fb", "occluded"):
             self.log(f"train/{name}", terms[name], on_step=True, batch_size=bs)
         if self.panel_every_n_steps and self.global_step % self.panel_every_n_steps == 0:
             self._log_panel("train/panel", first, second, flow_ab.detach())
