@@ -1,11 +1,12 @@
 # Self-supervised registration network (paper §4.2, DESIGN.md §6), trained on the same push
 # play data as the video predictor; the data set is collected first if data/push is missing.
 #   python -m vf_lightning fit --config configs/registration.yaml
-# The paper ran 60k steps with h ramping 1 -> 8 over the first 20k; this default is sized for
-# a shared 2-core CPU: 900 steps took 40 min wall (4.8 min of CPU user time) with ~8 other
-# processes on the two cores (benchmarks/bench_registration.py prints the throughput). It is
-# far from converged: raise trainer.max_steps (and use the original widths) on a bigger
-# machine; the curriculum scales with max_steps.
+# The paper ran 60k steps with h ramping 1 -> 8 over the first 20k. This default is sized for
+# the 2-core CPU: 2000 steps at batch 8 (16 pairs) took 32 min at 1.0-1.1 it/s on one core beside
+# a second job (benchmarks/registration_results.md, session 6). The curriculum scales with max_steps.
+#
+# The network uses the correlation head (a search over displacements, DESIGN.md "Models").
+# head: flow is the paper's regression network; with it set match_weight 0.
 seed_everything: 0
 model:
   class_path: vf_lightning.models.registration_module.RegistrationModule
@@ -19,9 +20,14 @@ model:
         down_channels: [16, 32, 64]
         up_channels: [32, 16, 16]
         kernel_size: 3
-        flow_kernel_size: 5            # final 5x5 conv -> 2-channel flow (orig)
+        flow_kernel_size: 5            # final 5x5 conv (orig; -> the 2-channel flow with head: flow)
         norm: instance
         skip_connections: true
+        head: correlation              # flow: the paper's stacked-pair flow regression
+        max_displacement: 12           # px: the largest motion the search covers
+        correlation_stride: 2          # features pooled x2, candidates 2 px apart (13x13 of them)
+        feature_channels: 16
+        initial_scale: 10.0            # starting inverse temperature of the softmax (learned)
     loss:
       class_path: vf_lightning.models.registration.UnFlowLoss
       init_args:
@@ -35,9 +41,12 @@ model:
         fb_weight: 0.2
         mask_out_of_bounds: true
         scales: [1.0, 0.5, 0.25]       # full, 1/2 and 1/4 resolution terms
-        change_weight: 0.0             # >0: data terms weigh pixels where |I_t - I_t+h| > threshold 1 + w times
+        change_weight: 10.0            # >0: data terms weigh pixels where |I_t - I_t+h| > threshold 1 + w times
         change_threshold: 0.05
         change_radius: 2               # dilation of the changed mask (px)
+        match_weight: 1.0              # expected data cost over the correlation head's candidates
+        match_pixels: 128              # pixels per pair it is evaluated on, drawn by the change weights
+        warp_weight: 1.0               # UnFlow's warped-image data terms (0: matching and smoothness only)
     learning_rate: 0.001
     h_min: 1
     h_max: 8                           # orig
@@ -51,7 +60,7 @@ data:
     data_dir: data/push
     context_frames: 1                  # windows of h_max + 1 = 9 frames: pairs (t, t + h) inside
     horizon: 8
-    batch_size: 4                      # x 2 views = 8 pairs, registered both ways
+    batch_size: 8                      # x 2 views = 16 pairs, registered both ways
     num_workers: 0                     # reading 9-frame windows is cheap next to the step
     val_fraction: 0.1
     seed: 0
@@ -76,9 +85,9 @@ data:
       workers: 1
 trainer:
   accelerator: auto
-  max_steps: 900
+  max_steps: 2000
   log_every_n_steps: 25
-  val_check_interval: 300
+  val_check_interval: 500
   check_val_every_n_epoch: null
   limit_val_batches: 4
   default_root_dir: runs/registration

@@ -209,7 +209,7 @@ def test_match_weight_needs_the_distribution_and_valid_settings():
     flows, probs = net.match(torch.cat((b, a)), torch.cat((a, b)))
     out = UnFlowLoss(match_weight=1.0, warp_weight=0.0)(a, b, *flows.chunk(2), *probs.chunk(2), net.displacements)
     assert out["photometric"] == 0 and out["census"] == 0 and out["match"] > 0
-    assert float(out["loss"]) == pytest.approx(float(out["smoothness"] + out["match"]))
+    assert out["loss"].item() == pytest.approx((out["smoothness"] + out["match"]).item())
 
 
 # ------------------------------------------------------------------------------------ locate
@@ -334,7 +334,8 @@ def test_unflow_loss_terms_and_gradients():
     flow_ba = torch.zeros(1, 2, 24, 24, requires_grad=True)
     loss = UnFlowLoss(occlusion_masking=True, scales=(1.0, 0.5))
     out = loss(a, b, flow_ab, flow_ba)
-    assert set(out) == {"loss", "photometric", "census", "smoothness", "fb", "occluded"}
+    assert set(out) == {"loss", "photometric", "census", "smoothness", "match", "fb", "occluded"}
+    assert out["match"] == 0  # match_weight 0: no matching term
     out["loss"].backward()
     assert flow_ab.grad.abs().sum() > 0 and flow_ba.grad.abs().sum() > 0
     # the true flows (warp(b, -shift) = a) give a lower loss than zero flows
