@@ -88,8 +88,9 @@ def _merge(report, reused: dict, methods: list[str]) -> None:
         if mine != theirs:
             raise ValueError(f"--reuse was computed on other pairs: {key} {theirs} here {mine}")
     for m in methods:
-        for key in ("moving_error", "static_error", "moving_median"):
-            getattr(report, key)[m] = {int(g): v for g, v in reused[key][m].items() if int(g) in report.gaps}
+        for key in ("moving_error", "static_error", "moving_median", "moving_stderr"):
+            values = reused.get(key, {}).get(m, {})  # older reports have no moving_stderr
+            getattr(report, key)[m] = {g: values.get(str(g), values.get(g, math.nan)) for g in report.gaps}
         report.seconds[m] = reused["seconds"][m]
         report.methods.append(m)
 

@@ -79,6 +79,8 @@ def test_evaluate_identity_and_untrained_network():
         # a zero-initialised network predicts zero flow: identity
         assert report.moving_error["network"][g] == pytest.approx(motion)
         assert report.moving_error["lk"][g] < motion and report.moving_error["mil"][g] < motion
+        assert report.moving_stderr["identity"][g] == pytest.approx(0.0)  # every pair moved the same
+        assert report.moving_stderr["mil"][g] >= 0.0
     text = format_report(report)
     assert "| identity | 2.00 | 6.00 |" in text
     with pytest.raises(ValueError, match="'sift'"):

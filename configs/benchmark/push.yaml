@@ -72,6 +72,19 @@ rows:
     tracker: ground_truth
     cost: {name: pixel_distance, final_step_weight: 10.0}
     optimizer: {num_samples: 50}   # MuJoCo executes every sample: ~0.5 ms per step here
+  # The trackers with the simulator as the model: the model is exact, so these rows isolate
+  # what each tracker's error costs in closed loop (compare simulator_oracle, ground truth).
+  - name: simulator_registration
+    model: simulator
+    tracker: registration
+    cost: {name: registration, final_step_weight: 10.0}
+    optimizer: {num_samples: 50}
+  - name: simulator_opencv
+    model: simulator
+    tracker: opencv
+    tracker_options: {box_size: 10, upscale: 4}
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+    optimizer: {num_samples: 50}
 output_dir: outputs/benchmark/push
 num_gifs: 3
 num_threads: 1                # 2 shared cores: one intra-op thread is faster than two

@@ -374,6 +374,7 @@ class RegistrationReport:
         methods: evaluated method names.
         moving_error / static_error: ``{method: {h: mean error}}`` (``nan`` when no pair).
         moving_median: ``{method: {h: median error}}`` on moving pairs.
+        moving_stderr: ``{method: {h: standard error of the mean error}}`` on moving pairs.
         moving_count / static_count: ``{h: number of pairs}``.
         mean_motion: ``{h: mean GT displacement of the moving pairs}``.
         seconds: wall time per method.
@@ -384,6 +385,7 @@ class RegistrationReport:
     moving_error: dict[str, dict[int, float]] = field(default_factory=dict)
     static_error: dict[str, dict[int, float]] = field(default_factory=dict)
     moving_median: dict[str, dict[int, float]] = field(default_factory=dict)
+    moving_stderr: dict[str, dict[int, float]] = field(default_factory=dict)
     moving_count: dict[int, int] = field(default_factory=dict)
     static_count: dict[int, int] = field(default_factory=dict)
     mean_motion: dict[int, float] = field(default_factory=dict)
@@ -396,6 +398,7 @@ class RegistrationReport:
             "moving_error": self.moving_error,
             "static_error": self.static_error,
             "moving_median": self.moving_median,
+            "moving_stderr": self.moving_stderr,
             "moving_count": self.moving_count,
             "static_count": self.static_count,
             "mean_motion": self.mean_motion,
@@ -463,6 +466,7 @@ def evaluate_registration(
         report.seconds["network_sequential"] = time.perf_counter() - t0
     for m in methods:
         report.moving_error[m], report.static_error[m], report.moving_median[m] = {}, {}, {}
+        report.moving_stderr[m] = {}
         report.seconds.setdefault(m, 0.0)
     for gap in report.gaps:
         pairs = collect_pairs(trajectories, gap, moving_threshold, max_static_pairs_per_gap, seed=seed)
@@ -494,6 +498,8 @@ def evaluate_registration(
             report.moving_error[method][gap] = _mean(err[pairs.moving])
             report.static_error[method][gap] = _mean(err[~pairs.moving])
             report.moving_median[method][gap] = float(np.median(err[pairs.moving])) if pairs.moving.any() else math.nan
+            moving = err[pairs.moving]
+            report.moving_stderr[method][gap] = float(moving.std(ddof=1) / math.sqrt(len(moving))) if len(moving) > 1 else math.nan
     return report
 
 
@@ -502,6 +508,7 @@ def format_report(report: RegistrationReport) -> str:
     lines = []
     for title, table in (
         ("mean pixel error, moving pairs", report.moving_error),
+        ("standard error of the mean, moving pairs", report.moving_stderr),
         ("median pixel error, moving pairs", report.moving_median),
         ("mean pixel error, static pairs", report.static_error),
     ):
