@@ -2,7 +2,7 @@
 # play data as the video predictor; the data set is collected first if data/push is missing.
 #   python -m vf_lightning fit --config configs/registration.yaml
 # The paper ran 60k steps with h ramping 1 -> 8 over the first 20k. This default is sized for
-# the 2-core CPU: 2000 steps at batch 8 (16 pairs) took 32 min at 1.0-1.1 it/s on one core beside
+# the 2-core CPU: 2000 steps at batch 8 (16 pairs) took 35 min at about 1 it/s on one core beside
 # a second job (benchmarks/registration_results.md, session 6). The curriculum scales with max_steps.
 #
 # The network uses the correlation head (a search over displacements, DESIGN.md "Models").
