@@ -164,6 +164,7 @@ def test_correlation_head_trains_logs_match_and_roundtrips(tmp_path):
     trainer.fit(module, loader, loader)
     matches = [m["train/match"] for m in logger.metrics if "train/match" in m]
     assert len(matches) == 3 and all(m > 0 for m in matches)
+    assert any("train/correlation_scale" in m for m in logger.metrics)
     assert any(not torch.equal(a, b) for a, b in zip(before, network.parameters()))
     ckpt = tmp_path / "corr.ckpt"
     trainer.save_checkpoint(ckpt)

@@ -264,6 +264,8 @@ class RegistrationModule(LightningModule):
         self.log("train/loss", terms["loss"], prog_bar=True, on_step=True, batch_size=bs)
         for name in ("photometric", "census", "smoothness", "match", "fb", "occluded"):
             self.log(f"train/{name}", terms[name], on_step=True, batch_size=bs)
+        if self.network.head == "correlation":  # inverse temperature of the displacement softmax
+            self.log("train/correlation_scale", self.network.log_scale.detach().exp(), on_step=True, batch_size=bs)
         if self.panel_every_n_steps and self.global_step % self.panel_every_n_steps == 0:
             self._log_panel("train/panel", first, second, flow_ab.detach())
         return terms["loss"]
