@@ -64,14 +64,19 @@ def tiny_predictor_checkpoint(directory: Path, cameras=("front",)) -> Path:
 
 
 def tiny_registration_checkpoint(directory: Path, cameras=("front",)) -> Path:
-    """Train a 4-channel registration network for one step on real play windows; save its checkpoint."""
+    """Train a 4-channel registration network for one step on real play windows; save its checkpoint.
+
+    It has the shipped config's correlation head and matching term (the flow head is covered in test_mpc).
+    """
     from lightning.pytorch import Trainer
 
-    from vf_lightning.models.registration import RegistrationNetwork
+    from vf_lightning.models.registration import RegistrationNetwork, UnFlowLoss
     from vf_lightning.models.registration_module import RegistrationModule
 
     torch.manual_seed(0)
-    module = RegistrationModule(network=RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4)), h_max=2)
+    network = RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4), head="correlation", max_displacement=6, feature_channels=4)
+    loss = UnFlowLoss(match_weight=1.0)
+    module = RegistrationModule(network=network, loss=loss, h_max=2)
     loader = DataLoader(real_play_windows(cameras=cameras), batch_size=2)
     trainer = Trainer(
         max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,

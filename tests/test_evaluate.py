@@ -67,15 +67,20 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
 
 def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_checkpoint, tiny_registration):
     out = tmp_path / "out"
-    rows = [{"name": "registration", "tracker": "registration", "cost": {"name": "registration"}}]
+    rows = [
+        {"name": "registration", "tracker": "registration", "cost": {"name": "registration"}},
+        # the simulator as the model with the registration tracker (push suites' simulator_registration)
+        {"name": "sim_registration", "model": "simulator", "tracker": "registration", "cost": {"name": "registration"}},
+    ]
     config = write_config(tmp_path / "reg.yaml", out, rows, tiny_checkpoint)
     cfg = yaml.safe_load(config.read_text())
     cfg["registration"] = {"checkpoint": str(tiny_registration)}
     cfg["num_gifs"] = 0
     config.write_text(yaml.safe_dump(cfg))
     assert main(["--config", str(config), "--tasks", "1"]) == 0
-    task = json.loads((out / "tasks" / "registration" / "0001.json").read_text())
-    assert task["num_replans"] == 2 and task["seed"] == 1001
+    for row in ("registration", "sim_registration"):
+        task = json.loads((out / "tasks" / row / "0001.json").read_text())
+        assert task["num_replans"] == 2 and task["seed"] == 1001 and task["planning_seconds"] > 0
     assert not (out / "gifs").exists()
 
 
