@@ -3,7 +3,8 @@
 #   python -m vf_lightning fit --config configs/registration.yaml
 # The paper ran 60k steps with h ramping 1 -> 8 over the first 20k. This default is sized for
 # the 2-core CPU: 2000 steps at batch 8 (16 pairs) took 35 min at about 1 it/s on one core beside
-# a second job (benchmarks/registration_results.md, session 6). The curriculum scales with max_steps.
+# a second job; 0.78 s/step on one idle core since the features of each image are computed once
+# (benchmarks/registration_results.md, session 6). The curriculum scales with max_steps.
 #
 # The network uses the correlation head (a search over displacements, DESIGN.md "Models").
 # head: flow is the paper's regression network; with it set match_weight 0.

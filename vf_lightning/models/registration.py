@@ -121,7 +121,7 @@ class RegistrationNetwork(nn.Module):
             ``scale * cos(phi_ref(x), phi_cur(x + d))``. The flow is the expectation of ``d``
             under their softmax. This makes registration a search over displacements.
             Trained with :class:`UnFlowLoss`'s ``match_weight`` term, it escapes the narrow
-            basin of the photometric loss; see ``docs/DESIGN.md`` §6 and
+            basin of the photometric loss; see ``docs/DESIGN.md`` ("Models") and
             ``benchmarks/registration_results.md``.
         max_displacement: search radius of the correlation head in pixels: the largest
             motion it can register.
@@ -258,19 +258,33 @@ class RegistrationNetwork(nn.Module):
             ``s = correlation_stride``, sizes rounded up) over :attr:`displacements` (in grid
             cells of ``s`` pixels), zero where ``x + d_k`` leaves the image.
         """
-        if self.head != "correlation":
-            raise ValueError(f"match() needs head='correlation', this network has head={self.head!r}")
         self._check_pair(current, reference)
         b = current.shape[0]
-        features = F.normalize(self._encode_decode(torch.cat((reference, current))), dim=1)
-        s, r = self.correlation_stride, self.search_radius
-        features = _downsample(features, s)
-        logits = correlation(features[:b], features[b:], r) * self.log_scale.exp()
-        inside = displacement_inside(*features.shape[-2:], r, current.device)
+        features = self.features(torch.cat((reference, current)))
+        return self.match_features(features[:b], features[b:], current.shape[-2:])
+
+    def features(self, images: torch.Tensor) -> torch.Tensor:
+        """Correlation head: unit-length features ``[B, F, H/s, W/s]`` of each image on its own.
+
+        :meth:`match` is ``match_features(features(reference), features(current))``; computing
+        the features of a pair once serves both directions (training registers both ways).
+        """
+        if self.head != "correlation":
+            raise ValueError(f"match() and features() need head='correlation', this network has head={self.head!r}")
+        _check_images("images", images)
+        return _downsample(F.normalize(self._encode_decode(images), dim=1), self.correlation_stride)
+
+    def match_features(
+        self, reference: torch.Tensor, current: torch.Tensor, size: Sequence[int]
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`match` from :meth:`features` of both images; ``size`` is the full ``(H, W)``."""
+        r = self.search_radius
+        logits = correlation(reference, current, r) * self.log_scale.exp()
+        inside = displacement_inside(*reference.shape[-2:], r, reference.device)
         probs = torch.softmax(logits.masked_fill(~inside, float("-inf")), dim=1)
         flow = torch.einsum("bkhw,kc->bchw", probs, self.displacements.to(probs.dtype))
-        if s > 1:
-            flow = F.interpolate(flow * s, size=current.shape[-2:], mode="bilinear", align_corners=False)
+        if self.correlation_stride > 1:
+            flow = F.interpolate(flow * self.correlation_stride, size=tuple(size), mode="bilinear", align_corners=False)
         return flow, probs
 
     def _encode_decode(self, x: torch.Tensor) -> torch.Tensor:
@@ -584,6 +598,12 @@ def _census_transform(images: torch.Tensor, radius: int) -> torch.Tensor:
     return diff * torch.rsqrt(0.81 + diff * diff)
 
 
+def _soft_hamming(t1: torch.Tensor, t2: torch.Tensor, dim: int) -> torch.Tensor:
+    """UnFlow's soft Hamming distance of census descriptors along ``dim`` (kept)."""
+    sq = (t1 - t2).pow(2)
+    return (sq / (0.1 + sq)).sum(dim, keepdim=True)
+
+
 def census_loss(
     image: torch.Tensor,
     warped: torch.Tensor,
@@ -607,10 +627,7 @@ def census_loss(
     Returns:
         Scalar loss.
     """
-    t1 = _census_transform(image, radius)
-    t2 = _census_transform(warped, radius)
-    sq = (t1 - t2).pow(2)
-    distance = (sq / (0.1 + sq)).sum(1, keepdim=True)
+    distance = _soft_hamming(_census_transform(image, radius), _census_transform(warped, radius), dim=1)
     border = torch.zeros_like(distance)
     border[..., radius : distance.shape[-2] - radius, radius : distance.shape[-1] - radius] = 1.0
     mask = border if mask is None else mask * border
@@ -845,8 +862,7 @@ class UnFlowLoss(nn.Module):
             cost = cost + self.photometric_weight * photo.mean(-1)
             target, source = target[..., channels:], source[..., channels:]
         if self.census_weight > 0:
-            sq = (target - source).pow(2)
-            distance = (sq / (0.1 + sq)).sum(-1)
+            distance = _soft_hamming(target, source, dim=-1).squeeze(-1)
             cost = cost + self.census_weight * charbonnier(distance, self.alpha, self.epsilon)
         return cost
 

@@ -237,18 +237,17 @@ class RegistrationModule(LightningModule):
         return first, second, gaps
 
     def _pair_loss(self, first: torch.Tensor, second: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-        # One network call for both directions: F_{t<-t+h} = R(I_{t+h}, I_t), F_{t+h<-t} = R(I_t, I_{t+h}).
-        current, reference = torch.cat((second, first)), torch.cat((first, second))
-        if self.network.head == "correlation":
-            flows, probs = self.network.match(current, reference)
-            flow_ab, flow_ba = flows.chunk(2)
-            probs_ab, probs_ba = probs.chunk(2)
+        # Both directions: F_{t<-t+h} = R(I_{t+h}, I_t) and F_{t+h<-t} = R(I_t, I_{t+h}).
+        if self.network.head == "correlation":  # each image's features once, correlated both ways
+            net = self.network
+            feat_a, feat_b = net.features(torch.cat((first, second))).chunk(2)
+            flow_ab, probs_ab = net.match_features(feat_a, feat_b, first.shape[-2:])
+            flow_ba, probs_ba = net.match_features(feat_b, feat_a, first.shape[-2:])
             terms = self.loss(
-                first, second, flow_ab, flow_ba, probs_ab, probs_ba, self.network.displacements,
-                self.network.correlation_stride,
+                first, second, flow_ab, flow_ba, probs_ab, probs_ba, net.displacements, net.correlation_stride
             )
             return terms, flow_ab
-        flow_ab, flow_ba = self.network(current, reference).chunk(2)
+        flow_ab, flow_ba = self.network(torch.cat((second, first)), torch.cat((first, second))).chunk(2)  # one call
         return self.loss(first, second, flow_ab, flow_ba), flow_ab
 
     # ------------------------------------------------------------------ steps
