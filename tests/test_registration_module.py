@@ -100,6 +100,21 @@ class ImageLogger(Logger):
         self.images += [(key, img, step) for img in images]
 
 
+def small_trainer(root, logger, max_steps: int) -> pl.Trainer:
+    """A CPU trainer that logs every step and validates one batch, without progress output."""
+    return pl.Trainer(
+        max_steps=max_steps,
+        logger=logger,
+        log_every_n_steps=1,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        default_root_dir=root,
+        num_sanity_val_steps=0,
+        limit_val_batches=1,
+        accelerator="cpu",
+    )
+
+
 def test_training_logs_curriculum_panels_and_checkpoint_roundtrip(tmp_path):
     torch.manual_seed(0)
     module = RegistrationModule(
@@ -111,17 +126,7 @@ def test_training_logs_curriculum_panels_and_checkpoint_roundtrip(tmp_path):
         panel_examples=2,
     )
     logger = ImageLogger()
-    trainer = pl.Trainer(
-        max_steps=4,
-        logger=logger,
-        log_every_n_steps=1,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        default_root_dir=tmp_path,
-        num_sanity_val_steps=0,
-        limit_val_batches=1,
-        accelerator="cpu",
-    )
+    trainer = small_trainer(tmp_path, logger, max_steps=4)
     loader = DataLoader(MovingSquares(), batch_size=2)
     trainer.fit(module, loader, loader)
     hs = [m["curriculum/h"] for m in logger.metrics if "curriculum/h" in m]
@@ -147,18 +152,7 @@ def test_correlation_head_trains_logs_match_and_roundtrips(tmp_path):
         network=network, loss=UnFlowLoss(match_weight=1.0, change_weight=5.0, match_pixels=32), h_max=8
     )
     logger = ImageLogger()
-    trainer = pl.Trainer(
-        max_steps=3,
-        logger=logger,
-        log_every_n_steps=1,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        enable_checkpointing=False,
-        default_root_dir=tmp_path,
-        num_sanity_val_steps=0,
-        limit_val_batches=1,
-        accelerator="cpu",
-    )
+    trainer = small_trainer(tmp_path, logger, max_steps=3)
     before = [p.detach().clone() for p in network.parameters()]
     loader = DataLoader(MovingSquares(), batch_size=2)
     trainer.fit(module, loader, loader)
