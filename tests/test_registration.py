@@ -175,8 +175,9 @@ def test_match_cost_is_lowest_at_the_true_displacement(stride):
 
 
 def test_correlation_head_registers_a_flat_square_moved_its_own_width(one_thread):
-    """The case the flow head cannot learn (benchmarks/registration_results.md, session 5):
-    a flat 6x6 square moved 6 px. The matching term finds it within 1 px."""
+    """A flat 6x6 square moved up to 6 px: free flows optimised on the warped-image loss from
+    zero miss a 6 px shift by 4.4-5.0 px (benchmarks/registration_results.md, session 5). The
+    matching term finds it within 1 px."""
     torch.manual_seed(0)
     net = RegistrationNetwork(**CORR, max_displacement=8, correlation_stride=2)
     loss_fn = UnFlowLoss(census_radius=2, scales=[1.0], smoothness_weight=0.1, match_weight=1.0, warp_weight=0.0, match_pixels=0)
