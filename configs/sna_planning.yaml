@@ -8,15 +8,18 @@
 # * scheduled sampling k=400: p(ground truth) = 1/2 at step k ln k = 2400, ~0 by 4000. With
 #   k=100 the model went open loop at step ~900, before it had learned the gripper, and then
 #   learned to erase it; k=300 kept it (action effect 0.33 at step 1300).
-# * 6000 steps (~1.7 h at ~1 it/s on the idle 2 cores), a snapshot every 500 steps, so the
-#   checkpoint for planning can be picked by action effect rather than by val PSNR.
+# * a snapshot every 500 steps, so the checkpoint for planning can be picked by the
+#   designated-pixel error of benchmarks/bench_sna_propagation.py rather than by val PSNR.
 # Measured (session 4, benchmarks/planning_results.md): step 3000 was the best snapshot
 # (designated pixel 7% closer than a static one on held-out pushes, action effect 0.31). Once
 # p(ground truth) < 0.1 (step ~3500 on), the action effect collapsed (0.046 at step 4000).
 # Resuming with --ckpt_path: Lightning's Timer restores the time already trained, so a resumed
 # run past 3 h in total stops at once, cleanly (exit 0). Raise trainer.max_time when resuming.
+# * object-track loss (session 7): squared pixel error, track_weight 0.005, on the simulator's object pixels
+#   (data.object_tracks), a floor of 0.25 on teacher forcing (session 5), 4500 steps with the
+#   LR decayed linearly over 3000-4500 (~1 h at 1.2-1.3 it/s on the idle 2 cores).
 trainer:
-  max_steps: 6000
+  max_steps: 4500
   max_time: "00:03:00:00"
   val_check_interval: 500
   limit_val_batches: 10
@@ -55,7 +58,11 @@ model:
       init_args:
         action_film: true
     schedule_sampling_k: 400.0
-    lr_decay_steps: [4500, 6000]
+    schedule_sampling_floor: 0.25
+    track_weight: 0.005
+    track_loss: squared
+    lr_decay_steps: [3000, 4500]
 data:
   init_args:
     motion_weight: 4.0
+    object_tracks: true

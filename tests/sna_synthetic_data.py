@@ -22,7 +22,8 @@ def render_trajectories(
     action_dim: int,
     seed: int,
 ) -> dict[str, torch.Tensor]:
-    """``images [N, T, V, 3, H, W]``, ``actions [N, T-1, A]``, ``states [N, T, 5]``."""
+    """``images [N, T, V, 3, H, W]``, ``actions [N, T-1, A]``, ``states [N, T, 5]`` and the
+    gripper square's centre ``pixels [N, T, V, 1, 2]`` (row, col) in every view."""
     g = torch.Generator().manual_seed(seed)
     images = torch.empty(num_trajectories, length, views, 3, height, width)
     actions = torch.zeros(num_trajectories, length - 1, action_dim)
@@ -32,6 +33,7 @@ def render_trajectories(
             torch.randn(num_trajectories, length - 1, action_dim - 2, generator=g) * 0.02
         )
     states = torch.zeros(num_trajectories, length, 5)
+    pixels = torch.zeros(num_trajectories, length, views, 1, 2)
     size = max(2, height // 6)
     for n in range(num_trajectories):
         background = 0.2 + 0.1 * torch.rand(views, 3, height, width, generator=g)
@@ -52,14 +54,16 @@ def render_trajectories(
                 )
                 px = int(pos[1] * (width - size))
                 frame[v, :, py : py + size, px : px + size] = 0.95
+                pixels[n, t, v, 0] = torch.tensor([py + (size - 1) / 2, px + (size - 1) / 2])
             images[n, t] = frame
-    return {"images": images, "actions": actions, "states": states}
+    return {"images": images, "actions": actions, "states": states, "pixels": pixels}
 
 
 class _Windows(Dataset):
-    def __init__(self, data: dict[str, torch.Tensor], window: int) -> None:
+    def __init__(self, data: dict[str, torch.Tensor], window: int, object_tracks: bool = False) -> None:
         self.data = data
         self.window = window
+        self.object_tracks = object_tracks
         self.starts = data["images"].shape[1] - window + 1
 
     def __len__(self) -> int:
@@ -68,11 +72,15 @@ class _Windows(Dataset):
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         n, s = divmod(i, self.starts)
         w = self.window
-        return {
+        item = {
             "images": self.data["images"][n, s : s + w],
             "actions": self.data["actions"][n, s : s + w - 1],
             "states": self.data["states"][n, s : s + w],
         }
+        if self.object_tracks:  # the gripper square is the tracked "object"
+            item["object_pixels"] = self.data["pixels"][n, s : s + w]
+            item["object_visible"] = torch.ones(item["object_pixels"].shape[:-1], dtype=torch.bool)
+        return item
 
 
 class SyntheticPushDataModule(LightningDataModule):
@@ -89,6 +97,8 @@ class SyntheticPushDataModule(LightningDataModule):
         action_dim: action size.
         batch_size: windows per batch.
         seed: generator seed.
+        object_tracks: batches also carry ``object_pixels [B, T, V, 1, 2]`` (the gripper
+            square's centre) and ``object_visible``, as ``PlayDataModule(object_tracks=True)``.
     """
 
     def __init__(
@@ -103,6 +113,7 @@ class SyntheticPushDataModule(LightningDataModule):
         action_dim: int = 4,
         batch_size: int = 4,
         seed: int = 0,
+        object_tracks: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -129,11 +140,11 @@ class SyntheticPushDataModule(LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(
-            _Windows(self.train_data, self.window),
+            _Windows(self.train_data, self.window, self.hparams.object_tracks),
             batch_size=self.hparams.batch_size,
             shuffle=True,
             drop_last=True,
         )
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(_Windows(self.val_data, self.window), batch_size=self.hparams.batch_size)
+        return DataLoader(_Windows(self.val_data, self.window, self.hparams.object_tracks), batch_size=self.hparams.batch_size)

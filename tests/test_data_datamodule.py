@@ -181,3 +181,54 @@ def test_motion_weight_needs_object_positions_and_a_positive_value(tmp_path):
         PlayDataModule(motion_weight=0.0)
     with pytest.raises(ValueError, match="motion_threshold must be a finite number >= 0 \\(m\\), got -1.0"):
         PlayDataModule(motion_threshold=-1.0)
+
+
+def _write_track_dataset(directory, length=8, objects=3, views=2):
+    """2 trajectories whose stored object pixels ``[T, N, V, 2]`` encode (t, object, view)."""
+    from test_data_store import SPEC, make_trajectory
+
+    from vf_lightning.data import store
+    from vf_lightning.data.store import ShardWriter
+
+    spec = dict(SPEC, num_trajectories=2, trajectory_length=length)
+    with ShardWriter(directory, 0) as writer:
+        for i in range(2):
+            traj = make_trajectory(i, length, views)
+            traj.states[:, 0] = np.arange(length)  # the frame index, to find the window start
+            t, n, v = np.meshgrid(np.arange(length), np.arange(objects), np.arange(views), indexing="ij")
+            traj.ground_truth["object_pixels"] = np.stack((100.0 * t + 10 * n, v + 0.5 + 0 * t), -1)
+            traj.ground_truth["object_visible"] = (n != 1) | (t < 3)  # object 1 leaves the image at t = 3
+            writer.add(traj)
+    entry = {"trajectories": [0, 1], "sha256": writer.sha256, "bytes": writer.num_bytes, "seeds": [[100, 200], [101, 201]]}
+    extra = {"shapes": {"images": [length, views, 32, 32, 3], "actions": [length - 1, 4], "states": [length, 5]}, "camera_names": ["front", "side"]}
+    store.update_manifest(directory, spec, {store.shard_name(0): entry}, extra)
+
+
+def test_object_tracks_are_returned_per_view_like_the_images(tmp_path):
+    _write_track_dataset(tmp_path)
+    kwargs = dict(data_dir=str(tmp_path), context_frames=2, horizon=3, batch_size=2, num_workers=0, val_fraction=0.5)
+    plain = PlayDataModule(**kwargs)
+    plain.setup()
+    assert "object_pixels" not in next(iter(plain.val_dataloader()))  # off by default
+    dm = PlayDataModule(object_tracks=True, views=["side"], **kwargs)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    pixels, visible = batch["object_pixels"], batch["object_visible"]
+    b = batch["images"].shape[0]
+    assert pixels.shape == (b, 5, 1, 3, 2) and pixels.dtype == torch.float32  # [B, T, V, N, 2]
+    assert visible.shape == (b, 5, 1, 3) and visible.dtype == torch.bool
+    start = batch["states"][:, 0, 0].long()  # the window's first frame
+    frames = start[:, None] + torch.arange(5)
+    for n in range(3):
+        torch.testing.assert_close(pixels[:, :, 0, n, 0], 100.0 * frames + 10 * n)
+    assert torch.all(pixels[..., 1] == 1.5)  # the side view (index 1) only
+    torch.testing.assert_close(visible[:, :, 0, 1], frames < 3)
+    assert visible[:, :, 0, [0, 2]].all()
+
+
+def test_object_tracks_need_the_simulator_ground_truth(tmp_path):
+    write_dataset(tmp_path, num_trajectories=2, per_shard=2, length=8)  # object_pixels, no object_visible
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=2, num_workers=0, val_fraction=0.5, object_tracks=True)
+    dm.setup()
+    with pytest.raises(ValueError, match="object_tracks=True needs ground_truth/object_pixels and object_visible, which trajectory traj-000000[01]"):
+        next(iter(dm.val_dataloader()))

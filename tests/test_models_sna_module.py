@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import math
 
 import lightning as L
@@ -11,7 +12,8 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
 
 from tests.sna_synthetic_data import SyntheticPushDataModule
 from vf_lightning.logging.video import PredictionVideoLogger, designated_pixel_maps, prediction_grid
-from vf_lightning.models.sna import SNAPredictor
+from vf_lightning.models.pixels import points_to_distributions
+from vf_lightning.models.sna import PredictionOutput, SNAPredictor
 from vf_lightning.models.video_prediction import (
     SequenceImageMetrics,
     VideoPredictionModule,
@@ -186,3 +188,59 @@ def test_video_callback_with_every_logger(tmp_path, kind):
 
         events = EventAccumulator(str(logger.log_dir), size_guidance={"images": 0}).Reload()
         assert any(tag.startswith("val/predictions") for tag in events.Tags()["images"])
+
+
+def test_track_errors_score_the_advected_pixels_against_the_objects():
+    module = make_module()  # context_frames 2
+    b, t, v, n, h, w = 2, 5, 1, 2, 32, 32
+    pixels = torch.zeros(b, t, v, n, 2)
+    pixels[..., 0] = 10.0
+    pixels[..., 1] = 4.0 + 3.0 * torch.arange(t).view(1, t, 1, 1)  # every object moves 3 px per frame
+    visible = torch.ones(b, t, v, n, dtype=torch.bool)
+    exact = points_to_distributions(pixels[:, 1:], h, w)  # the frames 1 .. T-1 the net predicts
+    error, static, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=exact), pixels, visible)
+    assert float(error) < 1e-2
+    assert float(static) == pytest.approx((3 + 6 + 9) / 3)  # frames 2, 3, 4 against frame 1
+    assert float(loss) < 1e-4
+    still = points_to_distributions(pixels[:, 1:2].expand(-1, t - 1, -1, -1, -1), h, w)
+    error, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still), pixels, visible)
+    assert float(error) == pytest.approx(float(static), abs=1e-2)
+    assert float(loss) == pytest.approx((9 + 36 + 81) / 3, rel=1e-3)  # squared, the default
+    module.track_loss = "distance"
+    assert float(module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still), pixels, visible)[2]) == pytest.approx(6.0, abs=1e-2)
+    # an object out of view at the end does not count, however wrong its pixel
+    visible[:, -1, :, 1] = False
+    wrong = exact.clone()
+    wrong[:, -1, :, 1] = points_to_distributions(torch.tensor([30.0, 30.0]), h, w)
+    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=wrong), pixels, visible)
+    assert float(error) < 1e-2
+
+
+def test_track_loss_trains_the_advected_pixel_onto_the_moving_object(tmp_path):
+    """With track_weight > 0 the predicted flows learn to carry the object's pixel along."""
+    dm = SyntheticPushDataModule(num_trajectories=8, batch_size=8, object_tracks=True)
+    module = make_module(track_weight=0.1, schedule_sampling_k=0.0, tv_weight=0.0, lr=3e-3)
+    t = trainer(tmp_path, CSVLogger(tmp_path, name="", version=""), max_steps=80)
+    t.fit(module, dm)
+    metrics = t.callback_metrics
+    for key in ("train/track_px", "val/track_px", "val/track_static_px"):
+        assert key in metrics, key
+    rows = [r for r in csv.DictReader(open(tmp_path / "metrics.csv")) if r.get("train/track_px")]
+    first = sum(float(r["train/track_px"]) for r in rows[:3]) / 3
+    last = sum(float(r["train/track_px"]) for r in rows[-5:]) / 5
+    assert last < 0.7 * first, (first, last)  # measured: 3.38 -> 1.55 px
+
+
+def test_track_loss_needs_object_tracks_in_the_batch():
+    module = make_module(track_weight=0.1)
+    batch = {"images": torch.rand(1, 5, 1, 3, 32, 32), "actions": torch.rand(1, 4, 4)}
+    with pytest.raises(ValueError, match="track_weight=0.1 needs batches with 'object_pixels'.*object_tracks: true"):
+        module._track_inputs(batch, batch["images"], required=True)
+    assert module._track_inputs(batch, batch["images"], required=False) is None
+    batch["object_pixels"], batch["object_visible"] = torch.zeros(1, 4, 1, 2, 2), torch.ones(1, 4, 1, 2, dtype=torch.bool)
+    with pytest.raises(ValueError, match=r"object_pixels must be \[B, T, V, N, 2\] = \[1, 5, 1, N, 2\]"):
+        module._track_inputs(batch, batch["images"], required=True)
+    with pytest.raises(ValueError, match="track_weight=-1.0"):
+        make_module(track_weight=-1.0)
+    with pytest.raises(ValueError, match="track_loss must be 'squared' or 'distance'; got 'l1'"):
+        make_module(track_loss="l1")

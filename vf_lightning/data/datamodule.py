@@ -68,6 +68,9 @@ class PlayWindowDataset(Dataset):
         start_weights: per trajectory, a weight for every window start (``T - window + 1``
             values, not all zero); random starts are drawn in proportion to them. ``None`` =
             uniform starts.
+        object_tracks: also return the simulator's ``object_pixels [T, V, N, 2]`` (row, col)
+            and ``object_visible [T, V, N]`` of the window (the targets of the predictor's
+            object-track loss).
     """
 
     def __init__(
@@ -83,8 +86,10 @@ class PlayWindowDataset(Dataset):
         brightness: float = 0.1,
         contrast: float = 0.1,
         start_weights: Sequence[np.ndarray] | None = None,
+        object_tracks: bool = False,
     ) -> None:
         self.directory = Path(directory)
+        self.object_tracks = bool(object_tracks)
         self.trajectories = list(trajectories)
         self.window = int(window)
         self.views = [int(v) for v in views]
@@ -157,7 +162,8 @@ class PlayWindowDataset(Dataset):
             start = int(torch.randint(0, length - self.window + 1, ()).item())
         else:
             start = self._fixed_starts[item]
-        data = read_trajectory(self._file(shard)[key], start, start + self.window, views=self.views)
+        group = self._file(shard)[key]
+        data = read_trajectory(group, start, start + self.window, views=self.views)
         images = torch.from_numpy(np.ascontiguousarray(data["images"])).permute(0, 1, 4, 2, 3)
         images = images.to(torch.float32).div_(255.0)  # [T, V, C, H, W]
         if self.augment:
@@ -165,10 +171,32 @@ class PlayWindowDataset(Dataset):
             shift = (torch.rand(()) * 2 - 1) * self.brightness
             mean = images.mean()
             images = ((images - mean) * gain + mean + shift).clamp_(0.0, 1.0)
-        return {
+        item = {
             "images": images,
             "actions": torch.from_numpy(np.asarray(data["actions"], dtype=np.float32)),
             "states": torch.from_numpy(np.asarray(data["states"], dtype=np.float32)),
+        }
+        if self.object_tracks:
+            item.update(self._object_tracks(group, key, shard, start))
+        return item
+
+    def _object_tracks(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
+        """``object_pixels [T, V, N, 2]`` float32 and ``object_visible [T, V, N]`` of a window."""
+        try:
+            pixels = group["ground_truth/object_pixels"]
+            visible = group["ground_truth/object_visible"]
+        except KeyError as err:
+            raise ValueError(
+                f"object_tracks=True needs ground_truth/object_pixels and object_visible, which "
+                f"trajectory {key} in {self.directory / shard} lacks; use object_tracks=False"
+            ) from err
+        stop = start + self.window
+        # stored per object, [T, N, V, ...]; returned per view like the images
+        pix = np.asarray(pixels[start:stop], dtype=np.float32)[:, :, self.views].transpose(0, 2, 1, 3)
+        vis = np.asarray(visible[start:stop], dtype=bool)[:, :, self.views].transpose(0, 2, 1)
+        return {
+            "object_pixels": torch.from_numpy(np.ascontiguousarray(pix)),
+            "object_visible": torch.from_numpy(np.ascontiguousarray(vis)),
         }
 
 
@@ -196,6 +224,10 @@ class PlayDataModule(LightningDataModule):
             training. Trajectories and window starts are both drawn in proportion to the
             weights. Uses the simulator's ``ground_truth/object_positions`` to decide which
             windows contain motion (data curation only: the model never sees them).
+        object_tracks: batches also carry the simulator's object pixels and visibility
+            (``object_pixels [B, T, V, N, 2]``, ``object_visible [B, T, V, N]``), the targets
+            of ``VideoPredictionModule(track_weight > 0)``. This is privileged supervision a
+            real robot lacks (docs/DESIGN.md, "Models"); off by default.
         motion_threshold: a window "contains motion" when the summed per-step displacement of
             its most-moved object in the table plane exceeds this (m).
         verify_checksums: check every shard's sha256 against the manifest in ``setup``.
@@ -220,6 +252,7 @@ class PlayDataModule(LightningDataModule):
         windows_per_trajectory: int = 1,
         motion_weight: float = 1.0,
         motion_threshold: float = 0.005,
+        object_tracks: bool = False,
         verify_checksums: bool = True,
         pin_memory: bool = False,
         collection: CollectionConfig | None = None,
@@ -256,6 +289,7 @@ class PlayDataModule(LightningDataModule):
         self.windows_per_trajectory = int(windows_per_trajectory)
         self.motion_weight = float(motion_weight)
         self.motion_threshold = float(motion_threshold)
+        self.object_tracks = bool(object_tracks)
         self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
@@ -356,7 +390,12 @@ class PlayDataModule(LightningDataModule):
         num_val = 0 if self.val_fraction == 0 else min(len(refs) - 1, max(1, round(self.val_fraction * len(refs))))
         self.val_trajectories = [refs[i] for i in sorted(order[:num_val])]
         self.train_trajectories = [refs[i] for i in sorted(order[num_val:])]
-        common = {"directory": self.data_dir, "window": self.sequence_length, "views": self.view_indices}
+        common = {
+            "directory": self.data_dir,
+            "window": self.sequence_length,
+            "views": self.view_indices,
+            "object_tracks": self.object_tracks,
+        }
         self.train_start_weights = None
         if self.motion_weight != 1.0:
             self.train_start_weights = self._motion_start_weights(self.train_trajectories)

@@ -26,6 +26,7 @@ from lightning.pytorch import LightningModule
 from torchmetrics import Metric
 from torchmetrics.functional.image import structural_similarity_index_measure
 
+from vf_lightning.models.pixels import distribution_mean, points_to_distributions
 from vf_lightning.models.sna import PredictionOutput, SNAPredictor
 
 __all__ = [
@@ -157,7 +158,21 @@ class VideoPredictionModule(LightningModule):
             baseline) evaluated on the same validation windows and logged as
             ``val/<comparison_name>/...``; ``None``: no comparison.
         comparison_name: metric prefix of the comparison model.
-        compile_network: wrap the network step in ``torch.compile`` (measure first).
+        track_weight: weight of the object-track loss (0: off, the paper's training). A one-hot
+            distribution at every object's pixel in the last context frame is advected through
+            the predicted frames, exactly as the planner's designated pixel, and the loss is the
+            mean distance in pixels of its expected position to the object's true pixel (over
+            predicted frames, views and objects visible at both ends). Needs batches with
+            ``object_pixels``/``object_visible`` (``PlayDataModule(object_tracks=True)``),
+            i.e. the simulator's object positions: privileged supervision a real robot would
+            replace by a tracker's (docs/DESIGN.md, "Models"). Whenever a validation batch
+            carries them, ``val/track_px`` and ``val/track_static_px`` (a pixel that never
+            moves) are logged, whatever the weight.
+        track_loss: ``"squared"`` (the squared pixel distance: its minimiser is the mean
+            displacement given the inputs, so an uncertain push still moves the pixel part
+            of the way, in the expected direction) or ``"distance"`` (the Euclidean distance,
+            whose minimiser is the median: with pushes in a minority of windows it kept the
+            pixel exactly still; benchmarks/planning_results.md, session 7).
     """
 
     def __init__(
@@ -175,17 +190,22 @@ class VideoPredictionModule(LightningModule):
         end_lr: float = 1e-8,
         comparison_checkpoint: str | None = None,
         comparison_name: str = "dna",
+        track_weight: float = 0.0,
+        track_loss: Literal["squared", "distance"] = "squared",
     ) -> None:
         super().__init__()
         if loss not in ("l1", "l2"):
             raise ValueError(f"loss must be 'l1' or 'l2'; got {loss!r}")
+        if track_loss not in ("squared", "distance"):
+            raise ValueError(f"track_loss must be 'squared' or 'distance'; got {track_loss!r}")
         if lr_decay_steps is not None and not 0 <= lr_decay_steps[0] < lr_decay_steps[1]:
             raise ValueError(
                 f"lr_decay_steps must be (start, end) with 0 <= start < end; got {lr_decay_steps}"
             )
-        if tv_weight < 0 or state_weight < 0:
+        if tv_weight < 0 or state_weight < 0 or not track_weight >= 0:
             raise ValueError(
-                f"loss weights must be >= 0; got tv_weight={tv_weight}, state_weight={state_weight}"
+                f"loss weights must be >= 0; got tv_weight={tv_weight}, state_weight={state_weight}, "
+                f"track_weight={track_weight}"
             )
         ground_truth_probability(0, schedule_sampling_k, schedule_sampling_floor)  # validates both
         # The network is saved as its YAML config (class_path + init_args), never pickled, and
@@ -210,6 +230,8 @@ class VideoPredictionModule(LightningModule):
         self.end_lr = end_lr
         self.comparison_checkpoint = comparison_checkpoint
         self.comparison_name = comparison_name
+        self.track_weight = float(track_weight)
+        self.track_loss = track_loss
         self.val_model = SequenceImageMetrics()
         self.val_copy_last = SequenceImageMetrics()
         self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
@@ -238,6 +260,50 @@ class VideoPredictionModule(LightningModule):
                 f"windows of T={images.shape[1]} frames leave nothing to predict after {context} context frames"
             )
         return images, actions, batch.get("states")
+
+    def _track_inputs(
+        self, batch: dict[str, torch.Tensor], images: torch.Tensor, required: bool
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(object_pixels [B, T, V, N, 2], object_visible [B, T, V, N])`` of a batch, or None."""
+        if "object_pixels" not in batch or "object_visible" not in batch:
+            if required:
+                raise ValueError(
+                    f"track_weight={self.track_weight} needs batches with 'object_pixels' and "
+                    f"'object_visible'; got keys {sorted(batch)}: set data.init_args.object_tracks: true"
+                )
+            return None
+        pixels, visible = batch["object_pixels"], batch["object_visible"]
+        b, t, v = images.shape[:3]
+        if pixels.dim() != 5 or tuple(pixels.shape[:3]) != (b, t, v) or pixels.shape[-1] != 2:
+            raise ValueError(
+                f"object_pixels must be [B, T, V, N, 2] = [{b}, {t}, {v}, N, 2]; got {tuple(pixels.shape)}"
+            )
+        if tuple(visible.shape) != tuple(pixels.shape[:-1]):
+            raise ValueError(
+                f"object_visible must be {tuple(pixels.shape[:-1])}; got {tuple(visible.shape)}"
+            )
+        return pixels.float(), visible.bool()
+
+    def _start_distributions(self, pixels: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
+        """One-hot ``[B, V, N, H, W]`` at every object's pixel in the last context frame."""
+        return points_to_distributions(pixels[:, self.net.context_frames - 1], *images.shape[-2:])
+
+    def _track_errors(
+        self, out: PredictionOutput, pixels: torch.Tensor, visible: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Mean pixel error of the advected objects' expected positions, of static pixels, and
+        the training loss (``track_loss`` of the same errors)."""
+        c = self.net.context_frames
+        start, true = pixels[:, c - 1], pixels[:, c:]  # [B, V, N, 2], [B, T-c, V, N, 2]
+        pred = distribution_mean(out.pixel_distributions[:, c - 1 :].float())
+        valid = (visible[:, c - 1 : c] & visible[:, c:]).float()  # [B, T-c, V, N]
+        count = valid.sum().clamp_min(1.0)
+        # sqrt(d^2 + eps): the distance, with a finite gradient where it is 0
+        squared = (pred - true).pow(2).sum(-1)
+        error = (squared + 1e-6).sqrt()
+        static = (start[:, None] - true).norm(dim=-1)
+        loss = squared if self.track_loss == "squared" else error
+        return (error * valid).sum() / count, (static * valid).sum() / count, (loss * valid).sum() / count
 
     def _losses(
         self, out: PredictionOutput, images: torch.Tensor, states: torch.Tensor | None
@@ -280,10 +346,19 @@ class VideoPredictionModule(LightningModule):
         num_gt = int(round(b * p))
         ranks = torch.rand(b, t - 1, device=images.device).argsort(dim=0).argsort(dim=0)
         gt_mask = ranks < num_gt
+        tracks = self._track_inputs(batch, images, required=True) if self.track_weight > 0 else None
         out = self.net(
-            images, actions, states, ground_truth_mask=gt_mask, keep_internals=self.tv_weight > 0
+            images,
+            actions,
+            states,
+            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
+            ground_truth_mask=gt_mask,
+            keep_internals=self.tv_weight > 0,
         )
         losses = self._losses(out, images, states)
+        if tracks is not None:
+            losses["track_px"], _static, losses["track"] = self._track_errors(out, *tracks)
+            losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=b)
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=b)
         self.log("train/ground_truth_probability", p, batch_size=b)
@@ -295,8 +370,18 @@ class VideoPredictionModule(LightningModule):
         images, actions, states = self._unpack(batch)
         b = images.shape[0]
         context = self.net.context_frames
-        out = self.net(images, actions, states, keep_internals=self.tv_weight > 0)
+        tracks = self._track_inputs(batch, images, required=False)
+        out = self.net(
+            images,
+            actions,
+            states,
+            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
+            keep_internals=self.tv_weight > 0,
+        )
         losses = self._losses(out, images, states)
+        if tracks is not None:
+            losses["track_px"], losses["track_static_px"], losses["track"] = self._track_errors(out, *tracks)
+            losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
         self.log_dict({f"val/{k}": v for k, v in losses.items()}, sync_dist=True, batch_size=b)
         target = images[:, context:]
         predicted = out.images[:, context - 1 :]
