@@ -15,11 +15,14 @@
 # p(ground truth) < 0.1 (step ~3500 on), the action effect collapsed (0.046 at step 4000).
 # Resuming with --ckpt_path: Lightning's Timer restores the time already trained, so a resumed
 # run past 3 h in total stops at once, cleanly (exit 0). Raise trainer.max_time when resuming.
-# * object-track loss (session 7): squared pixel error, track_weight 0.005, on the simulator's object pixels
-#   (data.object_tracks), a floor of 0.25 on teacher forcing (session 5), 4500 steps with the
-#   LR decayed linearly over 3000-4500 (~1 h at 1.2-1.3 it/s on the idle 2 cores).
+# * object-track loss (session 7, docs/DESIGN.md "Models"): the squared pixel error of the
+#   advected pixels of the objects that move (> 1 px) in a window, on the simulator's object
+#   pixels (data.object_tracks), with a floor of 0.25 on teacher forcing (session 5).
+#   Measured: with every object scored the flows died by step 500; with track_weight 0.005
+#   the images fell below copy-last (val PSNR 23.7 vs 24.85 at step 1500), so the run was
+#   resumed at step 1600 with 0.001, to step 3000 (LR decayed over 2500-3000).
 trainer:
-  max_steps: 4500
+  max_steps: 3000
   max_time: "00:03:00:00"
   val_check_interval: 500
   limit_val_batches: 10
@@ -59,9 +62,10 @@ model:
         action_film: true
     schedule_sampling_k: 400.0
     schedule_sampling_floor: 0.25
-    track_weight: 0.005
+    track_weight: 0.001
     track_loss: squared
-    lr_decay_steps: [3000, 4500]
+    track_moving_px: 1.0
+    lr_decay_steps: [2500, 3000]
 data:
   init_args:
     motion_weight: 4.0

@@ -214,6 +214,16 @@ def test_track_errors_score_the_advected_pixels_against_the_objects():
     wrong[:, -1, :, 1] = points_to_distributions(torch.tensor([30.0, 30.0]), h, w)
     error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=wrong), pixels, visible)
     assert float(error) < 1e-2
+    # an object that stays put is left out by default (track_moving_px 1), scored with 0
+    visible[:] = True
+    pixels[:, :, :, 1, 1] = 4.0
+    still_object = exact.clone()
+    still_object[:, :, :, 1] = points_to_distributions(torch.tensor([10.0, 24.0]), h, w)  # 20 px off
+    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    assert float(error) < 1e-2
+    module.track_moving_px = 0.0
+    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    assert float(error) == pytest.approx(10.0, abs=1e-2)  # half the scored objects are 20 px off
 
 
 def test_track_loss_trains_the_advected_pixel_onto_the_moving_object(tmp_path):
@@ -244,3 +254,5 @@ def test_track_loss_needs_object_tracks_in_the_batch():
         make_module(track_weight=-1.0)
     with pytest.raises(ValueError, match="track_loss must be 'squared' or 'distance'; got 'l1'"):
         make_module(track_loss="l1")
+    with pytest.raises(ValueError, match=r"track_moving_px must be >= 0 \(pixels\); got -1"):
+        make_module(track_moving_px=-1)

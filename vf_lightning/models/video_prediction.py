@@ -173,6 +173,12 @@ class VideoPredictionModule(LightningModule):
             of the way, in the expected direction) or ``"distance"`` (the Euclidean distance,
             whose minimiser is the median: with pushes in a minority of windows it kept the
             pixel exactly still; benchmarks/planning_results.md, session 7).
+        track_moving_px: only objects whose true pixel moves by more than this from the last
+            context frame to the window's last frame (in that view) enter the track loss; 0
+            scores every visible object. Measured reason: with still objects in the loss
+            (the large majority) the net learned to copy the previous frame everywhere, its
+            flows fell to ~0.001 px within 500 steps and never recovered (session 7).
+            ``val/track_px`` is reported over the same objects.
     """
 
     def __init__(
@@ -192,10 +198,13 @@ class VideoPredictionModule(LightningModule):
         comparison_name: str = "dna",
         track_weight: float = 0.0,
         track_loss: Literal["squared", "distance"] = "squared",
+        track_moving_px: float = 1.0,
     ) -> None:
         super().__init__()
         if loss not in ("l1", "l2"):
             raise ValueError(f"loss must be 'l1' or 'l2'; got {loss!r}")
+        if not track_moving_px >= 0:
+            raise ValueError(f"track_moving_px must be >= 0 (pixels); got {track_moving_px}")
         if track_loss not in ("squared", "distance"):
             raise ValueError(f"track_loss must be 'squared' or 'distance'; got {track_loss!r}")
         if lr_decay_steps is not None and not 0 <= lr_decay_steps[0] < lr_decay_steps[1]:
@@ -232,6 +241,7 @@ class VideoPredictionModule(LightningModule):
         self.comparison_name = comparison_name
         self.track_weight = float(track_weight)
         self.track_loss = track_loss
+        self.track_moving_px = float(track_moving_px)
         self.val_model = SequenceImageMetrics()
         self.val_copy_last = SequenceImageMetrics()
         self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
@@ -296,7 +306,11 @@ class VideoPredictionModule(LightningModule):
         c = self.net.context_frames
         start, true = pixels[:, c - 1], pixels[:, c:]  # [B, V, N, 2], [B, T-c, V, N, 2]
         pred = distribution_mean(out.pixel_distributions[:, c - 1 :].float())
-        valid = (visible[:, c - 1 : c] & visible[:, c:]).float()  # [B, T-c, V, N]
+        valid = visible[:, c - 1 : c] & visible[:, c:]  # [B, T-c, V, N]
+        if self.track_moving_px > 0:
+            moving = (pixels[:, -1] - start).norm(dim=-1) > self.track_moving_px  # [B, V, N]
+            valid = valid & moving[:, None]
+        valid = valid.float()
         count = valid.sum().clamp_min(1.0)
         # sqrt(d^2 + eps): the distance, with a finite gradient where it is 0
         squared = (pred - true).pow(2).sum(-1)
