@@ -161,8 +161,8 @@ class VideoPredictionModule(LightningModule):
         track_weight: weight of the object-track loss (0: off, the paper's training). A one-hot
             distribution at every object's pixel in the last context frame is advected through
             the predicted frames, exactly as the planner's designated pixel, and the loss is the
-            mean distance in pixels of its expected position to the object's true pixel (over
-            predicted frames, views and objects visible at both ends). Needs batches with
+            mean ``track_loss`` of its expected position's error against the object's true pixel
+            (over predicted frames, views and the objects visible at both ends that move). Needs batches with
             ``object_pixels``/``object_visible`` (``PlayDataModule(object_tracks=True)``),
             i.e. the simulator's object positions: privileged supervision a real robot would
             replace by a tracker's (docs/DESIGN.md, "Models"). Whenever a validation batch
@@ -341,6 +341,29 @@ class VideoPredictionModule(LightningModule):
         losses["loss"] = total
         return losses
 
+    def _predict_and_score(
+        self,
+        images: torch.Tensor,
+        actions: torch.Tensor,
+        states: torch.Tensor | None,
+        tracks: tuple[torch.Tensor, torch.Tensor] | None,
+        ground_truth_mask: torch.Tensor | None = None,
+    ) -> tuple[PredictionOutput, dict[str, torch.Tensor]]:
+        """One unroll and its losses; with ``tracks`` the objects' pixels are advected and scored."""
+        out = self.net(
+            images,
+            actions,
+            states,
+            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
+            ground_truth_mask=ground_truth_mask,
+            keep_internals=self.tv_weight > 0,
+        )
+        losses = self._losses(out, images, states)
+        if tracks is not None:
+            losses["track_px"], losses["track_static_px"], losses["track"] = self._track_errors(out, *tracks)
+            losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
+        return out, losses
+
     # ------------------------------------------------------------------ steps
     def forward(
         self,
@@ -361,18 +384,7 @@ class VideoPredictionModule(LightningModule):
         ranks = torch.rand(b, t - 1, device=images.device).argsort(dim=0).argsort(dim=0)
         gt_mask = ranks < num_gt
         tracks = self._track_inputs(batch, images, required=True) if self.track_weight > 0 else None
-        out = self.net(
-            images,
-            actions,
-            states,
-            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
-            ground_truth_mask=gt_mask,
-            keep_internals=self.tv_weight > 0,
-        )
-        losses = self._losses(out, images, states)
-        if tracks is not None:
-            losses["track_px"], _static, losses["track"] = self._track_errors(out, *tracks)
-            losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
+        _out, losses = self._predict_and_score(images, actions, states, tracks, gt_mask)
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=b)
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=b)
         self.log("train/ground_truth_probability", p, batch_size=b)
@@ -385,17 +397,7 @@ class VideoPredictionModule(LightningModule):
         b = images.shape[0]
         context = self.net.context_frames
         tracks = self._track_inputs(batch, images, required=False)
-        out = self.net(
-            images,
-            actions,
-            states,
-            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
-            keep_internals=self.tv_weight > 0,
-        )
-        losses = self._losses(out, images, states)
-        if tracks is not None:
-            losses["track_px"], losses["track_static_px"], losses["track"] = self._track_errors(out, *tracks)
-            losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
+        out, losses = self._predict_and_score(images, actions, states, tracks)
         self.log_dict({f"val/{k}": v for k, v in losses.items()}, sync_dist=True, batch_size=b)
         target = images[:, context:]
         predicted = out.images[:, context - 1 :]
