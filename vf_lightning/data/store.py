@@ -12,8 +12,10 @@ A shard file holds one group per trajectory, ``traj-<global index:07d>``, with
 * ``images``  ``[T, V, H, W, 3]`` uint8, chunked one frame per chunk, compressed;
 * ``actions`` ``[T-1, A]`` float32;
 * ``states``  ``[T, S]`` float32;
-* ``ground_truth/`` a group of arrays for oracles and scoring only (e.g. ``object_poses
-  [T, N, 7]``, ``object_pixels [T, V, N, 2]``), never read by the models;
+* ``ground_truth/`` a group of arrays for oracles and scoring (e.g. ``object_positions
+  [T, N, 3]``, ``object_pixels [T, N, V, 2]``, ``object_visible [T, N, V]``). Models read
+  them only when asked: ``PlayDataModule(object_tracks=True)`` for the predictor's
+  object-track loss;
 * attributes ``index``, ``env_seed``, ``sampler_seed``.
 
 Every dataset carries the HDF5 Fletcher-32 filter, so a damaged chunk fails loudly on read.
