@@ -58,7 +58,7 @@ def main() -> None:
     p.add_argument("--height", type=int, default=48)
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--chunk_size", type=int, default=None)
-    p.add_argument("--precision", choices=["32", "bf16"], default="32", help="bf16 = bfloat16 autocast")
+    p.add_argument("--precision", choices=["32", "bf16", "auto"], default="32", help="bf16 = bfloat16 autocast; auto = bf16 where native")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--gemm_size", type=int, default=1024)
@@ -106,7 +106,7 @@ def main() -> None:
     gemm = max(gemm_before, gemm_after)
     report = {
         "threads": args.threads,
-        "precision": args.precision,
+        "precision": predictor.precision,  # resolved ("auto" -> "32" or "bf16")
         "model": args.checkpoint or f"untrained SNA ngf={args.ngf}",
         "M": args.num_samples,
         "iterations": args.num_iterations,
@@ -126,7 +126,7 @@ def main() -> None:
     print(json.dumps(report, indent=2))
     print(
         f"one replanning step (M={args.num_samples}, {args.num_iterations} iterations, H={args.horizon}, "
-        f"{h}x{w}, {v} views, {args.threads} thread(s), precision {args.precision}, shared machine): {seconds:.2f} s; "
+        f"{h}x{w}, {v} views, {args.threads} thread(s), precision {predictor.precision}, shared machine): {seconds:.2f} s; "
         f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s); "
         f"{cpu_seconds:.2f} CPU-s, {cpu_flops / 1e9:.2f} GFLOP per CPU-second = {cpu_flops / gemm:.1%} of the GEMM"
     )

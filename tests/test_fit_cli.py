@@ -66,6 +66,15 @@ def test_fit_writes_checkpoints_metrics_and_video(run_dir):
     assert net.variant == "sna" and net.action_dim == 2 and not net.training
     out = net.rollout(torch.rand(1, 2, 2, 3, 32, 32), None, torch.zeros(5, 3, 2))
     assert out.images.shape == (5, 3, 2, 3, 32, 32)
+    # bf16-mixed (the config) runs as configured only where the CPU has native bf16; elsewhere
+    # the CLI trains in 32-true (bf16_fallback) and the saved config records what ran
+    import yaml
+
+    from vf_lightning.precision import native_bf16
+
+    saved = yaml.safe_load(next((run_dir / "outputs" / "csv").glob("version_*/config.yaml")).read_text())
+    assert saved["bf16_fallback"] is True
+    assert saved["trainer"]["precision"] == ("bf16-mixed" if native_bf16("cpu") else "32-true")
 
 
 def test_resume_from_last_ckpt_continues_training(run_dir):

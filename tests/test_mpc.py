@@ -213,5 +213,5 @@ def test_bf16_rollouts_match_fp32():
     assert bf16.images.dtype == torch.float32
     assert (fp32.images - bf16.images).abs().max() < 0.05
     assert (fp32.pixel_distributions - bf16.pixel_distributions).abs().max() < 1e-3
-    with pytest.raises(ValueError, match="precision must be '32' or 'bf16'; got 'fp8'"):
+    with pytest.raises(ValueError, match="precision must be '32', 'bf16' or 'auto'; got 'fp8'"):
         VideoPredictor(net, precision="fp8")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 
 LIGHTNING_COMMANDS = {
@@ -65,11 +66,75 @@ def _time_budget_check():
     return TimeBudgetCheck()
 
 
+def bf16_fallback_precision(precision, accelerator, fallback: bool = True, native: bool | None = None):
+    """The training precision to use, and a warning (or ``None``), for a CPU without native bf16.
+
+    Args:
+        precision: ``trainer.precision`` as configured (e.g. ``"bf16-mixed"``, ``"32-true"``).
+        accelerator: ``trainer.accelerator`` (``"cpu"``, ``"auto"``, ``"gpu"``, ...).
+        fallback: replace a bf16 precision by ``"32-true"`` when training runs on such a CPU
+            (``bf16_fallback``); false keeps it and only warns.
+        native: whether the CPU runs bf16 natively; ``None`` asks
+            :func:`vf_lightning.precision.native_bf16`.
+
+    Returns ``(precision, message)``. Training is on the CPU when ``accelerator`` is ``"cpu"``,
+    or ``"auto"`` without a CUDA device.
+    """
+    import torch
+
+    from vf_lightning.precision import SLOW_BF16_MESSAGE, native_bf16
+
+    if precision is None or "bf16" not in str(precision):
+        return precision, None
+    acc = str(accelerator if accelerator is not None else "auto").lower()
+    on_cpu = acc == "cpu" or (acc == "auto" and not torch.cuda.is_available())
+    if not on_cpu:
+        return precision, None
+    if native is None:
+        native = native_bf16("cpu")
+    if native:
+        return precision, None
+    if fallback:
+        return "32-true", (
+            f"trainer.precision={precision!r} on the CPU: {SLOW_BF16_MESSAGE}; training in "
+            "'32-true' instead (bf16_fallback: true; set it false to keep bf16)"
+        )
+    return precision, f"trainer.precision={precision!r} on the CPU: {SLOW_BF16_MESSAGE} (bf16_fallback: false)"
+
+
 def _lightning_cli_class():
     from lightning.pytorch.cli import LightningCLI
 
     class VFLightningCLI(LightningCLI):
-        """LightningCLI with the project's defaults (DESIGN.md §3)."""
+        """LightningCLI with the project's defaults (DESIGN.md §3).
+
+        Adds ``bf16_fallback`` (top-level config key, default true): see
+        :func:`bf16_fallback_precision`.
+        """
+
+        def add_arguments_to_parser(self, parser) -> None:
+            parser.add_argument(
+                "--bf16_fallback",
+                type=bool,
+                default=True,
+                help=(
+                    "When trainer.precision is a bf16 one and training runs on a CPU without "
+                    "native bfloat16 (no AVX512-bf16/AMX), train in 32-true instead, with a "
+                    "warning: bf16 is emulated there (5.3x slower measured). false keeps bf16."
+                ),
+            )
+
+        def before_instantiate_classes(self) -> None:
+            config = self.config[self.subcommand] if self.subcommand else self.config
+            trainer = config.get("trainer")
+            if trainer is None:
+                return
+            precision, message = bf16_fallback_precision(
+                trainer.get("precision"), trainer.get("accelerator"), bool(config.get("bf16_fallback", True))
+            )
+            if message:
+                warnings.warn(message, stacklevel=1)
+            trainer["precision"] = precision
 
         def before_fit(self) -> None:
             self.trainer.callbacks.append(_time_budget_check())

@@ -23,7 +23,7 @@ env:
 predictor:
   checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # python -m vf_lightning fit --config configs/sna_grasp.yaml
   device: cpu
-  precision: bf16            # bfloat16 autocast: ~1.7x faster on this AMX CPU ("32" for fp32)
+  precision: auto            # bf16 autocast where native (~1.7x on AMX CPUs), else fp32 ("32", "bf16")
 registration:
   checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:

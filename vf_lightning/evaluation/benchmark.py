@@ -100,14 +100,16 @@ class ModelConfig:
         class_path: another LightningModule class that wrote the checkpoint, or ``None``.
         device: where it runs.
         chunk_size: evaluate the M samples in chunks of this size (``None`` = all at once).
-        precision: ``"32"`` or ``"bf16"`` (bfloat16 autocast; faster on AMX/AVX512-bf16 CPUs).
+        precision: ``"32"``, ``"bf16"`` (bfloat16 autocast; faster on AMX/AVX512-bf16 CPUs, several
+            times slower on CPUs without) or ``"auto"`` (bf16 only where the device runs it
+            natively; :mod:`vf_lightning.precision`).
     """
 
     checkpoint: str | None = None
     class_path: str | None = None
     device: str = "cpu"
     chunk_size: int | None = None
-    precision: Literal["32", "bf16"] = "32"
+    precision: Literal["32", "bf16", "auto"] = "32"
 
 
 @dataclass

@@ -34,6 +34,7 @@ from torch import nn
 
 from vf_lightning.base import Rollout
 from vf_lightning.planning.pixels import points_to_distributions
+from vf_lightning.precision import resolve_precision
 from vf_lightning.registry import import_class_path
 
 __all__ = [
@@ -151,9 +152,11 @@ class VideoPredictor(Predictor):
         chunk_size: evaluate the ``M`` samples in batches of this many (``None`` = all at
             once); each chunk is one batched call.
         return_images: keep the predicted frames (needed by image costs and GIFs).
-        precision: ``"32"`` (fp32) or ``"bf16"`` (autocast to bfloat16: ~1.7x faster here on
-            CPUs with AMX/AVX512-bf16; the expected designated pixel stays within 0.03 px of fp32,
-            single map entries within 0.02, measured on the trained 291-step SNA).
+        precision: ``"32"`` (fp32), ``"bf16"`` (autocast to bfloat16: ~1.7x faster on CPUs with
+            AMX/AVX512-bf16, several times slower on CPUs without; the expected designated pixel
+            stays within 0.03 px of fp32, single map entries within 0.02, measured on the trained
+            291-step SNA) or ``"auto"`` (bf16 where ``device`` runs it natively, else fp32; see
+            :mod:`vf_lightning.precision`). :attr:`precision` holds the resolved value.
     """
 
     def __init__(
@@ -166,9 +169,7 @@ class VideoPredictor(Predictor):
     ) -> None:
         if chunk_size is not None and chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1 or None; got {chunk_size}")
-        if precision not in ("32", "bf16"):
-            raise ValueError(f"precision must be '32' or 'bf16'; got {precision!r}")
-        self.precision = precision
+        self.precision = resolve_precision(precision, device)
         self.network = find_submodule(network, "rollout").to(device).eval()
         self.device = torch.device(device)
         self.chunk_size = chunk_size
