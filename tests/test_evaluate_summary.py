@@ -52,6 +52,21 @@ def test_summarize_success_rate_standard_error_and_means():
     assert s["success_rate_pixels"] == 0.5 and s["success_rate_pixels_se"] == pytest.approx(0.25)
 
 
+def test_cost_spread_summary_flags_flat_costs():
+    from vf_lightning.evaluation.benchmark import _cost_spread_summary
+
+    ranked = _cost_spread_summary([(2.0, 4.0), (1.0, 4.0), (3.0, 4.0)])  # (best, median) per replan
+    assert ranked == {"cost_spread": 2.0, "cost_spread_relative": 0.5}
+    flat = _cost_spread_summary([(5.0, 5.0), (5.0, 5.0)])
+    assert flat == {"cost_spread": 0.0, "cost_spread_relative": 0.0}
+    none = _cost_spread_summary([])
+    assert math.isnan(none["cost_spread"]) and math.isnan(none["cost_spread_relative"])
+    # the row summary: median over the tasks that planned; rows that never plan give NaN
+    tasks = [{"success": False, "final_distance": 0.1, "improvement": 0.0, "cost_spread_relative": v} for v in (0.0, 0.2, 0.4)]
+    assert summarize(tasks)["cost_spread_relative"] == pytest.approx(0.2)
+    assert math.isnan(summarize([{"success": True, "final_distance": 0.0, "improvement": 0.1}])["cost_spread_relative"])
+
+
 def test_multiobjective_rows_report_moved_and_stationary_improvement():
     results = [
         {"success": False, "final_distance": 0.1, "improvement": 0.0, "moved_pixel_improvement": 10.0, "stationary_pixel_improvement": -1.0},

@@ -172,6 +172,18 @@ def test_objective_with_wrong_shape_and_nan_costs():
     assert res.best_actions[0, 0] <= 0
 
 
+def test_history_reports_the_median_cost_beside_the_best():
+    """median - best separates an objective that ranks the samples from a flat one."""
+    cem = CEM(num_samples=20, num_elites=4, action_repeat=1, num_iterations=1)
+    gen = torch.Generator().manual_seed(0)
+    ranked = cem.optimize(lambda a: a.pow(2).sum((1, 2)), 3, 1, generator=gen).history[0]
+    flat = cem.optimize(lambda a: torch.full((a.shape[0],), 7.0), 3, 1, generator=gen).history[0]
+    assert ranked["median_cost"] > ranked["best_cost"]
+    assert flat["median_cost"] == flat["best_cost"] == 7.0
+    mppi = MPPI(num_samples=20, num_iterations=1).optimize(lambda a: a.pow(2).sum((1, 2)), 3, 1, generator=gen)
+    assert mppi.history[0]["median_cost"] > mppi.history[0]["best_cost"]
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

@@ -283,7 +283,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
     Success rate ``p`` with binomial standard error ``sqrt(p (1 - p) / n)``; means of final
     distance, improvement (initial minus final distance) and pixel distances with the
-    standard error of the mean; planning seconds per replan step (mean over all replans).
+    standard error of the mean; planning seconds per replan step (mean over all replans);
+    ``cost_spread_relative``, the median over tasks of :func:`_cost_spread_summary`'s value
+    (near 0: the costs did not separate the samples).
     """
     n = len(results)
     if n == 0:
@@ -307,6 +309,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     seconds = sum(float(r.get("planning_seconds", 0.0)) for r in results)
     out["num_replans"] = replans
     out["planning_seconds_per_replan"] = seconds / replans if replans else float("nan")
+    # median over tasks of each task's median relative cost spread (NaN for rows that do not plan)
+    rel = [float(r["cost_spread_relative"]) for r in results if math.isfinite(float(r.get("cost_spread_relative", float("nan"))))]
+    out["cost_spread_relative"] = float(np.median(rel)) if rel else float("nan")
     out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
     return out
 
@@ -484,13 +489,13 @@ class _RowRunner:
         initial = task.evaluate(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
-        planning_seconds, replans = 0.0, 0
+        planning_seconds, replans, spreads = 0.0, 0, []
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
             run_calibrated_camera(env, task, cfg.suite.max_steps, **row.tracker_options)
         else:
-            planning_seconds, replans = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
+            planning_seconds, replans, spreads = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
         final = task.evaluate(env)
         env.close()
         result = {
@@ -510,6 +515,7 @@ class _RowRunner:
             "steps": cfg.suite.max_steps,
             "num_replans": replans,
             "planning_seconds": planning_seconds,
+            **_cost_spread_summary(spreads),
             "wall_seconds": time.perf_counter() - start,
         }
         return result, (record if record_gif and record["real"] else None)
@@ -557,6 +563,7 @@ class _RowRunner:
             goal_examples=None if goal_images is None else goal_images.unsqueeze(0),
         )
         planning_seconds, replans = 0.0, 0
+        spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
         predicted = None
         offset = 0
         for _ in range(self.cfg.suite.max_steps):
@@ -564,6 +571,9 @@ class _RowRunner:
             if info.replanned:
                 planning_seconds += info.planning_seconds
                 replans += 1
+                first = info.history[0] if info.history else {}
+                if "median_cost" in first and "best_cost" in first:
+                    spreads.append((float(first["best_cost"]), float(first["median_cost"])))
                 if info.predicted is not None:
                     predicted, offset = info.predicted, 0
             timestep = env.step(action)
@@ -578,7 +588,23 @@ class _RowRunner:
                 offset += 1
         if sim_env is not None:
             sim_env.close()
-        return planning_seconds, replans
+        return planning_seconds, replans, spreads
+
+
+def _cost_spread_summary(spreads: list[tuple[float, float]]) -> dict[str, float]:
+    """How much the objective told the samples apart at each replan's first CEM iteration.
+
+    ``cost_spread``: median over replans of (median sample cost - best sample cost), in the
+    cost's units; ``cost_spread_relative``: the same divided by the median cost. Near 0 means
+    flat costs: the model predicted the same future for every sample (e.g. no contact within
+    the horizon), so the plan is effectively random. NaN without replans (random/scripted rows).
+    """
+    gaps = [m - b for b, m in spreads if np.isfinite(b) and np.isfinite(m)]
+    rel = [(m - b) / abs(m) for b, m in spreads if np.isfinite(b) and np.isfinite(m) and m != 0]
+    return {
+        "cost_spread": float(np.median(gaps)) if gaps else float("nan"),
+        "cost_spread_relative": float(np.median(rel)) if rel else float("nan"),
+    }
 
 
 def _uses_designated_pixels(cost: Any) -> bool:
@@ -696,7 +722,8 @@ def run_benchmark(
             print(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
-                f"plan={result['planning_seconds'] / max(result['num_replans'], 1):.2f} s/replan",
+                f"plan={result['planning_seconds'] / max(result['num_replans'], 1):.2f} s/replan "
+                f"cost spread={result.get('cost_spread_relative', float('nan')):.3g}",
                 flush=True,
             )
     summary = merge_results(cfg, [output_dir], write=num_shards == 1)

@@ -144,6 +144,14 @@ def _as_vector(value: float | Sequence[float] | None, name: str) -> torch.Tensor
     return t
 
 
+
+def _median_finite(costs: torch.Tensor) -> float:
+    """Median of the evaluated (finite) costs: ``median - best`` says how much the objective
+    separates the samples (0 = a flat objective, e.g. a model that predicts no effect)."""
+    finite = costs[torch.isfinite(costs)]
+    return float(finite.median()) if finite.numel() else math.inf
+
+
 class SamplingOptimizer(Optimizer):
     """Shared machinery: decision space with action repeat, admissible range, warm start.
 
@@ -443,6 +451,7 @@ class CEM(SamplingOptimizer):
                     "num_rejected": float((~ok).sum()),
                     "best_cost": float(costs[order[0]]),
                     "elite_mean_cost": float(costs[order[:k]].mean()),
+                    "median_cost": _median_finite(costs),
                     "mean_std": float(std.mean()),
                 }
             )
@@ -605,6 +614,7 @@ class MPPI(SamplingOptimizer):
                     "num_samples": float(x.shape[0]),
                     "num_rejected": float((~ok).sum()),
                     "best_cost": float(costs[i_best]),
+                    "median_cost": _median_finite(costs),
                     "weighted_cost": float((weights * costs.nan_to_num(posinf=0.0)).sum()),
                     "mean_std": float(std.mean()),
                 }
