@@ -285,7 +285,7 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     distance, improvement (initial minus final distance) and pixel distances with the
     standard error of the mean; planning seconds per replan step (mean over all replans);
     ``cost_spread_relative``, the median over tasks of :func:`_cost_spread_summary`'s value
-    (near 0: the costs did not separate the samples).
+    (near 0: the first CEM iteration's best sample was no better than its median one).
     """
     n = len(results)
     if n == 0:
@@ -595,9 +595,12 @@ def _cost_spread_summary(spreads: list[tuple[float, float]]) -> dict[str, float]
     """How much the objective told the samples apart at each replan's first CEM iteration.
 
     ``cost_spread``: median over replans of (median sample cost - best sample cost), in the
-    cost's units; ``cost_spread_relative``: the same divided by the median cost. Near 0 means
-    flat costs: the model predicted the same future for every sample (e.g. no contact within
-    the horizon), so the plan is effectively random. NaN without replans (random/scripted rows).
+    cost's units; ``cost_spread_relative``: the same divided by the median cost. 0 means the
+    best sample was no better than the median one: either the costs were flat (the model
+    predicted the same outcome for every sample, e.g. no contact within the horizon) or most
+    samples already did as well as possible (a finished task: with the simulator as the model
+    it is exactly 0 once the block sits at its goal). Read it beside the improvement, and
+    compare rows on the same tasks. NaN without replans (random/scripted rows).
     """
     gaps = [m - b for b, m in spreads if np.isfinite(b) and np.isfinite(m)]
     rel = [(m - b) / abs(m) for b, m in spreads if np.isfinite(b) and np.isfinite(m) and m != 0]

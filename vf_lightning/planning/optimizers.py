@@ -147,7 +147,7 @@ def _as_vector(value: float | Sequence[float] | None, name: str) -> torch.Tensor
 
 def _median_finite(costs: torch.Tensor) -> float:
     """Median of the evaluated (finite) costs: ``median - best`` says how much the objective
-    separates the samples (0 = a flat objective, e.g. a model that predicts no effect)."""
+    separated the samples (0 = the best sample is no better than the median one)."""
     finite = costs[torch.isfinite(costs)]
     return float(finite.median()) if finite.numel() else math.inf
 
