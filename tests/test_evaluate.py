@@ -59,6 +59,7 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
     assert task["planning_seconds"] > 0 and isinstance(task["success"], bool) and isinstance(task["success_pixels"], bool)
     # how much the first CEM iteration's costs separated the samples (finite for a planning row)
     assert task["cost_spread"] >= 0 and task["cost_spread_relative"] >= 0
+    assert task["predicted_pixel_motion_max"] >= task["predicted_pixel_motion"] >= 0
     summary = json.loads((out / "results.json").read_text())
     assert summary["rows"]["predictor_propagation"]["num_tasks"] == 1
     assert summary["missing_tasks"]["predictor_propagation"] == [1, 2, 3]

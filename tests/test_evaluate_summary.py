@@ -67,6 +67,15 @@ def test_cost_spread_summary_flags_flat_costs():
     assert math.isnan(summarize([{"success": True, "final_distance": 0.0, "improvement": 0.1}])["cost_spread_relative"])
 
 
+def test_motion_summary_median_and_max_over_replans():
+    from vf_lightning.evaluation.benchmark import _motion_summary
+
+    assert _motion_summary([0.1, 3.0, 0.2]) == {"predicted_pixel_motion": 0.2, "predicted_pixel_motion_max": 3.0}
+    assert all(math.isnan(v) for v in _motion_summary([]).values())
+    tasks = [{"success": False, "final_distance": 0.1, "improvement": 0.0, "predicted_pixel_motion": v} for v in (0.1, 0.5, 9.0)]
+    assert summarize(tasks)["predicted_pixel_motion"] == pytest.approx(0.5)
+
+
 def test_multiobjective_rows_report_moved_and_stationary_improvement():
     results = [
         {"success": False, "final_distance": 0.1, "improvement": 0.0, "moved_pixel_improvement": 10.0, "stationary_pixel_improvement": -1.0},

@@ -80,6 +80,8 @@ def test_oracle_closed_loop_pushes_the_block_toward_the_goal_with_warm_start():
         obs = observe(env, ts)
     d1 = np.linalg.norm(env.ground_truth().object_positions[0, :2] - goal_world[:2])
     assert d1 < d0 - 0.02, (d0, d1)
+    # one entry per CEM iteration; the gripper starts behind the block, so some sample pushes it
+    assert len(info.max_pixel_motion) == 2 and max(info.max_pixel_motion) > 1.0
     # first replan from the sampler/prior, later ones warm-started from the shifted previous plan
     assert optimizer.initial_means[0] is None
     mean, std = optimizer.initial_means[1]
@@ -104,6 +106,7 @@ def test_video_predictor_controller_two_steps_with_predictor_propagation_and_rep
         infos.append(info)
         obs = observe(env, env.step(action))
     assert [i.replanned for i in infos] == [True, False, True]
+    assert len(infos[0].max_pixel_motion) == 1 and infos[0].max_pixel_motion[0] >= 0 and infos[1].max_pixel_motion == []
     assert infos[1].planning_seconds == 0.0 and torch.equal(infos[1].plan, infos[0].plan)
     pred = infos[0].predicted
     assert pred.images.shape == (1, 3, 2, 3, 48, 64) and pred.pixel_distributions.shape == (1, 3, 2, 1, 48, 64)
@@ -215,3 +218,33 @@ def test_bf16_rollouts_match_fp32():
     assert (fp32.pixel_distributions - bf16.pixel_distributions).abs().max() < 1e-3
     with pytest.raises(ValueError, match="precision must be '32', 'bf16' or 'auto'; got 'fp8'"):
         VideoPredictor(net, precision="fp8")
+
+
+def test_objective_reports_the_largest_predicted_designated_pixel_motion():
+    """Sample k's designated pixel ends (0, 2, 5) px right of its start: the diagnostic is 5."""
+    from vf_lightning.base import Goal, Rollout
+    from vf_lightning.planning.predictor import PlanningContext, Predictor, objective
+
+    start = torch.zeros(1, 1, 24, 32)
+    start[0, 0, 10, 10] = 1.0
+
+    class Shifting(Predictor):
+        def rollout(self, context, actions, pixel_distributions):
+            m, h = actions.shape[:2]
+            out = torch.zeros(m, h, 1, 1, 24, 32)
+            for k, shift in enumerate((0, 2, 5)[:m]):
+                out[k, :, 0, 0, 10, 10 + shift] = 1.0
+            return Rollout(actions=actions, pixel_distributions=out)
+
+    context = PlanningContext(images=torch.zeros(1, 1, 3, 24, 32))
+    goal = Goal(goal_pixels=torch.tensor([[[10.0, 20.0]]]))
+    diagnostics: dict = {}
+    fn = objective(Shifting(), PixelDistanceCost(), context, start, goal, diagnostics)
+    costs = fn(torch.zeros(3, 4, 2))
+    assert costs.shape == (3,) and costs[2] < costs[1] < costs[0]
+    fn(torch.zeros(1, 4, 2))
+    assert diagnostics["max_pixel_motion"] == pytest.approx([5.0, 0.0])
+    # without designated pixels there is nothing to report
+    none: dict = {}
+    objective(Shifting(), lambda r, g: torch.zeros(r.actions.shape[0]), context, None, None, none)(torch.zeros(2, 4, 2))
+    assert none == {}

@@ -285,7 +285,8 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     distance, improvement (initial minus final distance) and pixel distances with the
     standard error of the mean; planning seconds per replan step (mean over all replans);
     ``cost_spread_relative``, the median over tasks of :func:`_cost_spread_summary`'s value
-    (near 0: the first CEM iteration's best sample was no better than its median one).
+    (near 0: the first CEM iteration's best sample was no better than its median one), and
+    ``predicted_pixel_motion``, the median over tasks of :func:`_motion_summary`'s value.
     """
     n = len(results)
     if n == 0:
@@ -312,6 +313,8 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     # median over tasks of each task's median relative cost spread (NaN for rows that do not plan)
     rel = [float(r["cost_spread_relative"]) for r in results if math.isfinite(float(r.get("cost_spread_relative", float("nan"))))]
     out["cost_spread_relative"] = float(np.median(rel)) if rel else float("nan")
+    motion = [float(r["predicted_pixel_motion"]) for r in results if math.isfinite(float(r.get("predicted_pixel_motion", float("nan"))))]
+    out["predicted_pixel_motion"] = float(np.median(motion)) if motion else float("nan")
     out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
     return out
 
@@ -489,13 +492,13 @@ class _RowRunner:
         initial = task.evaluate(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
-        planning_seconds, replans, spreads = 0.0, 0, []
+        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": []}
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
             run_calibrated_camera(env, task, cfg.suite.max_steps, **row.tracker_options)
         else:
-            planning_seconds, replans, spreads = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
+            planning_seconds, replans, diag = self._run_mpc(env, task, timestep, seed, env_config, record if record_gif else None)
         final = task.evaluate(env)
         env.close()
         result = {
@@ -515,7 +518,8 @@ class _RowRunner:
             "steps": cfg.suite.max_steps,
             "num_replans": replans,
             "planning_seconds": planning_seconds,
-            **_cost_spread_summary(spreads),
+            **_cost_spread_summary(diag["spreads"]),
+            **_motion_summary(diag["motions"]),
             "wall_seconds": time.perf_counter() - start,
         }
         return result, (record if record_gif and record["real"] else None)
@@ -564,6 +568,7 @@ class _RowRunner:
         )
         planning_seconds, replans = 0.0, 0
         spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
+        motions: list[float] = []  # largest predicted designated-pixel motion of each first iteration (px)
         predicted = None
         offset = 0
         for _ in range(self.cfg.suite.max_steps):
@@ -571,6 +576,8 @@ class _RowRunner:
             if info.replanned:
                 planning_seconds += info.planning_seconds
                 replans += 1
+                if info.max_pixel_motion:
+                    motions.append(float(info.max_pixel_motion[0]))
                 first = info.history[0] if info.history else {}
                 if "median_cost" in first and "best_cost" in first:
                     spreads.append((float(first["best_cost"]), float(first["median_cost"])))
@@ -588,7 +595,17 @@ class _RowRunner:
                 offset += 1
         if sim_env is not None:
             sim_env.close()
-        return planning_seconds, replans, spreads
+        return planning_seconds, replans, {"spreads": spreads, "motions": motions}
+
+
+def _motion_summary(motions: list[float]) -> dict[str, float]:
+    """``predicted_pixel_motion``: median over replans of the largest predicted displacement
+    (px) of a designated pixel among the first CEM iteration's samples; ``..._max``: its
+    maximum over replans. Near 0: no sample was predicted to move the designated object (no
+    predicted contact), so the costs cannot rank the samples. NaN without designated pixels."""
+    if not motions:
+        return {"predicted_pixel_motion": float("nan"), "predicted_pixel_motion_max": float("nan")}
+    return {"predicted_pixel_motion": float(np.median(motions)), "predicted_pixel_motion_max": float(np.max(motions))}
 
 
 def _cost_spread_summary(spreads: list[tuple[float, float]]) -> dict[str, float]:
@@ -726,7 +743,8 @@ def run_benchmark(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
                 f"plan={result['planning_seconds'] / max(result['num_replans'], 1):.2f} s/replan "
-                f"cost spread={result.get('cost_spread_relative', float('nan')):.3g}",
+                f"cost spread={result.get('cost_spread_relative', float('nan')):.3g} "
+                f"predicted pixel motion={result.get('predicted_pixel_motion', float('nan')):.2f} px",
                 flush=True,
             )
     summary = merge_results(cfg, [output_dir], write=num_shards == 1)

@@ -44,6 +44,9 @@ class PlanInfo:
         estimate: where the designated pixels were taken to be (``None`` without them).
         predicted: the predictor's rollout of the plan (``M = 1``) if recorded, else ``None``.
         history: the optimizer's per-iteration diagnostics.
+        max_pixel_motion: per objective call of this replan (one per CEM iteration), the largest
+            predicted displacement (px) of a designated pixel over the samples (see
+            :func:`vf_lightning.planning.predictor.objective`); empty without designated pixels.
     """
 
     replanned: bool
@@ -53,6 +56,7 @@ class PlanInfo:
     estimate: TrackEstimate | None
     predicted: Rollout | None = None
     history: list[dict[str, float]] = field(default_factory=list)
+    max_pixel_motion: list[float] = field(default_factory=list)
 
 
 class VisualMPC:
@@ -212,11 +216,12 @@ class VisualMPC:
         context = self._context(sim_state)
         replan = self.result is None or self.steps_since_plan >= self.replan_every
         seconds = 0.0
+        diagnostics: dict[str, list[float]] = {}
         if replan:
             initial_mean = initial_std = None
             if self.warm_start and self.result is not None and hasattr(self.optimizer, "warm_start"):
                 initial_mean, initial_std = self.optimizer.warm_start(self.result, shift=self.steps_since_plan)
-            fn = objective(self.predictor, self.cost, context, self._distributions(self.estimate), self._goal(self.estimate))
+            fn = objective(self.predictor, self.cost, context, self._distributions(self.estimate), self._goal(self.estimate), diagnostics)
             state = torch.as_tensor(observation.state, dtype=torch.float32) if observation.state is not None else None
             kwargs = {"state": state} if "state" in inspect.signature(self.optimizer.optimize).parameters else {}
             start = time.perf_counter()
@@ -248,5 +253,6 @@ class VisualMPC:
             estimate=self.estimate,
             predicted=predicted,
             history=list(self.result.history) if replan else [],
+            max_pixel_motion=list(diagnostics.get("max_pixel_motion", [])),
         )
         return action.numpy(), info

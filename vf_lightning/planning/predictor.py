@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from vf_lightning.base import Rollout
-from vf_lightning.planning.pixels import points_to_distributions
+from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 from vf_lightning.precision import resolve_precision
 from vf_lightning.registry import import_class_path
 
@@ -358,10 +358,24 @@ def objective(
     context: PlanningContext,
     pixel_distributions: torch.Tensor | None,
     goal: Any,
+    diagnostics: dict[str, list[float]] | None = None,
 ) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The optimizer's black box: ``actions [M, H, A] -> cost(predictor.rollout(...), goal) [M]``."""
+    """The optimizer's black box: ``actions [M, H, A] -> cost(predictor.rollout(...), goal) [M]``.
+
+    ``diagnostics``: when given (and the rollout carries designated-pixel distributions), each
+    call appends to ``diagnostics["max_pixel_motion"]`` the largest predicted displacement
+    (px) of a designated pixel's expected position, from the start to the last predicted
+    frame, over the samples, views and pixels. 0 for every sample means that the model
+    predicted no sample moving the designated object, e.g. no contact within the horizon.
+    """
+    start = distribution_mean(pixel_distributions.float()) if pixel_distributions is not None else None  # [V, P, 2]
 
     def evaluate(actions: torch.Tensor) -> torch.Tensor:
-        return cost(predictor.rollout(context, actions, pixel_distributions), goal)
+        rollout = predictor.rollout(context, actions, pixel_distributions)
+        if diagnostics is not None and start is not None and rollout.pixel_distributions is not None:
+            final = distribution_mean(rollout.pixel_distributions[:, -1].float())  # [M, V, P, 2]
+            motion = (final - start.to(final.device)).norm(dim=-1)
+            diagnostics.setdefault("max_pixel_motion", []).append(float(motion.max()))
+        return cost(rollout, goal)
 
     return evaluate
