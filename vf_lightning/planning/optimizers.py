@@ -144,7 +144,6 @@ def _as_vector(value: float | Sequence[float] | None, name: str) -> torch.Tensor
     return t
 
 
-
 def _median_finite(costs: torch.Tensor) -> float:
     """Median of the evaluated (finite) costs: ``median - best`` says how much the objective
     separated the samples (0 = the best sample is no better than the median one)."""
