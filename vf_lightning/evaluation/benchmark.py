@@ -310,11 +310,10 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     seconds = sum(float(r.get("planning_seconds", 0.0)) for r in results)
     out["num_replans"] = replans
     out["planning_seconds_per_replan"] = seconds / replans if replans else float("nan")
-    # median over tasks of each task's median relative cost spread (NaN for rows that do not plan)
-    rel = [float(r["cost_spread_relative"]) for r in results if math.isfinite(float(r.get("cost_spread_relative", float("nan"))))]
-    out["cost_spread_relative"] = float(np.median(rel)) if rel else float("nan")
-    motion = [float(r["predicted_pixel_motion"]) for r in results if math.isfinite(float(r.get("predicted_pixel_motion", float("nan"))))]
-    out["predicted_pixel_motion"] = float(np.median(motion)) if motion else float("nan")
+    # planning diagnostics: median over the tasks that have them (NaN for rows that do not plan)
+    for key in ("cost_spread_relative", "predicted_pixel_motion"):
+        values = [float(r[key]) for r in results if math.isfinite(float(r.get(key, float("nan"))))]
+        out[key] = float(np.median(values)) if values else float("nan")
     out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
     return out
 

@@ -273,8 +273,6 @@ class SimulatorPredictor(Predictor):
         self.env.set_sim_state(context.sim_state)
         offset = 0.0
         if pixel_distributions is not None:
-            from vf_lightning.planning.pixels import distribution_mean
-
             offset = distribution_mean(pixel_distributions).numpy() - _points(self.env.ground_truth())[objects].transpose(1, 0, 2)
         env, physics = self.env, self.env.physics
         for i in range(m):
