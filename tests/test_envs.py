@@ -267,6 +267,25 @@ def test_task_specs_shapes_and_goal_image(family):
         assert 0.2 * env.config.arena - 1e-6 <= goal_d <= 0.25 * env.config.arena + 1e-6
 
 
+@render
+@needs_gl
+def test_scripted_plan_reaches_and_pushes_the_block_without_stepping():
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=1, action_space="xy", seed=0)
+    spec = tasks.make_task("push", env, seed=1000)
+    before = env.physics.data.time
+    plan = tasks.scripted_plan(env, spec, max_steps=45)
+    assert plan.shape == (45, 2)
+    assert env.physics.data.time == before  # planning does not execute anything
+    np.testing.assert_array_equal(plan[-1], 0.0)  # padded with hold actions
+    start = env.ground_truth().object_positions[0, :2].copy()
+    steps = tasks.scripted_baseline(env, spec, max_steps=45)
+    assert len(steps) == 45
+    # it reaches and pushes the block (here 11 cm; where it ends is the baseline's own error)
+    assert np.linalg.norm(env.ground_truth().object_positions[0, :2] - start) > 0.05
+
+
 def test_task_family_requirements_are_named():
     from vf_lightning.envs import tasks
 

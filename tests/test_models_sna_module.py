@@ -221,6 +221,16 @@ def test_track_errors_score_the_advected_pixels_against_the_objects():
     still_object[:, :, :, 1] = points_to_distributions(torch.tensor([10.0, 24.0]), h, w)  # 20 px off
     error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
     assert float(error) < 1e-2
+    # ... unless track_still_weight puts it back in the loss (not in the reported error),
+    # relative to the one moving object per sample: 0.25 * 20^2 per predicted frame
+    module.track_loss = "squared"
+    _, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    assert float(loss) < 1e-3
+    module.track_still_weight = 0.25
+    error, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    assert float(error) < 1e-2
+    assert float(loss) == pytest.approx(0.25 * 400.0, rel=1e-3)
+    module.track_still_weight = 0.0
     module.track_moving_px = 0.0
     error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
     assert float(error) == pytest.approx(10.0, abs=1e-2)  # half the scored objects are 20 px off
@@ -256,3 +266,5 @@ def test_track_loss_needs_object_tracks_in_the_batch():
         make_module(track_loss="l1")
     with pytest.raises(ValueError, match=r"track_moving_px must be >= 0 \(pixels\); got -1"):
         make_module(track_moving_px=-1)
+    with pytest.raises(ValueError, match=r"track_still_weight must be >= 0; got -0.5"):
+        make_module(track_still_weight=-0.5)

@@ -53,6 +53,7 @@ __all__ = [
     "direction_sector",
     "make_task",
     "scripted_baseline",
+    "scripted_plan",
 ]
 
 FAMILIES = ("push", "multiobj", "relative", "lift", "cloth_fold")
@@ -419,6 +420,20 @@ def scripted_baseline(
 ) -> list[dm_env.TimeStep]:
     """Run the calibrated-camera baseline (paper §7) open loop on ``task`` from the current state.
 
+    Executes :func:`scripted_plan` (same arguments) and returns the time steps it produced.
+    """
+    return [env.step(a) for a in scripted_plan(env, task, max_steps, orientation, **baseline_options)]
+
+
+def scripted_plan(
+    env: TabletopEnv,
+    task: TaskSpec,
+    max_steps: int | None = None,
+    orientation: str = "ground_truth",
+    **baseline_options: Any,
+) -> np.ndarray:
+    """The calibrated-camera baseline's (paper §7) open-loop actions ``[N, A]`` for ``task`` from the current state.
+
     Uses the first moving designated point: its designated pixel and goal pixel in every view
     (triangulated with several views, else deprojected onto the object plane), the exact
     camera matrices, and the object's yaw from ground truth to orient the grasp (cloth: the
@@ -430,7 +445,8 @@ def scripted_baseline(
             or ``"fixed"`` (yaw 0, what a pixel-only controller knows).
         baseline_options: fields of :class:`CalibratedCameraBaseline` (heights, steps).
 
-    Returns the time steps it produced.
+    Returns the actions; nothing is executed. With ``max_steps`` there are exactly that many
+    (the plan cut, or padded with hold actions).
     """
     if orientation not in ("ground_truth", "fixed"):
         raise ValueError(f"orientation={orientation!r} must be 'ground_truth' or 'fixed'")
@@ -479,17 +495,15 @@ def scripted_baseline(
     )
     if task.family == "lift":
         actions = actions[: _hold_index(actions, env)]
-    if max_steps is not None:
-        actions = actions[:max_steps]
-    steps = [env.step(a) for a in actions]
-    if max_steps is not None:
-        hold = np.zeros(env.config.action_dim)
-        if "grasp" in env.config.action_names and task.family == "lift":
-            hold[-1] = 1.0
-        elif "grasp" in env.config.action_names:
-            hold[-1] = -1.0
-        steps += [env.step(hold) for _ in range(max_steps - len(actions))]
-    return steps
+    if max_steps is None:
+        return actions
+    actions = actions[:max_steps]
+    hold = np.zeros(env.config.action_dim)
+    if "grasp" in env.config.action_names and task.family == "lift":
+        hold[-1] = 1.0
+    elif "grasp" in env.config.action_names:
+        hold[-1] = -1.0
+    return np.concatenate([actions, np.tile(hold, (max_steps - len(actions), 1))]).reshape(max_steps, -1)
 
 
 def _hold_index(actions: np.ndarray, env: TabletopEnv) -> int:

@@ -179,6 +179,14 @@ class VideoPredictionModule(LightningModule):
             (the large majority) the net learned to copy the previous frame everywhere, its
             flows fell to ~0.001 px within 500 steps and never recovered (session 7).
             ``val/track_px`` is reported over the same objects.
+        track_still_weight: with ``track_moving_px > 0``, the objects that do not move enter the
+            loss too, each with this weight relative to a moving one (the sum is still divided
+            by the number of moving objects, so 0 is the moving-only loss). Measured reason:
+            with moving objects only, nothing penalises a still pixel drifting, and the
+            step-2200 model of session 8 moved the designated pixel 1.9 px on average for
+            samples that never touch the block against 2.6 px for those that push it
+            (10 px true; ``benchmarks/bench_cost_ranking.py``), so CEM could not tell them
+            apart. 1 with ``track_moving_px 0`` is session 7's collapsed run A.
     """
 
     def __init__(
@@ -199,12 +207,15 @@ class VideoPredictionModule(LightningModule):
         track_weight: float = 0.0,
         track_loss: Literal["squared", "distance"] = "squared",
         track_moving_px: float = 1.0,
+        track_still_weight: float = 0.0,
     ) -> None:
         super().__init__()
         if loss not in ("l1", "l2"):
             raise ValueError(f"loss must be 'l1' or 'l2'; got {loss!r}")
         if not track_moving_px >= 0:
             raise ValueError(f"track_moving_px must be >= 0 (pixels); got {track_moving_px}")
+        if not track_still_weight >= 0:
+            raise ValueError(f"track_still_weight must be >= 0; got {track_still_weight}")
         if track_loss not in ("squared", "distance"):
             raise ValueError(f"track_loss must be 'squared' or 'distance'; got {track_loss!r}")
         if lr_decay_steps is not None and not 0 <= lr_decay_steps[0] < lr_decay_steps[1]:
@@ -242,6 +253,7 @@ class VideoPredictionModule(LightningModule):
         self.track_weight = float(track_weight)
         self.track_loss = track_loss
         self.track_moving_px = float(track_moving_px)
+        self.track_still_weight = float(track_still_weight)
         self.val_model = SequenceImageMetrics()
         self.val_copy_last = SequenceImageMetrics()
         self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
@@ -306,10 +318,13 @@ class VideoPredictionModule(LightningModule):
         c = self.net.context_frames
         start, true = pixels[:, c - 1], pixels[:, c:]  # [B, V, N, 2], [B, T-c, V, N, 2]
         pred = distribution_mean(out.pixel_distributions[:, c - 1 :].float())
-        valid = visible[:, c - 1 : c] & visible[:, c:]  # [B, T-c, V, N]
+        seen = visible[:, c - 1 : c] & visible[:, c:]  # [B, T-c, V, N]
+        still = torch.zeros_like(seen)
+        valid = seen
         if self.track_moving_px > 0:
             moving = (pixels[:, -1] - start).norm(dim=-1) > self.track_moving_px  # [B, V, N]
-            valid = valid & moving[:, None]
+            valid = seen & moving[:, None]
+            still = seen & ~moving[:, None]
         valid = valid.float()
         count = valid.sum().clamp_min(1.0)
         # sqrt(d^2 + eps): the distance, with a finite gradient where it is 0
@@ -317,7 +332,8 @@ class VideoPredictionModule(LightningModule):
         error = (squared + 1e-6).sqrt()
         static = (start[:, None] - true).norm(dim=-1)
         loss = squared if self.track_loss == "squared" else error
-        return (error * valid).sum() / count, (static * valid).sum() / count, (loss * valid).sum() / count
+        weight = valid + self.track_still_weight * still.float()
+        return (error * valid).sum() / count, (static * valid).sum() / count, (loss * weight).sum() / count
 
     def _losses(
         self, out: PredictionOutput, images: torch.Tensor, states: torch.Tensor | None

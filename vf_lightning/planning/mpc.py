@@ -161,22 +161,14 @@ class VisualMPC:
 
     def _context(self, sim_state: Any) -> PlanningContext:
         """The last ``Tc`` real frames; before ``Tc`` frames exist, the first is repeated at rest."""
-        tc = int(getattr(self.predictor, "context_frames", 1))
-        frames = self.frames[-tc:]
-        pad = tc - len(frames)
-        frames = [self.frames[0]] * pad + frames
-        acts = self.executed[-(tc - 1):] if tc > 1 else []
-        acts = [torch.zeros(self.action_dim)] * (tc - 1 - len(acts)) + list(acts)
-        states = None
-        if self.states:
-            st = self.states[-tc:]
-            states = torch.stack([torch.as_tensor(s, dtype=torch.float32) for s in [self.states[0]] * (tc - len(st)) + st])
-        return PlanningContext(
-            images=torch.stack(frames),
-            states=states,
-            actions=torch.stack(acts) if tc > 1 else None,
-            sim_state=sim_state,
-            designated_objects=self.designated_objects,
+        return PlanningContext.from_history(
+            self.frames,
+            self.states,
+            self.executed,
+            int(getattr(self.predictor, "context_frames", 1)),
+            self.action_dim,
+            sim_state,
+            self.designated_objects,
         )
 
     def _goal(self, estimate: TrackEstimate | None) -> Goal:

@@ -69,6 +69,46 @@ class PlanningContext:
     designated_objects: Sequence[int] | None = None
     extras: dict[str, Any] = field(default_factory=dict)
 
+    @classmethod
+    def from_history(
+        cls,
+        frames: Sequence[torch.Tensor],
+        states: Sequence[Any],
+        executed: Sequence[torch.Tensor],
+        context_frames: int,
+        action_dim: int,
+        sim_state: Any = None,
+        designated_objects: Sequence[int] | None = None,
+    ) -> PlanningContext:
+        """The context of the current step from an episode's history.
+
+        Args:
+            frames: every real frame so far, ``[V, C, Hh, Ww]`` each, the current one last.
+            states: their robot states ``[S]`` (empty: no states).
+            executed: the actions ``[A]`` executed between them.
+            context_frames: ``Tc``; before ``Tc`` frames exist, the first is repeated, at rest
+                (zero actions).
+        """
+        tc = int(context_frames)
+        if tc < 1:
+            raise ValueError(f"context_frames must be >= 1; got {context_frames}")
+        recent = list(frames[-tc:])
+        recent = [frames[0]] * (tc - len(recent)) + recent
+        acts = list(executed[-(tc - 1):]) if tc > 1 else []
+        acts = [torch.zeros(action_dim)] * (tc - 1 - len(acts)) + acts
+        stacked_states = None
+        if len(states):
+            st = list(states[-tc:])
+            st = [states[0]] * (tc - len(st)) + st
+            stacked_states = torch.stack([torch.as_tensor(s, dtype=torch.float32) for s in st])
+        return cls(
+            images=torch.stack(recent),
+            states=stacked_states,
+            actions=torch.stack(acts) if tc > 1 else None,
+            sim_state=sim_state,
+            designated_objects=designated_objects,
+        )
+
 
 class Predictor(ABC):
     """Batched rollouts ``[M, H, A] -> Rollout`` for the planner."""

@@ -1,0 +1,135 @@
+"""Planning-readiness of a predictor: does it rank CEM's samples as the simulator does?
+
+For each task of a benchmark suite, walks the calibrated-camera baseline's scripted push
+(gripper far -> touching -> pushing) and, every ``--probe_every`` steps, scores the same
+``M`` first-iteration samples with the checkpoint and with the simulator, both through the
+row's own cost (``vf_lightning.evaluation.ranking``: rank correlation, pick quality, contact
+detection AUC). Minutes per checkpoint where a closed-loop row takes hours, and it measures
+the failure that the closed-loop rows show (no predicted contact, nothing to rank).
+
+    python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
+        --checkpoint outputs/sna_planning/checkpoints/last.ckpt --tasks 0:5
+    python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
+        --checkpoint simulator --tasks 0:2          # the oracle against itself: spearman 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from vf_lightning import registry
+from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation.ranking import probe_task, summarize_probes
+
+
+def load_config(path: str) -> bm.BenchmarkConfig:
+    parser = bm._parser()
+    args = parser.parse_args(["--config", path])
+    init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
+    keys = ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads")
+    return bm.BenchmarkConfig(**{k: init[k] for k in keys})
+
+
+def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float) -> dict:
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+    from vf_lightning.planning.predictor import SimulatorPredictor, VideoPredictor
+
+    rows = {r.name: r for r in cfg.rows}
+    if row_name not in rows:
+        raise ValueError(f"--row {row_name!r} is not a row of the config; rows: {sorted(rows)}")
+    cost = registry.build("costs", rows[row_name].cost)
+    sampler = registry.build("samplers", cfg.planner.sampler)
+    m = int(num_samples or cfg.planner.optimizer.get("num_samples", 200))
+    elites = min(int(cfg.planner.optimizer.get("num_elites", 10)), m)
+    model = None
+    if checkpoint != "simulator":
+        model = VideoPredictor.from_checkpoint(checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, precision=cfg.predictor.precision)
+    probes, start = [], time.perf_counter()
+    for index in tasks:
+        family, _ = bm.family_of(cfg.suite, index)
+        seed = cfg.suite.seed + index
+        env_config = bm._env_config(cfg, family)
+        env = TabletopEnv(env_config, seed=seed)
+        task = env_tasks.make_task(family.name, env, seed, **family.options)
+        oracle_env = TabletopEnv(env_config, seed=seed)
+        oracle_env.reset(seed=seed)
+        model_env = None
+        task_model = model
+        if model is None:
+            model_env = TabletopEnv(env_config, seed=seed)
+            model_env.reset(seed=seed)
+            task_model = SimulatorPredictor(model_env, pixel_sigma=cfg.planner.pixel_sigma)
+        results = probe_task(
+            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites
+        )
+        for r in results:
+            r["task_index"] = index
+            print(
+                f"[ranking] task {index} step {r['step']:2d} gripper {100 * r['gripper_distance']:5.1f} cm  contact {r['contact_fraction']:.2f}  "
+                f"spearman {r['spearman']:+.2f}  pick {r['pick_quality']:+.2f}  elites {r['elite_quality']:+.2f}  auc {r['contact_auc']:.2f}  "
+                f"motion model/true (contact) {r['model_motion_contact']:.2f}/{r['true_motion_contact']:.2f} px",
+                flush=True,
+            )
+        probes.extend(results)
+        for e in (env, oracle_env, model_env):
+            if e is not None:
+                e.close()
+    return {
+        "checkpoint": checkpoint,
+        "row": row_name,
+        "tasks": tasks,
+        "num_samples": m,
+        "probe_every": probe_every,
+        "contact_px": contact_px,
+        "seconds": time.perf_counter() - start,
+        "summary": summarize_probes(probes),
+        "probes": probes,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="benchmark YAML (suite, env, planner, rows)")
+    p.add_argument("--checkpoint", action="append", required=True, help="predictor .ckpt, or 'simulator'; repeat to compare")
+    p.add_argument("--row", default="predictor_propagation", help="the row whose cost scores the rollouts")
+    p.add_argument("--tasks", default="0:5", help="task subset, e.g. '0:5'")
+    p.add_argument("--probe_every", type=int, default=5, help="probe every this many steps of the scripted push")
+    p.add_argument("--num_samples", type=int, default=None, help="M (default: the config's optimizer num_samples)")
+    p.add_argument("--contact_px", type=float, default=1.0, help="simulator motion (px) that counts as contact")
+    p.add_argument("--num_threads", type=int, default=1)
+    p.add_argument("--output", default=None, help="write the results as JSON here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.num_threads)
+    try:
+        cfg = load_config(args.config)
+        tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
+        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px) for c in args.checkpoint]
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for res in out:
+        s = res["summary"]
+        print(f"\n{res['checkpoint']} ({res['seconds']:.0f} s)")
+        for scope in ("all", "contact"):
+            print(
+                f"  {scope:7s}: probes {s[f'{scope}/probes']:.0f}  spearman {s[f'{scope}/spearman']:+.3f} (n={s[f'{scope}/spearman_n']:.0f})  "
+                f"pick {s[f'{scope}/pick_quality']:+.3f}  elites {s[f'{scope}/elite_quality']:+.3f}  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  "
+                f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px"
+            )
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps(out, indent=1, default=lambda o: float(o) if isinstance(o, np.floating) else str(o)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Planning-readiness probes (vf_lightning.evaluation.ranking, benchmarks/bench_cost_ranking.py)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from vf_lightning.base import Rollout
+from vf_lightning.evaluation.ranking import (
+    auc,
+    elite_quality,
+    pick_quality,
+    probe_task,
+    rankdata,
+    spearman,
+    summarize_probes,
+)
+from vf_lightning.planning.predictor import Predictor
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_rank_statistics():
+    np.testing.assert_allclose(rankdata(np.array([3.0, 1.0, 3.0, 2.0])), [3.5, 1.0, 3.5, 2.0])
+    x = np.array([0.1, 0.5, 0.2, 0.9])
+    assert spearman(x, x**3) == pytest.approx(1.0)
+    assert spearman(x, -x) == pytest.approx(-1.0)
+    assert np.isnan(spearman(x, np.ones(4)))
+    with pytest.raises(ValueError, match=r"\(4,\) and \(3,\)"):
+        spearman(x, x[:3])
+    labels = np.array([True, False, True, False])
+    assert auc(np.array([2.0, 0.0, 3.0, 1.0]), labels) == 1.0
+    assert auc(np.array([0.0, 2.0, 1.0, 3.0]), labels) == 0.0
+    assert auc(np.zeros(4), labels) == 0.5
+    assert np.isnan(auc(np.arange(4.0), np.ones(4, bool)))
+    true = np.array([5.0, 1.0, 3.0, 4.0, 2.0])  # median 3, best 1
+    assert pick_quality(true, true) == 1.0
+    assert pick_quality(np.array([0.0, 9, 9, 9, 9]), true) == pytest.approx(-1.0)  # picks cost 5
+    assert pick_quality(np.array([9.0, 9, 0, 9, 9]), true) == 0.0  # picks the median
+    assert np.isnan(pick_quality(true, np.ones(5)))
+    # elites: the true best two cost 1.5 on average, the median 3
+    assert elite_quality(true, true, 2) == 1.0
+    assert elite_quality(np.array([0.0, 9, 9, 9, 1]), true, 2) == pytest.approx((3 - 3.5) / 1.5)
+    with pytest.raises(ValueError, match="num_elites must be in \\[1, 5\\]; got 6"):
+        elite_quality(true, true, 6)
+
+
+class StaticPredictor(Predictor):
+    """A model that never predicts the designated object moving (no contact, ever)."""
+
+    context_frames = 2
+
+    def rollout(self, context, actions, pixel_distributions):
+        m, h = actions.shape[:2]
+        pd = pixel_distributions.unsqueeze(0).unsqueeze(0).expand(m, h, *pixel_distributions.shape)
+        return Rollout(actions=actions, images=None, pixel_distributions=pd.clone())
+
+
+def _task(seed: int = 1000):
+    from vf_lightning.envs import make_env, tasks
+
+    env = make_env(num_objects=1, action_space="xy", seed=seed)
+    task = tasks.make_task("push", env, seed)
+    oracle_env = make_env(num_objects=1, action_space="xy", seed=seed)
+    return env, task, oracle_env
+
+
+def _probe(model, env, task, oracle_env, **kw):
+    from vf_lightning import registry
+
+    cost = registry.build("costs", {"name": "pixel_distance", "final_step_weight": 10.0})
+    sampler = registry.build("samplers", {"name": "gaussian", "std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]})
+    return probe_task(model, cost, sampler, env, task, oracle_env, horizon=13, num_samples=24, max_steps=24, probe_every=8, seed=0, **kw)
+
+
+@pytest.mark.render
+def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
+    from vf_lightning.planning.predictor import SimulatorPredictor
+
+    env, task, oracle_env = _task()
+    from vf_lightning.envs import make_env
+
+    model_env = make_env(num_objects=1, action_space="xy", seed=1000)
+    exact = _probe(SimulatorPredictor(model_env), env, task, oracle_env)
+    assert [r["step"] for r in exact] == [0, 8, 16]
+    with_contact = [r for r in exact if 0 < r["contact_fraction"] < 1]
+    assert with_contact, "no probe had samples both reaching and missing the block"
+    for r in with_contact:
+        assert r["spearman"] == pytest.approx(1.0)
+        assert r["elite_quality"] == pytest.approx(1.0) or np.isnan(r["elite_quality"])
+        assert r["contact_auc"] == 1.0
+        assert r["model_motion_contact"] == pytest.approx(r["true_motion_contact"], abs=1e-4)
+        assert r["model_motion_free"] < 1.0
+
+    env, task, oracle_env = _task()
+    static = _probe(StaticPredictor(), env, task, oracle_env)
+    summary = summarize_probes(static)
+    assert summary["contact/contact_auc"] == 0.5
+    assert summary["contact/model_motion_contact"] == 0.0
+    assert summary["all/spearman_n"] == 0  # a constant model cost has no rank correlation
+    assert summary["contact/true_motion_contact"] > 1.0
+
+
+@pytest.mark.render
+def test_bench_cost_ranking_cli_with_the_simulator(tmp_path):
+    out = tmp_path / "ranking.json"
+    cmd = [sys.executable, "benchmarks/bench_cost_ranking.py", "--checkpoint", "simulator", "--tasks", "0:1", "--probe_every", "20", "--num_samples", "16", "--output", str(out)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())
+    assert data[0]["checkpoint"] == "simulator" and len(data[0]["probes"]) == 3  # steps 0, 20, 40 of 45
+    assert "spearman" in proc.stdout
+    bad = subprocess.run([*cmd[:-2], "--row", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "'nope'" in bad.stderr and "predictor_propagation" in bad.stderr

@@ -1,0 +1,263 @@
+"""Does a planning model rank action sequences the way the simulator does?
+
+CEM never needs exact predictions. It needs the model to order the sampled action
+sequences of one replan as the real world would: the sequences that push the designated
+object toward its goal must cost less than those that miss it. Closed-loop success rates
+measure this only indirectly, slowly and noisily (a 50-task row takes hours on a CPU).
+Held-out prediction error (PSNR, designated-pixel error on play data) measures it not at
+all: a model can track recorded pushes and still predict no contact for the samples that
+reach the block.
+
+:func:`probe` measures it directly at one state. The same ``M`` sampled sequences (the first
+CEM iteration's proposal) go through the model and through the simulator (the oracle
+predictor), both scored with the planner's own cost. It reports:
+
+* ``spearman``: rank correlation of the model's costs with the simulator's (1: the same
+  order; 0: unrelated; NaN when the simulator's costs are all equal, i.e. nothing to rank);
+* ``pick_quality``: how good the model's best sample is in the simulator,
+  ``(median - true cost of the model's pick) / (median - best true cost)`` (1: the model
+  picks the simulator's best; 0: no better than a typical sample; < 0: worse);
+* ``elite_quality``: the same for the mean true cost of the model's ``num_elites`` best
+  samples (what CEM refits its Gaussian to) against the simulator's ``num_elites`` best;
+* ``contact_fraction``: share of samples that move a designated pixel by more than
+  ``contact_px`` in the simulator (samples that reach the object);
+* ``contact_auc``: the model's predicted motion as a detector of those samples (0.5: chance;
+  NaN when all or none make contact);
+* the mean predicted motion (px) of contact and no-contact samples, in the model and in the
+  simulator.
+
+:func:`probe_task` walks one task's states along the calibrated-camera baseline's
+open-loop push (so that the gripper passes from far away, to touching, to pushing the
+block) and probes every ``probe_every`` steps. ``benchmarks/bench_cost_ranking.py`` runs it
+over a suite for one or more checkpoints.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from vf_lightning.base import Goal, Rollout
+from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
+from vf_lightning.planning.predictor import PlanningContext, Predictor
+
+__all__ = ["auc", "elite_quality", "pick_quality", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
+
+
+def rankdata(x: np.ndarray) -> np.ndarray:
+    """Ranks (1-based) with ties given their average rank."""
+    x = np.asarray(x, dtype=np.float64)
+    order = np.argsort(x, kind="mergesort")
+    ranks = np.empty(len(x), dtype=np.float64)
+    sorted_x = x[order]
+    i = 0
+    while i < len(x):
+        j = i
+        while j + 1 < len(x) and sorted_x[j + 1] == sorted_x[i]:
+            j += 1
+        ranks[order[i : j + 1]] = 0.5 * (i + j) + 1.0
+        i = j + 1
+    return ranks
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman rank correlation; NaN when either input is constant."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"spearman needs two 1-D arrays of one length; got {a.shape} and {b.shape}")
+    ra, rb = rankdata(a), rankdata(b)
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    denom = np.sqrt((ra**2).sum() * (rb**2).sum())
+    return float((ra * rb).sum() / denom) if denom > 0 else float("nan")
+
+
+def auc(scores: np.ndarray, labels: np.ndarray) -> float:
+    """Area under the ROC curve of ``scores`` for boolean ``labels`` (ties count 1/2); NaN for one class."""
+    scores, labels = np.asarray(scores, dtype=np.float64), np.asarray(labels, dtype=bool)
+    pos, neg = scores[labels], scores[~labels]
+    if len(pos) == 0 or len(neg) == 0:
+        return float("nan")
+    greater = (pos[:, None] > neg[None, :]).sum()
+    ties = (pos[:, None] == neg[None, :]).sum()
+    return float((greater + 0.5 * ties) / (len(pos) * len(neg)))
+
+
+def pick_quality(model_costs: np.ndarray, true_costs: np.ndarray) -> float:
+    """``(median - true[argmin model]) / (median - min)`` of the true costs; NaN if they are all equal."""
+    model_costs, true_costs = np.asarray(model_costs, dtype=np.float64), np.asarray(true_costs, dtype=np.float64)
+    median, best = float(np.median(true_costs)), float(true_costs.min())
+    if median - best <= 0:
+        return float("nan")
+    return float((median - true_costs[int(np.argmin(model_costs))]) / (median - best))
+
+
+def elite_quality(model_costs: np.ndarray, true_costs: np.ndarray, num_elites: int) -> float:
+    """:func:`pick_quality` of CEM's refit set: the true mean cost of the model's ``num_elites`` best samples.
+
+    ``(median - mean true cost of the model's elites) / (median - mean of the true elites)``;
+    NaN when the true elites cost no less than the median.
+    """
+    model_costs, true_costs = np.asarray(model_costs, dtype=np.float64), np.asarray(true_costs, dtype=np.float64)
+    if not 1 <= num_elites <= len(true_costs):
+        raise ValueError(f"num_elites must be in [1, {len(true_costs)}]; got {num_elites}")
+    median = float(np.median(true_costs))
+    best = float(np.sort(true_costs)[:num_elites].mean())
+    if median - best <= 0:
+        return float("nan")
+    picked = float(true_costs[np.argsort(model_costs, kind="stable")[:num_elites]].mean())
+    return (median - picked) / (median - best)
+
+
+def _motion(rollout: Rollout, start: torch.Tensor) -> np.ndarray:
+    """``[M]`` largest displacement (px) of a designated pixel's expected position at the last frame."""
+    final = distribution_mean(rollout.pixel_distributions[:, -1].float())  # [M, V, P, 2]
+    return (final - start.to(final.device)).norm(dim=-1).flatten(1).amax(1).cpu().numpy()
+
+
+def probe(
+    model: Predictor,
+    oracle: Predictor,
+    cost: Callable[[Rollout, Goal], torch.Tensor],
+    model_context: PlanningContext,
+    oracle_context: PlanningContext,
+    pixel_distributions: torch.Tensor,
+    goal: Goal,
+    actions: torch.Tensor,
+    contact_px: float = 1.0,
+    num_elites: int = 5,
+) -> dict[str, float]:
+    """Score the same ``actions [M, H, A]`` with the model and the simulator (see the module doc).
+
+    Args:
+        pixel_distributions: ``[V, P, Hh, Ww]`` the designated pixels' distributions now.
+        contact_px: a sample "makes contact" when the simulator moves a designated pixel by
+            more than this (px).
+        num_elites: ``K`` of :func:`elite_quality` (the planner's CEM elites).
+    """
+    if actions.dim() != 3 or actions.shape[0] < 2:
+        raise ValueError(f"actions must be [M >= 2, H, A]; got {tuple(actions.shape)}")
+    start = distribution_mean(pixel_distributions.float())  # [V, P, 2]
+    with torch.inference_mode():
+        model_rollout = model.rollout(model_context, actions, pixel_distributions)
+        oracle_rollout = oracle.rollout(oracle_context, actions, pixel_distributions)
+        model_costs = cost(model_rollout, goal).float().cpu().numpy()
+        true_costs = cost(oracle_rollout, goal).float().cpu().numpy()
+    model_motion, true_motion = _motion(model_rollout, start), _motion(oracle_rollout, start)
+    contact = true_motion > contact_px
+
+    def mean(x: np.ndarray) -> float:
+        return float(x.mean()) if len(x) else float("nan")
+
+    return {
+        "spearman": spearman(model_costs, true_costs),
+        "pick_quality": pick_quality(model_costs, true_costs),
+        "elite_quality": elite_quality(model_costs, true_costs, min(num_elites, len(true_costs))),
+        "contact_fraction": float(contact.mean()),
+        "contact_auc": auc(model_motion, contact),
+        "model_motion_contact": mean(model_motion[contact]),
+        "model_motion_free": mean(model_motion[~contact]),
+        "true_motion_contact": mean(true_motion[contact]),
+        "true_cost_spread": float(np.median(true_costs) - true_costs.min()),
+        "model_cost_spread": float(np.median(model_costs) - model_costs.min()),
+    }
+
+
+def probe_task(
+    model: Predictor,
+    cost: Callable[[Rollout, Goal], torch.Tensor],
+    sampler: Any,
+    env: Any,
+    task: Any,
+    oracle_env: Any,
+    horizon: int,
+    num_samples: int,
+    max_steps: int,
+    probe_every: int,
+    seed: int,
+    contact_px: float = 1.0,
+    pixel_sigma: float = 0.0,
+    num_elites: int = 5,
+) -> list[dict[str, float]]:
+    """Probe one task (freshly built, env at its start) every ``probe_every`` steps of the scripted push.
+
+    Args:
+        env: the task's :class:`~vf_lightning.envs.tabletop.TabletopEnv`, at the task's start.
+        task: its :class:`~vf_lightning.envs.tasks.TaskSpec`.
+        oracle_env: a second env of the same config (the simulator-as-model's scratch copy).
+        sampler: the planner's first-iteration sampler (``sample(M, H, state, generator)``).
+        max_steps: steps of the scripted push to walk (the suite's episode length).
+
+    Returns one :func:`probe` dict per probed state, with ``step`` and the gripper's distance
+    to the designated object (``gripper_distance``, m) added.
+    """
+    from vf_lightning.envs.tasks import scripted_plan
+    from vf_lightning.planning.predictor import SimulatorPredictor
+    from vf_lightning.planning.trackers import GroundTruthTracker, Observation
+
+    if probe_every < 1:
+        raise ValueError(f"probe_every must be >= 1; got {probe_every}")
+    oracle = SimulatorPredictor(oracle_env, pixel_sigma=pixel_sigma)
+    objects = list(task.designated_objects)
+    tracker = GroundTruthTracker(objects)
+    plan = scripted_plan(env, task, max_steps=max_steps)
+    action_dim = plan.shape[1]
+    generator = torch.Generator().manual_seed(int(seed))
+    goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
+
+    def observe(timestep: Any) -> Observation:
+        images = torch.as_tensor(np.asarray(timestep.observation["images"])).permute(0, 3, 1, 2).float() / 255.0
+        state = torch.as_tensor(np.asarray(timestep.observation["state"]), dtype=torch.float32)
+        return Observation(images, state, env.ground_truth())
+
+    obs = observe(task.timestep)
+    estimate = tracker.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels)
+    frames, states, executed = [obs.images], [obs.state], []
+    start_images = obs.images
+    out: list[dict[str, float]] = []
+    for step in range(max_steps):
+        if step % probe_every == 0:
+            sim_state = env.get_sim_state()
+            h, w = obs.images.shape[-2:]
+            dists = points_to_distributions(estimate.pixels, h, w, pixel_sigma)
+            goal = Goal(goal_pixels=goal_pixels, designated_pixels=estimate.pixels, start_images=start_images)
+            tc = int(getattr(model, "context_frames", 1))
+            model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects)
+            oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects)
+            actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
+            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites)
+            gt = obs.ground_truth
+            result["gripper_distance"] = float(np.linalg.norm(gt.gripper[:2] - gt.object_positions[objects[0], :2]))
+            result["step"] = step
+            out.append(result)
+        timestep = env.step(plan[step])
+        executed.append(torch.as_tensor(plan[step], dtype=torch.float32))
+        obs = observe(timestep)
+        estimate = tracker.update(obs, None, None)
+        frames.append(obs.images)
+        states.append(obs.state)
+    return out
+
+
+def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
+    """Means over probes (NaNs skipped): ``all/...`` probes and ``contact/...``, those where some sample makes contact.
+
+    Each mean ``k`` comes with ``k_n``, the number of probes it averages (a NaN, e.g. a
+    Spearman correlation over equal true costs, does not count).
+    """
+
+    def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
+        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "model_motion_contact", "model_motion_free", "true_motion_contact"]
+        out: dict[str, float] = {"probes": float(len(rows))}
+        for k in keys:
+            vals = np.array([r[k] for r in rows], dtype=np.float64)
+            vals = vals[np.isfinite(vals)]
+            out[k] = float(vals.mean()) if len(vals) else float("nan")
+            out[f"{k}_n"] = float(len(vals))
+        return out
+
+    summary = {f"all/{k}": v for k, v in agg(results).items()}
+    summary.update({f"contact/{k}": v for k, v in agg([r for r in results if r["contact_fraction"] > 0]).items()})
+    return summary
