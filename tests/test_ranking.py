@@ -44,6 +44,7 @@ def test_rank_statistics():
     assert pick_quality(np.array([0.0, 9, 9, 9, 9]), true) == pytest.approx(-1.0)  # picks cost 5
     assert pick_quality(np.array([9.0, 9, 0, 9, 9]), true) == 0.0  # picks the median
     assert np.isnan(pick_quality(true, np.ones(5)))
+    assert np.isnan(pick_quality(np.ones(5), true))
     # elites: the true best two cost 1.5 on average, the median 3
     assert elite_quality(true, true, 2) == 1.0
     assert elite_quality(np.array([0.0, 9, 9, 9, 1]), true, 2) == pytest.approx((3 - 3.5) / 1.5)
@@ -95,6 +96,7 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
         assert r["spearman"] == pytest.approx(1.0)
         assert r["elite_quality"] == pytest.approx(1.0) or np.isnan(r["elite_quality"])
         assert r["contact_auc"] == 1.0
+        assert r["direction_cosine"] == pytest.approx(1.0, abs=1e-4)
         assert r["model_motion_contact"] == pytest.approx(r["true_motion_contact"], abs=1e-4)
         assert r["model_motion_free"] < 1.0
 
@@ -103,8 +105,16 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
     summary = summarize_probes(static)
     assert summary["contact/contact_auc"] == 0.5
     assert summary["contact/model_motion_contact"] == 0.0
+    assert summary["contact/direction_cosine_n"] == 0  # no predicted motion has no direction
     assert summary["all/spearman_n"] == 0  # a constant model cost has no rank correlation
     assert summary["contact/true_motion_contact"] > 1.0
+    # a static model prefers no sample: no pick to score
+    assert summary["all/elite_quality_n"] == 0 and summary["all/pick_quality_n"] == 0
+    rows = [{"spearman": 1.0, "pick_quality": q, "elite_quality": q, "contact_fraction": 0.5, "contact_auc": 1.0,
+             "direction_cosine": 1.0, "model_motion_contact": 1.0, "model_motion_free": 0.0, "true_motion_contact": 1.0} for q in (-9.0, 0.5, 1.0)]
+    s = summarize_probes(rows)
+    assert s["all/elite_quality"] == pytest.approx(-2.5) and s["all/elite_quality_median"] == 0.5
+    assert s["all/elite_quality_better"] == pytest.approx(2 / 3)
 
 
 @pytest.mark.render

@@ -24,7 +24,9 @@ predictor), both scored with the planner's own cost. It reports:
 * ``contact_auc``: the model's predicted motion as a detector of those samples (0.5: chance;
   NaN when all or none make contact);
 * the mean predicted motion (px) of contact and no-contact samples, in the model and in the
-  simulator.
+  simulator, and ``direction_cosine``, the mean cosine between the model's and the
+  simulator's displacement of the designated pixels for the contact samples (1: pushed the
+  right way; 0: unrelated).
 
 :func:`probe_task` walks one task's states along the calibrated-camera baseline's
 open-loop push (so that the gripper passes from far away, to touching, to pushing the
@@ -86,10 +88,13 @@ def auc(scores: np.ndarray, labels: np.ndarray) -> float:
 
 
 def pick_quality(model_costs: np.ndarray, true_costs: np.ndarray) -> float:
-    """``(median - true[argmin model]) / (median - min)`` of the true costs; NaN if they are all equal."""
+    """``(median - true[argmin model]) / (median - min)`` of the true costs.
+
+    NaN if the true costs are all equal (nothing to pick) or the model's are (no preference).
+    """
     model_costs, true_costs = np.asarray(model_costs, dtype=np.float64), np.asarray(true_costs, dtype=np.float64)
     median, best = float(np.median(true_costs)), float(true_costs.min())
-    if median - best <= 0:
+    if median - best <= 0 or np.ptp(model_costs) == 0:
         return float("nan")
     return float((median - true_costs[int(np.argmin(model_costs))]) / (median - best))
 
@@ -98,23 +103,39 @@ def elite_quality(model_costs: np.ndarray, true_costs: np.ndarray, num_elites: i
     """:func:`pick_quality` of CEM's refit set: the true mean cost of the model's ``num_elites`` best samples.
 
     ``(median - mean true cost of the model's elites) / (median - mean of the true elites)``;
-    NaN when the true elites cost no less than the median.
+    NaN when the true elites cost no less than the median, or the model's costs are all equal.
     """
     model_costs, true_costs = np.asarray(model_costs, dtype=np.float64), np.asarray(true_costs, dtype=np.float64)
     if not 1 <= num_elites <= len(true_costs):
         raise ValueError(f"num_elites must be in [1, {len(true_costs)}]; got {num_elites}")
     median = float(np.median(true_costs))
     best = float(np.sort(true_costs)[:num_elites].mean())
-    if median - best <= 0:
+    if median - best <= 0 or np.ptp(model_costs) == 0:
         return float("nan")
     picked = float(true_costs[np.argsort(model_costs, kind="stable")[:num_elites]].mean())
     return (median - picked) / (median - best)
 
 
-def _motion(rollout: Rollout, start: torch.Tensor) -> np.ndarray:
-    """``[M]`` largest displacement (px) of a designated pixel's expected position at the last frame."""
-    final = distribution_mean(rollout.pixel_distributions[:, -1].float())  # [M, V, P, 2]
-    return (final - start.to(final.device)).norm(dim=-1).flatten(1).amax(1).cpu().numpy()
+def _displacement(rollout: Rollout, start: torch.Tensor) -> torch.Tensor:
+    """``[M, V, P, 2]`` displacement (px) of each designated pixel's expected position at the last frame."""
+    final = distribution_mean(rollout.pixel_distributions[:, -1].float())
+    return (final - start.to(final.device)).cpu()
+
+
+def _motion(displacement: torch.Tensor) -> np.ndarray:
+    """``[M]`` the largest displacement length over views and pixels."""
+    return displacement.norm(dim=-1).flatten(1).amax(1).numpy()
+
+
+def _direction_cosine(model: torch.Tensor, true: torch.Tensor, contact: np.ndarray) -> float:
+    """Mean cosine between predicted and true displacements of the contact samples (views, pixels pooled)."""
+    if not contact.any():
+        return float("nan")
+    m, t = model[torch.as_tensor(contact)].flatten(0, 2), true[torch.as_tensor(contact)].flatten(0, 2)
+    keep = (t.norm(dim=-1) > 1e-6) & (m.norm(dim=-1) > 1e-6)
+    if not keep.any():
+        return float("nan")
+    return float(torch.nn.functional.cosine_similarity(m[keep], t[keep], dim=-1).mean())
 
 
 def probe(
@@ -145,7 +166,8 @@ def probe(
         oracle_rollout = oracle.rollout(oracle_context, actions, pixel_distributions)
         model_costs = cost(model_rollout, goal).float().cpu().numpy()
         true_costs = cost(oracle_rollout, goal).float().cpu().numpy()
-    model_motion, true_motion = _motion(model_rollout, start), _motion(oracle_rollout, start)
+    model_disp, true_disp = _displacement(model_rollout, start), _displacement(oracle_rollout, start)
+    model_motion, true_motion = _motion(model_disp), _motion(true_disp)
     contact = true_motion > contact_px
 
     def mean(x: np.ndarray) -> float:
@@ -157,6 +179,7 @@ def probe(
         "elite_quality": elite_quality(model_costs, true_costs, min(num_elites, len(true_costs))),
         "contact_fraction": float(contact.mean()),
         "contact_auc": auc(model_motion, contact),
+        "direction_cosine": _direction_cosine(model_disp, true_disp, contact),
         "model_motion_contact": mean(model_motion[contact]),
         "model_motion_free": mean(model_motion[~contact]),
         "true_motion_contact": mean(true_motion[contact]),
@@ -245,17 +268,22 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
     """Means over probes (NaNs skipped): ``all/...`` probes and ``contact/...``, those where some sample makes contact.
 
     Each mean ``k`` comes with ``k_n``, the number of probes it averages (a NaN, e.g. a
-    Spearman correlation over equal true costs, does not count).
+    Spearman correlation over equal true costs, does not count). The pick and elite
+    qualities also get ``_median`` and ``_better``, the share of probes where the model's
+    choice beats the median sample in the simulator.
     """
 
     def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
-        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "model_motion_contact", "model_motion_free", "true_motion_contact"]
+        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "model_motion_contact", "model_motion_free", "true_motion_contact"]
         out: dict[str, float] = {"probes": float(len(rows))}
         for k in keys:
             vals = np.array([r[k] for r in rows], dtype=np.float64)
             vals = vals[np.isfinite(vals)]
             out[k] = float(vals.mean()) if len(vals) else float("nan")
             out[f"{k}_n"] = float(len(vals))
+            if k in ("pick_quality", "elite_quality"):  # ratios with small denominators: a few probes dominate the mean
+                out[f"{k}_median"] = float(np.median(vals)) if len(vals) else float("nan")
+                out[f"{k}_better"] = float((vals > 0).mean()) if len(vals) else float("nan")
         return out
 
     summary = {f"all/{k}": v for k, v in agg(results).items()}
