@@ -30,14 +30,6 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.evaluation.ranking import probe_task, summarize_probes
 
 
-def load_config(path: str) -> bm.BenchmarkConfig:
-    parser = bm._parser()
-    args = parser.parse_args(["--config", path])
-    init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
-    keys = ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads")
-    return bm.BenchmarkConfig(**{k: init[k] for k in keys})
-
-
 def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float) -> dict:
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
@@ -110,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.num_threads)
     try:
-        cfg = load_config(args.config)
+        cfg, _ = bm.parse_config(["--config", args.config])
         tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
         out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px) for c in args.checkpoint]
     except (ValueError, FileNotFoundError) as exc:

@@ -400,7 +400,9 @@ def _env_config(cfg: BenchmarkConfig, family: FamilyConfig):
     return TabletopConfig(**settings)
 
 
-def _observation(env, timestep, with_ground_truth: bool = True):
+def observation_of(env, timestep, with_ground_truth: bool = True):
+    """The controller's :class:`~vf_lightning.planning.trackers.Observation` of a dm_env time step
+    (images ``[V, 3, H, W]`` in [0, 1], the state, and the env's ground truth for oracles)."""
     from vf_lightning.planning.trackers import Observation
 
     images = torch.as_tensor(np.asarray(timestep.observation["images"])).permute(0, 3, 1, 2).float() / 255.0
@@ -551,7 +553,7 @@ class _RowRunner:
             pixel_sigma=planner.pixel_sigma,
             record_predictions=record is not None,
         )
-        obs = _observation(env, timestep)
+        obs = observation_of(env, timestep)
         goal_images = None
         if task.goal_images is not None:  # [V, H, W, 3] uint8 -> [V, 3, H, W] float
             goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
@@ -583,7 +585,7 @@ class _RowRunner:
                 if info.predicted is not None:
                     predicted, offset = info.predicted, 0
             timestep = env.step(action)
-            obs = _observation(env, timestep)
+            obs = observation_of(env, timestep)
             if record is not None:
                 record["real"].append(obs.images)
                 if predicted is not None and predicted.images is not None:
@@ -823,13 +825,18 @@ def _parser():
     return parser
 
 
-def main(argv: Sequence[str]) -> int:
-    """Entry point of ``python -m vf_lightning evaluate``."""
+def parse_config(argv: Sequence[str]) -> tuple[BenchmarkConfig, Any]:
+    """``(config, parsed arguments)`` of ``evaluate`` arguments (``--config FILE``, overrides)."""
     parser = _parser()
     args = parser.parse_args(list(argv))
     init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
     cfg_dict = {k: init[k] for k in ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads")}
-    cfg = BenchmarkConfig(**cfg_dict)
+    return BenchmarkConfig(**cfg_dict), args
+
+
+def main(argv: Sequence[str]) -> int:
+    """Entry point of ``python -m vf_lightning evaluate``."""
+    cfg, args = parse_config(argv)
     try:
         if args.merge:
             sources = [Path(cfg.output_dir), *map(Path, args.merge_from)]

@@ -217,8 +217,9 @@ def probe_task(
     to the designated object (``gripper_distance``, m) added.
     """
     from vf_lightning.envs.tasks import scripted_plan
+    from vf_lightning.evaluation.benchmark import observation_of
     from vf_lightning.planning.predictor import SimulatorPredictor
-    from vf_lightning.planning.trackers import GroundTruthTracker, Observation
+    from vf_lightning.planning.trackers import GroundTruthTracker
 
     if probe_every < 1:
         raise ValueError(f"probe_every must be >= 1; got {probe_every}")
@@ -230,12 +231,7 @@ def probe_task(
     generator = torch.Generator().manual_seed(int(seed))
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
 
-    def observe(timestep: Any) -> Observation:
-        images = torch.as_tensor(np.asarray(timestep.observation["images"])).permute(0, 3, 1, 2).float() / 255.0
-        state = torch.as_tensor(np.asarray(timestep.observation["state"]), dtype=torch.float32)
-        return Observation(images, state, env.ground_truth())
-
-    obs = observe(task.timestep)
+    obs = observation_of(env, task.timestep)
     estimate = tracker.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels)
     frames, states, executed = [obs.images], [obs.state], []
     start_images = obs.images
@@ -257,7 +253,7 @@ def probe_task(
             out.append(result)
         timestep = env.step(plan[step])
         executed.append(torch.as_tensor(plan[step], dtype=torch.float32))
-        obs = observe(timestep)
+        obs = observation_of(env, timestep)
         estimate = tracker.update(obs, None, None)
         frames.append(obs.images)
         states.append(obs.state)
