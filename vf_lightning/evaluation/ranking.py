@@ -92,11 +92,7 @@ def pick_quality(model_costs: np.ndarray, true_costs: np.ndarray) -> float:
 
     NaN if the true costs are all equal (nothing to pick) or the model's are (no preference).
     """
-    model_costs, true_costs = np.asarray(model_costs, dtype=np.float64), np.asarray(true_costs, dtype=np.float64)
-    median, best = float(np.median(true_costs)), float(true_costs.min())
-    if median - best <= 0 or np.ptp(model_costs) == 0:
-        return float("nan")
-    return float((median - true_costs[int(np.argmin(model_costs))]) / (median - best))
+    return elite_quality(model_costs, true_costs, 1)
 
 
 def elite_quality(model_costs: np.ndarray, true_costs: np.ndarray, num_elites: int) -> float:
