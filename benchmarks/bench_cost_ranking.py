@@ -67,7 +67,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
             r["task_index"] = index
             print(
                 f"[ranking] task {index} step {r['step']:2d} gripper {100 * r['gripper_distance']:5.1f} cm  contact {r['contact_fraction']:.2f}  "
-                f"spearman {r['spearman']:+.2f}  pick {r['pick_quality']:+.2f}  elites {r['elite_quality']:+.2f}  auc {r['contact_auc']:.2f}  cos {r['direction_cosine']:+.2f}  "
+                f"spearman {r['spearman']:+.2f}  pick {r['pick_quality']:+.2f}  elites {r['elite_quality']:+.2f}  auc {r['contact_auc']:.2f}  cos {r['direction_cosine']:+.2f}  corr {r['displacement_correlation']:+.2f}  "
                 f"motion model/true (contact) {r['model_motion_contact']:.2f}/{r['true_motion_contact']:.2f} px",
                 flush=True,
             )
@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"  {scope:7s}: probes {s[f'{scope}/probes']:.0f}  spearman {s[f'{scope}/spearman']:+.3f} (n={s[f'{scope}/spearman_n']:.0f})  "
                 f"pick {s[f'{scope}/pick_quality']:+.3f}  elites {s[f'{scope}/elite_quality']:+.3f} (median {s[f'{scope}/elite_quality_median']:+.2f}, "
-                f"better than the median sample in {100 * s[f'{scope}/elite_quality_better']:.0f} %)  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  direction cos {s[f'{scope}/direction_cosine']:+.2f}  "
+                f"better than the median sample in {100 * s[f'{scope}/elite_quality_better']:.0f} %)  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  direction cos {s[f'{scope}/direction_cosine']:+.2f}  displacement corr {s[f'{scope}/displacement_correlation']:+.2f}  "
                 f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px"
             )
     if args.output:

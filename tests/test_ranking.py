@@ -14,6 +14,7 @@ import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning.base import Rollout
 from vf_lightning.evaluation.ranking import (
     auc,
+    displacement_correlation,
     elite_quality,
     pick_quality,
     probe_task,
@@ -50,6 +51,30 @@ def test_rank_statistics():
     assert elite_quality(np.array([0.0, 9, 9, 9, 1]), true, 2) == pytest.approx((3 - 3.5) / 1.5)
     with pytest.raises(ValueError, match="num_elites must be in \\[1, 5\\]; got 6"):
         elite_quality(true, true, 6)
+
+
+def test_displacement_correlation_removes_the_mean_push():
+    import torch
+
+    g = torch.Generator().manual_seed(0)
+    true = torch.randn(6, 2, 1, 2, generator=g) * 4 + torch.tensor([3.0, -2.0])  # [M, V, P, 2]
+    contact = np.ones(6, bool)
+    assert displacement_correlation(true, true, contact) == pytest.approx(1.0)
+    assert displacement_correlation(0.2 * true + 5.0, true, contact) == pytest.approx(1.0)  # scale and offset do not matter
+    assert displacement_correlation(-true, true, contact) == pytest.approx(-1.0)
+    # the same (correct on average) push for every sample: no per-sample knowledge, no variance -> NaN
+    assert np.isnan(displacement_correlation(true.mean(0, keepdim=True).expand_as(true), true, contact))
+    # only the contact samples count; fewer than 3 of them -> NaN
+    model = true.clone()
+    model[:3] = -true[:3]
+    assert displacement_correlation(model, true, np.array([False] * 3 + [True] * 3)) == pytest.approx(1.0)
+    assert np.isnan(displacement_correlation(true, true, np.array([True, True] + [False] * 4)))
+    # one coordinate unrelated (sign flipped on half the samples), the other exact: mean of 1 and that
+    flipped = true.clone()
+    flipped[::2, ..., 1] *= -1
+    t, f = true[..., 1].flatten(1), flipped[..., 1].flatten(1)
+    per = [float(np.corrcoef(f[:, k], t[:, k])[0, 1]) for k in range(2)]
+    assert displacement_correlation(flipped, true, contact) == pytest.approx((1.0 + 1.0 + per[0] + per[1]) / 4)
 
 
 class StaticPredictor(Predictor):
@@ -97,6 +122,7 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
         assert r["elite_quality"] == pytest.approx(1.0) or np.isnan(r["elite_quality"])
         assert r["contact_auc"] == 1.0
         assert r["direction_cosine"] == pytest.approx(1.0, abs=1e-4)
+        assert r["displacement_correlation"] == pytest.approx(1.0, abs=1e-4) or r["contact_fraction"] * 24 < 3
         assert r["model_motion_contact"] == pytest.approx(r["true_motion_contact"], abs=1e-4)
         assert r["model_motion_free"] < 1.0
 
@@ -106,12 +132,13 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
     assert summary["contact/contact_auc"] == 0.5
     assert summary["contact/model_motion_contact"] == 0.0
     assert summary["contact/direction_cosine_n"] == 0  # no predicted motion has no direction
+    assert summary["contact/displacement_correlation_n"] == 0  # nor a per-sample correlation
     assert summary["all/spearman_n"] == 0  # a constant model cost has no rank correlation
     assert summary["contact/true_motion_contact"] > 1.0
     # a static model prefers no sample: no pick to score
     assert summary["all/elite_quality_n"] == 0 and summary["all/pick_quality_n"] == 0
     rows = [{"spearman": 1.0, "pick_quality": q, "elite_quality": q, "contact_fraction": 0.5, "contact_auc": 1.0,
-             "direction_cosine": 1.0, "model_motion_contact": 1.0, "model_motion_free": 0.0, "true_motion_contact": 1.0} for q in (-9.0, 0.5, 1.0)]
+             "direction_cosine": 1.0, "displacement_correlation": 1.0, "model_motion_contact": 1.0, "model_motion_free": 0.0, "true_motion_contact": 1.0} for q in (-9.0, 0.5, 1.0)]
     s = summarize_probes(rows)
     assert s["all/elite_quality"] == pytest.approx(-2.5) and s["all/elite_quality_median"] == 0.5
     assert s["all/elite_quality_better"] == pytest.approx(2 / 3)

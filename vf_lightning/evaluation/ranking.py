@@ -19,6 +19,9 @@ predictor), both scored with the planner's own cost. It reports:
   picks the simulator's best; 0: no better than a typical sample; < 0: worse);
 * ``elite_quality``: the same for the mean true cost of the model's ``num_elites`` best
   samples (what CEM refits its Gaussian to) against the simulator's ``num_elites`` best;
+* ``displacement_correlation``: the correlation, across the contact samples, of the
+  model's and the simulator's displacement of the designated pixels (mean removed: does
+  the model know which sample pushes where, not just the average push);
 * ``contact_fraction``: share of samples that move a designated pixel by more than
   ``contact_px`` in the simulator (samples that reach the object);
 * ``contact_auc``: the model's predicted motion as a detector of those samples (0.5: chance;
@@ -46,7 +49,7 @@ from vf_lightning.base import Goal, Rollout
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor
 
-__all__ = ["auc", "elite_quality", "pick_quality", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
+__all__ = ["auc", "displacement_correlation", "elite_quality", "pick_quality", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
 
 
 def rankdata(x: np.ndarray) -> np.ndarray:
@@ -134,6 +137,31 @@ def _direction_cosine(model: torch.Tensor, true: torch.Tensor, contact: np.ndarr
     return float(torch.nn.functional.cosine_similarity(m[keep], t[keep], dim=-1).mean())
 
 
+def displacement_correlation(model: torch.Tensor, true: torch.Tensor, contact: np.ndarray) -> float:
+    """Does the model know *which* sample pushes *where*? Pearson correlation, across the
+    contact samples, of the model's and the simulator's displacement of each (view, pixel,
+    coordinate), averaged over those with variance in both; NaN with fewer than 3 contact
+    samples or no variance. Unlike :func:`_direction_cosine` it removes the mean displacement,
+    so a model that predicts the same push for every sample scores 0 (or NaN), not 1.
+
+    Args:
+        model: ``[M, V, P, 2]`` predicted displacements (px).
+        true: ``[M, V, P, 2]`` simulator displacements (px).
+        contact: ``[M]`` booleans, the samples that make contact.
+    """
+    if int(np.sum(contact)) < 3:
+        return float("nan")
+    keep = torch.as_tensor(np.asarray(contact, dtype=bool))
+    m = model[keep].flatten(1).double()
+    t = true[keep].flatten(1).double()
+    m, t = m - m.mean(0), t - t.mean(0)
+    sm, st = m.norm(dim=0), t.norm(dim=0)
+    ok = (sm > 1e-6) & (st > 1e-6)
+    if not ok.any():
+        return float("nan")
+    return float(((m * t).sum(0)[ok] / (sm[ok] * st[ok])).mean())
+
+
 def probe(
     model: Predictor,
     oracle: Predictor,
@@ -176,6 +204,7 @@ def probe(
         "contact_fraction": float(contact.mean()),
         "contact_auc": auc(model_motion, contact),
         "direction_cosine": _direction_cosine(model_disp, true_disp, contact),
+        "displacement_correlation": displacement_correlation(model_disp, true_disp, contact),
         "model_motion_contact": mean(model_motion[contact]),
         "model_motion_free": mean(model_motion[~contact]),
         "true_motion_contact": mean(true_motion[contact]),
@@ -266,7 +295,7 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
     """
 
     def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
-        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "model_motion_contact", "model_motion_free", "true_motion_contact"]
+        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact"]
         out: dict[str, float] = {"probes": float(len(rows))}
         for k in keys:
             vals = np.array([r[k] for r in rows], dtype=np.float64)
