@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -413,3 +415,34 @@ def test_env_default_yaml_lists_every_field_at_its_default():
             assert float(value) == pytest.approx(expected, rel=1e-9), name
         else:
             assert value == expected, name
+
+
+def test_training_imports_no_simulator_and_env_names_load_it_after_triton():
+    """Importing the training path (CLI, data module, models) loads neither mujoco nor
+    dm_control, so `fit` on stored data runs where they are not installed; the env names
+    still import lazily from the package, with triton's library loaded before dm_control."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "import vf_lightning.cli, vf_lightning.data.datamodule, vf_lightning.models.video_prediction\n"
+        "import vf_lightning.models.registration_module, vf_lightning.logging.video\n"
+        "import vf_lightning.envs\n"
+        "from vf_lightning.envs import TabletopConfig\n"
+        "print('before', sorted(m for m in ('dm_control', 'mujoco') if m in sys.modules))\n"
+        "from vf_lightning.envs import make_env\n"
+        "import importlib.util\n"
+        "triton = importlib.util.find_spec('triton') is not None\n"
+        "print('after', 'dm_control' in sys.modules, (not triton) or 'triton._C.libtriton' in sys.modules)\n"
+        "try:\n"
+        "    vf_lightning.envs.no_such_name\n"
+        "except AttributeError as e:\n"
+        "    print('error', e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env={**os.environ, "MUJOCO_GL": "egl"})
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert "before []" in lines
+    assert "after True True" in lines
+    assert "error module 'vf_lightning.envs' has no attribute 'no_such_name'" in lines

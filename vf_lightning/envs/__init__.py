@@ -53,8 +53,9 @@ Pixel convention everywhere: ``(row, col)``, origin top-left, pixel centres at i
 Rendering is lean (``shadowsize="0"``, ``offsamples="0"``, one ``mujoco.Renderer`` for all
 cameras, created lazily so an env built before a fork renders in the child). ``MUJOCO_GL``
 defaults to ``egl`` in ``vf_lightning/__init__.py``: import ``vf_lightning`` before
-``mujoco``/``dm_control``. Importing ``vf_lightning.envs`` first loads triton's native library
-when triton is installed (``cameras.prepare_gl``): with Mesa's software EGL, loading triton
+``mujoco``/``dm_control``. Importing :mod:`vf_lightning.envs.tabletop` (or using any of its
+names from this package, which imports it lazily) first loads triton's native library when
+triton is installed (``cameras.prepare_gl``): with Mesa's software EGL, loading triton
 (``import lightning`` does) *after* dm_control/a GL context segfaults the process.
 
 Direct scene access (for data generators that write poses, e.g. the classifier data)
@@ -89,23 +90,32 @@ Tasks and baselines
   ``CalibratedCameraBaseline``, ``waypoint_actions``, ``Waypoint``, ``grasp_yaw``).
 """
 
-# Must run before dm_control is imported: see cameras.prepare_gl (Mesa EGL + triton segfault).
-from vf_lightning.envs.cameras import prepare_gl
+from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig
 
-prepare_gl()
-
-from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig  # noqa: E402
-from vf_lightning.envs.tabletop import (  # noqa: E402
-    CLOTH_POINT_NAMES,
-    STATE_NAMES,
-    GroundTruth,
-    SimState,
-    TabletopEnv,
-    TabletopPhysics,
-    TabletopTask,
-    build_xml,
-    make_env,
+#: names served by :mod:`vf_lightning.envs.tabletop`, imported on first use (module
+#: ``__getattr__``), so that importing the package or its config (the data module and the
+#: training CLI do, through ``data.collect``) loads neither mujoco nor dm_control. Training
+#: on stored data then runs where the simulator is not installed (e.g. a bare GPU machine).
+_TABLETOP_NAMES = (
+    "CLOTH_POINT_NAMES",
+    "STATE_NAMES",
+    "GroundTruth",
+    "SimState",
+    "TabletopEnv",
+    "TabletopPhysics",
+    "TabletopTask",
+    "build_xml",
+    "make_env",
 )
+
+
+def __getattr__(name: str):
+    if name in _TABLETOP_NAMES:
+        from vf_lightning.envs import tabletop  # runs cameras.prepare_gl() before dm_control
+
+        return getattr(tabletop, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "ACTION_SPACES",

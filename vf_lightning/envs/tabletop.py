@@ -21,17 +21,21 @@ from __future__ import annotations
 import collections
 from dataclasses import dataclass, field
 
-import dm_env
-import mujoco
-import numpy as np
-from dm_control import mujoco as dm_mujoco
-from dm_control.rl import control
-from dm_control.suite import base
-from dm_env import specs
-
+# Must run before dm_control is imported: see cameras.prepare_gl (Mesa EGL + triton segfault).
 from vf_lightning.envs import cameras as cams
-from vf_lightning.envs.config import TabletopConfig
-from vf_lightning.envs.objects import (
+
+cams.prepare_gl()
+
+import dm_env  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mujoco as dm_mujoco  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import base  # noqa: E402
+from dm_env import specs  # noqa: E402
+
+from vf_lightning.envs.config import TabletopConfig  # noqa: E402
+from vf_lightning.envs.objects import (  # noqa: E402
     CLOTH_NAME,
     TWO_TONE_SHADE,
     SceneParams,
