@@ -92,31 +92,6 @@ Tasks and baselines
 
 from vf_lightning.envs.config import ACTION_SPACES, CAMERA_NAMES, TabletopConfig
 
-#: names served by :mod:`vf_lightning.envs.tabletop`, imported on first use (module
-#: ``__getattr__``), so that importing the package or its config (the data module and the
-#: training CLI do, through ``data.collect``) loads neither mujoco nor dm_control. Training
-#: on stored data then runs where the simulator is not installed (e.g. a bare GPU machine).
-_TABLETOP_NAMES = (
-    "CLOTH_POINT_NAMES",
-    "STATE_NAMES",
-    "GroundTruth",
-    "SimState",
-    "TabletopEnv",
-    "TabletopPhysics",
-    "TabletopTask",
-    "build_xml",
-    "make_env",
-)
-
-
-def __getattr__(name: str):
-    if name in _TABLETOP_NAMES:
-        from vf_lightning.envs import tabletop  # runs cameras.prepare_gl() before dm_control
-
-        return getattr(tabletop, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
     "ACTION_SPACES",
     "CLOTH_POINT_NAMES",
@@ -131,3 +106,17 @@ __all__ = [
     "build_xml",
     "make_env",
 ]
+
+#: the names served by :mod:`vf_lightning.envs.tabletop`, imported on first use (module
+#: ``__getattr__``), so that importing the package or its config (the data module and the
+#: training CLI do, through ``data.collect``) loads neither mujoco nor dm_control. Training
+#: on stored data then runs where the simulator is not installed (e.g. a bare GPU machine).
+_LAZY = frozenset(__all__) - {"ACTION_SPACES", "CAMERA_NAMES", "TabletopConfig"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        from vf_lightning.envs import tabletop  # runs cameras.prepare_gl() before dm_control
+
+        return getattr(tabletop, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
