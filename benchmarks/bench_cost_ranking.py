@@ -44,7 +44,8 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
     elites = min(int(cfg.planner.optimizer.get("num_elites", 10)), m)
     model = None
     if checkpoint != "simulator":
-        model = VideoPredictor.from_checkpoint(checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, precision=cfg.predictor.precision)
+        model = VideoPredictor.from_checkpoint(checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, precision=cfg.predictor.precision,
+                                             conv_backend=cfg.predictor.conv_backend)
     probes, start = [], time.perf_counter()
     for index in tasks:
         family, _ = bm.family_of(cfg.suite, index)

@@ -59,6 +59,7 @@ def main() -> None:
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--chunk_size", type=int, default=None)
     p.add_argument("--precision", choices=["32", "bf16", "auto"], default="32", help="bf16 = bfloat16 autocast; auto = bf16 where native")
+    p.add_argument("--conv_backend", choices=["auto", "onednn", "native"], default="onednn", help="CPU conv kernels (vf_lightning.precision.resolve_conv_backend)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--gemm_size", type=int, default=1024)
@@ -67,11 +68,11 @@ def main() -> None:
     torch.manual_seed(0)
 
     if args.checkpoint:
-        predictor = VideoPredictor.from_checkpoint(args.checkpoint, chunk_size=args.chunk_size, return_images=False, precision=args.precision)
+        predictor = VideoPredictor.from_checkpoint(args.checkpoint, chunk_size=args.chunk_size, return_images=False, precision=args.precision, conv_backend=args.conv_backend)
     else:
         from vf_lightning.models.sna import SNAPredictor
 
-        predictor = VideoPredictor(SNAPredictor(action_dim=2, ngf=args.ngf), chunk_size=args.chunk_size, return_images=False, precision=args.precision)
+        predictor = VideoPredictor(SNAPredictor(action_dim=2, ngf=args.ngf), chunk_size=args.chunk_size, return_images=False, precision=args.precision, conv_backend=args.conv_backend)
     action_dim = predictor.action_dim or 2
     v, h, w = args.views, args.height, args.width
     context = PlanningContext(images=torch.rand(predictor.context_frames, v, 3, h, w))
@@ -107,6 +108,7 @@ def main() -> None:
     report = {
         "threads": args.threads,
         "precision": predictor.precision,  # resolved ("auto" -> "32" or "bf16")
+        "conv_backend": predictor.conv_backend,  # resolved ("auto" -> "onednn" or "native")
         "model": args.checkpoint or f"untrained SNA ngf={args.ngf}",
         "M": args.num_samples,
         "iterations": args.num_iterations,
@@ -126,7 +128,7 @@ def main() -> None:
     print(json.dumps(report, indent=2))
     print(
         f"one replanning step (M={args.num_samples}, {args.num_iterations} iterations, H={args.horizon}, "
-        f"{h}x{w}, {v} views, {args.threads} thread(s), precision {predictor.precision}, shared machine): {seconds:.2f} s; "
+        f"{h}x{w}, {v} views, {args.threads} thread(s), precision {predictor.precision}, conv {predictor.conv_backend}, shared machine): {seconds:.2f} s; "
         f"model {model_flops / 1e9:.2f} GFLOP/s = {model_flops / gemm:.1%} of same-run fp32 GEMM ({gemm / 1e9:.1f} GFLOP/s); "
         f"{cpu_seconds:.2f} CPU-s, {cpu_flops / 1e9:.2f} GFLOP per CPU-second = {cpu_flops / gemm:.1%} of the GEMM"
     )

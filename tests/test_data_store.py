@@ -170,3 +170,39 @@ def test_bad_trajectory_shapes_name_the_array(tmp_path):
     traj.actions = traj.actions[:-1]
     with pytest.raises(ValueError, match=r"actions must be \[T-1, A\] = \[5, A\], got \(4, 4\)"), ShardWriter(tmp_path, 0) as writer:
         writer.add(traj)
+
+
+def test_subset_copies_the_first_shards_into_a_complete_verified_data_set(tmp_path):
+    src, dst = tmp_path / "full", tmp_path / "sub"
+    write_dataset(src, num_trajectories=6, per_shard=2)
+    manifest = store.subset_dataset(src, dst, 2)
+    assert sorted(p.name for p in store.list_shards(dst)) == ["shard-00000.h5", "shard-00001.h5"]
+    assert manifest["counts"] == {"trajectories": 4, "frames": 24, "shards": 2, "expected_trajectories": 4, "complete": True}
+    assert manifest["spec"]["num_trajectories"] == 4 and manifest["spec"]["subset_of"] == {"path": str(src), "num_shards": 3}
+    assert manifest["camera_names"] == ["front", "side"]
+    assert store.verify_dataset(dst) == json.loads((dst / "manifest.json").read_text())
+    with h5py.File(src / "shard-00001.h5", "r") as fa, h5py.File(dst / "shard-00001.h5", "r") as fb:
+        key = store.trajectory_key(3)
+        np.testing.assert_array_equal(store.read_trajectory(fa[key])["images"], store.read_trajectory(fb[key])["images"])
+    assert not [p for p in dst.iterdir() if p.name.endswith(".copy")]
+
+
+def test_subset_refuses_bad_requests_and_keeps_what_is_there(tmp_path):
+    src, dst = tmp_path / "full", tmp_path / "sub"
+    write_dataset(src, num_trajectories=4, per_shard=2)
+    with pytest.raises(ValueError, match=r"num_shards must be in \[1, 2\] .*got 3"):
+        store.subset_dataset(src, dst, 3)
+    with pytest.raises(FileNotFoundError, match="no manifest.json in"):
+        store.subset_dataset(tmp_path / "nothing", dst, 1)
+    store.subset_dataset(src, dst, 1)
+    before = (dst / "manifest.json").read_bytes()
+    with pytest.raises(ValueError, match="already holds a data set"):
+        store.subset_dataset(src, dst, 2)
+    assert (dst / "manifest.json").read_bytes() == before
+    assert [p.name for p in store.list_shards(dst)] == ["shard-00000.h5"]
+    # a damaged source shard is caught by its checksum, and its copy is not published
+    with open(src / "shard-00001.h5", "ab") as fh:
+        fh.write(b"garbage")
+    with pytest.raises(CorruptShardError, match="shard-00001.h5: the copy has sha256"):
+        store.subset_dataset(src, tmp_path / "sub2", 2)
+    assert [p.name for p in (tmp_path / "sub2").iterdir()] == ["shard-00000.h5"]

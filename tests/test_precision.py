@@ -73,3 +73,69 @@ def test_auto_accelerator_counts_as_cpu_without_cuda(monkeypatch):
     assert bf16_fallback_precision("bf16-mixed", "auto", True, native=False)[0] == "32-true"
     monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
     assert bf16_fallback_precision("bf16-mixed", "auto", True, native=False)[0] == "bf16-mixed"
+
+
+@pytest.mark.parametrize(
+    "backend, precision, device, nnpack, expected",
+    [
+        ("auto", "32", "cpu", True, "native"),
+        ("auto", "32", "cpu", False, "onednn"),  # no NNPACK: native convs would be slower
+        ("auto", "bf16", "cpu", True, "onednn"),  # bf16 convolutions need oneDNN
+        ("auto", "32", "cuda", True, "onednn"),
+        ("native", "bf16", "cpu", False, "native"),  # explicit values are kept
+        ("onednn", "32", "cpu", True, "onednn"),
+    ],
+)
+def test_resolve_conv_backend(monkeypatch, backend, precision, device, nnpack, expected):
+    monkeypatch.setattr(torch.backends.nnpack, "is_available", lambda: nnpack)
+    assert prec.resolve_conv_backend(backend, precision, device) == expected
+
+
+def test_bad_conv_backend_names_the_value():
+    with pytest.raises(ValueError, match=r"conv_backend must be one of \['auto', 'onednn', 'native'\]; got 'mkl'"):
+        prec.resolve_conv_backend("mkl", "32")
+    with pytest.raises(ValueError, match="'mkl'"):
+        VideoPredictor(SNAPredictor(action_dim=2, ngf=4), conv_backend="mkl")
+    with pytest.raises(ValueError, match="resolved backend 'onednn' or 'native'; got 'auto'"):
+        prec.use_conv_backend("auto")
+
+
+def test_use_conv_backend_restores_the_onednn_flag_also_after_an_error():
+    before = torch.backends.mkldnn.enabled
+    with prec.use_conv_backend("native"):
+        assert torch.backends.mkldnn.enabled is False
+    assert torch.backends.mkldnn.enabled == before
+    with pytest.raises(RuntimeError, match="boom"), prec.use_conv_backend("native"):
+        raise RuntimeError("boom")
+    assert torch.backends.mkldnn.enabled == before
+    with prec.use_conv_backend("onednn"):
+        assert torch.backends.mkldnn.enabled == before
+
+
+@pytest.mark.skipif(not torch.backends.mkldnn.is_available(), reason="this torch build has no oneDNN to turn off")
+def test_native_rollouts_skip_onednn_and_match_it():
+    """The native backend really runs other conv kernels (no oneDNN op in the profile) and
+    predicts the same frames and designated-pixel maps as oneDNN, to float rounding."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from vf_lightning.planning.pixels import points_to_distributions
+    from vf_lightning.planning.predictor import PlanningContext
+
+    torch.manual_seed(0)
+    net = SNAPredictor(action_dim=2, ngf=4, channels_last=True)
+    ctx = PlanningContext(images=torch.rand(2, 2, 3, 48, 64, generator=torch.Generator().manual_seed(0)))
+    pd = points_to_distributions(torch.tensor([[[20.0, 30.0]], [[10.0, 40.0]]]), 48, 64, sigma=2.0)
+    actions = torch.randn(5, 4, 2, generator=torch.Generator().manual_seed(1)) * 0.03
+    ops = {}
+    outs = {}
+    for backend in ("onednn", "native"):
+        predictor = VideoPredictor(net, conv_backend=backend)
+        assert predictor.conv_backend == backend
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            outs[backend] = predictor.rollout(ctx, actions, pd)
+        ops[backend] = {e.key for e in prof.key_averages()}
+    assert "aten::mkldnn_convolution" in ops["onednn"]
+    assert "aten::mkldnn_convolution" not in ops["native"]
+    assert torch.backends.mkldnn.enabled is True
+    torch.testing.assert_close(outs["native"].images, outs["onednn"].images, atol=1e-4, rtol=0)
+    torch.testing.assert_close(outs["native"].pixel_distributions, outs["onednn"].pixel_distributions, atol=1e-5, rtol=0)

@@ -15,7 +15,16 @@ import warnings
 
 import torch
 
-__all__ = ["SLOW_BF16_MESSAGE", "native_bf16", "resolve_precision"]
+__all__ = [
+    "CONV_BACKENDS",
+    "SLOW_BF16_MESSAGE",
+    "use_conv_backend",
+    "native_bf16",
+    "resolve_conv_backend",
+    "resolve_precision",
+]
+
+CONV_BACKENDS = ("auto", "onednn", "native")
 
 SLOW_BF16_MESSAGE = (
     "this CPU has no native bfloat16 (no AVX512-bf16/AMX: oneDNN emulates it), so bf16 is "
@@ -46,3 +55,45 @@ def resolve_precision(precision: str, device: str | torch.device = "cpu") -> str
     if precision == "bf16" and torch.device(device).type == "cpu" and not native_bf16(device):
         warnings.warn(f"precision 'bf16' on {device}: {SLOW_BF16_MESSAGE}; use '32' or 'auto'", stacklevel=2)
     return precision
+
+
+def resolve_conv_backend(backend: str, precision: str, device: str | torch.device = "cpu") -> str:
+    """Which CPU convolution kernels the planner's rollouts use: ``"onednn"`` or ``"native"``.
+
+    ``"onednn"`` is PyTorch's default on CPU (oneDNN, formerly MKL-DNN). ``"native"`` turns
+    oneDNN off around the rollout, so fp32 convolutions go to PyTorch's own CPU kernels
+    (NNPACK where it applies). On the AVX2-only AMD EPYC of sessions 8-11 an M = 50 rollout
+    of the planning SNA took 9.5 s against 11.5 s (1.2x, 1 thread); the designated pixels
+    moved by < 0.001 px (benchmarks/planning_results.md, session 11). Training keeps oneDNN:
+    there the native backward was 1.6x slower. ``"auto"`` is ``"native"`` for fp32 on a CPU
+    where NNPACK is built in, else ``"onednn"`` (bf16 convolutions need oneDNN; on a GPU the
+    flag does nothing).
+    """
+    if backend not in CONV_BACKENDS:
+        raise ValueError(f"conv_backend must be one of {list(CONV_BACKENDS)}; got {backend!r}")
+    if backend != "auto":
+        return backend
+    cpu = torch.device(device).type == "cpu"
+    return "native" if cpu and precision == "32" and torch.backends.nnpack.is_available() else "onednn"
+
+
+class use_conv_backend:  # noqa: N801 - used like torch's own context managers
+    """Context manager: oneDNN convolutions off inside when ``backend == "native"``.
+
+    The previous ``torch.backends.mkldnn.enabled`` comes back on exit, also after an error.
+    """
+
+    def __init__(self, backend: str) -> None:
+        if backend not in ("onednn", "native"):
+            raise ValueError(f"conv_backend needs a resolved backend 'onednn' or 'native'; got {backend!r}")
+        self.backend = backend
+        self._previous: bool | None = None
+
+    def __enter__(self) -> use_conv_backend:
+        self._previous = torch.backends.mkldnn.enabled
+        if self.backend == "native":
+            torch.backends.mkldnn.enabled = False
+        return self
+
+    def __exit__(self, *exc) -> None:
+        torch.backends.mkldnn.enabled = self._previous

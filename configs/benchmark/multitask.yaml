@@ -24,6 +24,7 @@ predictor:
   checkpoint: outputs/sna_grasp/checkpoints/last.ckpt   # python -m vf_lightning fit --config configs/sna_grasp.yaml
   device: cpu
   precision: auto            # bf16 autocast where native (~1.7x on AMX CPUs), else fp32 ("32", "bf16")
+  conv_backend: auto         # fp32 on CPU: oneDNN off (1.2x on AVX2); bf16: oneDNN ("onednn", "native")
 registration:
   checkpoint: runs/registration/tensorboard/version_0/checkpoints/last.ckpt
 planner:

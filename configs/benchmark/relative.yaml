@@ -22,6 +22,7 @@ predictor:
   checkpoint: outputs/sna/checkpoints/last.ckpt
   device: cpu
   precision: auto            # bf16 autocast where native (~1.7x on AMX CPUs), else fp32 ("32", "bf16")
+  conv_backend: auto         # fp32 on CPU: oneDNN off (1.2x on AVX2); bf16: oneDNN ("onednn", "native")
 planner:
   horizon: 13
   replan_every: 1

@@ -37,6 +37,7 @@ import hashlib
 import json
 import os
 import re
+import shutil
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +60,7 @@ __all__ = [
     "read_trajectory",
     "sha256_file",
     "shard_name",
+    "subset_dataset",
     "trajectory_key",
     "update_manifest",
     "verify_dataset",
@@ -519,3 +521,48 @@ def verify_dataset(directory: str | os.PathLike, checksums: bool = True) -> dict
                 path, f"holds {info['num_trajectories']} trajectories, the manifest lists {len(entry['trajectories'])}"
             )
     return manifest
+
+
+def subset_dataset(source: str | os.PathLike, destination: str | os.PathLike, num_shards: int) -> dict[str, Any]:
+    """Copy the first ``num_shards`` shards of a complete data set into a new, complete one.
+
+    For moving a smaller data set to another machine (a device run whose upload is capped,
+    ``benchmarks/device/``) or for a quicker experiment. Each copy is checked against the
+    source manifest's sha256 before it is published; the new manifest keeps the source's
+    spec with ``num_trajectories`` and ``num_shards_total`` cut to the subset and
+    ``subset_of`` naming the source, so training on it warns about the spec difference
+    instead of collecting more.
+
+    Raises:
+        FileNotFoundError: ``source`` has no manifest.
+        ValueError: ``source`` is incomplete, ``num_shards`` is out of range, or
+            ``destination`` already holds a manifest or shards (nothing there is replaced).
+        CorruptShardError: a copied shard's sha256 differs from the source manifest's.
+    """
+    source, destination = Path(source), Path(destination)
+    manifest = load_manifest(source)
+    if manifest is None:
+        raise FileNotFoundError(f"no {MANIFEST_NAME} in {source}: not a collected data set")
+    if not manifest.get("counts", {}).get("complete"):
+        raise ValueError(f"{source} is not a complete data set (counts {manifest.get('counts')}); finish collecting it first")
+    names = sorted(manifest["shards"])
+    if not 1 <= int(num_shards) <= len(names):
+        raise ValueError(f"num_shards must be in [1, {len(names)}] (the shards of {source}); got {num_shards}")
+    if load_manifest(destination) is not None or list_shards(destination):
+        raise ValueError(f"{destination} already holds a data set; give an empty or new directory")
+    destination.mkdir(parents=True, exist_ok=True)
+    chosen = {name: manifest["shards"][name] for name in names[: int(num_shards)]}
+    spec = json.loads(json.dumps(manifest["spec"]))
+    spec["num_trajectories"] = sum(len(e["trajectories"]) for e in chosen.values())
+    spec["num_shards_total"] = len(chosen)
+    spec["subset_of"] = {"path": str(source), "num_shards": len(names)}
+    for name, entry in chosen.items():
+        temp = destination / f".{name}.copy"
+        shutil.copyfile(source / name, temp)
+        digest = sha256_file(temp)
+        if digest != entry.get("sha256"):
+            temp.unlink()
+            raise CorruptShardError(source / name, f"the copy has sha256 {digest}, the manifest lists {entry.get('sha256')}")
+        _publish(temp, destination / name)
+    extra = {key: manifest[key] for key in ("shapes", "camera_names", "action_names") if key in manifest}
+    return update_manifest(destination, spec, chosen, extra)

@@ -103,6 +103,9 @@ class ModelConfig:
         precision: ``"32"``, ``"bf16"`` (bfloat16 autocast; faster on AMX/AVX512-bf16 CPUs, several
             times slower on CPUs without) or ``"auto"`` (bf16 only where the device runs it
             natively; :mod:`vf_lightning.precision`).
+        conv_backend: CPU convolution kernels of the rollouts: ``"onednn"`` (PyTorch's default),
+            ``"native"`` (oneDNN off: 1.2x faster fp32 rollouts on an AVX2 CPU) or ``"auto"``
+            (native for fp32 on a CPU with NNPACK; :func:`vf_lightning.precision.resolve_conv_backend`).
     """
 
     checkpoint: str | None = None
@@ -110,6 +113,7 @@ class ModelConfig:
     device: str = "cpu"
     chunk_size: int | None = None
     precision: Literal["32", "bf16", "auto"] = "32"
+    conv_backend: Literal["auto", "onednn", "native"] = "onednn"
 
 
 @dataclass
@@ -463,7 +467,7 @@ class _RowRunner:
                 raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
             self.predictor = VideoPredictor.from_checkpoint(
                 checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True,
-                precision=cfg.predictor.precision,
+                precision=cfg.predictor.precision, conv_backend=cfg.predictor.conv_backend,
             )
             for line in training_scene_warnings(checkpoint, cfg):
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)

@@ -34,7 +34,7 @@ from torch import nn
 
 from vf_lightning.base import Rollout
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
-from vf_lightning.precision import resolve_precision
+from vf_lightning.precision import resolve_conv_backend, resolve_precision, use_conv_backend
 from vf_lightning.registry import import_class_path
 
 __all__ = [
@@ -197,6 +197,11 @@ class VideoPredictor(Predictor):
             stays within 0.03 px of fp32, single map entries within 0.02, measured on the trained
             291-step SNA) or ``"auto"`` (bf16 where ``device`` runs it natively, else fp32; see
             :mod:`vf_lightning.precision`). :attr:`precision` holds the resolved value.
+        conv_backend: CPU convolution kernels of the rollouts: ``"onednn"`` (PyTorch's
+            default), ``"native"`` (oneDNN off around the rollout: 1.2x faster fp32 rollouts
+            on an AVX2 CPU) or ``"auto"`` (``"native"`` for fp32 on a CPU with NNPACK, else
+            ``"onednn"``); see :func:`vf_lightning.precision.resolve_conv_backend`.
+            :attr:`conv_backend` holds the resolved value.
     """
 
     def __init__(
@@ -206,10 +211,12 @@ class VideoPredictor(Predictor):
         chunk_size: int | None = None,
         return_images: bool = True,
         precision: str = "32",
+        conv_backend: str = "onednn",
     ) -> None:
         if chunk_size is not None and chunk_size < 1:
             raise ValueError(f"chunk_size must be >= 1 or None; got {chunk_size}")
         self.precision = resolve_precision(precision, device)
+        self.conv_backend = resolve_conv_backend(conv_backend, self.precision, device)
         self.network = find_submodule(network, "rollout").to(device).eval()
         self.device = torch.device(device)
         self.chunk_size = chunk_size
@@ -227,6 +234,7 @@ class VideoPredictor(Predictor):
         chunk_size: int | None = None,
         return_images: bool = True,
         precision: str = "32",
+        conv_backend: str = "onednn",
     ) -> VideoPredictor:
         """Load the network from a ``VideoPredictionModule`` checkpoint (``fit`` output).
 
@@ -238,7 +246,7 @@ class VideoPredictor(Predictor):
             network = load_predictor(checkpoint, device)
         else:
             network = load_module(checkpoint, class_path, device)
-        return cls(network, device, chunk_size, return_images, precision)
+        return cls(network, device, chunk_size, return_images, precision, conv_backend)
 
     def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
         """All ``M`` sequences in one batched, inference-mode call (or a few chunks)."""
@@ -256,7 +264,7 @@ class VideoPredictor(Predictor):
         size = m if self.chunk_size is None else self.chunk_size
         outs_img, outs_pd = [], []
         autocast = torch.autocast(dev.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
-        with torch.inference_mode(), autocast:
+        with torch.inference_mode(), autocast, use_conv_backend(self.conv_backend):
             for start in range(0, m, size):
                 out = self.network.rollout(images, states, actions_dev[start : start + size], pd, context_actions=past)
                 if self.return_images:
