@@ -126,3 +126,28 @@ def test_ddp_two_cpu_processes(run_dir):
     )
     assert "GLOBAL_RANK: 1, MEMBER: 2/2" in proc.stdout + proc.stderr
     assert ckpt_step(cwd / "outputs" / "checkpoints" / "last.ckpt") == 2
+
+
+@pytest.mark.parametrize("out", [None, "device_out"])
+def test_gpu_planning_config_writes_where_the_device_returns_files(tmp_path, out):
+    """configs/sna_planning_gpu.yaml (benchmarks/device/train_sna_gpu.sh) puts every output under
+    $OUT when it is set (the device folder whose files come back), else under outputs/sna_gpu."""
+    import yaml
+
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.pop("OUT", None)
+    if out is not None:
+        env["OUT"] = str(tmp_path / out)
+    configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_planning_gpu.yaml"]
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = yaml.safe_load(proc.stdout)
+    root = str(tmp_path / out) if out is not None else "outputs/sna_gpu"
+    trainer = cfg["trainer"]
+    assert trainer["accelerator"] == "gpu" and trainer["default_root_dir"] == root
+    assert trainer["logger"]["init_args"]["save_dir"] == root
+    dirs = [c["init_args"]["dirpath"] for c in trainer["callbacks"] if "dirpath" in c.get("init_args", {})]
+    assert dirs == [f"{root}/snapshots", f"{root}/checkpoints"]
+    assert cfg["data"]["init_args"]["batch_size"] == 32 and cfg["data"]["init_args"]["data_dir"] == "data/push_device"
+    assert cfg["model"]["init_args"]["track_weight"] == 0.005 and cfg["model"]["init_args"]["net"]["init_args"]["ngf"] == 8
