@@ -60,10 +60,13 @@ def render_trajectories(
 
 
 class _Windows(Dataset):
-    def __init__(self, data: dict[str, torch.Tensor], window: int, object_tracks: bool = False) -> None:
+    def __init__(
+        self, data: dict[str, torch.Tensor], window: int, object_tracks: bool = False, gripper_track: bool = False
+    ) -> None:
         self.data = data
         self.window = window
         self.object_tracks = object_tracks
+        self.gripper_track = gripper_track
         self.starts = data["images"].shape[1] - window + 1
 
     def __len__(self) -> int:
@@ -80,6 +83,9 @@ class _Windows(Dataset):
         if self.object_tracks:  # the gripper square is the tracked "object"
             item["object_pixels"] = self.data["pixels"][n, s : s + w]
             item["object_visible"] = torch.ones(item["object_pixels"].shape[:-1], dtype=torch.bool)
+        if self.gripper_track:  # ... and, as PlayDataModule(gripper_track=True) names it, the gripper
+            item["gripper_pixels"] = self.data["pixels"][n, s : s + w]
+            item["gripper_visible"] = torch.ones(item["gripper_pixels"].shape[:-1], dtype=torch.bool)
         return item
 
 
@@ -99,6 +105,8 @@ class SyntheticPushDataModule(LightningDataModule):
         seed: generator seed.
         object_tracks: batches also carry ``object_pixels [B, T, V, 1, 2]`` (the gripper
             square's centre) and ``object_visible``, as ``PlayDataModule(object_tracks=True)``.
+        gripper_track: batches also carry the same centre as ``gripper_pixels`` and
+            ``gripper_visible``, as ``PlayDataModule(gripper_track=True)``.
     """
 
     def __init__(
@@ -114,6 +122,7 @@ class SyntheticPushDataModule(LightningDataModule):
         batch_size: int = 4,
         seed: int = 0,
         object_tracks: bool = False,
+        gripper_track: bool = False,
     ) -> None:
         super().__init__()
         self.save_hyperparameters()
@@ -140,11 +149,11 @@ class SyntheticPushDataModule(LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(
-            _Windows(self.train_data, self.window, self.hparams.object_tracks),
+            _Windows(self.train_data, self.window, self.hparams.object_tracks, self.hparams.gripper_track),
             batch_size=self.hparams.batch_size,
             shuffle=True,
             drop_last=True,
         )
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(_Windows(self.val_data, self.window, self.hparams.object_tracks), batch_size=self.hparams.batch_size)
+        return DataLoader(_Windows(self.val_data, self.window, self.hparams.object_tracks, self.hparams.gripper_track), batch_size=self.hparams.batch_size)

@@ -232,3 +232,48 @@ def test_object_tracks_need_the_simulator_ground_truth(tmp_path):
     dm.setup()
     with pytest.raises(ValueError, match="object_tracks=True needs ground_truth/object_pixels and object_visible, which trajectory traj-000000[01]"):
         next(iter(dm.val_dataloader()))
+
+
+def test_gripper_track_projects_the_simulator_fingertip_through_the_stored_cameras(tmp_path):
+    """A real MuJoCo collection: gripper_pixels are the fingertip's pixels in the chosen view, as
+    the env's own projection puts them, frame by frame; the fingertip in the real image is the
+    gripper's dark grey."""
+    import h5py
+
+    from vf_lightning.data import store
+    from vf_lightning.data.collect import CollectionConfig, collect
+    from vf_lightning.envs import cameras as cams
+    from vf_lightning.envs.config import TabletopConfig
+
+    env = TabletopConfig(image_height=48, image_width=64, num_objects=1, action_space="xy")
+    sampler = {"name": "gaussian", "std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]}
+    collect(CollectionConfig(env=env, sampler=sampler, num_trajectories=2, trajectory_length=8, trajectories_per_shard=2, workers=1), tmp_path)
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=4, batch_size=1, num_workers=0, val_fraction=0.5,
+                        views=["side"], gripper_track=True)
+    dm.setup()
+    item = dm.val_set[0]
+    pixels, visible = item["gripper_pixels"], item["gripper_visible"]
+    assert pixels.shape == (6, 1, 1, 2) and pixels.dtype == torch.float32 and visible.shape == (6, 1, 1) and visible.all()
+    shard, key, _ = dm.val_trajectories[0]
+    start = dm.val_set._fixed_starts[0]
+    with h5py.File(tmp_path / shard, "r") as f:
+        gt = f[key]["ground_truth"]
+        xyz, mats = gt["gripper"][start : start + 6, :3], gt["camera_matrices"][start : start + 6]
+        frames = store.read_trajectory(f[key], start, start + 6)["images"]
+    for t in range(6):
+        expected, _ = cams.project(xyz[t : t + 1], mats[t, 1])  # the side camera
+        np.testing.assert_allclose(pixels[t, 0, 0].numpy(), expected[0], atol=1e-4)
+    # just above the fingertip the side image shows the gripper (grey, darker than the table)
+    r, c = np.round(pixels[0, 0, 0].numpy()).astype(int)
+    rgb = frames[0, 1, r - 1, c].astype(float)
+    table = np.median(frames[0, 1].reshape(-1, 3), axis=0)
+    assert rgb.max() - rgb.min() < 25 and rgb.mean() < table.mean() - 20, (rgb, table)
+
+
+def test_gripper_track_needs_the_simulator_ground_truth(tmp_path):
+    write_dataset(tmp_path, num_trajectories=2, per_shard=2, length=8)  # no ground_truth/gripper
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=2, num_workers=0, val_fraction=0.5, gripper_track=True)
+    dm.setup()
+    assert dm.val_set.gripper_track
+    with pytest.raises(ValueError, match="gripper_track=True needs ground_truth/gripper and camera_matrices, which trajectory traj-000000[01]"):
+        next(iter(dm.val_dataloader()))

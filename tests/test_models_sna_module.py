@@ -13,7 +13,7 @@ from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger, WandbLogger
 from tests.sna_synthetic_data import SyntheticPushDataModule
 from vf_lightning.logging.video import PredictionVideoLogger, designated_pixel_maps, prediction_grid
 from vf_lightning.models.pixels import points_to_distributions
-from vf_lightning.models.sna import PredictionOutput, SNAPredictor
+from vf_lightning.models.sna import SNAPredictor
 from vf_lightning.models.video_prediction import (
     SequenceImageMetrics,
     VideoPredictionModule,
@@ -198,41 +198,41 @@ def test_track_errors_score_the_advected_pixels_against_the_objects():
     pixels[..., 1] = 4.0 + 3.0 * torch.arange(t).view(1, t, 1, 1)  # every object moves 3 px per frame
     visible = torch.ones(b, t, v, n, dtype=torch.bool)
     exact = points_to_distributions(pixels[:, 1:], h, w)  # the frames 1 .. T-1 the net predicts
-    error, static, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=exact), pixels, visible)
+    error, static, loss = module._track_errors(exact, pixels, visible)
     assert float(error) < 1e-2
     assert float(static) == pytest.approx((3 + 6 + 9) / 3)  # frames 2, 3, 4 against frame 1
     assert float(loss) < 1e-4
     still = points_to_distributions(pixels[:, 1:2].expand(-1, t - 1, -1, -1, -1), h, w)
-    error, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still), pixels, visible)
+    error, _, loss = module._track_errors(still, pixels, visible)
     assert float(error) == pytest.approx(float(static), abs=1e-2)
     assert float(loss) == pytest.approx((9 + 36 + 81) / 3, rel=1e-3)  # squared, the default
     module.track_loss = "distance"
-    assert float(module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still), pixels, visible)[2]) == pytest.approx(6.0, abs=1e-2)
+    assert float(module._track_errors(still, pixels, visible)[2]) == pytest.approx(6.0, abs=1e-2)
     # an object out of view at the end does not count, however wrong its pixel
     visible[:, -1, :, 1] = False
     wrong = exact.clone()
     wrong[:, -1, :, 1] = points_to_distributions(torch.tensor([30.0, 30.0]), h, w)
-    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=wrong), pixels, visible)
+    error, _, _ = module._track_errors(wrong, pixels, visible)
     assert float(error) < 1e-2
     # an object that stays put is left out by default (track_moving_px 1), scored with 0
     visible[:] = True
     pixels[:, :, :, 1, 1] = 4.0
     still_object = exact.clone()
     still_object[:, :, :, 1] = points_to_distributions(torch.tensor([10.0, 24.0]), h, w)  # 20 px off
-    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    error, _, _ = module._track_errors(still_object, pixels, visible)
     assert float(error) < 1e-2
     # ... unless track_still_weight puts it back in the loss (not in the reported error),
     # relative to the one moving object per sample: 0.25 * 20^2 per predicted frame
     module.track_loss = "squared"
-    _, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    _, _, loss = module._track_errors(still_object, pixels, visible)
     assert float(loss) < 1e-3
     module.track_still_weight = 0.25
-    error, _, loss = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    error, _, loss = module._track_errors(still_object, pixels, visible)
     assert float(error) < 1e-2
     assert float(loss) == pytest.approx(0.25 * 400.0, rel=1e-3)
     module.track_still_weight = 0.0
     module.track_moving_px = 0.0
-    error, _, _ = module._track_errors(PredictionOutput(images=torch.zeros(1), pixel_distributions=still_object), pixels, visible)
+    error, _, _ = module._track_errors(still_object, pixels, visible)
     assert float(error) == pytest.approx(10.0, abs=1e-2)  # half the scored objects are 20 px off
 
 
@@ -249,6 +249,58 @@ def test_track_loss_trains_the_advected_pixel_onto_the_moving_object(tmp_path):
     first = sum(float(r["train/track_px"]) for r in rows[:3]) / 3
     last = sum(float(r["train/track_px"]) for r in rows[-5:]) / 5
     assert last < 0.7 * first, (first, last)  # measured: 3.38 -> 1.55 px
+
+
+def test_gripper_track_loss_trains_the_advected_fingertip_onto_the_gripper(tmp_path):
+    """gripper_track_weight > 0 alone (no object tracks) carries the gripper's pixel along, and
+    the gripper metrics are logged next to the object ones."""
+    dm = SyntheticPushDataModule(num_trajectories=8, batch_size=8, gripper_track=True)
+    module = make_module(gripper_track_weight=0.1, schedule_sampling_k=0.0, tv_weight=0.0, lr=3e-3)
+    t = trainer(tmp_path, CSVLogger(tmp_path, name="", version=""), max_steps=80)
+    t.fit(module, dm)
+    metrics = t.callback_metrics
+    for key in ("train/gripper_px", "val/gripper_px", "val/gripper_static_px"):
+        assert key in metrics, key
+    assert "train/track_px" not in metrics
+    rows = [r for r in csv.DictReader(open(tmp_path / "metrics.csv")) if r.get("train/gripper_px")]
+    first = sum(float(r["train/gripper_px"]) for r in rows[:3]) / 3
+    last = sum(float(r["train/gripper_px"]) for r in rows[-5:]) / 5
+    assert last < 0.7 * first, (first, last)
+
+
+def test_gripper_and_object_tracks_share_one_unroll_and_add_their_weighted_losses():
+    torch.manual_seed(0)
+    module = make_module(track_weight=0.5, gripper_track_weight=2.0)
+    dm = SyntheticPushDataModule(object_tracks=True, gripper_track=True)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    images, actions, states = module._unpack(batch)
+    tracks = module._track_inputs(batch, images, required=True)
+    gripper = module._gripper_inputs(batch, images, required=True)
+    out, both = module._predict_and_score(images, actions, states, tracks, gripper=gripper)
+    assert out.pixel_distributions.shape[3] == 2  # the object, then the fingertip
+    _, objects_only = module._predict_and_score(images, actions, states, tracks)
+    _, gripper_only = module._predict_and_score(images, actions, states, None, gripper=gripper)
+    torch.testing.assert_close(both["track_px"], objects_only["track_px"])
+    torch.testing.assert_close(both["gripper_px"], gripper_only["gripper_px"])
+    # the synthetic gripper is the tracked object: the same pixel, the same errors
+    torch.testing.assert_close(both["gripper_px"], both["track_px"])
+    assert "state" not in both  # no use_state: the loss is the image terms and the two tracks
+    expected = both["recon"] + module.tv_weight * both["tv"] + 0.5 * both["track"] + 2.0 * both["gripper_track"]
+    torch.testing.assert_close(both["loss"], expected)
+
+
+def test_gripper_track_loss_needs_gripper_pixels_in_the_batch():
+    module = make_module(gripper_track_weight=0.1)
+    batch = {"images": torch.rand(1, 5, 1, 3, 32, 32), "actions": torch.rand(1, 4, 4)}
+    with pytest.raises(ValueError, match="gripper_track_weight=0.1 needs batches with 'gripper_pixels'.*gripper_track: true"):
+        module._gripper_inputs(batch, batch["images"], required=True)
+    assert module._gripper_inputs(batch, batch["images"], required=False) is None
+    batch["gripper_pixels"], batch["gripper_visible"] = torch.zeros(1, 5, 1, 1, 2), torch.ones(1, 5, 1, 2, dtype=torch.bool)
+    with pytest.raises(ValueError, match=r"gripper_visible must be \(1, 5, 1, 1\)"):
+        module._gripper_inputs(batch, batch["images"], required=True)
+    with pytest.raises(ValueError, match="gripper_track_weight=-1"):
+        make_module(gripper_track_weight=-1.0)
 
 
 def test_track_loss_needs_object_tracks_in_the_batch():

@@ -71,6 +71,10 @@ class PlayWindowDataset(Dataset):
         object_tracks: also return the simulator's ``object_pixels [T, V, N, 2]`` (row, col)
             and ``object_visible [T, V, N]`` of the window (the targets of the predictor's
             object-track loss).
+        gripper_track: also return the fingertip's pixel, ``gripper_pixels [T, V, 1, 2]``
+            (row, col; the simulator's ``ground_truth/gripper`` position through the stored
+            camera matrices) and ``gripper_visible [T, V, 1]`` (inside the image): the
+            targets of ``VideoPredictionModule(gripper_track_weight > 0)``.
     """
 
     def __init__(
@@ -87,9 +91,11 @@ class PlayWindowDataset(Dataset):
         contrast: float = 0.1,
         start_weights: Sequence[np.ndarray] | None = None,
         object_tracks: bool = False,
+        gripper_track: bool = False,
     ) -> None:
         self.directory = Path(directory)
         self.object_tracks = bool(object_tracks)
+        self.gripper_track = bool(gripper_track)
         self.trajectories = list(trajectories)
         self.window = int(window)
         self.views = [int(v) for v in views]
@@ -178,7 +184,34 @@ class PlayWindowDataset(Dataset):
         }
         if self.object_tracks:
             item.update(self._object_tracks(group, key, shard, start))
+        if self.gripper_track:
+            item.update(self._gripper_track(group, key, shard, start))
         return item
+
+    def _gripper_track(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
+        """``gripper_pixels [T, V, 1, 2]`` float32 and ``gripper_visible [T, V, 1]`` of a window."""
+        try:
+            gripper = group["ground_truth/gripper"]
+            matrices = group["ground_truth/camera_matrices"]
+        except KeyError as err:
+            raise ValueError(
+                f"gripper_track=True needs ground_truth/gripper and camera_matrices, which "
+                f"trajectory {key} in {self.directory / shard} lacks; use gripper_track=False"
+            ) from err
+        stop = start + self.window
+        xyz = np.asarray(gripper[start:stop, :3], dtype=np.float64)  # fingertip, world (m)
+        mats = np.asarray(matrices[start:stop], dtype=np.float64)[:, self.views]  # [T, V, 3, 4]
+        homogeneous = np.concatenate((xyz, np.ones_like(xyz[:, :1])), axis=1)
+        cw = np.einsum("tvij,tj->tvi", mats, homogeneous)  # (col * w, row * w, w)
+        depth = cw[..., 2]
+        safe = np.where(depth > 1e-9, depth, 1.0)
+        pix = np.stack((cw[..., 1] / safe, cw[..., 0] / safe), axis=-1)  # [T, V, 2] (row, col)
+        h, w = group["images"].shape[2:4]
+        vis = (depth > 1e-9) & (pix[..., 0] >= -0.5) & (pix[..., 0] < h - 0.5) & (pix[..., 1] >= -0.5) & (pix[..., 1] < w - 0.5)
+        return {
+            "gripper_pixels": torch.from_numpy(np.ascontiguousarray(pix[:, :, None], dtype=np.float32)),
+            "gripper_visible": torch.from_numpy(np.ascontiguousarray(vis[:, :, None])),
+        }
 
     def _object_tracks(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
         """``object_pixels [T, V, N, 2]`` float32 and ``object_visible [T, V, N]`` of a window."""
@@ -228,6 +261,10 @@ class PlayDataModule(LightningDataModule):
             (``object_pixels [B, T, V, N, 2]``, ``object_visible [B, T, V, N]``), the targets
             of ``VideoPredictionModule(track_weight > 0)``. This is privileged supervision a
             real robot lacks (docs/DESIGN.md, "Models"); off by default.
+        gripper_track: batches also carry the fingertip's pixel (``gripper_pixels
+            [B, T, V, 1, 2]``, ``gripper_visible [B, T, V, 1]``), the targets of
+            ``VideoPredictionModule(gripper_track_weight > 0)``: the robot's own state through
+            its calibrated cameras, which a real robot has too; off by default.
         motion_threshold: a window "contains motion" when the summed per-step displacement of
             its most-moved object in the table plane exceeds this (m).
         verify_checksums: check every shard's sha256 against the manifest in ``setup``.
@@ -253,6 +290,7 @@ class PlayDataModule(LightningDataModule):
         motion_weight: float = 1.0,
         motion_threshold: float = 0.005,
         object_tracks: bool = False,
+        gripper_track: bool = False,
         verify_checksums: bool = True,
         pin_memory: bool = False,
         collection: CollectionConfig | None = None,
@@ -290,6 +328,7 @@ class PlayDataModule(LightningDataModule):
         self.motion_weight = float(motion_weight)
         self.motion_threshold = float(motion_threshold)
         self.object_tracks = bool(object_tracks)
+        self.gripper_track = bool(gripper_track)
         self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
@@ -395,6 +434,7 @@ class PlayDataModule(LightningDataModule):
             "window": self.sequence_length,
             "views": self.view_indices,
             "object_tracks": self.object_tracks,
+            "gripper_track": self.gripper_track,
         }
         self.train_start_weights = None
         if self.motion_weight != 1.0:

@@ -187,6 +187,17 @@ class VideoPredictionModule(LightningModule):
             samples that never touch the block against 2.6 px for those that push it
             (10 px true; ``benchmarks/bench_cost_ranking.py``), so CEM could not tell them
             apart. 1 with ``track_moving_px 0`` is session 7's collapsed run A.
+        gripper_track_weight: weight of the same track loss on the gripper's fingertip, a
+            designated pixel advected from its true pixel in the last context frame (batches
+            with ``gripper_pixels``/``gripper_visible``: ``PlayDataModule(gripper_track=True)``;
+            windows in which it moves by more than ``track_moving_px``). 0: off. Measured reason
+            (benchmarks/planning_results.md, session 11): open loop, the CPU-trained planning
+            predictors smear and erase the gripper instead of moving it, so their predicted
+            gripper motion is uncorrelated with the real one (+0.03 at the second predicted
+            frame) and nothing they predict can depend on where the action takes it. Unlike
+            the object tracks this needs no privileged data: the robot's own position through
+            its calibrated cameras. Whenever a validation batch carries the gripper pixels,
+            ``val/gripper_px`` and ``val/gripper_static_px`` are logged, whatever the weight.
     """
 
     def __init__(
@@ -208,6 +219,7 @@ class VideoPredictionModule(LightningModule):
         track_loss: Literal["squared", "distance"] = "squared",
         track_moving_px: float = 1.0,
         track_still_weight: float = 0.0,
+        gripper_track_weight: float = 0.0,
     ) -> None:
         super().__init__()
         if loss not in ("l1", "l2"):
@@ -222,10 +234,10 @@ class VideoPredictionModule(LightningModule):
             raise ValueError(
                 f"lr_decay_steps must be (start, end) with 0 <= start < end; got {lr_decay_steps}"
             )
-        if tv_weight < 0 or state_weight < 0 or not track_weight >= 0:
+        if tv_weight < 0 or state_weight < 0 or not track_weight >= 0 or not gripper_track_weight >= 0:
             raise ValueError(
                 f"loss weights must be >= 0; got tv_weight={tv_weight}, state_weight={state_weight}, "
-                f"track_weight={track_weight}"
+                f"track_weight={track_weight}, gripper_track_weight={gripper_track_weight}"
             )
         ground_truth_probability(0, schedule_sampling_k, schedule_sampling_floor)  # validates both
         # The network is saved as its YAML config (class_path + init_args), never pickled, and
@@ -254,6 +266,7 @@ class VideoPredictionModule(LightningModule):
         self.track_loss = track_loss
         self.track_moving_px = float(track_moving_px)
         self.track_still_weight = float(track_still_weight)
+        self.gripper_track_weight = float(gripper_track_weight)
         self.val_model = SequenceImageMetrics()
         self.val_copy_last = SequenceImageMetrics()
         self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
@@ -306,18 +319,47 @@ class VideoPredictionModule(LightningModule):
             )
         return pixels.float(), visible.bool()
 
+    def _gripper_inputs(
+        self, batch: dict[str, torch.Tensor], images: torch.Tensor, required: bool
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``(gripper_pixels [B, T, V, 1, 2], gripper_visible [B, T, V, 1])`` of a batch, or None."""
+        if "gripper_pixels" not in batch or "gripper_visible" not in batch:
+            if required:
+                raise ValueError(
+                    f"gripper_track_weight={self.gripper_track_weight} needs batches with "
+                    f"'gripper_pixels' and 'gripper_visible'; got keys {sorted(batch)}: set "
+                    f"data.init_args.gripper_track: true"
+                )
+            return None
+        pixels, visible = batch["gripper_pixels"], batch["gripper_visible"]
+        b, t, v = images.shape[:3]
+        if pixels.dim() != 5 or tuple(pixels.shape[:3]) != (b, t, v) or pixels.shape[-1] != 2:
+            raise ValueError(
+                f"gripper_pixels must be [B, T, V, 1, 2] = [{b}, {t}, {v}, 1, 2]; got {tuple(pixels.shape)}"
+            )
+        if tuple(visible.shape) != tuple(pixels.shape[:-1]):
+            raise ValueError(f"gripper_visible must be {tuple(pixels.shape[:-1])}; got {tuple(visible.shape)}")
+        return pixels.float(), visible.bool()
+
     def _start_distributions(self, pixels: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
         """One-hot ``[B, V, N, H, W]`` at every object's pixel in the last context frame."""
         return points_to_distributions(pixels[:, self.net.context_frames - 1], *images.shape[-2:])
 
     def _track_errors(
-        self, out: PredictionOutput, pixels: torch.Tensor, visible: torch.Tensor
+        self,
+        distributions: torch.Tensor,
+        pixels: torch.Tensor,
+        visible: torch.Tensor,
+        still_weight: float | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Mean pixel error of the advected objects' expected positions, of static pixels, and
-        the training loss (``track_loss`` of the same errors)."""
+        """Mean pixel error of the advected points' expected positions, of static pixels, and
+        the training loss (``track_loss`` of the same errors); ``distributions`` are the
+        predicted ``[B, T-1, V, N, H, W]`` of these points, ``still_weight`` defaults to
+        ``track_still_weight``."""
+        still_weight = self.track_still_weight if still_weight is None else still_weight
         c = self.net.context_frames
         start, true = pixels[:, c - 1], pixels[:, c:]  # [B, V, N, 2], [B, T-c, V, N, 2]
-        pred = distribution_mean(out.pixel_distributions[:, c - 1 :].float())
+        pred = distribution_mean(distributions[:, c - 1 :].float())
         seen = visible[:, c - 1 : c] & visible[:, c:]  # [B, T-c, V, N]
         still = torch.zeros_like(seen)
         valid = seen
@@ -332,7 +374,7 @@ class VideoPredictionModule(LightningModule):
         error = (squared + 1e-6).sqrt()
         static = (start[:, None] - true).norm(dim=-1)
         loss = squared if self.track_loss == "squared" else error
-        weight = valid + self.track_still_weight * still.float()
+        weight = valid + still_weight * still.float()
         return (error * valid).sum() / count, (static * valid).sum() / count, (loss * weight).sum() / count
 
     def _losses(
@@ -364,20 +406,34 @@ class VideoPredictionModule(LightningModule):
         states: torch.Tensor | None,
         tracks: tuple[torch.Tensor, torch.Tensor] | None,
         ground_truth_mask: torch.Tensor | None = None,
+        gripper: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[PredictionOutput, dict[str, torch.Tensor]]:
-        """One unroll and its losses; with ``tracks`` the objects' pixels are advected and scored."""
+        """One unroll and its losses; with ``tracks`` (``gripper``) the objects' (fingertip's)
+        pixels are advected, in one unroll, and scored."""
+        points = [p for p in (tracks, gripper) if p is not None]
+        start = None
+        if points:
+            start = self._start_distributions(torch.cat([p[0] for p in points], dim=3), images)
         out = self.net(
             images,
             actions,
             states,
-            pixel_distributions=None if tracks is None else self._start_distributions(tracks[0], images),
+            pixel_distributions=start,
             ground_truth_mask=ground_truth_mask,
             keep_internals=self.tv_weight > 0,
         )
         losses = self._losses(out, images, states)
+        n_obj = 0 if tracks is None else tracks[0].shape[3]
         if tracks is not None:
-            losses["track_px"], losses["track_static_px"], losses["track"] = self._track_errors(out, *tracks)
+            losses["track_px"], losses["track_static_px"], losses["track"] = self._track_errors(
+                out.pixel_distributions[:, :, :, :n_obj], *tracks
+            )
             losses["loss"] = losses["loss"] + self.track_weight * losses["track"]
+        if gripper is not None:
+            losses["gripper_px"], losses["gripper_static_px"], losses["gripper_track"] = self._track_errors(
+                out.pixel_distributions[:, :, :, n_obj:], *gripper, still_weight=0.0
+            )
+            losses["loss"] = losses["loss"] + self.gripper_track_weight * losses["gripper_track"]
         return out, losses
 
     # ------------------------------------------------------------------ steps
@@ -400,7 +456,8 @@ class VideoPredictionModule(LightningModule):
         ranks = torch.rand(b, t - 1, device=images.device).argsort(dim=0).argsort(dim=0)
         gt_mask = ranks < num_gt
         tracks = self._track_inputs(batch, images, required=True) if self.track_weight > 0 else None
-        _out, losses = self._predict_and_score(images, actions, states, tracks, gt_mask)
+        gripper = self._gripper_inputs(batch, images, required=True) if self.gripper_track_weight > 0 else None
+        _out, losses = self._predict_and_score(images, actions, states, tracks, gt_mask, gripper)
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=b)
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=b)
         self.log("train/ground_truth_probability", p, batch_size=b)
@@ -413,7 +470,8 @@ class VideoPredictionModule(LightningModule):
         b = images.shape[0]
         context = self.net.context_frames
         tracks = self._track_inputs(batch, images, required=False)
-        out, losses = self._predict_and_score(images, actions, states, tracks)
+        gripper = self._gripper_inputs(batch, images, required=False)
+        out, losses = self._predict_and_score(images, actions, states, tracks, gripper=gripper)
         self.log_dict({f"val/{k}": v for k, v in losses.items()}, sync_dist=True, batch_size=b)
         target = images[:, context:]
         predicted = out.images[:, context - 1 :]
