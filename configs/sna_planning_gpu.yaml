@@ -11,6 +11,9 @@
 # * batch 32 (8x the CPU's windows per step); the network stays at ngf 8, so the planner's
 #   rollouts on the CPU keep their cost.
 # * the track-loss recipe of session 9's best lineage: track_weight 0.005, track_still_weight 0.5.
+# * the gripper-track loss of session 11 (the CPU predictors erase the gripper open loop; 500
+#   CPU steps at 0.002 raised the fingertip's displacement correlation from +0.10 to +0.64 but
+#   the term was ~10x the image loss and cost 0.7 dB of val PSNR), so 0.0005 here.
 # * max_time bounds the run inside one 10-minute device command; snapshots are weights only
 #   (~1.5 MB) so that they come back.
 trainer:
@@ -52,9 +55,11 @@ model:
   init_args:
     track_weight: 0.005
     track_still_weight: 0.5
+    gripper_track_weight: 0.0005
     lr_decay_steps: [8000, 10000]
 data:
   init_args:
     data_dir: data/push_device
+    gripper_track: true
     batch_size: 32
     num_workers: 8

@@ -151,3 +151,4 @@ def test_gpu_planning_config_writes_where_the_device_returns_files(tmp_path, out
     assert dirs == [f"{root}/snapshots", f"{root}/checkpoints"]
     assert cfg["data"]["init_args"]["batch_size"] == 32 and cfg["data"]["init_args"]["data_dir"] == "data/push_device"
     assert cfg["model"]["init_args"]["track_weight"] == 0.005 and cfg["model"]["init_args"]["net"]["init_args"]["ngf"] == 8
+    assert cfg["model"]["init_args"]["gripper_track_weight"] == 0.0005 and cfg["data"]["init_args"]["gripper_track"] is True

@@ -8,6 +8,7 @@
 set -uo pipefail
 : "${OUT:?run this on the device machine, where OUT is set}"
 cd "$(dirname "$0")/../.."
+mkdir -p "$OUT"
 {
     date -u
     nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
