@@ -300,45 +300,43 @@ class VideoPredictionModule(LightningModule):
         self, batch: dict[str, torch.Tensor], images: torch.Tensor, required: bool
     ) -> tuple[torch.Tensor, torch.Tensor] | None:
         """``(object_pixels [B, T, V, N, 2], object_visible [B, T, V, N])`` of a batch, or None."""
-        if "object_pixels" not in batch or "object_visible" not in batch:
-            if required:
-                raise ValueError(
-                    f"track_weight={self.track_weight} needs batches with 'object_pixels' and "
-                    f"'object_visible'; got keys {sorted(batch)}: set data.init_args.object_tracks: true"
-                )
-            return None
-        pixels, visible = batch["object_pixels"], batch["object_visible"]
-        b, t, v = images.shape[:3]
-        if pixels.dim() != 5 or tuple(pixels.shape[:3]) != (b, t, v) or pixels.shape[-1] != 2:
-            raise ValueError(
-                f"object_pixels must be [B, T, V, N, 2] = [{b}, {t}, {v}, N, 2]; got {tuple(pixels.shape)}"
-            )
-        if tuple(visible.shape) != tuple(pixels.shape[:-1]):
-            raise ValueError(
-                f"object_visible must be {tuple(pixels.shape[:-1])}; got {tuple(visible.shape)}"
-            )
-        return pixels.float(), visible.bool()
+        return self._point_inputs(batch, images, required, "object", "N", f"track_weight={self.track_weight}", "object_tracks")
 
     def _gripper_inputs(
         self, batch: dict[str, torch.Tensor], images: torch.Tensor, required: bool
     ) -> tuple[torch.Tensor, torch.Tensor] | None:
         """``(gripper_pixels [B, T, V, 1, 2], gripper_visible [B, T, V, 1])`` of a batch, or None."""
-        if "gripper_pixels" not in batch or "gripper_visible" not in batch:
+        return self._point_inputs(
+            batch, images, required, "gripper", "1", f"gripper_track_weight={self.gripper_track_weight}", "gripper_track"
+        )
+
+    @staticmethod
+    def _point_inputs(
+        batch: dict[str, torch.Tensor],
+        images: torch.Tensor,
+        required: bool,
+        prefix: str,
+        count: str,
+        needed_by: str,
+        data_flag: str,
+    ) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """``({prefix}_pixels, {prefix}_visible)`` checked against the images, or None if absent."""
+        pixels_key, visible_key = f"{prefix}_pixels", f"{prefix}_visible"
+        if pixels_key not in batch or visible_key not in batch:
             if required:
                 raise ValueError(
-                    f"gripper_track_weight={self.gripper_track_weight} needs batches with "
-                    f"'gripper_pixels' and 'gripper_visible'; got keys {sorted(batch)}: set "
-                    f"data.init_args.gripper_track: true"
+                    f"{needed_by} needs batches with '{pixels_key}' and '{visible_key}'; got keys "
+                    f"{sorted(batch)}: set data.init_args.{data_flag}: true"
                 )
             return None
-        pixels, visible = batch["gripper_pixels"], batch["gripper_visible"]
+        pixels, visible = batch[pixels_key], batch[visible_key]
         b, t, v = images.shape[:3]
         if pixels.dim() != 5 or tuple(pixels.shape[:3]) != (b, t, v) or pixels.shape[-1] != 2:
             raise ValueError(
-                f"gripper_pixels must be [B, T, V, 1, 2] = [{b}, {t}, {v}, 1, 2]; got {tuple(pixels.shape)}"
+                f"{pixels_key} must be [B, T, V, {count}, 2] = [{b}, {t}, {v}, {count}, 2]; got {tuple(pixels.shape)}"
             )
         if tuple(visible.shape) != tuple(pixels.shape[:-1]):
-            raise ValueError(f"gripper_visible must be {tuple(pixels.shape[:-1])}; got {tuple(visible.shape)}")
+            raise ValueError(f"{visible_key} must be {tuple(pixels.shape[:-1])}; got {tuple(visible.shape)}")
         return pixels.float(), visible.bool()
 
     def _start_distributions(self, pixels: torch.Tensor, images: torch.Tensor) -> torch.Tensor:
