@@ -40,6 +40,7 @@ from vf_lightning.data.store import (
     spec_differences,
     verify_dataset,
 )
+from vf_lightning.envs.projection import in_image, project
 
 __all__ = ["PlayDataModule", "PlayWindowDataset"]
 
@@ -199,15 +200,10 @@ class PlayWindowDataset(Dataset):
                 f"trajectory {key} in {self.directory / shard} lacks; use gripper_track=False"
             ) from err
         stop = start + self.window
-        xyz = np.asarray(gripper[start:stop, :3], dtype=np.float64)  # fingertip, world (m)
-        mats = np.asarray(matrices[start:stop], dtype=np.float64)[:, self.views]  # [T, V, 3, 4]
-        homogeneous = np.concatenate((xyz, np.ones_like(xyz[:, :1])), axis=1)
-        cw = np.einsum("tvij,tj->tvi", mats, homogeneous)  # (col * w, row * w, w)
-        depth = cw[..., 2]
-        safe = np.where(depth > 1e-9, depth, 1.0)
-        pix = np.stack((cw[..., 1] / safe, cw[..., 0] / safe), axis=-1)  # [T, V, 2] (row, col)
-        h, w = group["images"].shape[2:4]
-        vis = (depth > 1e-9) & (pix[..., 0] >= -0.5) & (pix[..., 0] < h - 0.5) & (pix[..., 1] >= -0.5) & (pix[..., 1] < w - 0.5)
+        xyz = np.asarray(gripper[start:stop, :3])[:, None]  # fingertip, world (m): [T, 1, 3]
+        mats = np.asarray(matrices[start:stop])[:, self.views]  # [T, V, 3, 4]
+        pix, depth = project(xyz, mats)  # [T, V, 2] (row, col), [T, V]
+        vis = in_image(pix, depth, *group["images"].shape[2:4])
         return {
             "gripper_pixels": torch.from_numpy(np.ascontiguousarray(pix[:, :, None], dtype=np.float32)),
             "gripper_visible": torch.from_numpy(np.ascontiguousarray(vis[:, :, None])),

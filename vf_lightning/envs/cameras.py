@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from vf_lightning.envs.projection import in_image, project
+
 __all__ = [
     "CAMERAS",
     "CameraPlacement",
@@ -35,6 +37,7 @@ __all__ = [
     "camera_matrix",
     "camera_xml",
     "deproject_to_plane",
+    "in_image",
     "prepare_gl",
     "project",
     "triangulate",
@@ -104,26 +107,6 @@ def camera_matrix(
     )
     extrinsic = np.concatenate([rot.T, (-rot.T @ pos)[:, None]], axis=1)
     return intrinsic @ extrinsic
-
-
-def project(points: np.ndarray, matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Project world points through a camera matrix.
-
-    Args:
-        points: ``[..., 3]`` world coordinates.
-        matrix: ``[3, 4]`` from :func:`camera_matrix`.
-
-    Returns:
-        ``pixels [..., 2]`` as ``(row, col)`` floats and ``depth [...]`` (distance in front of
-        the camera along its axis; <= 0 means behind it).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    hom = pts @ matrix[:, :3].T + matrix[:, 3]
-    depth = hom[..., 2]
-    safe = np.where(np.abs(depth) < 1e-12, 1e-12, depth)
-    col = hom[..., 0] / safe
-    row = hom[..., 1] / safe
-    return np.stack([row, col], axis=-1), depth
 
 
 def deproject_to_plane(pixel: np.ndarray, matrix: np.ndarray, z: float) -> np.ndarray:

@@ -745,13 +745,7 @@ class TabletopTask(base.Task):
             for v in range(V):
                 px, depth = cams.project(pts, mats[v])
                 cpix[:, v] = px
-                cvis[:, v] = (
-                    (depth > 0)
-                    & (px[:, 0] >= -0.5)
-                    & (px[:, 0] < cfg.image_height - 0.5)
-                    & (px[:, 1] >= -0.5)
-                    & (px[:, 1] < cfg.image_width - 0.5)
-                )
+                cvis[:, v] = cams.in_image(px, depth, cfg.image_height, cfg.image_width)
             gt.cloth_points, gt.cloth_pixels, gt.cloth_visible = pts, cpix, cvis
         return gt
 
