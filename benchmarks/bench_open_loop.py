@@ -68,7 +68,7 @@ def evaluate(module: VideoPredictionModule, dataset: PlayWindowDataset, windows:
             images, actions, states = module._unpack(batch)
             objects = module._track_inputs(batch, images, required=True)
             gripper = module._gripper_inputs(batch, images, required=True)
-            out, _ = module._predict_and_score(images, actions, states, objects, gripper=gripper)
+            out, _ = module._predict_and_score(images, actions, states, objects, gripper=gripper, camera_matrices=module._camera_inputs(batch))
             pred = distribution_mean(out.pixel_distributions[:, c - 1 :].float())  # [B, T-c, V, P, 2]
             pixels = torch.cat((objects[0], gripper[0]), dim=3)
             visible = torch.cat((objects[1], gripper[1]), dim=3)
@@ -134,7 +134,7 @@ def save_png(module: VideoPredictionModule, dataset: PlayWindowDataset, path: st
     batch = {k: torch.stack([it[k] for it in items]) for k in items[0]}
     images, actions, states = module._unpack(batch)
     with torch.no_grad():
-        out = module.net(images, actions, states)
+        out = module.net(images, actions, states, camera_matrices=module._camera_inputs(batch))
     rows = []
     for i in range(len(items)):
         real = [images[i, f, 0] for f in (1, 2, 3, 5, 7, 10)]
@@ -160,7 +160,7 @@ def main() -> None:
                         object_tracks=True, gripper_track=True, seed=0)
     dm.setup("fit")
     common = dict(directory=dm.data_dir, window=dm.sequence_length, views=dm.view_indices, random_windows=False, seed=1,
-                  object_tracks=True, gripper_track=True)
+                  object_tracks=True, gripper_track=True, camera_matrices=True)
     report = {"checkpoint": args.checkpoint, "held_out": evaluate(module, PlayWindowDataset(trajectories=dm.val_trajectories, **common), args.windows)}
     if args.train_too:
         rng = np.random.default_rng(0)

@@ -76,6 +76,10 @@ def main() -> None:
     action_dim = predictor.action_dim or 2
     v, h, w = args.views, args.height, args.width
     context = PlanningContext(images=torch.rand(predictor.context_frames, v, 3, h, w))
+    if getattr(predictor.network, "num_action_maps", 0):  # action maps: a state and a top-down calibration (speed only)
+        top_down = torch.tensor([[100.0, 0.0, 0.0, w / 2], [0.0, 100.0, 0.0, h / 2], [0.0, 0.0, 0.0, 1.0]])
+        context.states = torch.zeros(predictor.context_frames, predictor.network.state_dim or 3)
+        context.camera_matrices = top_down.expand(v, 3, 4).clone()
     designated = torch.tensor([[20.0, 30.0]]).expand(v, 1, 2)
     pixel_distributions = points_to_distributions(designated, h, w)
     goal = Goal(goal_pixels=torch.tensor([[30.0, 45.0]]).expand(v, 1, 2))

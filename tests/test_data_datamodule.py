@@ -277,3 +277,44 @@ def test_gripper_track_needs_the_simulator_ground_truth(tmp_path):
     assert dm.val_set.gripper_track
     with pytest.raises(ValueError, match="gripper_track=True needs ground_truth/gripper and camera_matrices, which trajectory traj-000000[01]"):
         next(iter(dm.val_dataloader()))
+
+
+def test_camera_matrices_and_the_commanded_path_on_a_real_collection(tmp_path):
+    """A real MuJoCo collection: camera_matrices are the stored calibration of the chosen views;
+    the commanded fingertip path of the action maps starts on the fingertip's pixel at the last
+    context frame and stays within a few pixels of where the gripper really goes."""
+    import h5py
+
+    from vf_lightning.data.collect import CollectionConfig, collect
+    from vf_lightning.envs.config import TabletopConfig
+    from vf_lightning.models.action_maps import commanded_pixels
+
+    env = TabletopConfig(image_height=48, image_width=64, num_objects=1, action_space="xy")
+    sampler = {"name": "gaussian", "std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]}
+    collect(CollectionConfig(env=env, sampler=sampler, num_trajectories=2, trajectory_length=10, trajectories_per_shard=2, workers=1), tmp_path)
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=6, batch_size=2, num_workers=0, val_fraction=0.5,
+                        views=["side", "front"], gripper_track=True, camera_matrices=True)
+    dm.setup()
+    item = dm.val_set[0]
+    shard, key, _ = dm.val_trajectories[0]
+    with h5py.File(tmp_path / shard, "r") as f:
+        stored = f[key]["ground_truth/camera_matrices"][dm.val_set._fixed_starts[0]]
+    assert item["camera_matrices"].shape == (2, 3, 4) and item["camera_matrices"].dtype == torch.float32
+    np.testing.assert_allclose(item["camera_matrices"].numpy(), stored[[1, 0]], rtol=1e-6)
+    batch = next(iter(dm.val_dataloader()))
+    assert batch["camera_matrices"].shape == (1, 2, 3, 4)
+    bounds = env.workspace_low[:2], env.workspace_high[:2]
+    pix = commanded_pixels(item["states"][None, :2], item["actions"][None], item["camera_matrices"][None], 1, *bounds)[0]
+    gripper = item["gripper_pixels"][:, :, 0]  # [T, V, 2] where the fingertip really is
+    torch.testing.assert_close(pix[1, :, 0], gripper[1], atol=1e-3, rtol=0)  # before action 1: the anchor frame
+    lag = (pix[1:, :, 1] - gripper[2:]).norm(dim=-1)  # after action t vs the real frame t + 1
+    still = (gripper[1:2] - gripper[2:]).norm(dim=-1)  # a pixel left where the gripper was
+    assert lag.mean() < 3.5 and lag.mean() < still.mean(), (lag, still)  # the servo lags by ~half an action
+
+
+def test_camera_matrices_need_the_stored_calibration(tmp_path):
+    write_dataset(tmp_path, num_trajectories=2, per_shard=2, length=8)  # no ground truth
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=2, num_workers=0, val_fraction=0.5, camera_matrices=True)
+    dm.setup()
+    with pytest.raises(ValueError, match="camera_matrices=True needs ground_truth/camera_matrices, which trajectory traj-000000[01]"):
+        next(iter(dm.val_dataloader()))

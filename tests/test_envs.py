@@ -70,6 +70,7 @@ def test_specs_and_shapes(env2):
     assert gt.object_pixels.shape == (2, 2, 2)
     assert gt.object_visible.shape == (2, 2)
     assert gt.camera_matrices.shape == (2, 3, 4)
+    np.testing.assert_array_equal(env2.camera_matrices(), gt.camera_matrices)  # the calibration, without ground truth
 
 
 @render

@@ -248,3 +248,39 @@ def test_objective_reports_the_largest_predicted_designated_pixel_motion():
     none: dict = {}
     objective(Shifting(), lambda r, g: torch.zeros(r.actions.shape[0]), context, None, None, none)(torch.zeros(2, 4, 2))
     assert none == {}
+
+
+def test_action_map_predictor_plans_with_the_observed_calibration():
+    """An SNA with action maps in the real tabletop: the controller hands the observation's
+    calibration and states to the rollout, whose predictions depend on them; a context
+    without them is refused by name."""
+    from vf_lightning.evaluation.benchmark import observation_of
+    from vf_lightning.planning.predictor import PlanningContext
+
+    env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
+    torch.manual_seed(0)
+    net = SNAPredictor(action_dim=2, ngf=4, num_transformed_images=1, lstm_kernel_size=3, action_map_sigma=1.5).eval()
+    with torch.no_grad():
+        net.encoder[0].conv.conv.weight[:, 3:5] *= 50.0  # make the map channels matter at init
+    predictor = VideoPredictor(net)
+    obs = observation_of(env, ts)
+    np.testing.assert_array_equal(obs.camera_matrices.numpy(), env.camera_matrices().astype(np.float32))
+    mpc = VisualMPC(predictor, PixelDistanceCost(), CEM(num_samples=4, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.02),
+                    PredictorTracker(predictor), action_dim=2, horizon=3)
+    mpc.reset(obs, designated, goal_pixels, seed=0)
+    for _ in range(2):
+        action, info = mpc.act(obs)
+        assert np.isfinite(action).all() and info.replanned
+        obs = observation_of(env, env.step(action))
+    ctx = mpc._context(None)
+    assert ctx.camera_matrices.shape == (2, 3, 4) and ctx.states.shape == (2, 5)
+    pd = torch.zeros(2, 1, 48, 64)
+    pd[:, 0, 20, 30] = 1
+    actions = torch.full((2, 3, 2), 0.03)
+    base = predictor.rollout(ctx, actions, pd).images
+    moved = PlanningContext(images=ctx.images, states=ctx.states, actions=ctx.actions, camera_matrices=ctx.camera_matrices.clone())
+    moved.camera_matrices[:, 0, 3] += 40.0  # the fingertip drawn elsewhere: another prediction
+    assert (predictor.rollout(moved, actions, pd).images - base).abs().max() > 1e-3
+    blind = PlanningContext(images=ctx.images, states=ctx.states, actions=ctx.actions)
+    with pytest.raises(ValueError, match=r"draws action maps .* camera_matrices None"):
+        predictor.rollout(blind, actions, pd)

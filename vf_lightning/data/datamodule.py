@@ -76,6 +76,8 @@ class PlayWindowDataset(Dataset):
             (row, col; the simulator's ``ground_truth/gripper`` position through the stored
             camera matrices) and ``gripper_visible [T, V, 1]`` (inside the image): the
             targets of ``VideoPredictionModule(gripper_track_weight > 0)``.
+        camera_matrices: also return the window's ``camera_matrices [V, 3, 4]`` (first frame;
+            the cameras are fixed), which ``SNAPredictor(action_map_sigma > 0)`` needs.
     """
 
     def __init__(
@@ -93,10 +95,12 @@ class PlayWindowDataset(Dataset):
         start_weights: Sequence[np.ndarray] | None = None,
         object_tracks: bool = False,
         gripper_track: bool = False,
+        camera_matrices: bool = False,
     ) -> None:
         self.directory = Path(directory)
         self.object_tracks = bool(object_tracks)
         self.gripper_track = bool(gripper_track)
+        self.camera_matrices = bool(camera_matrices)
         self.trajectories = list(trajectories)
         self.window = int(window)
         self.views = [int(v) for v in views]
@@ -187,7 +191,19 @@ class PlayWindowDataset(Dataset):
             item.update(self._object_tracks(group, key, shard, start))
         if self.gripper_track:
             item.update(self._gripper_track(group, key, shard, start))
+        if self.camera_matrices:
+            item["camera_matrices"] = self._camera_matrices(group, key, shard, start)
         return item
+
+    def _camera_matrices(self, group: h5py.Group, key: str, shard: str, start: int) -> torch.Tensor:
+        """``[V, 3, 4]`` float32: the calibration at the window's first frame."""
+        if "ground_truth/camera_matrices" not in group:
+            raise ValueError(
+                f"camera_matrices=True needs ground_truth/camera_matrices, which trajectory {key} in "
+                f"{self.directory / shard} lacks; use camera_matrices=False"
+            )
+        mats = np.asarray(group["ground_truth/camera_matrices"][start])[self.views]
+        return torch.from_numpy(np.ascontiguousarray(mats, dtype=np.float32))
 
     def _gripper_track(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
         """``gripper_pixels [T, V, 1, 2]`` float32 and ``gripper_visible [T, V, 1]`` of a window."""
@@ -261,6 +277,8 @@ class PlayDataModule(LightningDataModule):
             [B, T, V, 1, 2]``, ``gripper_visible [B, T, V, 1]``), the targets of
             ``VideoPredictionModule(gripper_track_weight > 0)``: the robot's own state through
             its calibrated cameras, which a real robot has too; off by default.
+        camera_matrices: batches also carry ``camera_matrices [B, V, 3, 4]``, each view's
+            calibration, which ``SNAPredictor(action_map_sigma > 0)`` needs; off by default.
         motion_threshold: a window "contains motion" when the summed per-step displacement of
             its most-moved object in the table plane exceeds this (m).
         verify_checksums: check every shard's sha256 against the manifest in ``setup``.
@@ -287,6 +305,7 @@ class PlayDataModule(LightningDataModule):
         motion_threshold: float = 0.005,
         object_tracks: bool = False,
         gripper_track: bool = False,
+        camera_matrices: bool = False,
         verify_checksums: bool = True,
         pin_memory: bool = False,
         collection: CollectionConfig | None = None,
@@ -325,6 +344,7 @@ class PlayDataModule(LightningDataModule):
         self.motion_threshold = float(motion_threshold)
         self.object_tracks = bool(object_tracks)
         self.gripper_track = bool(gripper_track)
+        self.camera_matrices = bool(camera_matrices)
         self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
@@ -431,6 +451,7 @@ class PlayDataModule(LightningDataModule):
             "views": self.view_indices,
             "object_tracks": self.object_tracks,
             "gripper_track": self.gripper_track,
+            "camera_matrices": self.camera_matrices,
         }
         self.train_start_weights = None
         if self.motion_weight != 1.0:

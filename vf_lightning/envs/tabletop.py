@@ -791,6 +791,14 @@ class TabletopEnv(control.Environment):
         """Ground truth of the current state (see :class:`GroundTruth`)."""
         return self.task.ground_truth(self.physics)
 
+    def camera_matrices(self) -> np.ndarray:
+        """``[V, 3, 4]`` the cameras' calibration (:func:`cameras.camera_matrix`), as a
+        calibrated robot knows it; the same as ``ground_truth().camera_matrices``."""
+        cfg, physics = self.task.config, self.physics
+        ids = self.task._indices(physics)
+        m, d = physics.model.ptr, physics.data.ptr
+        return np.stack([cams.camera_matrix(m, d, c, cfg.image_height, cfg.image_width) for c in ids["camera"]])
+
     def get_sim_state(self) -> SimState:
         """Snapshot of the simulator (physics integration state + episode shapes)."""
         m, d = self.physics.model.ptr, self.physics.data.ptr

@@ -411,7 +411,9 @@ def observation_of(env, timestep, with_ground_truth: bool = True):
 
     images = torch.as_tensor(np.asarray(timestep.observation["images"])).permute(0, 3, 1, 2).float() / 255.0
     state = torch.as_tensor(np.asarray(timestep.observation["state"]), dtype=torch.float32)
-    return Observation(images, state, env.ground_truth() if with_ground_truth else None)
+    gt = env.ground_truth() if with_ground_truth else None
+    mats = gt.camera_matrices if gt is not None else env.camera_matrices()
+    return Observation(images, state, gt, torch.as_tensor(np.asarray(mats), dtype=torch.float32))
 
 
 def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig) -> list[str]:

@@ -268,8 +268,8 @@ def probe_task(
             dists = points_to_distributions(estimate.pixels, h, w, pixel_sigma)
             goal = Goal(goal_pixels=goal_pixels, designated_pixels=estimate.pixels, start_images=start_images)
             tc = int(getattr(model, "context_frames", 1))
-            model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects)
-            oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects)
+            model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects, obs.camera_matrices)
+            oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects, obs.camera_matrices)
             actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
             result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites)
             gt = obs.ground_truth

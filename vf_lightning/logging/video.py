@@ -161,7 +161,9 @@ class PredictionVideoLogger(Callback):
         net = pl_module.net
         was_training = net.training
         net.eval()
-        out = net(images, actions, states, pixel_distributions=maps, keep_internals=False)
+        cams = batch.get("camera_matrices") if getattr(net, "num_action_maps", 0) else None
+        cams = cams[: self.num_sequences] if cams is not None else None
+        out = net(images, actions, states, pixel_distributions=maps, keep_internals=False, camera_matrices=cams)
         net.train(was_training)
         context = net.context_frames
         predicted = torch.cat(

@@ -29,6 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vf_lightning.models.action_maps import commanded_pixels, render_maps
 from vf_lightning.models.layers import (
     ConvLSTMCell,
     ConvNormReLU,
@@ -225,6 +226,14 @@ class SNAPredictor(nn.Module):
             inputs; instance normalisation then subtracts that per-channel constant again, so
             the action reaches the features only through the zero-padded borders (about 20x
             weaker at 48x48) and the flow head. False = the paper's network.
+        action_map_sigma: > 0 adds two input channels to the first layer at every step: Gaussian
+            blobs (this std, in pixels) at the commanded fingertip pixel before and after the
+            step's action (:mod:`vf_lightning.models.action_maps`: last context state plus the
+            running sum of the actions, through each view's camera matrix). Unrolls then need
+            ``states`` (x, y, z first) and ``camera_matrices``. 0 = off, the paper's network.
+        action_map_workspace: ``[[x_low, y_low], [x_high, y_high]]`` (m), the workspace the
+            controller clips its target to (``TabletopConfig.workspace_low/high``); the
+            commanded path is clipped the same way. ``None``: no clip.
     """
 
     def __init__(
@@ -251,8 +260,12 @@ class SNAPredictor(nn.Module):
         state_scale: float = 1.0,
         channels_last: bool = False,
         action_film: bool = False,
+        action_map_sigma: float = 0.0,
+        action_map_workspace: list[list[float]] | None = ((-0.25, -0.25), (0.25, 0.25)),
     ) -> None:
         super().__init__()
+        if not action_map_sigma >= 0:
+            raise ValueError(f"action_map_sigma must be >= 0 pixels (0: off); got {action_map_sigma}")
         if variant not in ("sna", "dna"):
             raise ValueError(f"variant must be 'sna' or 'dna'; got {variant!r}")
         for name, value in (
@@ -301,7 +314,20 @@ class SNAPredictor(nn.Module):
             "dependent_mask": dependent_mask, "flow_init_std": flow_init_std,
             "action_scale": action_scale, "state_scale": state_scale,
             "channels_last": channels_last, "action_film": action_film,
+            "action_map_sigma": action_map_sigma,
+            "action_map_workspace": None if action_map_workspace is None else [list(map(float, b)) for b in action_map_workspace],
         }  # fmt: skip
+        self.action_map_bounds: tuple[tuple[float, float], tuple[float, float]] | tuple[None, None] = (None, None)
+        if action_map_workspace is not None:
+            bounds = [tuple(float(x) for x in b) for b in action_map_workspace]
+            if len(bounds) != 2 or any(len(b) != 2 for b in bounds) or not all(lo < hi for lo, hi in zip(*bounds)):
+                raise ValueError(
+                    f"action_map_workspace must be [[x_low, y_low], [x_high, y_high]] with low < high; got {action_map_workspace}"
+                )
+            self.action_map_bounds = (bounds[0], bounds[1])
+        self.action_map_sigma = float(action_map_sigma)
+        #: extra first-layer input channels (commanded gripper before/after the action).
+        self.num_action_maps = 2 if self.action_map_sigma > 0 else 0
         self.channels_last = bool(channels_last)
         if isinstance(action_scale, int | float):
             scale = [float(action_scale)] * action_dim
@@ -328,7 +354,7 @@ class SNAPredictor(nn.Module):
         cond_dim = action_dim + (state_dim if use_state else 0)
 
         self.encoder = nn.ModuleList()
-        in_ch = image_channels
+        in_ch = image_channels + self.num_action_maps
         enc_out = []
         for i, (mult, lstm) in enumerate(zip(encoder_multipliers, encoder_lstm)):
             out = ngf * mult
@@ -381,6 +407,7 @@ class SNAPredictor(nn.Module):
         distribution: torch.Tensor | None = None,
         previous_distribution: torch.Tensor | None = None,
         first_distribution: torch.Tensor | None = None,
+        action_maps: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor, torch.Tensor, list[LSTMState]]:
         """Predict frame ``t+1`` from frame ``t`` (one network step, views folded into ``N``).
 
@@ -393,6 +420,8 @@ class SNAPredictor(nn.Module):
             distribution: ``[N, P, H, W]`` ``P_t`` or ``None`` (then no advection).
             previous_distribution: ``[N, P, H, W]`` ``P_{t-1}``.
             first_distribution: ``[N, P, H, W]`` ``P_0``.
+            action_maps: ``[N, 2, H, W]`` the commanded-gripper maps of this step (needed
+                when ``action_map_sigma > 0``, else ignored).
 
         Returns:
             ``image [N, C, H, W]``, ``distribution [N, P, H, W] | None``, ``masks [N, K, H, W]``,
@@ -400,6 +429,14 @@ class SNAPredictor(nn.Module):
         """
         n, c, height, width = image.shape
         h = image
+        if self.num_action_maps:
+            if action_maps is None or tuple(action_maps.shape) != (n, self.num_action_maps, height, width):
+                got = None if action_maps is None else tuple(action_maps.shape)
+                raise ValueError(
+                    f"action_map_sigma={self.action_map_sigma} needs action_maps [N={n}, "
+                    f"{self.num_action_maps}, {height}, {width}]; got {got}"
+                )
+            h = torch.cat((image, action_maps.to(image.dtype)), dim=1)
         skips = []
         new_states: list[LSTMState] = []
         k = 0
@@ -494,6 +531,7 @@ class SNAPredictor(nn.Module):
         ground_truth_mask: torch.Tensor | None,
         keep_internals: bool,
         first_output_step: int,
+        action_pixels: torch.Tensor | None = None,
     ) -> PredictionOutput:
         """Shared loop of :meth:`forward` and :meth:`rollout`; outputs of steps
         ``>= first_output_step`` are returned.
@@ -501,7 +539,8 @@ class SNAPredictor(nn.Module):
         ``context_images [B0, Tc, V, C, H, W]`` may have ``B0 = 1`` while ``actions [B, N, A]``
         has ``B`` rows: the context steps (which use the shared past actions ``actions[:1]``)
         then run once and their recurrent state is broadcast to ``B`` before the first
-        sample-specific action.
+        sample-specific action. ``action_pixels [B, N, V, 2, 2]`` (the commanded gripper pixels
+        of :func:`~vf_lightning.models.action_maps.commanded_pixels`) feed the action maps.
         """
         b0, tc, v, c, height, width = context_images.shape
         b, num_steps, _ = actions.shape
@@ -550,8 +589,12 @@ class SNAPredictor(nn.Module):
                 else torch.cat((scaled, state.to(scaled.dtype) * self.state_scale), dim=-1)
             )
             cond_n = cond.repeat_interleave(v, dim=0)
+            maps = None
+            if action_pixels is not None:
+                step_pixels = action_pixels[:rows, t].reshape(rows * v, 2, 2)
+                maps = render_maps(step_pixels, height, width, self.action_map_sigma)
             pred, pred_dist, masks, flows, nlstm = self.step(
-                current, previous, first, cond_n, nlstm, dist, prev_dist, first_dist
+                current, previous, first, cond_n, nlstm, dist, prev_dist, first_dist, maps
             )
             pred_state = None
             if self.state_head is not None:
@@ -600,6 +643,7 @@ class SNAPredictor(nn.Module):
         pixel_distributions: torch.Tensor | None = None,
         ground_truth_mask: torch.Tensor | None = None,
         keep_internals: bool = True,
+        camera_matrices: torch.Tensor | None = None,
     ) -> PredictionOutput:
         """Training/validation unroll over a whole sequence.
 
@@ -617,6 +661,8 @@ class SNAPredictor(nn.Module):
             ground_truth_mask: ``[B, T-1]`` bool; ``mask[:, t]`` feeds the real frame ``t+1``
                 instead of the prediction as input of step ``t+1``. ``None``: never.
             keep_internals: also return masks and flows (needed for the flow TV loss).
+            camera_matrices: ``[B, V, 3, 4]`` each view's calibration (needed, with ``states``,
+                when ``action_map_sigma > 0``).
 
         Returns:
             :class:`PredictionOutput` with ``N = T - 1`` predicted frames (frame ``t+1`` at
@@ -627,6 +673,8 @@ class SNAPredictor(nn.Module):
         self._check_actions(actions, b, t - 1, "actions")
         if t < 2:
             raise ValueError(f"images need T >= 2 frames; got T={t}")
+        ctx = min(self.context_frames, t - 1)
+        action_pixels = self._action_pixels(states, actions, camera_matrices, ctx, images.shape[2])
         states = self._check_states(states, b, t)
         if ground_truth_mask is not None and tuple(ground_truth_mask.shape) != (b, t - 1):
             raise ValueError(
@@ -634,7 +682,6 @@ class SNAPredictor(nn.Module):
             )
         if pixel_distributions is not None:
             self._check_distributions(pixel_distributions, images, b)
-        ctx = min(self.context_frames, t - 1)
         return self._unroll(
             images[:, :ctx],
             actions,
@@ -644,6 +691,7 @@ class SNAPredictor(nn.Module):
             ground_truth_mask,
             keep_internals,
             first_output_step=0,
+            action_pixels=action_pixels,
         )
 
     def rollout(
@@ -654,6 +702,7 @@ class SNAPredictor(nn.Module):
         pixel_distributions: torch.Tensor | None = None,
         context_actions: torch.Tensor | None = None,
         enable_grad: bool = False,
+        camera_matrices: torch.Tensor | None = None,
     ) -> PredictionOutput:
         """Batched open-loop prediction for planning: all ``M`` action sequences in one call.
 
@@ -669,6 +718,8 @@ class SNAPredictor(nn.Module):
             context_actions: ``[B, Tc-1, A]`` the actions actually executed between the
                 context frames; ``None`` means zeros (robot at rest).
             enable_grad: keep the autograd graph (default runs under ``inference_mode``).
+            camera_matrices: ``[B, V, 3, 4]`` each view's calibration (needed, with
+                ``context_states``, when ``action_map_sigma > 0``).
 
         Returns:
             :class:`PredictionOutput` with ``images [M, H, V, C, H, W]`` clipped to [0, 1] and
@@ -692,6 +743,7 @@ class SNAPredictor(nn.Module):
         if context_actions is None:
             context_actions = actions.new_zeros(b, tc - 1, self.action_dim)
         self._check_actions(context_actions, b, tc - 1, "context_actions")
+        raw_states = context_states
         context_states = self._check_states(context_states, b, tc)
         if pixel_distributions is not None:
             self._check_distributions(pixel_distributions, context_images, b)
@@ -700,6 +752,14 @@ class SNAPredictor(nn.Module):
         else:
             past = context_actions
         all_actions = torch.cat((past.to(actions.dtype), actions), dim=1)
+        action_pixels = None
+        if self.num_action_maps:
+            cams = camera_matrices
+            if raw_states is not None and raw_states.shape[0] == 1 and m > 1:
+                raw_states = raw_states.expand(m, -1, -1)
+            if cams is not None and cams.dim() == 4 and cams.shape[0] == 1 and m > 1:
+                cams = cams.expand(m, -1, -1, -1)
+            action_pixels = self._action_pixels(raw_states, all_actions, cams, tc, context_images.shape[2])
         ctx = torch.enable_grad() if enable_grad else torch.inference_mode()
         with ctx:
             out = self._unroll(
@@ -711,6 +771,7 @@ class SNAPredictor(nn.Module):
                 None,
                 keep_internals=False,
                 first_output_step=tc - 1,
+                action_pixels=action_pixels,
             )
         out.images = out.images.clamp(0.0, 1.0)
         return out
@@ -721,6 +782,31 @@ class SNAPredictor(nn.Module):
             raise ValueError(
                 f"{name} must be [B, N, A] = {(b, n, self.action_dim)}; got {tuple(actions.shape)}"
             )
+
+    def _action_pixels(
+        self,
+        states: torch.Tensor | None,
+        actions: torch.Tensor,
+        camera_matrices: torch.Tensor | None,
+        context: int,
+        views: int,
+    ) -> torch.Tensor | None:
+        """``[B, N, V, 2, 2]`` commanded gripper pixels, or ``None`` without action maps."""
+        if not self.num_action_maps:
+            return None
+        b = actions.shape[0]
+        if states is None or states.dim() != 3 or states.shape[0] != b or states.shape[1] < context or states.shape[2] < 3:
+            got = None if states is None else tuple(states.shape)
+            raise ValueError(
+                f"action_map_sigma={self.action_map_sigma} needs states [B={b}, T>={context}, S>=3] "
+                f"(gripper x, y, z first); got {got}"
+            )
+        if camera_matrices is None or tuple(camera_matrices.shape) != (b, views, 3, 4):
+            got = None if camera_matrices is None else tuple(camera_matrices.shape)
+            raise ValueError(
+                f"action_map_sigma={self.action_map_sigma} needs camera_matrices [B={b}, V={views}, 3, 4]; got {got}"
+            )
+        return commanded_pixels(states[:, :context], actions, camera_matrices, context - 1, *self.action_map_bounds)
 
     def _check_states(self, states: torch.Tensor | None, b: int, t: int) -> torch.Tensor | None:
         if not self.use_state:

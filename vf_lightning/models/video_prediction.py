@@ -23,6 +23,7 @@ from typing import Any, Literal
 import torch
 import torch.nn.functional as F
 from lightning.pytorch import LightningModule
+from lightning.pytorch.utilities import rank_zero_info
 from torchmetrics import Metric
 from torchmetrics.functional.image import structural_similarity_index_measure
 
@@ -33,8 +34,65 @@ __all__ = [
     "SequenceImageMetrics",
     "VideoPredictionModule",
     "ground_truth_probability",
+    "load_network_weights",
     "load_predictor",
 ]
+
+
+def load_network_weights(net: SNAPredictor, checkpoint: str | os.PathLike) -> list[str]:
+    """Copy a checkpoint's predictor weights into ``net``; returns the widened parameters.
+
+    ``checkpoint`` is a :class:`VideoPredictionModule` checkpoint (``net.*`` weights) or a plain
+    state dict of the network. Every parameter must exist with the same shape, except conv
+    weights that gain input channels after the checkpoint's (the action-map channels of
+    :class:`SNAPredictor` sit between the image and the tiled action): those keep the old
+    weights for the old channels and zeros for the new ones.
+    """
+    path = os.fspath(checkpoint)
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"init_checkpoint {path!r} is not a file")
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    state = blob.get("state_dict", blob) if isinstance(blob, dict) else None
+    if not isinstance(state, dict):
+        raise ValueError(f"init_checkpoint {path!r} holds no state dict")
+    if any(k.startswith("net.") for k in state):
+        state = {k[len("net.") :]: v for k, v in state.items() if k.startswith("net.")}
+    own = net.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    if missing or unexpected:
+        raise ValueError(
+            f"init_checkpoint {path!r} does not fit this network: missing {missing[:5]}, "
+            f"unexpected {unexpected[:5]} (same architecture except added input channels expected)"
+        )
+    extra = net.num_action_maps if hasattr(net, "num_action_maps") else 0
+    image_channels = getattr(net, "image_channels", 0)
+    widened, merged = [], {}
+    for key, value in own.items():
+        old = state[key]
+        if old.shape == value.shape:
+            merged[key] = old
+            continue
+        grows = (
+            old.dim() == 4
+            and value.dim() == 4
+            and extra
+            and old.shape[0] == value.shape[0]
+            and old.shape[2:] == value.shape[2:]
+            and value.shape[1] == old.shape[1] + extra
+        )
+        if not grows:
+            raise ValueError(
+                f"init_checkpoint {path!r}: {key} has shape {tuple(old.shape)}, this network "
+                f"{tuple(value.shape)}; only the first conv may gain {extra} action-map input channels"
+            )
+        new = torch.zeros_like(value)
+        new[:, :image_channels] = old[:, :image_channels]
+        new[:, image_channels + extra :] = old[:, image_channels:]
+        merged[key] = new
+        widened.append(key)
+    net.load_state_dict(merged)
+    return widened
 
 
 def ground_truth_probability(step: int, k: float | None, floor: float = 0.0) -> float:
@@ -198,6 +256,13 @@ class VideoPredictionModule(LightningModule):
             the object tracks this needs no privileged data: the robot's own position through
             its calibrated cameras. Whenever a validation batch carries the gripper pixels,
             ``val/gripper_px`` and ``val/gripper_static_px`` are logged, whatever the weight.
+        init_checkpoint: start the network from this checkpoint's weights (a new run: step,
+            optimizer and schedule start afresh, unlike ``fit --ckpt_path``). The first layer's
+            input channels that the checkpoint lacks (``net.action_map_sigma > 0`` from a
+            checkpoint without action maps) start at zero, so the network computes what the
+            checkpoint did until training uses them (:func:`load_network_weights`). Loaded in
+            ``setup("fit")``, so ``fit --ckpt_path`` resumes over it and loading this module
+            from its own checkpoint never reads it. ``None``: random initialisation.
     """
 
     def __init__(
@@ -220,6 +285,7 @@ class VideoPredictionModule(LightningModule):
         track_moving_px: float = 1.0,
         track_still_weight: float = 0.0,
         gripper_track_weight: float = 0.0,
+        init_checkpoint: str | None = None,
     ) -> None:
         super().__init__()
         if loss not in ("l1", "l2"):
@@ -250,6 +316,9 @@ class VideoPredictionModule(LightningModule):
         }
         self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
         self.net = net
+        self.init_checkpoint = init_checkpoint
+        if init_checkpoint and not os.path.isfile(init_checkpoint):
+            raise FileNotFoundError(f"init_checkpoint {init_checkpoint!r} is not a file")
         self.loss_name = loss
         self.tv_weight = tv_weight
         self.state_weight = state_weight
@@ -271,6 +340,11 @@ class VideoPredictionModule(LightningModule):
         self.val_copy_last = SequenceImageMetrics()
         self.val_comparison = SequenceImageMetrics() if comparison_checkpoint else None
         self._comparison: list[SNAPredictor] = []  # a list: not a submodule, not in checkpoints
+
+    def setup(self, stage: str) -> None:
+        if stage == "fit" and self.init_checkpoint:
+            widened = load_network_weights(self.net, self.init_checkpoint)
+            rank_zero_info(f"init_checkpoint: network from {self.init_checkpoint}; zero-initialised new inputs of {widened}")
 
     # ------------------------------------------------------------------ helpers
     def _unpack(
@@ -295,6 +369,18 @@ class VideoPredictionModule(LightningModule):
                 f"windows of T={images.shape[1]} frames leave nothing to predict after {context} context frames"
             )
         return images, actions, batch.get("states")
+
+    def _camera_inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor | None:
+        """``camera_matrices [B, V, 3, 4]`` when the network draws action maps, else ``None``."""
+        if not getattr(self.net, "num_action_maps", 0):
+            return None
+        cams = batch.get("camera_matrices")
+        if cams is None:
+            raise ValueError(
+                f"net.action_map_sigma={self.net.action_map_sigma} needs batches with 'camera_matrices' "
+                f"[B, V, 3, 4]: set data.init_args.camera_matrices true; got keys {sorted(batch)}"
+            )
+        return cams
 
     def _track_inputs(
         self, batch: dict[str, torch.Tensor], images: torch.Tensor, required: bool
@@ -405,6 +491,7 @@ class VideoPredictionModule(LightningModule):
         tracks: tuple[torch.Tensor, torch.Tensor] | None,
         ground_truth_mask: torch.Tensor | None = None,
         gripper: tuple[torch.Tensor, torch.Tensor] | None = None,
+        camera_matrices: torch.Tensor | None = None,
     ) -> tuple[PredictionOutput, dict[str, torch.Tensor]]:
         """One unroll and its losses; with ``tracks`` (``gripper``) the objects' (fingertip's)
         pixels are advected, in one unroll, and scored."""
@@ -419,6 +506,7 @@ class VideoPredictionModule(LightningModule):
             pixel_distributions=start,
             ground_truth_mask=ground_truth_mask,
             keep_internals=self.tv_weight > 0,
+            camera_matrices=camera_matrices,
         )
         losses = self._losses(out, images, states)
         n_obj = 0 if tracks is None else tracks[0].shape[3]
@@ -455,7 +543,8 @@ class VideoPredictionModule(LightningModule):
         gt_mask = ranks < num_gt
         tracks = self._track_inputs(batch, images, required=True) if self.track_weight > 0 else None
         gripper = self._gripper_inputs(batch, images, required=True) if self.gripper_track_weight > 0 else None
-        _out, losses = self._predict_and_score(images, actions, states, tracks, gt_mask, gripper)
+        cams = self._camera_inputs(batch)
+        _out, losses = self._predict_and_score(images, actions, states, tracks, gt_mask, gripper, cams)
         self.log_dict({f"train/{k}": v for k, v in losses.items() if k != "loss"}, batch_size=b)
         self.log("train/loss", losses["loss"], prog_bar=True, batch_size=b)
         self.log("train/ground_truth_probability", p, batch_size=b)
@@ -469,7 +558,8 @@ class VideoPredictionModule(LightningModule):
         context = self.net.context_frames
         tracks = self._track_inputs(batch, images, required=False)
         gripper = self._gripper_inputs(batch, images, required=False)
-        out, losses = self._predict_and_score(images, actions, states, tracks, gripper=gripper)
+        cams = self._camera_inputs(batch)
+        out, losses = self._predict_and_score(images, actions, states, tracks, gripper=gripper, camera_matrices=cams)
         self.log_dict({f"val/{k}": v for k, v in losses.items()}, sync_dist=True, batch_size=b)
         target = images[:, context:]
         predicted = out.images[:, context - 1 :]
@@ -477,7 +567,9 @@ class VideoPredictionModule(LightningModule):
         copy_last = images[:, context - 1 : context].expand_as(target)
         self.val_copy_last.update(copy_last, target)
         if self.val_comparison is not None:
-            other = self._comparison_net()(images, actions, states, keep_internals=False)
+            other_net = self._comparison_net()
+            other_cams = cams if getattr(other_net, "num_action_maps", 0) else None
+            other = other_net(images, actions, states, keep_internals=False, camera_matrices=other_cams)
             self.val_comparison.update(other.images[:, context - 1 :], target)
         return {"predictions": out.images.detach()}
 

@@ -146,6 +146,7 @@ class VisualMPC:
         self.goal_examples = goal_examples
         self.goal_images = goal_images
         self.start_images = observation.images
+        self.camera_matrices = observation.camera_matrices
         self.designated_objects = designated_objects
         self.generator = torch.Generator().manual_seed(int(seed))
         self.frames = [observation.images.float()]
@@ -169,6 +170,7 @@ class VisualMPC:
             self.action_dim,
             sim_state,
             self.designated_objects,
+            self.camera_matrices,
         )
 
     def _goal(self, estimate: TrackEstimate | None) -> Goal:
@@ -201,6 +203,8 @@ class VisualMPC:
             raise RuntimeError("VisualMPC.act called before reset")
         if self.previous_context is not None:  # not the first step: record and track
             self.frames.append(observation.images.float())
+            if observation.camera_matrices is not None:
+                self.camera_matrices = observation.camera_matrices
             if observation.state is not None:
                 self.states.append(observation.state)
             if self.estimate is not None:

@@ -59,6 +59,8 @@ class PlanningContext:
         actions: ``[Tc - 1, A]`` actions executed between those frames, or ``None`` (at rest).
         sim_state: the simulator snapshot of the current frame (oracle predictor only).
         designated_objects: ``[P]`` object index of each designated pixel (oracle only).
+        camera_matrices: ``[V, 3, 4]`` the cameras' calibration, or ``None``; predictors that
+            draw action maps (``SNAPredictor(action_map_sigma > 0)``) need it and ``states``.
         extras: anything else.
     """
 
@@ -67,6 +69,7 @@ class PlanningContext:
     actions: torch.Tensor | None = None
     sim_state: Any = None
     designated_objects: Sequence[int] | None = None
+    camera_matrices: torch.Tensor | None = None
     extras: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
@@ -79,6 +82,7 @@ class PlanningContext:
         action_dim: int,
         sim_state: Any = None,
         designated_objects: Sequence[int] | None = None,
+        camera_matrices: torch.Tensor | None = None,
     ) -> PlanningContext:
         """The context of the current step from an episode's history.
 
@@ -107,6 +111,7 @@ class PlanningContext:
             actions=torch.stack(acts) if tc > 1 else None,
             sim_state=sim_state,
             designated_objects=designated_objects,
+            camera_matrices=None if camera_matrices is None else torch.as_tensor(camera_matrices, dtype=torch.float32),
         )
 
 
@@ -256,7 +261,19 @@ class VideoPredictor(Predictor):
             raise ValueError(f"the predictor needs {self.context_frames} context frames; got {context.images.shape[0]}")
         dev = self.device
         images = context.images.to(dev, torch.float32).unsqueeze(0)
-        states = context.states.to(dev, torch.float32).unsqueeze(0) if (self.use_state and context.states is not None) else None
+        maps = int(getattr(self.network, "num_action_maps", 0))
+        wants_states = self.use_state or maps > 0
+        states = context.states.to(dev, torch.float32).unsqueeze(0) if (wants_states and context.states is not None) else None
+        extra = {}
+        if maps:
+            if context.camera_matrices is None or context.states is None:
+                raise ValueError(
+                    f"this predictor draws action maps (action_map_sigma > 0), so the planning context needs "
+                    f"the robot states and the cameras' camera_matrices [V, 3, 4]; got states "
+                    f"{None if context.states is None else tuple(context.states.shape)}, camera_matrices "
+                    f"{None if context.camera_matrices is None else tuple(context.camera_matrices.shape)}"
+                )
+            extra["camera_matrices"] = context.camera_matrices.to(dev, torch.float32).unsqueeze(0)
         past = context.actions.to(dev, torch.float32).unsqueeze(0) if context.actions is not None else None
         pd = pixel_distributions.to(dev, torch.float32).unsqueeze(0) if pixel_distributions is not None else None
         actions_dev = actions.to(dev, torch.float32)
@@ -266,7 +283,7 @@ class VideoPredictor(Predictor):
         autocast = torch.autocast(dev.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
         with torch.inference_mode(), autocast, use_conv_backend(self.conv_backend):
             for start in range(0, m, size):
-                out = self.network.rollout(images, states, actions_dev[start : start + size], pd, context_actions=past)
+                out = self.network.rollout(images, states, actions_dev[start : start + size], pd, context_actions=past, **extra)
                 if self.return_images:
                     outs_img.append(out.images.float())
                 if pd is not None:

@@ -52,11 +52,14 @@ class Observation:
         images: ``[V, C, Hh, Ww]`` float in [0, 1].
         state: ``[S]`` robot state.
         ground_truth: the simulator's ground truth (for oracle trackers only), or ``None``.
+        camera_matrices: ``[V, 3, 4]`` the cameras' calibration (a calibrated robot's own
+            knowledge, not an oracle), for predictors that draw action maps; or ``None``.
     """
 
     images: torch.Tensor
     state: torch.Tensor | None = None
     ground_truth: Any = None
+    camera_matrices: torch.Tensor | None = None
 
 
 @dataclass

@@ -1,0 +1,68 @@
+# The planning predictor with spatial action maps (issue 7, session 12), layered on
+# configs/sna.yaml and configs/sna_planning.yaml:
+#   python -m vf_lightning fit --config configs/sna.yaml --config configs/sna_planning.yaml \
+#       --config configs/sna_action_maps.yaml [--model.init_args.init_checkpoint CKPT]
+# What differs from sna_planning.yaml, and why (benchmarks/planning_results.md, sessions 11-12):
+# * action_map_sigma 1.5: two more input channels per step, Gaussian blobs at the commanded
+#   fingertip pixel before and after the action (last context state + running sum of the
+#   actions, through each view's calibration: vf_lightning/models/action_maps.py). The
+#   CPU-trained predictors with the tiled action only erased the gripper (predicted-gripper
+#   motion uncorrelated with the real one), so they could not tell which sample reaches the
+#   block. The robot knows where its fingertip is and where it sends it; this puts that where
+#   the convolutions see it. Needs data.camera_matrices.
+# * gripper_track_weight 0.001: the fingertip is advected with the image flows (session 11).
+# * scheduled sampling: k = 0, the probability of a real input frame is the floor (0.25)
+#   from step 0, so a fine-tune from init_checkpoint starts mostly open loop, as its source
+#   ended; a from-scratch run should set schedule_sampling_k 300 (sna_planning.yaml's 400
+#   works too).
+# * lr 3e-4 decaying to 1e-4 over steps 1500-2500, for a fine-tune of a trained network whose
+#   new input weights start at zero.
+trainer:
+  max_steps: 2500
+  max_time: "00:03:00:00"
+  default_root_dir: outputs/sna_action_maps
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: outputs/sna_action_maps
+      name: tensorboard
+      default_hp_metric: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
+      init_args:
+        dirpath: outputs/sna_action_maps/checkpoints
+        filename: step-{step}
+        save_top_k: -1
+        every_n_train_steps: 250
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
+      init_args:
+        dirpath: outputs/sna_action_maps/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
+        save_last: true
+        every_n_train_steps: 50
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+    - class_path: vf_lightning.logging.video.PredictionVideoLogger
+      init_args:
+        every_n_epochs: 2
+        num_sequences: 4
+        fps: 4
+model:
+  init_args:
+    net:
+      init_args:
+        action_map_sigma: 1.5
+    schedule_sampling_k: 0.0
+    schedule_sampling_floor: 0.25
+    track_weight: 0.001
+    track_still_weight: 0.5
+    gripper_track_weight: 0.001
+    lr: 0.0003
+    lr_decay_steps: [1500, 2500]
+    end_lr: 0.0001
+data:
+  init_args:
+    gripper_track: true
+    camera_matrices: true
