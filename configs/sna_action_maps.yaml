@@ -17,6 +17,14 @@
 #   works too).
 # * lr 3e-4 decaying to 1e-4 over steps 1500-2500, for a fine-tune of a trained network whose
 #   new input weights start at zero.
+# Measured (session 12, benchmarks/planning_results.md): from session 11's gripper-track
+# checkpoint, 1000 steps took the probe's contact AUC from 0.54 to 0.86 and the fingertip
+# error to 0.30 of a still pixel, but the predictions drag the block along with the gripper
+# and closed-loop plans pushed it 10-18 cm the wrong way (0 of 4). Resumed at step 1350 with
+#   --model.init_args.gripper_track_weight 0.0002 --model.init_args.track_weight 0.003
+#   --model.init_args.track_still_weight 2.0
+# to step 1750, every probe number improved a little (AUC 0.89, direction cosine 0.38 -> 0.46);
+# continue from there with those three overrides.
 trainer:
   max_steps: 2500
   max_time: "00:03:00:00"
