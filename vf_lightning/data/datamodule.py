@@ -195,26 +195,25 @@ class PlayWindowDataset(Dataset):
             item["camera_matrices"] = self._camera_matrices(group, key, shard, start)
         return item
 
+    def _ground_truth(self, group: h5py.Group, names: Sequence[str], option: str, key: str, shard: str) -> list[h5py.Dataset]:
+        """The ``ground_truth/<name>`` data sets that ``option=True`` reads, or a ValueError naming them."""
+        try:
+            return [group[f"ground_truth/{name}"] for name in names]
+        except KeyError as err:
+            raise ValueError(
+                f"{option}=True needs ground_truth/{' and '.join(names)}, which trajectory {key} in "
+                f"{self.directory / shard} lacks; use {option}=False"
+            ) from err
+
     def _camera_matrices(self, group: h5py.Group, key: str, shard: str, start: int) -> torch.Tensor:
         """``[V, 3, 4]`` float32: the calibration at the window's first frame."""
-        if "ground_truth/camera_matrices" not in group:
-            raise ValueError(
-                f"camera_matrices=True needs ground_truth/camera_matrices, which trajectory {key} in "
-                f"{self.directory / shard} lacks; use camera_matrices=False"
-            )
-        mats = np.asarray(group["ground_truth/camera_matrices"][start])[self.views]
+        (matrices,) = self._ground_truth(group, ["camera_matrices"], "camera_matrices", key, shard)
+        mats = np.asarray(matrices[start])[self.views]
         return torch.from_numpy(np.ascontiguousarray(mats, dtype=np.float32))
 
     def _gripper_track(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
         """``gripper_pixels [T, V, 1, 2]`` float32 and ``gripper_visible [T, V, 1]`` of a window."""
-        try:
-            gripper = group["ground_truth/gripper"]
-            matrices = group["ground_truth/camera_matrices"]
-        except KeyError as err:
-            raise ValueError(
-                f"gripper_track=True needs ground_truth/gripper and camera_matrices, which "
-                f"trajectory {key} in {self.directory / shard} lacks; use gripper_track=False"
-            ) from err
+        gripper, matrices = self._ground_truth(group, ["gripper", "camera_matrices"], "gripper_track", key, shard)
         stop = start + self.window
         xyz = np.asarray(gripper[start:stop, :3])[:, None]  # fingertip, world (m): [T, 1, 3]
         mats = np.asarray(matrices[start:stop])[:, self.views]  # [T, V, 3, 4]
@@ -227,14 +226,7 @@ class PlayWindowDataset(Dataset):
 
     def _object_tracks(self, group: h5py.Group, key: str, shard: str, start: int) -> dict[str, torch.Tensor]:
         """``object_pixels [T, V, N, 2]`` float32 and ``object_visible [T, V, N]`` of a window."""
-        try:
-            pixels = group["ground_truth/object_pixels"]
-            visible = group["ground_truth/object_visible"]
-        except KeyError as err:
-            raise ValueError(
-                f"object_tracks=True needs ground_truth/object_pixels and object_visible, which "
-                f"trajectory {key} in {self.directory / shard} lacks; use object_tracks=False"
-            ) from err
+        pixels, visible = self._ground_truth(group, ["object_pixels", "object_visible"], "object_tracks", key, shard)
         stop = start + self.window
         # stored per object, [T, N, V, ...]; returned per view like the images
         pix = np.asarray(pixels[start:stop], dtype=np.float32)[:, :, self.views].transpose(0, 2, 1, 3)
