@@ -23,8 +23,9 @@
 # and closed-loop plans pushed it 10-18 cm the wrong way (0 of 4). Resumed at step 1350 with
 #   --model.init_args.gripper_track_weight 0.0002 --model.init_args.track_weight 0.003
 #   --model.init_args.track_still_weight 2.0
-# to step 1750, every probe number improved a little (AUC 0.89, direction cosine 0.38 -> 0.46);
-# continue from there with those three overrides.
+# to step 1750 (but that resume kept the checkpoint's weights, a LightningCLI behaviour that
+# `vf_lightning fit` now overrides), every probe number improved a little (AUC 0.89, direction
+# cosine 0.38 -> 0.46). Continue from there with those three overrides, untried so far.
 trainer:
   max_steps: 2500
   max_time: "00:03:00:00"

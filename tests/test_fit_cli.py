@@ -152,3 +152,19 @@ def test_gpu_planning_config_writes_where_the_device_returns_files(tmp_path, out
     assert cfg["data"]["init_args"]["batch_size"] == 32 and cfg["data"]["init_args"]["data_dir"] == "data/push_device"
     assert cfg["model"]["init_args"]["track_weight"] == 0.005 and cfg["model"]["init_args"]["net"]["init_args"]["ngf"] == 8
     assert cfg["model"]["init_args"]["gripper_track_weight"] == 0.0005 and cfg["data"]["init_args"]["gripper_track"] is True
+
+
+def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
+    """Lightning would parse the checkpoint's hyperparameters over the command line; ours keeps
+    the command line's and names each difference."""
+    last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
+    if not last.is_file():
+        run_fit(run_dir)
+    old = run_dir / "resume_settings.ckpt"
+    old.write_bytes(last.read_bytes())
+    saved = torch.load(old, map_location="cpu", weights_only=True)["hyper_parameters"]["tv_weight"]
+    proc = run_fit(run_dir, "--ckpt_path", str(old), "--trainer.max_steps", str(ckpt_step(old) + 1),
+                   "--model.init_args.tv_weight", "0.0042")
+    assert f"tv_weight: checkpoint {saved!r}, config 0.0042" in proc.stderr
+    resumed = torch.load(last, map_location="cpu", weights_only=True)
+    assert resumed["hyper_parameters"]["tv_weight"] == 0.0042 and resumed["global_step"] == ckpt_step(old) + 1

@@ -12,6 +12,7 @@ import importlib
 import sys
 import warnings
 from collections.abc import Sequence
+from pathlib import Path
 
 LIGHTNING_COMMANDS = {
     "fit": "train a model (SNA/DNA predictor, registration network, ...)",
@@ -102,6 +103,15 @@ def bf16_fallback_precision(precision, accelerator, fallback: bool = True, nativ
     return precision, f"trainer.precision={precision!r} on the CPU: {SLOW_BF16_MESSAGE} (bf16_fallback: false)"
 
 
+def _plain(value):
+    """Tuples as lists, recursively, so saved and parsed settings compare by value."""
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 def _lightning_cli_class():
     from lightning.pytorch.cli import LightningCLI
 
@@ -138,6 +148,41 @@ def _lightning_cli_class():
 
         def before_fit(self) -> None:
             self.trainer.callbacks.append(_time_budget_check())
+
+        def _parse_ckpt_path(self) -> None:
+            """Resume with the settings given, not the checkpoint's.
+
+            Lightning's default parses the checkpoint's saved model hyperparameters over the
+            config and the command line, so ``fit --ckpt_path X --model.init_args.track_weight
+            0.003`` silently kept the old weight (found in session 12: three planning runs had
+            trained with other loss weights than their commands said). Here the config wins,
+            as everywhere else in the project, and each model setting that differs from the
+            checkpoint's is named in a warning.
+            """
+            sub = self.config.get("subcommand")
+            if not sub:
+                return
+            config = self.config[sub]
+            ckpt_path = config.get("ckpt_path")
+            if not ckpt_path or not Path(ckpt_path).is_file():
+                return
+            import torch
+
+            saved = torch.load(ckpt_path, weights_only=True, map_location="cpu").get("hyper_parameters", {})
+            model = config.get("model")
+            init = model.get("init_args") if model is not None and hasattr(model, "get") else None
+            given = init.as_dict() if hasattr(init, "as_dict") else dict(init or {})
+            differ = [
+                f"{k}: checkpoint {_plain(saved[k])!r}, config {_plain(given[k])!r}"
+                for k in sorted(set(saved) & set(given))
+                if not k.startswith("_") and k != "net" and _plain(saved[k]) != _plain(given[k])
+            ]
+            if differ:
+                warnings.warn(
+                    f"resuming from {ckpt_path} with model settings that differ from the checkpoint's; "
+                    f"the config's are used: " + "; ".join(differ),
+                    stacklevel=1,
+                )
 
     return VFLightningCLI
 
