@@ -11,6 +11,8 @@ the failure that the closed-loop rows show (no predicted contact, nothing to ran
         --checkpoint outputs/sna_planning/checkpoints/last.ckpt --tasks 0:5
     python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
         --checkpoint simulator --tasks 0:2          # the oracle against itself: spearman 1
+    python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
+        --checkpoint CKPT --tasks 0:2 --walk reverse # gripper on the goal side: does pulling move the block?
 """
 
 from __future__ import annotations
@@ -27,10 +29,10 @@ import torch
 import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning import registry
 from vf_lightning.evaluation import benchmark as bm
-from vf_lightning.evaluation.ranking import probe_task, summarize_probes
+from vf_lightning.evaluation.ranking import WALKS, probe_task, summarize_probes
 
 
-def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float) -> dict:
+def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push") -> dict:
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
     from vf_lightning.planning.predictor import SimulatorPredictor, VideoPredictor
@@ -62,7 +64,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
             model_env.reset(seed=seed)
             task_model = SimulatorPredictor(model_env, pixel_sigma=cfg.planner.pixel_sigma)
         results = probe_task(
-            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites
+            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk
         )
         for r in results:
             r["task_index"] = index
@@ -79,6 +81,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
     return {
         "checkpoint": checkpoint,
         "row": row_name,
+        "walk": walk,
         "tasks": tasks,
         "num_samples": m,
         "probe_every": probe_every,
@@ -98,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--probe_every", type=int, default=5, help="probe every this many steps of the scripted push")
     p.add_argument("--num_samples", type=int, default=None, help="M (default: the config's optimizer num_samples)")
     p.add_argument("--contact_px", type=float, default=1.0, help="simulator motion (px) that counts as contact")
+    p.add_argument("--walk", choices=WALKS, default="push", help="states probed: the scripted push toward the goal ('push'), or the push away from it, the gripper arriving from the goal side ('reverse': pulling toward the goal must not move the block)")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)
@@ -105,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg, _ = bm.parse_config(["--config", args.config])
         tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
-        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px) for c in args.checkpoint]
+        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk) for c in args.checkpoint]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

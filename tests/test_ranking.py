@@ -145,6 +145,35 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
 
 
 @pytest.mark.render
+def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it():
+    from vf_lightning.envs import make_env
+    from vf_lightning.evaluation.ranking import mirrored_goal_task
+    from vf_lightning.planning.predictor import SimulatorPredictor
+
+    env, task, oracle_env = _task()
+    mirrored = mirrored_goal_task(task, env)
+    # the mirror goes through the designated pixel, and is clipped to the image
+    moved = np.abs(task.goal_pixels - task.designated_pixels).max(axis=-1) > 0
+    assert moved.any()
+    assert np.all(mirrored.goal_pixels >= 0) and np.all(mirrored.goal_pixels[..., 0] <= env.config.image_height - 1)
+    inside = (np.abs(2 * task.designated_pixels - task.goal_pixels - mirrored.goal_pixels) < 1e-9).all(axis=-1)
+    assert inside[0].all(), "the first view's mirrored goal should lie in the image for this task"
+    obj = task.designated_objects[0]
+    goal = task.goal_positions[0, :2]
+    start = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
+    model_env = make_env(num_objects=1, action_space="xy", seed=1000)
+    results = _probe(SimulatorPredictor(model_env), env, task, oracle_env, walk="reverse")
+    end = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
+    assert end > start + 0.03, f"the reverse walk should push the block away from the goal: {start:.3f} -> {end:.3f} m"
+    assert np.allclose(task.goal_pixels, _task()[1].goal_pixels)  # the probes scored the real goal, untouched
+    for r in results:
+        if 0 < r["contact_fraction"] < 1:
+            assert r["spearman"] == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="'sideways'"):
+        _probe(SimulatorPredictor(model_env), *_task(), walk="sideways")
+
+
+@pytest.mark.render
 def test_bench_cost_ranking_cli_with_the_simulator(tmp_path):
     out = tmp_path / "ranking.json"
     cmd = [sys.executable, "benchmarks/bench_cost_ranking.py", "--checkpoint", "simulator", "--tasks", "0:1", "--probe_every", "20", "--num_samples", "16", "--output", str(out)]
@@ -152,6 +181,7 @@ def test_bench_cost_ranking_cli_with_the_simulator(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
     assert data[0]["checkpoint"] == "simulator" and len(data[0]["probes"]) == 3  # steps 0, 20, 40 of 45
+    assert data[0]["walk"] == "push"
     assert "spearman" in proc.stdout
     bad = subprocess.run([*cmd[:-2], "--row", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "'nope'" in bad.stderr and "predictor_propagation" in bad.stderr

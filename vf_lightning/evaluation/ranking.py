@@ -49,7 +49,7 @@ from vf_lightning.base import Goal, Rollout
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor
 
-__all__ = ["auc", "displacement_correlation", "elite_quality", "pick_quality", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
+__all__ = ["auc", "displacement_correlation", "elite_quality", "pick_quality", "WALKS", "mirrored_goal_task", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
 
 
 def rankdata(x: np.ndarray) -> np.ndarray:
@@ -213,6 +213,24 @@ def probe(
     }
 
 
+WALKS = ("push", "reverse")
+
+
+def mirrored_goal_task(task: Any, env: Any) -> Any:
+    """``task`` with every view's goal pixel mirrored through the designated pixel (clipped to the image).
+
+    The calibrated-camera push toward this goal approaches the block from the real goal's
+    side and pushes it away from the real goal (:func:`probe_task`'s ``walk="reverse"``).
+    """
+    import dataclasses
+
+    h, w = env.config.image_height, env.config.image_width
+    mirrored = 2.0 * np.asarray(task.designated_pixels, dtype=np.float64) - np.asarray(task.goal_pixels, dtype=np.float64)
+    mirrored[..., 0] = mirrored[..., 0].clip(0.0, h - 1.0)
+    mirrored[..., 1] = mirrored[..., 1].clip(0.0, w - 1.0)
+    return dataclasses.replace(task, goal_pixels=mirrored)
+
+
 def probe_task(
     model: Predictor,
     cost: Callable[[Rollout, Goal], torch.Tensor],
@@ -228,6 +246,7 @@ def probe_task(
     contact_px: float = 1.0,
     pixel_sigma: float = 0.0,
     num_elites: int = 5,
+    walk: str = "push",
 ) -> list[dict[str, float]]:
     """Probe one task (freshly built, env at its start) every ``probe_every`` steps of the scripted push.
 
@@ -237,6 +256,13 @@ def probe_task(
         oracle_env: a second env of the same config (the simulator-as-model's scratch copy).
         sampler: the planner's first-iteration sampler (``sample(M, H, state, generator)``).
         max_steps: steps of the scripted push to walk (the suite's episode length).
+        walk: ``"push"`` walks the calibrated-camera push toward the goal (the gripper comes
+            from behind the block); ``"reverse"`` walks the push toward the goal mirrored
+            through the block (:func:`mirrored_goal_task`), so the gripper reaches the block
+            from the goal side and pushes it away, while every probe still scores the real
+            goal. There, the samples that move the gripper toward the goal pull away from the
+            block and must not move it: a model that drags the block along with the gripper
+            ranks them best (``model_motion_free`` high, ``elite_quality`` < 0).
 
     Returns one :func:`probe` dict per probed state, with ``step`` and the gripper's distance
     to the designated object (``gripper_distance``, m) added.
@@ -248,10 +274,12 @@ def probe_task(
 
     if probe_every < 1:
         raise ValueError(f"probe_every must be >= 1; got {probe_every}")
+    if walk not in WALKS:
+        raise ValueError(f"walk must be one of {WALKS}; got {walk!r}")
     oracle = SimulatorPredictor(oracle_env, pixel_sigma=pixel_sigma)
     objects = list(task.designated_objects)
     tracker = GroundTruthTracker(objects)
-    plan = scripted_plan(env, task, max_steps=max_steps)
+    plan = scripted_plan(env, task if walk == "push" else mirrored_goal_task(task, env), max_steps=max_steps)
     action_dim = plan.shape[1]
     generator = torch.Generator().manual_seed(int(seed))
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
