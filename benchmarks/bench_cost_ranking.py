@@ -32,7 +32,7 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.evaluation.ranking import WALKS, probe_task, summarize_probes
 
 
-def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push") -> dict:
+def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push", compare_costs: dict[str, dict] | None = None) -> dict:
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
     from vf_lightning.planning.predictor import SimulatorPredictor, VideoPredictor
@@ -41,6 +41,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
     if row_name not in rows:
         raise ValueError(f"--row {row_name!r} is not a row of the config; rows: {sorted(rows)}")
     cost = registry.build("costs", rows[row_name].cost)
+    extra_costs = {name: registry.build("costs", spec) for name, spec in (compare_costs or {}).items()}
     sampler = registry.build("samplers", cfg.planner.sampler)
     m = int(num_samples or cfg.planner.optimizer.get("num_samples", 200))
     elites = min(int(cfg.planner.optimizer.get("num_elites", 10)), m)
@@ -64,7 +65,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
             model_env.reset(seed=seed)
             task_model = SimulatorPredictor(model_env, pixel_sigma=cfg.planner.pixel_sigma)
         results = probe_task(
-            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk
+            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk, extra_costs
         )
         for r in results:
             r["task_index"] = index
@@ -82,6 +83,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
         "checkpoint": checkpoint,
         "row": row_name,
         "walk": walk,
+        "compare_costs": compare_costs or {},
         "tasks": tasks,
         "num_samples": m,
         "probe_every": probe_every,
@@ -90,6 +92,23 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
         "summary": summarize_probes(probes),
         "probes": probes,
     }
+
+
+def parse_compare_costs(items: list[str]) -> dict[str, dict]:
+    """``["name={json}", ...]`` -> ``{name: cost spec}``; a clear error for a malformed item."""
+    out: dict[str, dict] = {}
+    for item in items:
+        name, sep, spec = item.partition("=")
+        if not sep or not name or ":" in name:
+            raise ValueError(f"--compare_cost {item!r}: expected NAME=JSON with a NAME without ':', e.g. 'median={{\"name\": \"pixel_distance\", \"quantile\": 0.5}}'")
+        try:
+            parsed = json.loads(spec)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--compare_cost {item!r}: the spec is not JSON ({exc})") from None
+        if not isinstance(parsed, dict) or "name" not in parsed:
+            raise ValueError(f"--compare_cost {item!r}: the spec must be a JSON object with a 'name' (a vf_lightning.costs plugin)")
+        out[name] = parsed
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,14 +121,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num_samples", type=int, default=None, help="M (default: the config's optimizer num_samples)")
     p.add_argument("--contact_px", type=float, default=1.0, help="simulator motion (px) that counts as contact")
     p.add_argument("--walk", choices=WALKS, default="push", help="states probed: the scripted push toward the goal ('push'), or the push away from it, the gripper arriving from the goal side ('reverse': pulling toward the goal must not move the block)")
+    p.add_argument("--compare_cost", action="append", default=[], metavar="NAME=JSON",
+                   help="another cost scored on the same rollouts, e.g. 'median={\"name\": \"pixel_distance\", \"quantile\": 0.5}'; repeatable")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.num_threads)
     try:
+        compare = parse_compare_costs(args.compare_cost)
         cfg, _ = bm.parse_config(["--config", args.config])
         tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
-        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk) for c in args.checkpoint]
+        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk, compare) for c in args.checkpoint]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -122,6 +144,11 @@ def main(argv: list[str] | None = None) -> int:
                 f"pick {s[f'{scope}/pick_quality']:+.3f}  elites {s[f'{scope}/elite_quality']:+.3f} (median {s[f'{scope}/elite_quality_median']:+.2f}, "
                 f"better than the median sample in {100 * s[f'{scope}/elite_quality_better']:.0f} %)  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  direction cos {s[f'{scope}/direction_cosine']:+.2f}  displacement corr {s[f'{scope}/displacement_correlation']:+.2f}  "
                 f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px"
+            )
+        for name in compare:
+            print(
+                f"  {name} cost: spearman {s[f'all/{name}:spearman']:+.3f}  pick {s[f'all/{name}:pick_quality']:+.3f}  elites {s[f'all/{name}:elite_quality']:+.3f} "
+                f"(median {s[f'all/{name}:elite_quality_median']:+.2f}, better than the median sample in {100 * s[f'all/{name}:elite_quality_better']:.0f} %)"
             )
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,7 @@ from vf_lightning.planning.costs import (
     ImageMSECost,
     PixelDistanceCost,
     RegistrationCost,
+    distance_quantile,
     expected_distance,
 )
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
@@ -57,6 +58,49 @@ def test_pixel_distance_minimal_at_goal_and_ranks_rollouts():
     assert torch.allclose(c2, torch.tensor([100.0, 10.0]))
     c3 = PixelDistanceCost(final_step_weight=1.0)(Rollout(torch.zeros(2, 4, 2), pixel_distributions=both), goal)
     assert torch.allclose(c3, torch.tensor([10.0, 10.0]))
+
+
+def test_distance_quantile_is_exact_for_a_point_mass_and_ignores_a_smeared_minority():
+    goal = torch.tensor([[[30.0, 50.0]]])
+    point = points_to_distributions(torch.tensor([[[33.0, 54.0]]]), H, W)  # 5 px from the goal
+    for q in (0.1, 0.5, 0.9, 1.0):
+        assert torch.allclose(distance_quantile(point, goal, q), torch.tensor([[5.0]]))
+    # 70 % of the mass stays 20 px away, 30 % is smeared onto the goal: the expectation falls
+    # by 30 %, the median does not move; the 0.2 quantile sees the smeared part
+    stay = points_to_distributions(torch.tensor([[[30.0, 30.0]]]), H, W)
+    mixed = 0.7 * stay + 0.3 * points_to_distributions(goal, H, W)
+    assert torch.allclose(expected_distance(mixed, goal), torch.tensor([[14.0]]), atol=1e-4)
+    assert torch.allclose(distance_quantile(mixed, goal, 0.5), torch.tensor([[20.0]]))
+    assert torch.allclose(distance_quantile(mixed, goal, 0.2), torch.tensor([[0.0]]))
+    # batched maps (leading [M, T] dims) agree with one map at a time
+    batch = torch.stack([torch.stack([point, mixed]), torch.stack([mixed, stay])])  # [2, 2, 1, 1, H, W]
+    out = distance_quantile(batch, goal, 0.5)
+    assert out.shape == (2, 2, 1, 1)
+    assert torch.allclose(out.flatten(), torch.tensor([5.0, 20.0, 20.0, 20.0]))
+    with pytest.raises(ValueError, match="quantile must be in"):
+        distance_quantile(point, goal, 0.0)
+
+
+def test_quantile_costs_rank_a_full_push_above_a_smear_the_expectation_prefers():
+    goal = Goal(goal_pixels=torch.tensor([[[30.0, 50.0]]]))
+    start = points_to_distributions(torch.tensor([[[30.0, 30.0]]]), H, W)[None]  # [T=1, V, P, H, W]
+    half_way = points_to_distributions(torch.tensor([[[30.0, 36.0]]]), H, W)[None]  # all of it 6 px closer
+    smear = 0.6 * start + 0.4 * points_to_distributions(torch.tensor([[[30.0, 50.0]]]), H, W)[None]  # 40 % at the goal
+    pd = torch.stack([half_way, smear])  # [M=2, T=1, V, P, H, W]
+    rollout = Rollout(actions=torch.zeros(2, 1, 2), pixel_distributions=pd)
+    expected = PixelDistanceCost(final_step_weight=1.0)(rollout, goal)
+    median = PixelDistanceCost(final_step_weight=1.0, quantile=0.5)(rollout, goal)
+    assert torch.allclose(expected, torch.tensor([14.0, 12.0]), atol=1e-4)  # the paper's cost prefers the smear
+    assert torch.allclose(median, torch.tensor([14.0, 20.0]))  # the median prefers the push
+    lam = torch.ones(1, 2)
+    reg = RegistrationCost(final_step_weight=1.0, quantile=0.5)(
+        Rollout(actions=torch.zeros(2, 1, 2), pixel_distributions=pd.repeat(1, 1, 1, 2, 1, 1)), Goal(goal_pixels=goal.goal_pixels, pixel_weights=lam)
+    )
+    assert torch.allclose(reg, median)
+    for cls in (PixelDistanceCost, RegistrationCost):
+        with pytest.raises(ValueError, match=r"quantile must be in \(0, 1\] or null.*got 1.5"):
+            cls(quantile=1.5)
+    assert registry.build("costs", {"name": "pixel_distance", "quantile": 0.5}).quantile == 0.5
 
 
 def test_pixel_distance_multi_pixel_multi_view_with_weights():

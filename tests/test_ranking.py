@@ -162,13 +162,19 @@ def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it
     goal = task.goal_positions[0, :2]
     start = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
     model_env = make_env(num_objects=1, action_space="xy", seed=1000)
-    results = _probe(SimulatorPredictor(model_env), env, task, oracle_env, walk="reverse")
+    from vf_lightning.planning.costs import PixelDistanceCost
+
+    median = PixelDistanceCost(quantile=0.5)
+    results = _probe(SimulatorPredictor(model_env), env, task, oracle_env, walk="reverse", extra_costs={"q50": median})
     end = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
     assert end > start + 0.03, f"the reverse walk should push the block away from the goal: {start:.3f} -> {end:.3f} m"
     assert np.allclose(task.goal_pixels, _task()[1].goal_pixels)  # the probes scored the real goal, untouched
     for r in results:
         if 0 < r["contact_fraction"] < 1:
             assert r["spearman"] == pytest.approx(1.0)
+            assert r["q50:spearman"] == pytest.approx(1.0)  # one-hot simulator maps: the median is the distance
+    summary = summarize_probes(results)
+    assert summary["all/q50:spearman_n"] >= 1 and "all/q50:elite_quality_better" in summary
     with pytest.raises(ValueError, match="'sideways'"):
         _probe(SimulatorPredictor(model_env), *_task(), walk="sideways")
 

@@ -39,7 +39,7 @@ over a suite for one or more checkpoints.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -173,6 +173,7 @@ def probe(
     actions: torch.Tensor,
     contact_px: float = 1.0,
     num_elites: int = 5,
+    extra_costs: Mapping[str, Callable[[Rollout, Goal], torch.Tensor]] | None = None,
 ) -> dict[str, float]:
     """Score the same ``actions [M, H, A]`` with the model and the simulator (see the module doc).
 
@@ -181,6 +182,9 @@ def probe(
         contact_px: a sample "makes contact" when the simulator moves a designated pixel by
             more than this (px).
         num_elites: ``K`` of :func:`elite_quality` (the planner's CEM elites).
+        extra_costs: other costs to compare on the very same two rollouts; each adds
+            ``"{name}:spearman"``, ``"{name}:pick_quality"`` and ``"{name}:elite_quality"``
+            (each cost scores both the model's and the simulator's rollout).
     """
     if actions.dim() != 3 or actions.shape[0] < 2:
         raise ValueError(f"actions must be [M >= 2, H, A]; got {tuple(actions.shape)}")
@@ -197,10 +201,16 @@ def probe(
     def mean(x: np.ndarray) -> float:
         return float(x.mean()) if len(x) else float("nan")
 
-    return {
+    k = min(num_elites, len(true_costs))
+    compared: dict[str, float] = {}
+    for name, extra in (extra_costs or {}).items():
+        with torch.inference_mode():
+            m, t = extra(model_rollout, goal).float().cpu().numpy(), extra(oracle_rollout, goal).float().cpu().numpy()
+        compared.update({f"{name}:spearman": spearman(m, t), f"{name}:pick_quality": pick_quality(m, t), f"{name}:elite_quality": elite_quality(m, t, k)})
+    return compared | {
         "spearman": spearman(model_costs, true_costs),
         "pick_quality": pick_quality(model_costs, true_costs),
-        "elite_quality": elite_quality(model_costs, true_costs, min(num_elites, len(true_costs))),
+        "elite_quality": elite_quality(model_costs, true_costs, k),
         "contact_fraction": float(contact.mean()),
         "contact_auc": auc(model_motion, contact),
         "direction_cosine": _direction_cosine(model_disp, true_disp, contact),
@@ -247,6 +257,7 @@ def probe_task(
     pixel_sigma: float = 0.0,
     num_elites: int = 5,
     walk: str = "push",
+    extra_costs: Mapping[str, Callable[[Rollout, Goal], torch.Tensor]] | None = None,
 ) -> list[dict[str, float]]:
     """Probe one task (freshly built, env at its start) every ``probe_every`` steps of the scripted push.
 
@@ -263,6 +274,7 @@ def probe_task(
             goal. There, the samples that move the gripper toward the goal pull away from the
             block and must not move it: a model that drags the block along with the gripper
             ranks them best (``model_motion_free`` high, ``elite_quality`` < 0).
+        extra_costs: passed to :func:`probe`.
 
     Returns one :func:`probe` dict per probed state, with ``step`` and the gripper's distance
     to the designated object (``gripper_distance``, m) added.
@@ -299,7 +311,7 @@ def probe_task(
             model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects, obs.camera_matrices)
             oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects, obs.camera_matrices)
             actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
-            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites)
+            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs)
             gt = obs.ground_truth
             result["gripper_distance"] = float(np.linalg.norm(gt.gripper[:2] - gt.object_positions[objects[0], :2]))
             result["step"] = step
@@ -319,18 +331,20 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
     Each mean ``k`` comes with ``k_n``, the number of probes it averages (a NaN, e.g. a
     Spearman correlation over equal true costs, does not count). The pick and elite
     qualities also get ``_median`` and ``_better``, the share of probes where the model's
-    choice beats the median sample in the simulator.
+    choice beats the median sample in the simulator. The compared costs' keys
+    (``"{name}:spearman"`` etc., :func:`probe`'s ``extra_costs``) are summarised alike.
     """
+    extra = sorted({k for r in results for k in r if ":" in k})
 
     def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
-        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact"]
+        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact", *extra]
         out: dict[str, float] = {"probes": float(len(rows))}
         for k in keys:
-            vals = np.array([r[k] for r in rows], dtype=np.float64)
+            vals = np.array([r.get(k, float("nan")) for r in rows], dtype=np.float64)
             vals = vals[np.isfinite(vals)]
             out[k] = float(vals.mean()) if len(vals) else float("nan")
             out[f"{k}_n"] = float(len(vals))
-            if k in ("pick_quality", "elite_quality"):  # ratios with small denominators: a few probes dominate the mean
+            if k.split(":")[-1] in ("pick_quality", "elite_quality"):  # ratios with small denominators: a few probes dominate the mean
                 out[f"{k}_median"] = float(np.median(vals)) if len(vals) else float("nan")
                 out[f"{k}_better"] = float((vals > 0).mean()) if len(vals) else float("nan")
         return out

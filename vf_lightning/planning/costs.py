@@ -24,6 +24,7 @@ __all__ = [
     "ImageMSECost",
     "PixelDistanceCost",
     "RegistrationCost",
+    "distance_quantile",
     "expected_distance",
     "step_weights",
 ]
@@ -36,16 +37,8 @@ def step_weights(horizon: int, final_step_weight: float, device=None, dtype=torc
     return w
 
 
-def expected_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
-    """``E_{d ~ P}[||d - d_g||_2]`` for every distribution map.
-
-    Args:
-        pixel_distributions: ``[..., V, P, Hh, Ww]`` non-negative maps, each summing to 1.
-        goal_pixels: ``[V, P, 2]`` ``(row, col)`` goal of each map.
-
-    Returns:
-        ``[..., V, P]`` expected distances in pixels.
-    """
+def _distance_maps(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
+    """``[V, P, Hh, Ww]``: each pixel's Euclidean distance to its map's goal pixel."""
     *_, v, p, h, w = pixel_distributions.shape
     if goal_pixels.shape != (v, p, 2):
         raise ValueError(
@@ -56,8 +49,60 @@ def expected_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tens
     rows = torch.arange(h, device=dev, dtype=dt).view(h, 1)
     cols = torch.arange(w, device=dev, dtype=dt).view(1, w)
     g = goal_pixels.to(device=dev, dtype=dt)
-    dist = ((rows - g[..., 0, None, None]).pow(2) + (cols - g[..., 1, None, None]).pow(2)).sqrt()  # [V,P,Hh,Ww]
-    return (pixel_distributions * dist).sum((-2, -1))
+    return ((rows - g[..., 0, None, None]).pow(2) + (cols - g[..., 1, None, None]).pow(2)).sqrt()
+
+
+def expected_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
+    """``E_{d ~ P}[||d - d_g||_2]`` for every distribution map.
+
+    Args:
+        pixel_distributions: ``[..., V, P, Hh, Ww]`` non-negative maps, each summing to 1.
+        goal_pixels: ``[V, P, 2]`` ``(row, col)`` goal of each map.
+
+    Returns:
+        ``[..., V, P]`` expected distances in pixels.
+    """
+    return (pixel_distributions * _distance_maps(pixel_distributions, goal_pixels)).sum((-2, -1))
+
+
+def distance_quantile(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor, quantile: float) -> torch.Tensor:
+    """The ``quantile`` of ``||d - d_g||_2`` for ``d ~ P``, for every distribution map.
+
+    The smallest pixel distance within which at least a share ``quantile`` of the map's mass
+    lies (exact: a one-hot map gives its pixel's distance for every quantile). ``0.5`` is
+    the median distance: unlike the expectation, it does not fall when a minority of the
+    mass moves toward the goal (a model smearing the object along the gripper's path), only
+    when most of it does.
+
+    Args: as :func:`expected_distance`, and ``quantile`` in (0, 1].
+
+    Returns:
+        ``[..., V, P]`` distances in pixels.
+    """
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"quantile must be in (0, 1]; got {quantile}")
+    dist = _distance_maps(pixel_distributions, goal_pixels).flatten(-2)  # [V, P, N]
+    sorted_dist, order = dist.sort(dim=-1)
+    mass = pixel_distributions.flatten(-2)
+    cum = mass.gather(-1, order.expand(mass.shape)).cumsum(-1)  # [..., V, P, N], by distance
+    target = quantile * cum[..., -1:]
+    # the first pixel, nearest first, at which the cumulative mass reaches the target
+    k = torch.searchsorted(cum.contiguous(), target.contiguous()).clamp_max(cum.shape[-1] - 1)
+    return sorted_dist.expand(mass.shape).gather(-1, k).squeeze(-1)
+
+
+def _map_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor, quantile: float | None) -> torch.Tensor:
+    if quantile is None:
+        return expected_distance(pixel_distributions, goal_pixels)
+    return distance_quantile(pixel_distributions, goal_pixels, quantile)
+
+
+def _check_quantile(name: str, quantile: float | None) -> float | None:
+    if quantile is None:
+        return None
+    if not 0.0 < float(quantile) <= 1.0:
+        raise ValueError(f"{name}: quantile must be in (0, 1] or null (the expected distance); got {quantile}")
+    return float(quantile)
 
 
 def _check_distributions(rollout: Rollout, cost_name: str) -> torch.Tensor:
@@ -78,19 +123,24 @@ class PixelDistanceCost(Cost):
 
     Args:
         final_step_weight: weight of the last predicted step (10 in the original code).
+        quantile: ``None`` scores each map by its expected distance (the paper). A number in
+            (0, 1] scores it by that quantile of the distance instead (:func:`distance_quantile`;
+            0.5: the median), a risk-averse cost that a prediction moving only part of the
+            object's mass toward the goal cannot lower.
     """
 
-    def __init__(self, final_step_weight: float = 10.0) -> None:
+    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         self.final_step_weight = final_step_weight
+        self.quantile = _check_quantile(type(self).__name__, quantile)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs ``rollout.pixel_distributions`` and ``goal.goal_pixels``."""
         pd = _check_distributions(rollout, type(self).__name__)
         if goal.goal_pixels is None:
             raise ValueError(f"{type(self).__name__} needs goal.goal_pixels [V, P, 2]; got None")
-        dist = expected_distance(pd, goal.goal_pixels)  # [M, H, V, P]
+        dist = _map_distance(pd, goal.goal_pixels, self.quantile)  # [M, H, V, P]
         weights = goal.pixel_weights
         if weights is None:
             weights = torch.ones(dist.shape[-2:], device=dist.device, dtype=dist.dtype)
@@ -113,12 +163,14 @@ class RegistrationCost(Cost):
 
     Args:
         final_step_weight: weight of the last predicted step.
+        quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
     """
 
-    def __init__(self, final_step_weight: float = 10.0) -> None:
+    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         self.final_step_weight = final_step_weight
+        self.quantile = _check_quantile(type(self).__name__, quantile)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs pixel distributions ``[M,H,V,S*P,Hh,Ww]``, goal pixels and λ."""
@@ -142,7 +194,7 @@ class RegistrationCost(Cost):
             raise ValueError(f"{name}: registration weights must be >= 0 with a positive sum; got {lam.tolist()}")
         lam = lam / lam.sum()
         goals = goal.goal_pixels.repeat(1, sp // p, 1)  # [V, S*P, 2], source-major
-        dist = expected_distance(pd, goals)  # [M, H, V, S*P]
+        dist = _map_distance(pd, goals, self.quantile)  # [M, H, V, S*P]
         w_t = step_weights(dist.shape[1], self.final_step_weight, dist.device, dist.dtype)
         return torch.einsum("mhvp,h,vp->m", dist, w_t, lam)
 
@@ -154,12 +206,14 @@ class ImageMSECost(Cost):
 
     Args:
         final_step_weight: weight of the last predicted step.
+        quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
     """
 
-    def __init__(self, final_step_weight: float = 10.0) -> None:
+    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         self.final_step_weight = final_step_weight
+        self.quantile = _check_quantile(type(self).__name__, quantile)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs ``rollout.images`` ``[M,H,V,C,Hh,Ww]`` and ``goal.goal_images``."""
