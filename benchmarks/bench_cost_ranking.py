@@ -32,7 +32,7 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.evaluation.ranking import WALKS, probe_task, summarize_probes
 
 
-def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push", compare_costs: dict[str, dict] | None = None) -> dict:
+def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push", compare_costs: dict[str, dict] | None = None, keep_samples: bool = False) -> dict:
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
     from vf_lightning.planning.predictor import SimulatorPredictor, VideoPredictor
@@ -65,7 +65,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
             model_env.reset(seed=seed)
             task_model = SimulatorPredictor(model_env, pixel_sigma=cfg.planner.pixel_sigma)
         results = probe_task(
-            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk, extra_costs
+            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk, extra_costs, keep_samples
         )
         for r in results:
             r["task_index"] = index
@@ -123,6 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--walk", choices=WALKS, default="push", help="states probed: the scripted push toward the goal ('push'), or the push away from it, the gripper arriving from the goal side ('reverse': pulling toward the goal must not move the block)")
     p.add_argument("--compare_cost", action="append", default=[], metavar="NAME=JSON",
                    help="another cost scored on the same rollouts, e.g. 'median={\"name\": \"pixel_distance\", \"quantile\": 0.5}'; repeatable")
+    p.add_argument("--keep_samples", action="store_true", help="also write every sample's model/simulator cost, displacement and actions to the JSON")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write the results as JSON here")
     args = p.parse_args(argv)
@@ -131,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         compare = parse_compare_costs(args.compare_cost)
         cfg, _ = bm.parse_config(["--config", args.config])
         tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
-        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk, compare) for c in args.checkpoint]
+        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk, compare, args.keep_samples) for c in args.checkpoint]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -143,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"  {scope:7s}: probes {s[f'{scope}/probes']:.0f}  spearman {s[f'{scope}/spearman']:+.3f} (n={s[f'{scope}/spearman_n']:.0f})  "
                 f"pick {s[f'{scope}/pick_quality']:+.3f}  elites {s[f'{scope}/elite_quality']:+.3f} (median {s[f'{scope}/elite_quality_median']:+.2f}, "
                 f"better than the median sample in {100 * s[f'{scope}/elite_quality_better']:.0f} %)  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  direction cos {s[f'{scope}/direction_cosine']:+.2f}  displacement corr {s[f'{scope}/displacement_correlation']:+.2f}  "
-                f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px"
+                f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px  "
+                f"elites' progress to the goal, model/true {s[f'{scope}/elite_progress_model']:+.2f}/{s[f'{scope}/elite_progress_true']:+.2f} px"
             )
         for name in compare:
             print(

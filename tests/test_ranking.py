@@ -125,6 +125,9 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
         assert r["displacement_correlation"] == pytest.approx(1.0, abs=1e-4) or r["contact_fraction"] * 24 < 3
         assert r["model_motion_contact"] == pytest.approx(r["true_motion_contact"], abs=1e-4)
         assert r["model_motion_free"] < 1.0
+        assert r["elite_progress_model"] == pytest.approx(r["elite_progress_true"], abs=1e-4)
+    # the simulator's elites, picked by the simulator, make progress toward the goal somewhere
+    assert max(r["elite_progress_true"] for r in exact) > 0.5
 
     env, task, oracle_env = _task()
     static = _probe(StaticPredictor(), env, task, oracle_env)
@@ -165,7 +168,7 @@ def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it
     from vf_lightning.planning.costs import PixelDistanceCost
 
     median = PixelDistanceCost(quantile=0.5)
-    results = _probe(SimulatorPredictor(model_env), env, task, oracle_env, walk="reverse", extra_costs={"q50": median})
+    results = _probe(SimulatorPredictor(model_env), env, task, oracle_env, walk="reverse", extra_costs={"q50": median}, keep_samples=True)
     end = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
     assert end > start + 0.03, f"the reverse walk should push the block away from the goal: {start:.3f} -> {end:.3f} m"
     assert np.allclose(task.goal_pixels, _task()[1].goal_pixels)  # the probes scored the real goal, untouched
@@ -173,8 +176,12 @@ def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it
         if 0 < r["contact_fraction"] < 1:
             assert r["spearman"] == pytest.approx(1.0)
             assert r["q50:spearman"] == pytest.approx(1.0)  # one-hot simulator maps: the median is the distance
+    samples = results[0]["samples"]
+    assert len(samples["model_cost"]) == len(samples["true_cost"]) == len(samples["actions"]) == 24
+    assert np.asarray(samples["true_displacement"]).shape == (24, 2, 1, 2)  # [M, V, P, 2]
+    assert np.allclose(np.linalg.norm(samples["goal_direction"], axis=-1), 1.0)
     summary = summarize_probes(results)
-    assert summary["all/q50:spearman_n"] >= 1 and "all/q50:elite_quality_better" in summary
+    assert "samples" not in summary and summary["all/q50:spearman_n"] >= 1 and "all/q50:elite_quality_better" in summary
     with pytest.raises(ValueError, match="'sideways'"):
         _probe(SimulatorPredictor(model_env), *_task(), walk="sideways")
 

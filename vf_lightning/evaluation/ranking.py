@@ -26,6 +26,10 @@ predictor), both scored with the planner's own cost. It reports:
   ``contact_px`` in the simulator (samples that reach the object);
 * ``contact_auc``: the model's predicted motion as a detector of those samples (0.5: chance;
   NaN when all or none make contact);
+* ``elite_progress_model`` / ``elite_progress_true``: how far (px, along the direction to
+  the goal, mean over views and pixels) the model's ``num_elites`` best samples move the
+  designated pixels in the model and in the simulator: what the model promises CEM and
+  what it gets (the simulator's own is its best case);
 * the mean predicted motion (px) of contact and no-contact samples, in the model and in the
   simulator, and ``direction_cosine``, the mean cosine between the model's and the
   simulator's displacement of the designated pixels for the contact samples (1: pushed the
@@ -162,6 +166,11 @@ def displacement_correlation(model: torch.Tensor, true: torch.Tensor, contact: n
     return float(((m * t).sum(0)[ok] / (sm[ok] * st[ok])).mean())
 
 
+def _unit(v: torch.Tensor) -> np.ndarray:
+    v = v.float().cpu().numpy()
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+
 def probe(
     model: Predictor,
     oracle: Predictor,
@@ -174,7 +183,8 @@ def probe(
     contact_px: float = 1.0,
     num_elites: int = 5,
     extra_costs: Mapping[str, Callable[[Rollout, Goal], torch.Tensor]] | None = None,
-) -> dict[str, float]:
+    keep_samples: bool = False,
+) -> dict[str, Any]:
     """Score the same ``actions [M, H, A]`` with the model and the simulator (see the module doc).
 
     Args:
@@ -185,6 +195,9 @@ def probe(
         extra_costs: other costs to compare on the very same two rollouts; each adds
             ``"{name}:spearman"``, ``"{name}:pick_quality"`` and ``"{name}:elite_quality"``
             (each cost scores both the model's and the simulator's rollout).
+        keep_samples: also return ``"samples"``: per sample, the model's and the simulator's
+            cost and the designated pixels' final displacement ``[V, P, 2]`` (px), and the
+            action sequence, to see which samples the model prefers and why.
     """
     if actions.dim() != 3 or actions.shape[0] < 2:
         raise ValueError(f"actions must be [M >= 2, H, A]; got {tuple(actions.shape)}")
@@ -202,12 +215,25 @@ def probe(
         return float(x.mean()) if len(x) else float("nan")
 
     k = min(num_elites, len(true_costs))
+    toward = torch.as_tensor(_unit(goal.goal_pixels.to(start) - start)) if goal.goal_pixels is not None else None
+    elites = np.argsort(model_costs, kind="stable")[:k]
+
+    def progress(disp: torch.Tensor) -> float:  # mean px toward the goal of the model's elites
+        return float("nan") if toward is None else float((disp[elites] * toward).sum(-1).mean())
+
     compared: dict[str, float] = {}
     for name, extra in (extra_costs or {}).items():
         with torch.inference_mode():
             m, t = extra(model_rollout, goal).float().cpu().numpy(), extra(oracle_rollout, goal).float().cpu().numpy()
         compared.update({f"{name}:spearman": spearman(m, t), f"{name}:pick_quality": pick_quality(m, t), f"{name}:elite_quality": elite_quality(m, t, k)})
-    return compared | {
+    samples = {}
+    if keep_samples:
+        samples = {"samples": {
+            "model_cost": model_costs.tolist(), "true_cost": true_costs.tolist(),
+            "model_displacement": model_disp.cpu().numpy().round(3).tolist(), "true_displacement": true_disp.cpu().numpy().round(3).tolist(),
+            "actions": actions.cpu().numpy().round(5).tolist(),
+        }}
+    return compared | samples | {
         "spearman": spearman(model_costs, true_costs),
         "pick_quality": pick_quality(model_costs, true_costs),
         "elite_quality": elite_quality(model_costs, true_costs, k),
@@ -218,6 +244,8 @@ def probe(
         "model_motion_contact": mean(model_motion[contact]),
         "model_motion_free": mean(model_motion[~contact]),
         "true_motion_contact": mean(true_motion[contact]),
+        "elite_progress_model": progress(model_disp),
+        "elite_progress_true": progress(true_disp),
         "true_cost_spread": float(np.median(true_costs) - true_costs.min()),
         "model_cost_spread": float(np.median(model_costs) - model_costs.min()),
     }
@@ -258,7 +286,8 @@ def probe_task(
     num_elites: int = 5,
     walk: str = "push",
     extra_costs: Mapping[str, Callable[[Rollout, Goal], torch.Tensor]] | None = None,
-) -> list[dict[str, float]]:
+    keep_samples: bool = False,
+) -> list[dict[str, Any]]:
     """Probe one task (freshly built, env at its start) every ``probe_every`` steps of the scripted push.
 
     Args:
@@ -274,7 +303,7 @@ def probe_task(
             goal. There, the samples that move the gripper toward the goal pull away from the
             block and must not move it: a model that drags the block along with the gripper
             ranks them best (``model_motion_free`` high, ``elite_quality`` < 0).
-        extra_costs: passed to :func:`probe`.
+        extra_costs, keep_samples: passed to :func:`probe`.
 
     Returns one :func:`probe` dict per probed state, with ``step`` and the gripper's distance
     to the designated object (``gripper_distance``, m) added.
@@ -311,7 +340,9 @@ def probe_task(
             model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects, obs.camera_matrices)
             oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects, obs.camera_matrices)
             actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
-            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs)
+            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs, keep_samples)
+            if keep_samples:
+                result["samples"]["goal_direction"] = _unit(goal_pixels - estimate.pixels).tolist()  # [V, P, 2]
             gt = obs.ground_truth
             result["gripper_distance"] = float(np.linalg.norm(gt.gripper[:2] - gt.object_positions[objects[0], :2]))
             result["step"] = step
@@ -335,9 +366,10 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
     (``"{name}:spearman"`` etc., :func:`probe`'s ``extra_costs``) are summarised alike.
     """
     extra = sorted({k for r in results for k in r if ":" in k})
+    results = [{k: v for k, v in r.items() if k != "samples"} for r in results]
 
     def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
-        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact", *extra]
+        keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact", "elite_progress_model", "elite_progress_true", *extra]
         out: dict[str, float] = {"probes": float(len(rows))}
         for k in keys:
             vals = np.array([r.get(k, float("nan")) for r in rows], dtype=np.float64)
