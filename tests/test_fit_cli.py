@@ -154,6 +154,25 @@ def test_gpu_planning_config_writes_where_the_device_returns_files(tmp_path, out
     assert cfg["model"]["init_args"]["gripper_track_weight"] == 0.0005 and cfg["data"]["init_args"]["gripper_track"] is True
 
 
+def test_gpu_action_map_overlay_adds_the_maps_and_keeps_the_device_outputs(tmp_path):
+    """configs/sna_action_maps_gpu.yaml, layered last on the device run's configs
+    (benchmarks/device/README.md), turns the maps and the camera matrices on and changes only
+    the loss weights it names."""
+    import yaml
+
+    env = dict(os.environ, PYTHONPATH=str(REPO), OUT=str(tmp_path / "device_out"))
+    configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_planning_gpu.yaml", "configs/sna_action_maps_gpu.yaml"]
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = yaml.safe_load(proc.stdout)
+    model, data = cfg["model"]["init_args"], cfg["data"]["init_args"]
+    assert model["net"]["init_args"]["action_map_sigma"] == 1.5 and data["camera_matrices"] is True
+    assert model["track_still_weight"] == 2.0 and model["gripper_track_weight"] == 0.0002
+    assert model["track_weight"] == 0.005 and model["schedule_sampling_k"] == 400.0  # the GPU run's, untouched
+    assert cfg["trainer"]["default_root_dir"] == str(tmp_path / "device_out") and data["batch_size"] == 32
+
+
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
     """Lightning would parse the checkpoint's hyperparameters over the command line; ours keeps
     the command line's and names each difference."""
