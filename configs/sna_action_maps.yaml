@@ -25,7 +25,11 @@
 #   --model.init_args.track_still_weight 2.0
 # to step 1750 (but that resume kept the checkpoint's weights, a LightningCLI behaviour that
 # `vf_lightning fit` now overrides), every probe number improved a little (AUC 0.89, direction
-# cosine 0.38 -> 0.46). Continue from there with those three overrides, untried so far.
+# cosine 0.38 -> 0.46). Session 13 resumed from step 1750 with those three overrides, honoured
+# now, to step 3250: the drag fell from 4.9 to 1.2 px of predicted motion for samples that never
+# move the block (the gripper on the goal side, `bench_cost_ranking.py --walk reverse`), the
+# direction cosine rose to +0.63, and the first learned closed-loop success followed
+# (benchmarks/planning_results.md, session 13). Continue from there with the same overrides.
 trainer:
   max_steps: 2500
   max_time: "00:03:00:00"
