@@ -197,7 +197,8 @@ def probe(
             (each cost scores both the model's and the simulator's rollout).
         keep_samples: also return ``"samples"``: per sample, the model's and the simulator's
             cost and the designated pixels' final displacement ``[V, P, 2]`` (px), and the
-            action sequence, to see which samples the model prefers and why.
+            action sequence, with the unit direction to each goal, to see which samples the
+            model prefers and why.
     """
     if actions.dim() != 3 or actions.shape[0] < 2:
         raise ValueError(f"actions must be [M >= 2, H, A]; got {tuple(actions.shape)}")
@@ -232,6 +233,7 @@ def probe(
             "model_cost": model_costs.tolist(), "true_cost": true_costs.tolist(),
             "model_displacement": model_disp.cpu().numpy().round(3).tolist(), "true_displacement": true_disp.cpu().numpy().round(3).tolist(),
             "actions": actions.cpu().numpy().round(5).tolist(),
+            "goal_direction": None if toward is None else toward.numpy().tolist(),  # [V, P, 2] unit vectors
         }}
     return compared | samples | {
         "spearman": spearman(model_costs, true_costs),
@@ -341,8 +343,6 @@ def probe_task(
             oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects, obs.camera_matrices)
             actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
             result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs, keep_samples)
-            if keep_samples:
-                result["samples"]["goal_direction"] = _unit(goal_pixels - estimate.pixels).tolist()  # [V, P, 2]
             gt = obs.ground_truth
             result["gripper_distance"] = float(np.linalg.norm(gt.gripper[:2] - gt.object_positions[objects[0], :2]))
             result["step"] = step
