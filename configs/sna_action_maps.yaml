@@ -29,7 +29,12 @@
 # now, to step 3250: the drag fell from 4.9 to 1.2 px of predicted motion for samples that never
 # move the block (the gripper on the goal side, `bench_cost_ranking.py --walk reverse`), the
 # direction cosine rose to +0.63, and the first learned closed-loop success followed
-# (benchmarks/planning_results.md, session 13). Continue from there with the same overrides.
+# (benchmarks/planning_results.md, session 13). Session 14 went on with the same overrides to
+# step 5250: PSNR 26.16 dB, but the moving objects' track error did not fall (3.0-3.2 px) and
+# the closed-loop plans saw almost no predicted motion (median 0.03-0.46 px per replan, 0 of 4
+# where step 3250 solved task 0): with the still-object weight at 2.0 longer training makes the
+# predictor timid. Untested next step: resume from step 3250 (outputs/sna_s13_3250.ckpt or
+# checkpoints/step-step=3250.ckpt) with a lower track_still_weight (e.g. 1.0), not from 5250.
 trainer:
   max_steps: 2500
   max_time: "00:03:00:00"
