@@ -30,11 +30,10 @@
 # move the block (the gripper on the goal side, `bench_cost_ranking.py --walk reverse`), the
 # direction cosine rose to +0.63, and the first learned closed-loop success followed
 # (benchmarks/planning_results.md, session 13). Session 14 went on with the same overrides to
-# step 5250: PSNR 26.16 dB, but the moving objects' track error did not fall (3.0-3.2 px) and
-# the closed-loop plans saw almost no predicted motion (median 0.03-0.46 px per replan, 0 of 4
-# where step 3250 solved task 0): with the still-object weight at 2.0 longer training makes the
-# predictor timid. Untested next step: resume from step 3250 (outputs/sna_s13_3250.ckpt or
-# checkpoints/step-step=3250.ckpt) with a lower track_still_weight (e.g. 1.0), not from 5250.
+# step 5250: PSNR 26.16 dB, the probe's numbers rose a little (contact AUC 0.88 -> 0.92, direction
+# cosine 0.63 -> 0.69), the moving objects' track error did not fall (3.0-3.2 px), and closed loop
+# gave 0 of 4 against step 3250's 1 of 4 (one task, within the noise). What fails in both is the
+# far start: from 24 cm or more the gripper never reached the block in 45 steps.
 trainer:
   max_steps: 2500
   max_time: "00:03:00:00"
