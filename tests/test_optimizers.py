@@ -172,6 +172,31 @@ def test_objective_with_wrong_shape_and_nan_costs():
     assert res.best_actions[0, 0] <= 0
 
 
+def tilted_flat(actions: torch.Tensor) -> torch.Tensor:
+    """A flat cost of 100 with a tilt a thousand times below 1 % of it (a model's residual noise)."""
+    return 100.0 + 1e-4 * actions[:, 0, 0]
+
+
+def test_tie_tolerance_ignores_differences_below_it_and_keeps_real_ones():
+    kw = dict(num_samples=200, num_elites=20, num_iterations=3, action_repeat=1, initial_std=1.0)
+    plain = CEM(**kw).optimize(tilted_flat, 3, 2, generator=torch.Generator().manual_seed(0))
+    tied = CEM(tie_tolerance=0.01, **kw).optimize(tilted_flat, 3, 2, generator=torch.Generator().manual_seed(0))
+    # plain ranking follows the tilt: the elites' first action goes far negative ...
+    assert float(plain.mean[0, 0]) < -1.5 and float(plain.best_actions[0, 0]) < -2.0
+    # ... within the tolerance every sample ties, so elites and plan are drawn among all of them
+    assert abs(float(tied.mean[0, 0])) < 0.6, tied.mean[0]
+    assert abs(float(tied.best_actions[0, 0])) < 2.0
+    # costs that differ by more than the tolerance still rank: the quadratic minimum is found
+    g = torch.Generator().manual_seed(0)
+    target = torch.randn(5, 2, generator=g)
+    res = CEM(tie_tolerance=0.01, num_samples=200, num_iterations=6, num_elites=10, action_repeat=1, initial_std=1.0).optimize(
+        quadratic(target), horizon=5, action_dim=2, generator=g
+    )
+    assert torch.allclose(res.best_actions, target, atol=0.2), (res.best_actions, target)
+    # iCEM takes it too
+    assert ICEM(tie_tolerance=0.01, num_samples=50, num_elites=5).tie_tolerance == 0.01
+
+
 def test_history_reports_the_median_cost_beside_the_best():
     """median - best separates an objective that ranks the samples from a flat one."""
     cem = CEM(num_samples=20, num_elites=4, action_repeat=1, num_iterations=1)
@@ -193,6 +218,8 @@ def test_history_reports_the_median_cost_beside_the_best():
         ({"action_low": 1.0, "action_high": 0.0}, "action_low must be < action_high"),
         ({"warm_start_std_factor": 0.0}, r"warm_start_std_factor must be in \(0, 1\]; got 0.0"),
         ({"initial_std": -1.0}, "initial_std must be > 0"),
+        ({"tie_tolerance": -0.1}, "tie_tolerance must be a finite number >= 0; got -0.1"),
+        ({"tie_tolerance": float("nan")}, "tie_tolerance must be a finite number >= 0; got nan"),
     ],
 )
 def test_bad_config_names_the_value(kwargs, message):

@@ -51,6 +51,8 @@ planner:
     action_low: [-0.05, -0.05]
     action_high: [0.05, 0.05]
     inadmissible: resample
+    tie_tolerance: 0.0        # costs within this share of the median cost of the best are ties, elites drawn
+                              # among them (0 = plain ranking; session 14, benchmarks/planning_results.md)
   sampler:                    # the push play-data distribution (configs/collect/push.yaml)
     name: gaussian
     std: [0.05, 0.05]

@@ -365,14 +365,39 @@ class CEM(SamplingOptimizer):
 
     Args:
         num_elites: ``K``, sequences the Gaussian is refitted to.
+        tie_tolerance: costs within ``tie_tolerance * |median cost|`` of the best one count as
+            ties; when more than ``K`` samples tie, the elites (and the returned best, in that
+            iteration) are drawn uniformly among them instead of by the differences a learned
+            model's residual noise makes. 0 (default) is the plain ranking. Measured reason:
+            with the gripper far from the block every sample but the contacts was predicted
+            within 0.1 % of the median, and that noise sent the elites away from the block
+            replan after replan (benchmarks/planning_results.md, session 14).
         **kwargs: see :class:`SamplingOptimizer` (defaults: M=200, 3 iterations, repeat 3).
     """
 
-    def __init__(self, num_elites: int = 10, **kwargs) -> None:
+    def __init__(self, num_elites: int = 10, tie_tolerance: float = 0.0, **kwargs) -> None:
         super().__init__(**kwargs)
         if not 1 <= num_elites <= self.num_samples:
             raise ValueError(f"num_elites must be in [1, num_samples={self.num_samples}]; got {num_elites}")
+        if not (math.isfinite(tie_tolerance) and tie_tolerance >= 0):
+            raise ValueError(f"tie_tolerance must be a finite number >= 0; got {tie_tolerance!r}")
         self.num_elites = num_elites
+        self.tie_tolerance = float(tie_tolerance)
+
+    def _rank(self, costs: torch.Tensor, k: int, generator: torch.Generator | None) -> torch.Tensor:
+        """Indices of the samples by cost, with ``tie_tolerance`` ties ahead in random order."""
+        order = torch.argsort(costs)
+        if self.tie_tolerance <= 0:
+            return order
+        finite = costs[torch.isfinite(costs)]
+        if finite.numel() == 0:
+            return order
+        limit = float(costs[order[0]]) + self.tie_tolerance * abs(float(finite.median()))
+        tied = int((costs[order] <= limit).sum())
+        if tied <= k:
+            return order
+        shuffle = torch.randperm(tied, generator=generator, device=order.device)
+        return torch.cat((order[:tied][shuffle], order[tied:]))
 
     #: resample out-of-range entries one by one (exact for the diagonal Gaussian)
     _elementwise = True
@@ -437,9 +462,13 @@ class CEM(SamplingOptimizer):
             x, ok = self._augment(x, ok, elites_prev, mean, it)
             costs = self._evaluate(objective, x, ok, horizon)
             k = min(self.num_elites, int(ok.sum()))
-            order = torch.argsort(costs)
+            order = self._rank(costs, k, generator)
             elites = x[order[:k]]
-            if float(costs[order[0]]) < best_cost:
+            # a later iteration's best replaces the kept one only if better by more than a tie
+            margin = 0.0
+            if self.tie_tolerance > 0 and best_x is not None and math.isfinite(_median_finite(costs)):
+                margin = self.tie_tolerance * abs(_median_finite(costs))
+            if float(costs[order[0]]) < best_cost - margin:
                 best_cost, best_x = float(costs[order[0]]), x[order[0]].clone()
             mean, std = self._refit(mean, std, elites)
             elites_prev = elites
@@ -448,7 +477,7 @@ class CEM(SamplingOptimizer):
                     "iteration": float(it),
                     "num_samples": float(x.shape[0]),
                     "num_rejected": float((~ok).sum()),
-                    "best_cost": float(costs[order[0]]),
+                    "best_cost": float(costs.min()),
                     "elite_mean_cost": float(costs[order[:k]].mean()),
                     "median_cost": _median_finite(costs),
                     "mean_std": float(std.mean()),
