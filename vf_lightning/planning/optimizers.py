@@ -389,10 +389,10 @@ class CEM(SamplingOptimizer):
         order = torch.argsort(costs)
         if self.tie_tolerance <= 0:
             return order
-        finite = costs[torch.isfinite(costs)]
-        if finite.numel() == 0:
+        median = _median_finite(costs)
+        if not math.isfinite(median):
             return order
-        limit = float(costs[order[0]]) + self.tie_tolerance * abs(float(finite.median()))
+        limit = float(costs[order[0]]) + self.tie_tolerance * abs(median)
         tied = int((costs[order] <= limit).sum())
         if tied <= k:
             return order
@@ -465,9 +465,8 @@ class CEM(SamplingOptimizer):
             order = self._rank(costs, k, generator)
             elites = x[order[:k]]
             # a later iteration's best replaces the kept one only if better by more than a tie
-            margin = 0.0
-            if self.tie_tolerance > 0 and best_x is not None and math.isfinite(_median_finite(costs)):
-                margin = self.tie_tolerance * abs(_median_finite(costs))
+            median = _median_finite(costs)
+            margin = self.tie_tolerance * abs(median) if best_x is not None and math.isfinite(median) else 0.0
             if float(costs[order[0]]) < best_cost - margin:
                 best_cost, best_x = float(costs[order[0]]), x[order[0]].clone()
             mean, std = self._refit(mean, std, elites)
@@ -479,7 +478,7 @@ class CEM(SamplingOptimizer):
                     "num_rejected": float((~ok).sum()),
                     "best_cost": float(costs.min()),
                     "elite_mean_cost": float(costs[order[:k]].mean()),
-                    "median_cost": _median_finite(costs),
+                    "median_cost": median,
                     "mean_std": float(std.mean()),
                 }
             )
