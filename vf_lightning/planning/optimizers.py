@@ -384,13 +384,11 @@ class CEM(SamplingOptimizer):
         self.num_elites = num_elites
         self.tie_tolerance = float(tie_tolerance)
 
-    def _rank(self, costs: torch.Tensor, k: int, generator: torch.Generator | None) -> torch.Tensor:
-        """Indices of the samples by cost, with ``tie_tolerance`` ties ahead in random order."""
+    def _rank(self, costs: torch.Tensor, k: int, median: float, generator: torch.Generator | None) -> torch.Tensor:
+        """Indices of the samples by cost (``median``: of the finite ones), with
+        ``tie_tolerance`` ties ahead in random order."""
         order = torch.argsort(costs)
-        if self.tie_tolerance <= 0:
-            return order
-        median = _median_finite(costs)
-        if not math.isfinite(median):
+        if self.tie_tolerance <= 0 or not math.isfinite(median):
             return order
         limit = float(costs[order[0]]) + self.tie_tolerance * abs(median)
         tied = int((costs[order] <= limit).sum())
@@ -462,10 +460,10 @@ class CEM(SamplingOptimizer):
             x, ok = self._augment(x, ok, elites_prev, mean, it)
             costs = self._evaluate(objective, x, ok, horizon)
             k = min(self.num_elites, int(ok.sum()))
-            order = self._rank(costs, k, generator)
+            median = _median_finite(costs)
+            order = self._rank(costs, k, median, generator)
             elites = x[order[:k]]
             # a later iteration's best replaces the kept one only if better by more than a tie
-            median = _median_finite(costs)
             margin = self.tie_tolerance * abs(median) if best_x is not None and math.isfinite(median) else 0.0
             if float(costs[order[0]]) < best_cost - margin:
                 best_cost, best_x = float(costs[order[0]]), x[order[0]].clone()
