@@ -61,6 +61,36 @@ def test_cli_config_file_progress_and_rerun(tmp_path):
     assert {p.name: p.stat().st_mtime_ns for p in store.list_shards(out)} == stamps
 
 
+def test_a_second_collection_of_the_same_shards_fails_and_leaves_the_first_alone(tmp_path, capsys):
+    """Two ``collect`` runs claiming one shard: the second stops with an error naming it and
+    the holder's pid, and removes nothing of the first (its temporary file); a disjoint part
+    of the same directory still collects beside it."""
+    out = tmp_path / "push"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", f"import sys; from vf_lightning.data.store import lock_shards\nwith lock_shards({str(out)!r}, ['shard-00000.h5']):\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        in_progress = out / ".shard-00000.h5.tmp-99999"
+        in_progress.write_bytes(b"the first collection's partial shard")
+        args = ["--config", str(ROOT / "configs/collect/push.yaml"), *SMALL_ENV, "--num_trajectories", "4", "--trajectory_length", "4", "--trajectories_per_shard", "2", "--output_dir", str(out), "--progress", "false"]
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert "shard-00000.h5 is being collected by another process" in err and f"pid {holder.pid}" in err
+        assert in_progress.read_bytes() == b"the first collection's partial shard"
+        assert store.list_shards(out) == []
+        # the other half of the shards is free
+        assert main([*args, "--shard_index", "1", "--num_shards", "2"]) == 0
+        assert [p.name for p in store.list_shards(out)] == ["shard-00001.h5"]
+    finally:
+        holder.communicate("", timeout=30)
+    # once the first collection is gone, the shard can be collected
+    assert main(args) == 0
+    assert [p.name for p in store.list_shards(out)] == ["shard-00000.h5", "shard-00001.h5"]
+    store.verify_dataset(out)
+
+
 @pytest.mark.slow
 def test_two_workers_write_the_same_data_as_one(tmp_path):
     """Seeds depend on the trajectory index, not on the worker: 1 and 2 workers agree."""

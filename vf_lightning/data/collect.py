@@ -44,11 +44,13 @@ import numpy as np
 
 from vf_lightning.data.store import (
     ManifestMismatchError,
+    ShardBusyError,
     ShardWriter,
     Trajectory,
     check_shard,
     list_shards,
     load_manifest,
+    lock_shards,
     sha256_file,
     shard_name,
     spec_differences,
@@ -323,6 +325,7 @@ def collect(
         ValueError: a bad option (the message names it).
         ManifestMismatchError: ``output_dir`` already holds data of another specification.
         CorruptShardError: an existing shard not in the manifest fails its check.
+        ShardBusyError: another process is collecting one of this part's shards.
         RuntimeError: a worker failed (its traceback is included).
     """
     if num_shards < 1:
@@ -336,7 +339,24 @@ def collect(
     manifest = update_manifest(output_dir, spec)
     mine = [s for s in range(config.num_shards_total) if s % num_shards == shard_index]
     mine_names = {shard_name(s): s for s in mine}
+    pending = [name for name in mine_names if name not in manifest["shards"]]
+    with lock_shards(output_dir, pending):
+        return _collect_locked(config, output_dir, spec, manifest, mine, mine_names, shard_index, num_shards, progress, sampler)
 
+
+def _collect_locked(
+    config: CollectionConfig,
+    output_dir: Path,
+    spec: dict[str, Any],
+    manifest: dict[str, Any],
+    mine: Sequence[int],
+    mine_names: dict[str, int],
+    shard_index: int,
+    num_shards: int,
+    progress: bool,
+    sampler,
+) -> dict[str, Any]:
+    """:func:`collect` once this process holds the locks of its unfinished shards."""
     for stale in output_dir.glob(".shard-*.h5.tmp-*"):
         if stale.name.split(".tmp-")[0].lstrip(".") in mine_names:
             log.info("removing stale temporary shard %s", stale)
@@ -473,7 +493,7 @@ def main(argv: Sequence[str]) -> int:
         parser.error(f"--shard_index {cfg.shard_index} must be in 0..{cfg.num_shards - 1} for --num_shards {cfg.num_shards}")
     try:
         manifest = collect(config, cfg.output_dir, cfg.shard_index, cfg.num_shards, progress=cfg.progress)
-    except (ValueError, KeyError) as exc:
+    except (ValueError, KeyError, ShardBusyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     counts = manifest["counts"]

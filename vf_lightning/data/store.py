@@ -52,11 +52,13 @@ __all__ = [
     "MANIFEST_NAME",
     "CorruptShardError",
     "ManifestMismatchError",
+    "ShardBusyError",
     "ShardWriter",
     "Trajectory",
     "check_shard",
     "list_shards",
     "load_manifest",
+    "lock_shards",
     "read_trajectory",
     "sha256_file",
     "shard_name",
@@ -83,6 +85,10 @@ class CorruptShardError(RuntimeError):
 
 class ManifestMismatchError(ValueError):
     """An existing data set was collected with a different specification."""
+
+
+class ShardBusyError(RuntimeError):
+    """Another process is collecting a shard that this one was asked to write."""
 
 
 @dataclass
@@ -428,6 +434,43 @@ def _locked(directory: Path) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@contextlib.contextmanager
+def lock_shards(directory: str | os.PathLike, names: Sequence[str]) -> Iterator[None]:
+    """Hold an exclusive lock on each shard name in ``directory`` while writing them.
+
+    Two collections into one directory may each take their own part (``shard_index`` /
+    ``num_shards``) at the same time. Two that claim the same shard would remove each other's
+    temporary files and race to publish it; the second one fails here instead, before it
+    touches anything. The locks are ``.<name>.lock`` files (``flock``, released when the
+    process ends, also by a crash).
+
+    Raises:
+        ShardBusyError: another process holds one of the locks (the message names it).
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        for name in names:
+            path = directory / f".{name}.lock"
+            fh = stack.enter_context(open(path, "a+"))
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.seek(0)
+                holder = fh.read().strip() or "unknown"
+                raise ShardBusyError(
+                    f"{directory / name} is being collected by another process (pid {holder}); "
+                    f"wait for it to finish, or collect a different part (--shard_index/--num_shards) "
+                    f"or into another output_dir"
+                ) from None
+            stack.callback(fcntl.flock, fh, fcntl.LOCK_UN)
+            fh.seek(0)
+            fh.truncate()
+            fh.write(str(os.getpid()))
+            fh.flush()
+        yield
 
 
 def _diff(a: Any, b: Any, prefix: str = "") -> list[str]:
