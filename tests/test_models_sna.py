@@ -13,7 +13,7 @@ from vf_lightning.models.layers import (
     tile_concat,
     warp,
 )
-from vf_lightning.models.sna import SNAPredictor, composite, normalize_distributions
+from vf_lightning.models.sna import SNAPredictor, blend, composite, normalize_distributions
 
 torch.set_num_threads(1)
 
@@ -107,6 +107,53 @@ def test_composite_and_normalisation():
     assert torch.allclose(image, (masks[:, :, None] * candidates).sum(1))
     assert torch.allclose(p.sum(dim=(-2, -1)), torch.ones(2, 2))
     assert torch.equal(normalize_distributions(torch.zeros(1, 4, 4)), torch.zeros(1, 4, 4))
+
+
+def test_blend_takes_views_and_matches_the_stacked_sum():
+    base = torch.rand(2, 3, 4, 5, 6)  # candidates as strided views of one tensor, K = 3 along dim 2
+    candidates = [base[:, :, k] for k in range(3)]
+    masks = torch.softmax(torch.randn(2, 3, 5, 6), dim=1)
+    expected = (masks[:, :, None] * torch.stack(candidates, dim=1)).sum(1)
+    assert torch.allclose(blend(candidates, masks), expected, atol=1e-6)
+    with pytest.raises(ValueError, match="2 candidates for 3 masks"):
+        blend(candidates[:2], masks)
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_step_blends_each_warped_candidate_with_its_mask(channels_last):
+    """The step's image and distribution are the masks' blend of every source warped by its
+    own flow (recomputed here one candidate at a time with ``warp``), and the dependent mask
+    head sees the candidates in the order it was built for."""
+    net = tiny("sna", channels_last=channels_last)
+    with torch.no_grad():  # flows of a few pixels, different per candidate
+        net.flow_head.bias.normal_(0.0, 2.0)
+    n, c, h, w = 3, 3, 32, 32
+    image, previous, first = torch.rand(3, n, c, h, w)
+    dist = normalize_distributions(torch.rand(n, 2, h, w))
+    prev_dist, first_dist = normalize_distributions(torch.rand(2, n, 2, h, w))
+    cond = torch.randn(n, 4)
+    out, out_dist, masks, flows, _ = net.step(
+        image, previous, first, cond, [None] * net.num_lstm, dist, prev_dist, first_dist
+    )
+    nf = net.num_transformed_images
+    cands, dcands = [], []
+    for i, (src, dsrc) in enumerate([(image, dist), (previous, prev_dist)][: net.last_frames]):
+        for f in range(nf):
+            cands.append(warp(src, flows[:, i * nf + f]))
+            dcands.append(warp(dsrc, flows[:, i * nf + f], padding_mode="zeros"))
+    cands += [image, first]
+    dcands += [dist, first_dist]
+    expected = (masks[:, :, None] * torch.stack(cands, 1)).sum(1)
+    assert torch.allclose(out, expected, atol=1e-5)
+    expected_dist = normalize_distributions((masks[:, :, None] * torch.stack(dcands, 1)).sum(1))
+    assert torch.allclose(out_dist, expected_dist, atol=1e-6)
+    # the mask head: candidates stacked (k, c) after the mask features, as in the paper's net
+    mask_h = torch.randn(n, net.mask_head.in_channels - net.num_masks * c, h, w)
+    warped = torch.rand(n, net.last_frames, c, nf, h, w)  # [N, L, C, F, H, W]
+    extra = [image, first]
+    stacked = [warped[:, i, :, f] for i in range(net.last_frames) for f in range(nf)] + extra
+    reference = net.mask_head(torch.cat([mask_h, torch.cat(stacked, dim=1)], dim=1))
+    assert torch.allclose(net._dependent_mask_logits(mask_h, warped, extra), reference, atol=1e-5)
 
 
 def _force_translation(net: SNAPredictor, dy: float, dx: float, mask_index: int) -> None:

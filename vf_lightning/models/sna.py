@@ -22,6 +22,7 @@ recurrent state per view); actions are shared by all views of a sample.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -39,7 +40,7 @@ from vf_lightning.models.layers import (
     tile_concat,
 )
 
-__all__ = ["PredictionOutput", "SNAPredictor", "composite", "normalize_distributions"]
+__all__ = ["PredictionOutput", "SNAPredictor", "blend", "composite", "normalize_distributions"]
 
 LSTMState = tuple[torch.Tensor, torch.Tensor] | None
 
@@ -98,11 +99,26 @@ def composite(
     Returns:
         ``image [N, C, H, W]`` and ``distributions [N, P, H, W]`` renormalised (or ``None``).
     """
-    weights = masks.unsqueeze(2)
-    image = (weights * candidates).sum(dim=1)
+    image = blend(candidates.unbind(1), masks)
     if candidate_distributions is None:
         return image, None
-    return image, normalize_distributions((weights * candidate_distributions).sum(dim=1))
+    return image, normalize_distributions(blend(candidate_distributions.unbind(1), masks))
+
+
+def blend(candidates: Sequence[torch.Tensor], masks: torch.Tensor) -> torch.Tensor:
+    """``sum_k masks[:, k] * candidates[k]``: ``K`` tensors ``[N, C, H, W]`` (views are fine),
+    masks ``[N, K, H, W]`` -> ``[N, C, H, W]``.
+
+    One multiply-add per candidate into one output, instead of a ``[N, K, C, H, W]``
+    product and a sum over it: the candidates need not be stacked (a copy) and the
+    products never exist at once (measured in benchmarks/planning_results.md, session 16).
+    """
+    if len(candidates) != masks.shape[1]:
+        raise ValueError(f"blend: {len(candidates)} candidates for {masks.shape[1]} masks")
+    out = masks[:, :1] * candidates[0]
+    for k in range(1, len(candidates)):
+        out = out.addcmul_(masks[:, k : k + 1], candidates[k])
+    return out
 
 
 def _repeat(x: torch.Tensor | None, repeats: int, group: int = 1) -> torch.Tensor | None:
@@ -458,55 +474,80 @@ class SNAPredictor(nn.Module):
         h = tile_concat(h, cond)
 
         num_t = self.num_transformed_images
-        flows = self.flow_head(h).view(n, self.last_frames * num_t, 2, height, width)
-        sources = [image, previous_image][: self.last_frames]
-        # One grid_sample for all transformed images: [N, L, F, C, H, W] -> [N*L*F, C, H, W].
-        src = (
-            torch.stack(sources, dim=1)
-            .unsqueeze(2)
-            .expand(n, self.last_frames, num_t, c, height, width)
-        )
-        grid = flow_to_grid(flows.reshape(-1, 2, height, width).float()).to(src.dtype)
+        nl = self.last_frames
+        flows = self.flow_head(h).view(n, nl * num_t, 2, height, width)
+        # One grid_sample for all L*F transformed images, the F flows of each source stacked
+        # along the output rows: sources [N*L, C, H, W] sampled at [N*L, F*H, W, 2] give
+        # [N*L, C, F*H, W], without a copy of every source per flow. Candidate k = l*F + f is
+        # warped[:, l, :, f], then (SNA) the current and the first frame.
+        grid = flow_to_grid(flows.reshape(-1, 2, height, width).float())
+        grid = grid.view(n * nl, num_t * height, width, 2)
+        sources = torch.stack([image, previous_image][:nl], dim=1)
         warped = F.grid_sample(
-            src.reshape(-1, c, height, width),
-            grid,
+            sources.reshape(n * nl, c, height, width),
+            grid.to(sources.dtype),
             mode="bilinear",
             padding_mode="border",
             align_corners=True,
-        )
-        candidates = [warped.view(n, self.last_frames * num_t, c, height, width)]
-        if self.variant == "sna":
-            candidates.append(torch.stack((image, first_image), dim=1))
-        candidates = torch.cat(candidates, dim=1) if len(candidates) > 1 else candidates[0]
+        ).view(n, nl, c, num_t, height, width)
+        extra = [image, first_image] if self.variant == "sna" else []
+        candidates = [warped[:, i, :, f] for i in range(nl) for f in range(num_t)] + extra
 
         mask_h = self.mask_features(h, cond)
         if self.dependent_mask:
-            mask_h = torch.cat((mask_h, candidates.flatten(1, 2).to(mask_h.dtype)), dim=1)
-        masks = torch.softmax(self.mask_head(mask_h).float(), dim=1)
+            logits = self._dependent_mask_logits(mask_h, warped, extra)
+        else:
+            logits = self.mask_head(mask_h)
+        masks = torch.softmax(logits.float(), dim=1)
+        next_image = blend([x.float() for x in candidates], masks)
 
         next_distribution = None
         if distribution is not None:
             p = distribution.shape[1]
-            dsrc = torch.stack([distribution, previous_distribution][: self.last_frames], dim=1)
-            dsrc = dsrc.unsqueeze(2).expand(n, self.last_frames, num_t, p, height, width)
+            dsrc = torch.stack([distribution, previous_distribution][:nl], dim=1)
             # Mass that leaves the image is lost (zeros padding), then renormalised.
             dwarped = F.grid_sample(
-                dsrc.reshape(-1, p, height, width).to(grid.dtype),
+                dsrc.reshape(n * nl, p, height, width).to(grid.dtype),
                 grid,
                 mode="bilinear",
                 padding_mode="zeros",
                 align_corners=True,
-            )
-            dcand = [dwarped.view(n, self.last_frames * num_t, p, height, width)]
+            ).view(n, nl, p, num_t, height, width)
+            dcand = [dwarped[:, i, :, f] for i in range(nl) for f in range(num_t)]
             if self.variant == "sna":
-                dcand.append(
-                    torch.stack((distribution, first_distribution), dim=1).to(dwarped.dtype)
-                )
-            dcand = torch.cat(dcand, dim=1) if len(dcand) > 1 else dcand[0]
-            next_image, next_distribution = composite(candidates.float(), masks, dcand.float())
-        else:
-            next_image, _ = composite(candidates.float(), masks)
+                dcand += [distribution.to(grid.dtype), first_distribution.to(grid.dtype)]
+            next_distribution = normalize_distributions(blend(dcand, masks))
         return next_image, next_distribution, masks, flows, new_states
+
+    def _dependent_mask_logits(
+        self, mask_h: torch.Tensor, warped: torch.Tensor, extra: list[torch.Tensor]
+    ) -> torch.Tensor:
+        """The mask head over ``[mask features, candidate images]`` (the dependent mask).
+
+        ``mask_head`` was built for candidates stacked as ``(k = l*F + f, c)`` channels;
+        ``warped [N, L, C, F, H, W]`` is laid out ``(l, c, f)``, so the weight's candidate
+        block is permuted to match it instead of copying the images into that order.
+        """
+        n, nl, c, num_t, height, width = warped.shape
+        weight = self.mask_head.weight
+        k_out, _, kh, kw = weight.shape
+        own = mask_h.shape[1]
+        block = nl * num_t * c
+        w_warped = (
+            weight[:, own : own + block]
+            .reshape(k_out, nl, num_t, c, kh, kw)
+            .transpose(2, 3)
+            .reshape(k_out, block, kh, kw)
+        )
+        full = torch.cat((weight[:, :own], w_warped, weight[:, own + block :]), dim=1)
+        inputs = torch.cat(
+            [mask_h, warped.reshape(n, block, height, width).to(mask_h.dtype)]
+            + [x.to(mask_h.dtype) for x in extra],
+            dim=1,
+        )
+        if self.channels_last:
+            full = full.contiguous(memory_format=torch.channels_last)
+        return F.conv2d(inputs, full, self.mask_head.bias, padding=self.mask_head.padding)
 
     # ------------------------------------------------------------------ unrolling
     def _check_images(self, images: torch.Tensor, name: str) -> None:
