@@ -173,6 +173,27 @@ def test_gpu_action_map_overlay_adds_the_maps_and_keeps_the_device_outputs(tmp_p
     assert cfg["trainer"]["default_root_dir"] == str(tmp_path / "device_out") and data["batch_size"] == 32
 
 
+def test_scratch_action_map_config_is_the_fine_tune_chains_end_state(tmp_path):
+    """configs/sna_action_maps_scratch.yaml, layered last on the CPU planning configs, trains
+    the action-map predictor from step 0 with the loss weights session 13 settled on (not the
+    fine-tune's), scheduled sampling from teacher forcing, and the from-scratch learning rate."""
+    import yaml
+
+    configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"]
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cfg = yaml.safe_load(proc.stdout)
+    model, data = cfg["model"]["init_args"], cfg["data"]["init_args"]
+    assert model["net"]["init_args"]["action_map_sigma"] == 1.5 and model["net"]["init_args"]["action_film"] is True
+    assert (model["track_weight"], model["track_still_weight"], model["gripper_track_weight"]) == (0.003, 2.0, 0.0002)
+    assert model["schedule_sampling_k"] == 300.0 and model["schedule_sampling_floor"] == 0.25
+    assert model["lr"] == 0.001 and model["lr_decay_steps"] == [2500, 3500] and model.get("init_checkpoint") is None
+    assert data["camera_matrices"] is True and data["gripper_track"] is True and data["motion_weight"] == 4.0
+    assert cfg["trainer"]["max_steps"] == 3500
+
+
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
     """Lightning would parse the checkpoint's hyperparameters over the command line; ours keeps
     the command line's and names each difference."""
