@@ -8,13 +8,13 @@
 # of this CPU). This file is that chain's end state as one from-scratch run, so that "a model
 # trained by the default configs" means one command. Differences from sna_action_maps.yaml:
 # * scheduled sampling k 300 (from scratch; the fine-tune's k 0 starts open loop), floor 0.25;
-# * lr 1e-3 (sna.yaml's from-scratch rate) decaying to 1e-4 over steps 2500-3500;
+# * lr 1e-3 (sna.yaml's from-scratch rate) decaying to 1e-4 over steps 1800-2600;
 # * the loss weights session 13 settled on: track_weight 0.003, track_still_weight 2.0
 #   (still objects that drift in the prediction: the drag), gripper_track_weight 0.0002;
-# * 3500 steps: about 2 h alone on the 2 cores (0.46-0.50 it/s).
+# * 2600 steps: about 1.5 h alone on the 2 cores (0.50 it/s measured).
 # Measured: benchmarks/planning_results.md, session 16.
 trainer:
-  max_steps: 3500
+  max_steps: 2600
   max_time: "00:02:30:00"
 model:
   init_args:
@@ -24,5 +24,5 @@ model:
     track_still_weight: 2.0
     gripper_track_weight: 0.0002
     lr: 0.001
-    lr_decay_steps: [2500, 3500]
+    lr_decay_steps: [1800, 2600]
     end_lr: 0.0001

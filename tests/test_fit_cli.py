@@ -189,9 +189,9 @@ def test_scratch_action_map_config_is_the_fine_tune_chains_end_state(tmp_path):
     assert model["net"]["init_args"]["action_map_sigma"] == 1.5 and model["net"]["init_args"]["action_film"] is True
     assert (model["track_weight"], model["track_still_weight"], model["gripper_track_weight"]) == (0.003, 2.0, 0.0002)
     assert model["schedule_sampling_k"] == 300.0 and model["schedule_sampling_floor"] == 0.25
-    assert model["lr"] == 0.001 and model["lr_decay_steps"] == [2500, 3500] and model.get("init_checkpoint") is None
+    assert model["lr"] == 0.001 and model["lr_decay_steps"] == [1800, 2600] and model.get("init_checkpoint") is None
     assert data["camera_matrices"] is True and data["gripper_track"] is True and data["motion_weight"] == 4.0
-    assert cfg["trainer"]["max_steps"] == 3500
+    assert cfg["trainer"]["max_steps"] == 2600
 
 
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
