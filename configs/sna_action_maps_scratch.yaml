@@ -12,7 +12,9 @@
 # * the loss weights session 13 settled on: track_weight 0.003, track_still_weight 2.0
 #   (still objects that drift in the prediction: the drag), gripper_track_weight 0.0002;
 # * 2600 steps: about 1.5 h alone on the 2 cores (0.50 it/s measured).
-# Measured: benchmarks/planning_results.md, session 16.
+# Measured (session 16, benchmarks/planning_results.md): 0.4-0.5 it/s; at step 2499 val PSNR
+# 25.75 dB (copy-last 24.85), moving-object track 3.28 px (a still pixel 3.74), fingertip
+# 4.45 px (still 10.1): close to the 4.5 h chain's step 3250 (25.9 dB, 3.0 px, 3.9 px).
 trainer:
   max_steps: 2600
   max_time: "00:02:30:00"

@@ -8,7 +8,8 @@
 # One replan (3 CEM iterations x 50 samples x 2 views x 15 frames, bf16, 1 thread) took
 # 17-50 s wall with two jobs on this VM's steal-heavy cores (~17 s idle: 3 rollouts of ~5.5 s);
 # 15 replans per task: 4-13 min per task and learned-model row; the oracle row 2.6 s per
-# replan. Results: benchmarks/planning_results.md.
+# replan. Session 16 (fewer copies in the SNA step): 25.4 s alone, 27.6-29.5 s with two jobs
+# (13.9-14.8 s of throughput), 7.2-7.5 min per task. Results: benchmarks/planning_results.md.
 #   python -m vf_lightning evaluate --config configs/benchmark/push_cpu.yaml --tasks 0:10 \
 #       --only '[predictor_propagation]' [--shard_index i --num_shards n]
 suite:

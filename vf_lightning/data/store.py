@@ -443,7 +443,7 @@ def lock_shards(directory: str | os.PathLike, names: Sequence[str]) -> Iterator[
     Two collections into one directory may each take their own part (``shard_index`` /
     ``num_shards``) at the same time. Two that claim the same shard would remove each other's
     temporary files and race to publish it; the second one fails here instead, before it
-    touches anything. The locks are ``.<name>.lock`` files (``flock``, released when the
+    touches anything. The locks are ``.lock-<name>`` files (``flock``, released when the
     process ends, also by a crash).
 
     Raises:
@@ -453,7 +453,7 @@ def lock_shards(directory: str | os.PathLike, names: Sequence[str]) -> Iterator[
     directory.mkdir(parents=True, exist_ok=True)
     with contextlib.ExitStack() as stack:
         for name in names:
-            path = directory / f".{name}.lock"
+            path = directory / f".lock-{name}"
             fh = stack.enter_context(open(path, "a+"))
             try:
                 fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
