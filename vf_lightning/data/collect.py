@@ -340,78 +340,62 @@ def collect(
     mine = [s for s in range(config.num_shards_total) if s % num_shards == shard_index]
     mine_names = {shard_name(s): s for s in mine}
     pending = [name for name in mine_names if name not in manifest["shards"]]
-    with lock_shards(output_dir, pending):
-        return _collect_locked(config, output_dir, spec, manifest, mine, mine_names, shard_index, num_shards, progress, sampler)
-
-
-def _collect_locked(
-    config: CollectionConfig,
-    output_dir: Path,
-    spec: dict[str, Any],
-    manifest: dict[str, Any],
-    mine: Sequence[int],
-    mine_names: dict[str, int],
-    shard_index: int,
-    num_shards: int,
-    progress: bool,
-    sampler,
-) -> dict[str, Any]:
-    """:func:`collect` once this process holds the locks of its unfinished shards."""
-    for stale in output_dir.glob(".shard-*.h5.tmp-*"):
-        if stale.name.split(".tmp-")[0].lstrip(".") in mine_names:
-            log.info("removing stale temporary shard %s", stale)
-            stale.unlink()
-    adopted: dict[str, dict[str, Any]] = {}
-    adopted_shapes: dict[str, Any] = {}
-    for path in list_shards(output_dir):
-        if path.name in manifest["shards"] or path.name not in mine_names:
-            continue
-        info = check_shard(path, read_data=True)  # published but not yet recorded: check it
-        wanted = list(config.shard_trajectories(mine_names[path.name]))
-        found = sorted(int(k.split("-")[1]) for k in info["trajectories"])
-        if found != wanted:
-            raise ValueError(f"shard {path} holds trajectories {found}, this collection expects {wanted} there")
-        with h5py.File(path, "r") as fh:
-            shard_spec = json.loads(fh.attrs.get("spec", "null"))
-        diffs = spec_differences(shard_spec or {}, spec)
-        if diffs:
-            raise ManifestMismatchError(f"shard {path} was collected with a different specification: {'; '.join(diffs)}")
-        log.info("recording finished shard %s that the manifest did not list", path)
-        adopted[path.name] = {
-            "trajectories": wanted,
-            "sha256": sha256_file(path),
-            "bytes": path.stat().st_size,
-            "seeds": [list(trajectory_seeds(config.seed, i)) for i in wanted],
-        }
-        adopted_shapes = adopted_shapes or {"shapes": info["shapes"]}
-    if adopted:
-        manifest = update_manifest(output_dir, spec, adopted, _extra(config, adopted_shapes))
-    todo = [s for s in mine if shard_name(s) not in manifest["shards"]]
-    total = sum(len(config.shard_trajectories(s)) for s in todo)
-    done_before = sum(len(config.shard_trajectories(s)) for s in mine) - total
-    if not todo:
-        log.info("%s: all %d shards of part %d/%d are already collected", output_dir, len(mine), shard_index, num_shards)
+    with lock_shards(output_dir, pending):  # held until this part is written
+        for stale in output_dir.glob(".shard-*.h5.tmp-*"):
+            if stale.name.split(".tmp-")[0].lstrip(".") in mine_names:
+                log.info("removing stale temporary shard %s", stale)
+                stale.unlink()
+        adopted: dict[str, dict[str, Any]] = {}
+        adopted_shapes: dict[str, Any] = {}
+        for path in list_shards(output_dir):
+            if path.name in manifest["shards"] or path.name not in mine_names:
+                continue
+            info = check_shard(path, read_data=True)  # published but not yet recorded: check it
+            wanted = list(config.shard_trajectories(mine_names[path.name]))
+            found = sorted(int(k.split("-")[1]) for k in info["trajectories"])
+            if found != wanted:
+                raise ValueError(f"shard {path} holds trajectories {found}, this collection expects {wanted} there")
+            with h5py.File(path, "r") as fh:
+                shard_spec = json.loads(fh.attrs.get("spec", "null"))
+            diffs = spec_differences(shard_spec or {}, spec)
+            if diffs:
+                raise ManifestMismatchError(f"shard {path} was collected with a different specification: {'; '.join(diffs)}")
+            log.info("recording finished shard %s that the manifest did not list", path)
+            adopted[path.name] = {
+                "trajectories": wanted,
+                "sha256": sha256_file(path),
+                "bytes": path.stat().st_size,
+                "seeds": [list(trajectory_seeds(config.seed, i)) for i in wanted],
+            }
+            adopted_shapes = adopted_shapes or {"shapes": info["shapes"]}
+        if adopted:
+            manifest = update_manifest(output_dir, spec, adopted, _extra(config, adopted_shapes))
+        todo = [s for s in mine if shard_name(s) not in manifest["shards"]]
+        total = sum(len(config.shard_trajectories(s)) for s in todo)
+        done_before = sum(len(config.shard_trajectories(s)) for s in mine) - total
+        if not todo:
+            log.info("%s: all %d shards of part %d/%d are already collected", output_dir, len(mine), shard_index, num_shards)
+            return manifest
+        log.info(
+            "collecting %d trajectories (%d shards, %d already done) into %s with %d worker(s)",
+            total, len(todo), done_before, output_dir, min(config.workers, len(todo)),
+        )
+        bar = _progress_bar(total, progress, f"collect {output_dir.name}")
+        try:
+            if config.workers == 1 or len(todo) == 1:
+                env = make_env(config.env)
+                try:
+                    for shard in todo:
+                        entry = _write_shard(config, output_dir, shard, env, sampler, lambda: bar.update(1))
+                        manifest = update_manifest(output_dir, spec, {shard_name(shard): entry}, _extra(config, entry))
+                finally:
+                    with contextlib.suppress(Exception):
+                        env.close()
+            else:
+                manifest = _collect_parallel(config, output_dir, todo, spec, bar)
+        finally:
+            bar.close()
         return manifest
-    log.info(
-        "collecting %d trajectories (%d shards, %d already done) into %s with %d worker(s)",
-        total, len(todo), done_before, output_dir, min(config.workers, len(todo)),
-    )
-    bar = _progress_bar(total, progress, f"collect {output_dir.name}")
-    try:
-        if config.workers == 1 or len(todo) == 1:
-            env = make_env(config.env)
-            try:
-                for shard in todo:
-                    entry = _write_shard(config, output_dir, shard, env, sampler, lambda: bar.update(1))
-                    manifest = update_manifest(output_dir, spec, {shard_name(shard): entry}, _extra(config, entry))
-            finally:
-                with contextlib.suppress(Exception):
-                    env.close()
-        else:
-            manifest = _collect_parallel(config, output_dir, todo, spec, bar)
-    finally:
-        bar.close()
-    return manifest
 
 
 def _collect_parallel(config: CollectionConfig, output_dir: Path, todo: Sequence[int], spec: dict[str, Any], bar) -> dict[str, Any]:
