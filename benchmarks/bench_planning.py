@@ -29,7 +29,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from vf_lightning.base import Goal
 from vf_lightning.planning.costs import PixelDistanceCost
-from vf_lightning.planning.optimizers import CEM
+from vf_lightning.planning.optimizers import CEM, ICEM
 from vf_lightning.planning.pixels import points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, VideoPredictor, objective
 
@@ -63,6 +63,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--gemm_size", type=int, default=1024)
+    p.add_argument("--num_elites", type=int, default=10)
+    p.add_argument("--optimizer", choices=["cem", "icem"], default="cem", help="icem: population decay, elite reuse, coloured noise")
+    p.add_argument("--population_decay", type=float, default=1.25, help="icem: iteration i draws M * decay**-i samples")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -84,30 +87,36 @@ def main() -> None:
     pixel_distributions = points_to_distributions(designated, h, w)
     goal = Goal(goal_pixels=torch.tensor([[30.0, 45.0]]).expand(v, 1, 2))
     fn = objective(predictor, PixelDistanceCost(), context, pixel_distributions, goal)
-    cem = CEM(num_samples=args.num_samples, num_iterations=args.num_iterations, num_elites=10, action_repeat=3, initial_std=0.03)
+    common = dict(num_samples=args.num_samples, num_iterations=args.num_iterations, num_elites=args.num_elites, action_repeat=3, initial_std=0.03)
+    if args.optimizer == "icem":
+        cem = ICEM(population_decay=args.population_decay, **common)
+    else:
+        cem = CEM(**common)
 
     # FLOPs of one batched rollout of all M samples: counted on a few samples (the network's
     # cost is linear in the batch; the context is encoded per sample) and scaled to M
     count_m = min(args.num_samples, 8)
     with FlopCounterMode(display=False) as counter:
         fn(torch.zeros(count_m, args.horizon, action_dim))
-    rollout_flops = counter.get_total_flops() * args.num_samples / count_m
+    sample_flops = counter.get_total_flops() / count_m
+    rollout_flops = sample_flops * args.num_samples
 
     gemm_before = gemm_flops(args.gemm_size)
     times, cpu_times = [], []
     for r in range(args.repeats):
         t, c = time.perf_counter(), time.process_time()
-        cem.optimize(fn, args.horizon, action_dim, generator=torch.Generator().manual_seed(r))
+        result = cem.optimize(fn, args.horizon, action_dim, generator=torch.Generator().manual_seed(r))
         times.append(time.perf_counter() - t)
         cpu_times.append(time.process_time() - c)
     gemm_after = gemm_flops(args.gemm_size)
     gemm_bf16 = gemm_flops(args.gemm_size, dtype=torch.bfloat16)
     seconds = statistics.median(times)
     cpu_seconds = statistics.median(cpu_times)
-    model_flops = rollout_flops * args.num_iterations / seconds
+    evaluated = int(sum(h["num_samples"] for h in result.history))  # iCEM: fewer in later iterations
+    model_flops = sample_flops * evaluated / seconds
     # on a time-shared machine the wall clock includes other people's work: FLOPs per
     # CPU-second of this process (with one thread) is the fairer utilisation figure
-    cpu_flops = rollout_flops * args.num_iterations / cpu_seconds
+    cpu_flops = sample_flops * evaluated / cpu_seconds
     gemm = max(gemm_before, gemm_after)
     report = {
         "threads": args.threads,
@@ -116,6 +125,8 @@ def main() -> None:
         "model": args.checkpoint or f"untrained SNA ngf={args.ngf}",
         "M": args.num_samples,
         "iterations": args.num_iterations,
+        "optimizer": args.optimizer if args.optimizer == "cem" else f"icem (population_decay {args.population_decay})",
+        "sequences_evaluated": evaluated,
         "H": args.horizon,
         "views": v,
         "image": f"{h}x{w}",

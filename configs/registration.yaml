@@ -101,5 +101,6 @@ trainer:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
         save_last: true
-        every_n_train_steps: 300
+        every_n_train_steps: 250          # divides max_steps: the final weights are saved (Lightning refreshes
+                                          # last.ckpt only on a save, not when max_steps ends the run)
         save_top_k: -1

@@ -60,8 +60,14 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
     # how much the first CEM iteration's costs separated the samples (finite for a planning row)
     assert task["cost_spread"] >= 0 and task["cost_spread_relative"] >= 0
     assert task["predicted_pixel_motion_max"] >= task["predicted_pixel_motion"] >= 0
+    # one trace entry per replan: the distance before it, and the tracker's pixel error
+    trace = task["trace"]
+    assert [e["step"] for e in trace] == [0.0, 1.0]
+    assert trace[0]["distance"] == pytest.approx(task["initial_distance"]) and trace[0]["tracker_error"] == 0.0
+    assert 0.0 <= trace[1]["tracker_error"] == pytest.approx(task["tracker_error"]) == pytest.approx(task["tracker_error_max"])
     summary = json.loads((out / "results.json").read_text())
     assert summary["rows"]["predictor_propagation"]["num_tasks"] == 1
+    assert summary["rows"]["predictor_propagation"]["tracker_error"] == pytest.approx(task["tracker_error"])
     assert summary["missing_tasks"]["predictor_propagation"] == [1, 2, 3]
     assert (out / "results.md").read_text().startswith("## push")
     gif = out / "gifs" / "predictor_propagation_0000.gif"

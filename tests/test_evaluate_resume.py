@@ -24,7 +24,10 @@ def test_resume_skips_finished_tasks_and_redoes_torn_ones(tmp_path, capsys):
     assert "row random: 1 of 2 tasks already done, 1 to run" in log
     assert "row oracle: 0 of 2 tasks already done, 2 to run" in log
     assert done.read_text() == first and done.stat().st_mtime_ns == stamp
-    assert json.loads((out / "tasks" / "oracle" / "0000.json").read_text())["task_index"] == 0
+    oracle = json.loads((out / "tasks" / "oracle" / "0000.json").read_text())
+    assert oracle["task_index"] == 0
+    # the ground-truth tracker is the simulator's pixel: no tracker error at any replan
+    assert len(oracle["trace"]) == oracle["num_replans"] > 1 and oracle["tracker_error_max"] == 0.0
     # a bigger suite (same tasks, more of them) reuses what is done
     bigger = write_config(tmp_path / "c3.yaml", out, FAST_ROWS, num_tasks=6)
     capsys.readouterr()

@@ -128,3 +128,17 @@ def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):
     torch.save({"state_dict": {}}, bare)
     (line,) = training_scene_warnings(bare, cfg)
     assert "does not record the scene" in line
+
+
+def test_tracker_summary_skips_the_first_replan_and_rows_without_ground_truth():
+    from vf_lightning.evaluation.benchmark import _tracker_summary
+
+    trace = [{"tracker_error": 0.0}, {"tracker_error": 1.0}, {"tracker_error": 3.0}, {"tracker_error": float("nan")}]
+    assert _tracker_summary(trace) == {"tracker_error": 2.0, "tracker_error_max": 3.0}
+    assert all(math.isnan(v) for v in _tracker_summary([{"tracker_error": 0.0}]).values())
+    tasks = [{"success": False, "final_distance": 0.1, "improvement": 0.0, "tracker_error": v} for v in (0.5, 1.5, 4.0)]
+    summary = summarize(tasks)
+    assert summary["tracker_error"] == pytest.approx(1.5)
+    table = markdown_table("push", {"registration": summary})
+    line = next(x for x in table.splitlines() if x.startswith("| registration |"))
+    assert "tracker error (px)" in table.splitlines()[2] and line.endswith("| 1.50 |")

@@ -208,3 +208,43 @@ def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
     assert f"tv_weight: checkpoint {saved!r}, config 0.0042" in proc.stderr
     resumed = torch.load(last, map_location="cpu", weights_only=True)
     assert resumed["hyper_parameters"]["tv_weight"] == 0.0042 and resumed["global_step"] == ckpt_step(old) + 1
+
+
+@pytest.mark.parametrize(
+    "configs",
+    [
+        ["configs/registration.yaml"],
+        ["configs/sna.yaml"],
+        ["configs/sna_grasp.yaml"],
+        ["configs/dna.yaml"],
+        ["configs/sna.yaml", "configs/sna_planning.yaml"],
+        ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml"],
+        ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"],
+    ],
+    ids=lambda c: "+".join(Path(p).stem for p in c),
+)
+def test_shipped_configs_save_the_final_weights(configs):
+    """Lightning refreshes ``last.ckpt`` only when its step-triggered ModelCheckpoint saves, not
+    when ``max_steps`` ends the run (session 17: the registration config saved every 300 steps
+    of 2000, so its last 200 steps were lost). Each shipped stack's ``last.ckpt`` callback must
+    fire on the final step."""
+    import yaml
+
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    trainer = yaml.safe_load(proc.stdout)["trainer"]
+    max_steps = trainer["max_steps"]
+    savers = [
+        cb["init_args"]
+        for cb in trainer["callbacks"]
+        if cb["class_path"].endswith("ModelCheckpoint") and cb["init_args"].get("save_last")
+    ]
+    assert savers, f"{configs}: no ModelCheckpoint with save_last"
+    for args in savers:
+        every = args.get("every_n_train_steps")
+        if every:
+            assert max_steps % every == 0, (
+                f"{configs}: last.ckpt is saved every {every} steps, which max_steps {max_steps} is not a multiple of"
+            )

@@ -290,7 +290,8 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     standard error of the mean; planning seconds per replan step (mean over all replans);
     ``cost_spread_relative``, the median over tasks of :func:`_cost_spread_summary`'s value
     (near 0: the first CEM iteration's best sample was no better than its median one), and
-    ``predicted_pixel_motion``, the median over tasks of :func:`_motion_summary`'s value.
+    ``predicted_pixel_motion``, the median over tasks of :func:`_motion_summary`'s value, and
+    ``tracker_error``, the median over tasks of :func:`_tracker_summary`'s (px).
     """
     n = len(results)
     if n == 0:
@@ -315,7 +316,7 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     out["num_replans"] = replans
     out["planning_seconds_per_replan"] = seconds / replans if replans else float("nan")
     # planning diagnostics: median over the tasks that have them (NaN for rows that do not plan)
-    for key in ("cost_spread_relative", "predicted_pixel_motion"):
+    for key in ("cost_spread_relative", "predicted_pixel_motion", "tracker_error"):
         values = [float(r[key]) for r in results if math.isfinite(float(r.get(key, float("nan"))))]
         out[key] = float(np.median(values)) if values else float("nan")
     out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
@@ -335,12 +336,12 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
     lines = [
         f"## {suite_name}",
         "",
-        "| row | tasks | success % | success % (px) | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan |",
-        "|---|---|---|---|---|---|---|---|",
+        "| row | tasks | success % | success % (px) | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan | tracker error (px) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for row, s in summary.items():
         if not s.get("num_tasks"):
-            lines.append(f"| {row} | 0 | – | – | – | – | – | – |")
+            lines.append(f"| {row} | 0 | – | – | – | – | – | – | – |")
             continue
         n = f"{s['num_tasks']}" + (f"/{expected}" if expected and s["num_tasks"] != expected else "")
         lines.append(
@@ -349,7 +350,8 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
             f"| {_fmt(s['final_distance'], s['final_distance_se'], 100)} "
             f"| {_fmt(s['improvement'], s['improvement_se'], 100)} "
             f"| {_fmt(s['final_pixel_distance'], s['final_pixel_distance_se'])} "
-            f"| {_fmt(s['planning_seconds_per_replan'], float('nan'), 1, 2)} |"
+            f"| {_fmt(s['planning_seconds_per_replan'], float('nan'), 1, 2)} "
+            f"| {_fmt(s.get('tracker_error', float('nan')), float('nan'), 1, 2)} |"
         )
     split = {row: s for row, s in summary.items() if "moved_pixel_improvement" in s}
     if split:  # multi-objective tasks: paper Table 1
@@ -366,7 +368,8 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
     lines += [
         "",
         "Success rate ± binomial standard error (world threshold; \"px\": the same threshold in first-camera "
-        "pixels at 64-px width, the paper's criterion); distances ± standard error of the mean.",
+        "pixels at 64-px width, the paper's criterion); distances ± standard error of the mean; tracker error: "
+        "median over tasks of the mean distance (px) from the row's designated-pixel estimate to the simulator's.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -499,7 +502,7 @@ class _RowRunner:
         initial = task.evaluate(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
-        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": []}
+        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": []}
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
@@ -527,6 +530,8 @@ class _RowRunner:
             "planning_seconds": planning_seconds,
             **_cost_spread_summary(diag["spreads"]),
             **_motion_summary(diag["motions"]),
+            **_tracker_summary(diag.get("trace", [])),
+            "trace": diag.get("trace", []),
             "wall_seconds": time.perf_counter() - start,
         }
         return result, (record if record_gif and record["real"] else None)
@@ -535,7 +540,7 @@ class _RowRunner:
         from vf_lightning.envs.tabletop import TabletopEnv
         from vf_lightning.planning.mpc import VisualMPC
         from vf_lightning.planning.predictor import SimulatorPredictor
-        from vf_lightning.planning.trackers import build_tracker
+        from vf_lightning.planning.trackers import GroundTruthTracker, build_tracker
 
         row, planner = self.row, self.planner
         predictor = self.predictor
@@ -576,9 +581,14 @@ class _RowRunner:
         planning_seconds, replans = 0.0, 0
         spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
         motions: list[float] = []  # largest predicted designated-pixel motion of each first iteration (px)
+        trace: list[dict[str, float]] = []  # one entry per replan (see _trace_entry)
+        oracle = None
+        if uses_pixels and obs.ground_truth is not None:  # the true pixels, to score the row's tracker
+            oracle = GroundTruthTracker(list(task.designated_objects))
+            oracle.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), None)
         predicted = None
         offset = 0
-        for _ in range(self.cfg.suite.max_steps):
+        for step in range(self.cfg.suite.max_steps):
             action, info = mpc.act(obs, env.get_sim_state() if sim_env is not None else None)
             if info.replanned:
                 planning_seconds += info.planning_seconds
@@ -588,6 +598,7 @@ class _RowRunner:
                 first = info.history[0] if info.history else {}
                 if "median_cost" in first and "best_cost" in first:
                     spreads.append((float(first["best_cost"]), float(first["median_cost"])))
+                trace.append(_trace_entry(step, task.evaluate(env), info, first, oracle.update(obs, None, None).pixels if oracle and step else None))
                 if info.predicted is not None:
                     predicted, offset = info.predicted, 0
             timestep = env.step(action)
@@ -602,7 +613,37 @@ class _RowRunner:
                 offset += 1
         if sim_env is not None:
             sim_env.close()
-        return planning_seconds, replans, {"spreads": spreads, "motions": motions}
+        return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace}
+
+
+def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, float], true_pixels: torch.Tensor | None) -> dict[str, float]:
+    """One replan of a task's ``trace``: ``step``; ``distance`` (m, designated points to goal,
+    before the step's action); ``best_cost`` of the plan and ``median_cost`` of the first
+    iteration; ``max_pixel_motion`` (px, first iteration); ``tracker_error`` (px, mean over
+    views and points of the row's tracker against the simulator's pixel, 0 at step 0 where
+    both are the task's pixel; NaN where the row has no ground truth to compare with)."""
+    error = float("nan")
+    if step == 0:
+        error = 0.0
+    elif true_pixels is not None and info.estimate is not None:
+        error = float((info.estimate.pixels.float() - true_pixels.float()).norm(dim=-1).mean())
+    return {
+        "step": float(step),
+        "distance": float(scores["distance"]),
+        "best_cost": float(info.best_cost),
+        "median_cost": float(first.get("median_cost", float("nan"))),
+        "max_pixel_motion": float(info.max_pixel_motion[0]) if info.max_pixel_motion else float("nan"),
+        "tracker_error": error,
+    }
+
+
+def _tracker_summary(trace: list[dict[str, float]]) -> dict[str, float]:
+    """``tracker_error``: mean over a task's replans after the first of the tracker's pixel
+    error (px) against the simulator; ``tracker_error_max``: the largest. NaN without them."""
+    errors = [e["tracker_error"] for e in trace[1:] if math.isfinite(e["tracker_error"])]
+    if not errors:
+        return {"tracker_error": float("nan"), "tracker_error_max": float("nan")}
+    return {"tracker_error": float(np.mean(errors)), "tracker_error_max": float(np.max(errors))}
 
 
 def _motion_summary(motions: list[float]) -> dict[str, float]:
