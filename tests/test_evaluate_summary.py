@@ -102,6 +102,28 @@ def test_every_shipped_benchmark_config_parses(config):
     assert names and len(names) == len(set(names)), names
     assert num_tasks(init["suite"]) > 0 and init["suite"].max_steps > 0
     assert init["planner"].replan_every >= 1 and init["planner"].optimizer["num_samples"] >= 1
+    # the optimizer each row plans with builds (a key the plugin does not take is an error)
+    from vf_lightning import registry
+
+    for row in init["rows"]:
+        assert registry.build("optimizers", {**init["planner"].optimizer, **row.optimizer}) is not None
+
+
+def test_cem_overlay_restores_the_papers_optimizer_on_push_cpu():
+    """push_cpu.yaml plans with iCEM (population decay 2); overlays/cem.yaml puts plain CEM back
+    with the same samples, elites, bounds and warm start."""
+    from vf_lightning import registry
+    from vf_lightning.evaluation.benchmark import _parser
+    from vf_lightning.planning.optimizers import CEM, ICEM
+
+    parser = _parser()
+    base = parser.parse_args(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    icem = registry.build("optimizers", base.planner.optimizer)
+    assert isinstance(icem, ICEM) and [icem._population(i) for i in range(3)] == [50, 25, 12]
+    args = parser.parse_args(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "cem.yaml")])
+    cem = registry.build("optimizers", args.planner.optimizer)
+    assert type(cem) is CEM and cem.num_samples == 50 and cem.num_elites == 5 and cem.num_iterations == 3
+    assert cem.warm_start_std_factor == icem.warm_start_std_factor and cem.action_repeat == icem.action_repeat
 
 
 def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):

@@ -161,3 +161,13 @@ def test_no_warning_for_a_clean_builtin_load():
         warnings.simplefilter("error")
         cls = registry.load("costs", "pixel_distance")
     assert issubclass(cls, Cost)
+
+
+def test_build_names_an_argument_the_plugin_does_not_take():
+    """A key meant for another optimizer (iCEM's population_decay given to CEM) is refused with
+    the plugin's name, the bad key and the keys it takes, before anything is built."""
+    with pytest.raises(ValueError, match=r"optimizer 'cem' does not take \['population_decay'\]; its arguments are \[.*'num_elites'.*'num_samples'"):
+        registry.build("optimizers", {"name": "cem", "num_samples": 8, "population_decay": 2.0})
+    with pytest.raises(ValueError, match=r"does not take \['bogus'\]"):
+        registry.build("optimizers", {"class_path": "vf_lightning.planning.optimizers.ICEM", "init_args": {"bogus": 1}})
+    assert registry.build("optimizers", {"name": "icem", "num_samples": 20, "population_decay": 2.0}).population_decay == 2.0

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import difflib
 import importlib.metadata as metadata
+import inspect
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -197,6 +198,31 @@ def load(group: str, name: str) -> type:
     return obj
 
 
+def _init_parameters(cls: type) -> set[str] | None:
+    """Keyword arguments ``cls(...)`` takes: its ``__init__``'s, and its bases' while each
+    ``__init__`` passes ``**kwargs`` on; ``None`` when the chain stays open (``**kwargs`` that
+    no base in the project's hierarchy closes, e.g. a plugin forwarding them elsewhere)."""
+    names: set[str] = set()
+    for klass in cls.__mro__[:-1]:  # not object
+        init = vars(klass).get("__init__")
+        if init is None:
+            continue
+        params = list(inspect.signature(init).parameters.values())[1:]
+        names.update(p.name for p in params if p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD))
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            return names
+    return None
+
+
+def _construct(cls: type, init_args: dict[str, Any], what: str) -> Any:
+    """``cls(**init_args)``; an argument the plugin does not take is named with the ones it does."""
+    accepted = _init_parameters(cls)
+    unknown = sorted(set(init_args) - accepted) if accepted is not None else []
+    if unknown:
+        raise ValueError(f"{what} does not take {unknown}; its arguments are {sorted(accepted)}")
+    return cls(**init_args)
+
+
 def build(group: str, spec: Any) -> Any:
     """Instantiate a plugin from a config value.
 
@@ -220,12 +246,12 @@ def build(group: str, spec: Any) -> Any:
             extra = set(spec) - {"class_path", "init_args"}
             if extra:
                 raise ValueError(f"unexpected keys {sorted(extra)} next to class_path; put them in init_args")
-            return cls(**dict(spec.get("init_args") or {}))
+            return _construct(cls, dict(spec.get("init_args") or {}), f"{short[:-1]} {spec['class_path']!r}")
         if "name" in spec:
             name = spec.pop("name")
             init_args = dict(spec.pop("init_args", None) or {})
             init_args.update(spec)
-            return load(group, name)(**init_args)
+            return _construct(load(group, name), init_args, f"{short[:-1]} {name!r}")
     raise ValueError(
         f"cannot build a {short[:-1]} from {spec!r}: expected a registered name, "
         f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"

@@ -41,11 +41,20 @@ planner:
   replan_every: 3             # orig registration benchmark (Alg. 1: every step)
   warm_start: true            # paper appendix
   pixel_sigma: 0.0
+  # iCEM (Pinneri et al. 2020) with population decay 2: 50, 25, 12 samples in the 3 iterations
+  # (+ 2 reused elites each, + the mean in the last), 0.61 of CEM's 150 rollouts per replan.
+  # Session 17: 12.7 s per replan with two jobs (a 50-task row about 1.4 h); success on tasks
+  # 0:10 within the noise of plain CEM's (benchmarks/planning_results.md). The paper's CEM:
+  # add --config configs/benchmark/overlays/cem.yaml after this file.
   optimizer:
-    name: cem
-    num_samples: 50           # M (orig 200)
+    name: icem
+    num_samples: 50           # M in the first iteration (orig 200)
     num_iterations: 3
     num_elites: 5             # orig 10 of 200
+    population_decay: 2.0     # iteration i draws M / 2**i samples (at least 2 K)
+    noise_beta: 2.0           # coloured noise ~1/f**2 over the 5 repeated decisions (0 = CEM's white noise)
+    elite_fraction_kept: 0.3  # elites carried into the next iteration, re-evaluated
+    momentum: 0.1             # refit = 0.1 old + 0.9 elite statistics
     action_repeat: 3          # 5 actions x repeat 3 (orig)
     initial_std: [0.05, 0.05]
     warm_start_std_factor: 0.5
