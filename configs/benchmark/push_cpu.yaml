@@ -52,9 +52,10 @@ planner:
     num_iterations: 3
     num_elites: 5             # orig 10 of 200
     population_decay: 2.0     # iteration i draws M / 2**i samples (at least 2 K)
-    noise_beta: 2.0           # coloured noise ~1/f**2 over the 5 repeated decisions (0 = CEM's white noise)
-    elite_fraction_kept: 0.3  # elites carried into the next iteration, re-evaluated
-    momentum: 0.1             # refit = 0.1 old + 0.9 elite statistics
+    # iCEM's defaults, not restated so that session 17's results keep their fingerprint:
+    # noise_beta 2.0 (coloured noise ~1/f**2 over the 5 repeated decisions; 0 = white, as CEM),
+    # elite_fraction_kept 0.3 (elites carried into the next iteration, re-evaluated),
+    # momentum 0.1 (refit = 0.1 old + 0.9 elite statistics), add_mean_last_iteration true.
     action_repeat: 3          # 5 actions x repeat 3 (orig)
     initial_std: [0.05, 0.05]
     warm_start_std_factor: 0.5
