@@ -530,8 +530,8 @@ class _RowRunner:
             "planning_seconds": planning_seconds,
             **_cost_spread_summary(diag["spreads"]),
             **_motion_summary(diag["motions"]),
-            **_tracker_summary(diag.get("trace", [])),
-            "trace": diag.get("trace", []),
+            **_tracker_summary(diag["trace"]),
+            "trace": diag["trace"],
             "wall_seconds": time.perf_counter() - start,
         }
         return result, (record if record_gif and record["real"] else None)
