@@ -447,3 +447,71 @@ def test_training_imports_no_simulator_and_env_names_load_it_after_triton():
     assert "before []" in lines
     assert "after True True" in lines
     assert "error module 'vf_lightning.envs' has no attribute 'no_such_name'" in lines
+
+
+def test_lblock_outline_distance_measures_from_the_footprint():
+    from vf_lightning.envs.objects import LBlock, lblock_outline_distance
+
+    block = LBlock(long_length=0.12, short_length=0.06, width=0.04, height=0.03, rgba=np.ones(4))
+    centre = np.array([0.1, -0.05])
+    assert lblock_outline_distance(block, centre, 0.3, centre) == 0.0  # the reference point is inside
+    # body frame: the long arm spans x in [w/2 - l/2, w/2 + l/2] = [-0.04, 0.08], |y| <= 0.02
+    behind = np.array([-0.04 - 0.05, 0.0])
+    yaw = np.pi / 2  # body x -> world y
+    world = centre + np.array([-behind[1], behind[0]])
+    assert lblock_outline_distance(block, centre, yaw, world) == pytest.approx(0.05, abs=1e-12)
+    # beside the short arm's tip (x = l/2 +- w/2, y up to w/2 + s = 0.08), 0.03 past it in +y
+    tip = centre + np.array([0.06, 0.08 + 0.03])
+    assert lblock_outline_distance(block, centre, 0.0, tip) == pytest.approx(0.03, abs=1e-12)
+
+
+@render
+@needs_gl
+def test_uniform_start_episodes_are_unchanged_by_the_near_object_option():
+    # Golden values from the code before near_object_start existed (seed 7): data collected
+    # then and the benchmark's task suite must not change.
+    env = make_env(num_objects=2, action_space="xy", seed=7, near_object_start=0.0)
+    env.reset()
+    gt = env.ground_truth()
+    env.close()
+    np.testing.assert_allclose(gt.gripper[:2], [-0.09321593630448283, 0.18022115219663], atol=1e-9)
+    np.testing.assert_allclose(
+        gt.object_positions[:, :2],
+        [[-0.11464580820265992, -0.0191505671391162], [0.1724827281859625, -0.1900397858756217]],
+        atol=1e-9,
+    )
+
+
+@render
+@needs_gl
+def test_near_object_start_puts_the_gripper_in_the_gap_band():
+    from vf_lightning.envs.objects import lblock_outline_distance
+
+    gap = (0.03, 0.06)
+    env = make_env(num_objects=2, action_space="xy", seed=11, near_object_start=1.0, near_object_gap=gap)
+    far = make_env(num_objects=2, action_space="xy", seed=11)
+    nearest, nearest_far = [], []
+    for e, out in ((env, nearest), (far, nearest_far)):
+        for seed in range(8):
+            e.reset(seed=seed)
+            gt = e.ground_truth()
+            # the reset's settle can nudge a block that the fingers graze: allow 2 mm
+            out.append(
+                min(
+                    lblock_outline_distance(b, gt.object_positions[k, :2], float(gt.object_yaws[k]), gt.gripper[:2])
+                    for k, b in enumerate(e.task.scene.blocks)
+                )
+            )
+        e.close()
+    assert all(gap[0] - 0.002 <= d <= gap[1] + 0.002 for d in nearest), nearest
+    # from a uniform start the gripper is >= min_spacing (0.12 m) from each reference point
+    assert np.median(nearest_far) > gap[1], nearest_far
+
+
+def test_near_object_options_reject_bad_values():
+    with pytest.raises(ValueError, match="near_object_start=1.5"):
+        TabletopConfig(near_object_start=1.5).validate()
+    with pytest.raises(ValueError, match=r"near_object_gap=\(0.05, 0.01\)"):
+        TabletopConfig(near_object_gap=(0.05, 0.01)).validate()
+    with pytest.raises(ValueError, match="num_objects=0"):
+        TabletopConfig(num_objects=0, cloth=True, near_object_start=0.5).validate()

@@ -52,6 +52,34 @@ def test_summarize_success_rate_standard_error_and_means():
     assert s["success_rate_pixels"] == 0.5 and s["success_rate_pixels_se"] == pytest.approx(0.25)
 
 
+def test_task_outcomes_classify_failures_from_the_trace():
+    from vf_lightning.evaluation.benchmark import task_outcome
+
+    def task(success, start, final, trace=None):
+        out = {"success": success, "initial_distance": start, "final_distance": final}
+        if trace is not None:
+            out["trace"] = [{"distance": d} for d in trace]
+        return out
+
+    assert task_outcome(task(True, 0.10, 0.03)) == "success"
+    assert task_outcome(task(False, 0.10, 0.104, [0.10, 0.101, 0.097])) == "untouched"
+    # pushed 3 cm towards the goal and back again: touched, so not "untouched"
+    assert task_outcome(task(False, 0.10, 0.104, [0.10, 0.07, 0.09])) == "short"
+    assert task_outcome(task(False, 0.10, 0.25, [0.10, 0.12])) == "wrong_way"
+    assert task_outcome(task(False, 0.10, 0.08)) == "short"  # no trace: the final distance decides
+    assert task_outcome(task(False, 0.10, 0.104), tolerance=0.002) == "wrong_way"
+    with pytest.raises(ValueError, match="got -0.01"):
+        task_outcome(task(False, 0.1, 0.1), tolerance=-0.01)
+
+    results = [task(True, 0.1, 0.02, [0.1]), task(False, 0.1, 0.1, [0.1, 0.1]), task(False, 0.1, 0.3, [0.1, 0.2])]
+    s = summarize(results)
+    assert s["outcomes"] == {"success": 1, "untouched": 1, "wrong_way": 1, "short": 0}
+    assert summarize(results, outcome_tolerance=0.5)["outcomes"]["untouched"] == 2
+    table = markdown_table("push", {"registration": s})
+    assert "| row | success | untouched | wrong way | short |" in table
+    assert "| registration | 1 | 1 | 1 | 0 |" in table
+
+
 def test_cost_spread_summary_flags_flat_costs():
     from vf_lightning.evaluation.benchmark import _cost_spread_summary
 

@@ -144,7 +144,17 @@ class TabletopConfig:
         start_height: fingertip height at reset in the ``xyz*`` action spaces (m).
         object_margin: objects are placed at least this far inside the x/y workspace (m).
         min_spacing: minimum distance between object centres at reset (m); the gripper's
-            start position counts as an object when it starts at ``push_height``.
+            start position counts as an object when it starts at ``push_height`` (unless the
+            episode starts next to an object, see ``near_object_start``).
+        near_object_start: probability that an episode starts with the gripper next to a task
+            object instead of anywhere in the workspace: 0 (default) never, 1 always. Play data
+            with more contact: from a uniform start the gripper begins >= ``min_spacing`` from
+            every object and only ~7% of the push data's (step, object) pairs move.
+        near_object_gap: ``(low, high)`` distance (m) from the gripper's centre to the nearest
+            point of the chosen block's outline in the table plane, for a near-object start
+            (the start is uniform over that band around the block); every other body keeps
+            at least ``low``. Closed fingers reach
+            ~0.02 m from the centre, so ``low`` below that starts them touching the block.
         finger_force: closing/opening force of each finger (N).
         object_density: L-block density (kg/m^3).
         arena_width: side of the square arena used to scale goals (m); defaults to the
@@ -178,6 +188,8 @@ class TabletopConfig:
     start_height: float = 0.12
     object_margin: float = 0.05
     min_spacing: float = 0.12
+    near_object_start: float = 0.0
+    near_object_gap: tuple[float, float] = (0.03, 0.08)
     finger_force: float = 15.0
     object_density: float = 400.0
     arena_width: float | None = None
@@ -282,6 +294,19 @@ class TabletopConfig:
                 + f" = {n_bodies} items with min_spacing={self.min_spacing} m in the "
                 f"{x1 - x0:.3f} x {y1 - y0:.3f} m object region (at most {capacity} fit); "
                 "lower min_spacing or the counts, or enlarge the workspace"
+            )
+        if not (math.isfinite(self.near_object_start) and 0.0 <= self.near_object_start <= 1.0):
+            raise ValueError(
+                f"near_object_start={self.near_object_start} must be a probability in [0, 1]"
+            )
+        if self.near_object_start > 0 and self.num_objects == 0:
+            raise ValueError(
+                f"near_object_start={self.near_object_start} needs a task object (num_objects=0)"
+            )
+        gap = tuple(self.near_object_gap)
+        if len(gap) != 2 or not all(math.isfinite(g) for g in gap) or not 0 <= gap[0] <= gap[1]:
+            raise ValueError(
+                f"near_object_gap={self.near_object_gap} must be (low, high) with 0 <= low <= high (m)"
             )
         if self.cloth and self.cloth_count < 3:
             raise ValueError(f"cloth_count={self.cloth_count} must be >= 3")

@@ -33,6 +33,7 @@ __all__ = [
     "in_heldout_colour_region",
     "lblock_boxes",
     "lblock_inertia",
+    "lblock_outline_distance",
     "sample_distractor",
     "sample_lblock",
 ]
@@ -129,6 +130,22 @@ def lblock_boxes(block: LBlock) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     size_b = np.array([w / 2, block.short_length / 2, h2])
     pos_b = np.array([block.long_length / 2, w / 2 + block.short_length / 2, 0.0])
     return size_a, pos_a, size_b, pos_b
+
+
+def lblock_outline_distance(block: LBlock, centre: np.ndarray, yaw: float, point: np.ndarray) -> float:
+    """Distance (m) in the table plane from ``point [2]`` to the block's footprint (0 inside).
+
+    ``centre [2]`` is the block's reference point and ``yaw`` its rotation about z.
+    """
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(point, dtype=float) - np.asarray(centre, dtype=float)
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])  # R(-yaw) d
+    size_a, pos_a, size_b, pos_b = lblock_boxes(block)
+    out = []
+    for size, pos in ((size_a, pos_a), (size_b, pos_b)):
+        excess = np.maximum(np.abs(local - pos[:2]) - size[:2], 0.0)
+        out.append(float(np.linalg.norm(excess)))
+    return min(out)
 
 
 def lblock_inertia(

@@ -41,6 +41,7 @@ from vf_lightning.envs.objects import (  # noqa: E402
     SceneParams,
     lblock_boxes,
     lblock_inertia,
+    lblock_outline_distance,
     sample_distractor,
     sample_lblock,
 )
@@ -498,7 +499,10 @@ class TabletopTask(base.Task):
         self.apply_scene(physics, scene)
 
         lo, hi = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
-        gxy = rng.uniform(lo[:2] + 0.03, hi[:2] - 0.03)
+        # (no draw when near_object_start is 0: uniform-start episodes are bit-identical to
+        # those collected before the option existed)
+        near = cfg.near_object_start > 0 and rng.uniform() < cfg.near_object_start
+        gxy = None if near else rng.uniform(lo[:2] + 0.03, hi[:2] - 0.03)
         low_start = cfg.action_space == "xy"
         gz = cfg.push_height if low_start else cfg.start_height
         closed = cfg.action_space != "xyz_yaw_grasp"
@@ -510,6 +514,8 @@ class TabletopTask(base.Task):
         radii = [b.radius for b in scene.blocks] + [d.radius for d in scene.distractors]
         xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
         yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
+        if near:
+            gxy = self._near_object_start(rng, scene, xy, yaws)
 
         physics.set_gripper(np.array([gxy[0], gxy[1], gz]), 0.0, closed)
         ids = self._indices(physics)
@@ -531,6 +537,43 @@ class TabletopTask(base.Task):
             physics.step(cfg.substeps)
             if k >= 1 and float(np.max(np.abs(physics.data.qvel))) < _SETTLED_SPEED:
                 break
+
+    def _near_object_start(self, rng, scene: SceneParams, xy: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+        """A gripper start next to a random task block (``near_object_start``).
+
+        A point is drawn uniformly in the disc around the chosen block that reaches
+        ``near_object_gap[1]`` past its bounding radius, and kept when its distance to that
+        block's outline lies in ``near_object_gap``, every other body is at least
+        ``near_object_gap[0]`` away, and it is inside the gripper's start region.
+        """
+        cfg = self.config
+        g_lo, g_hi = (float(g) for g in cfg.near_object_gap)
+        lo = np.asarray(cfg.workspace_low[:2], dtype=float) + 0.03
+        hi = np.asarray(cfg.workspace_high[:2], dtype=float) - 0.03
+        nb = len(scene.blocks)
+
+        def distance(p: np.ndarray, k: int) -> float:
+            if k >= nb:  # distractor cylinder
+                return float(np.linalg.norm(p - xy[k])) - scene.distractors[k - nb].radius
+            return lblock_outline_distance(scene.blocks[k], xy[k], float(yaws[k]), p)
+
+        for _attempt in range(2000):
+            i = int(rng.randint(nb))
+            reach = scene.blocks[i].radius + g_hi
+            r = reach * np.sqrt(rng.uniform())
+            angle = rng.uniform(-np.pi, np.pi)
+            p = xy[i] + r * np.array([np.cos(angle), np.sin(angle)])
+            if np.any(p < lo) or np.any(p > hi):
+                continue
+            if not g_lo <= distance(p, i) <= g_hi:
+                continue
+            if all(distance(p, k) >= g_lo for k in range(len(xy)) if k != i):
+                return p
+        raise ValueError(
+            f"could not start the gripper next to a block with near_object_gap={cfg.near_object_gap} "
+            f"m among {nb} blocks and {len(scene.distractors)} distractors after 2000 tries; "
+            "widen near_object_gap or lower near_object_start"
+        )
 
     def _sample_positions(self, rng, radii, gripper_xy, cloth_offset) -> np.ndarray:
         cfg = self.config

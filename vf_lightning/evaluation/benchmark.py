@@ -51,6 +51,7 @@ __all__ = [
     "parse_task_range",
     "run_benchmark",
     "summarize",
+    "task_outcome",
 ]
 
 
@@ -83,12 +84,17 @@ class SuiteConfig:
         families: the task families, in order; task indices run over them consecutively.
         seed: task ``i`` is built from seed ``seed + i``.
         max_steps: actions per episode (the paper's simulated benchmark: 120).
+        outcome_tolerance: distance change (m) that counts in the outcome classes of failed
+            tasks (:func:`task_outcome`): "untouched" when the goal distance never changed
+            by this much, "wrong way" when it ended this much further than it started.
+            Used in the summary only; results on disk do not depend on it.
     """
 
     name: str = "push"
     families: list[FamilyConfig] = field(default_factory=lambda: [FamilyConfig()])
     seed: int = 1000
     max_steps: int = 120
+    outcome_tolerance: float = 0.01
 
 
 @dataclass
@@ -282,7 +288,33 @@ def _mean_se(values: Sequence[float]) -> tuple[float, float]:
     return float(x.mean()), se
 
 
-def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
+#: The outcome classes of :func:`task_outcome`, in table order.
+OUTCOMES: tuple[str, ...] = ("success", "untouched", "wrong_way", "short")
+
+
+def task_outcome(result: dict[str, Any], tolerance: float = 0.01) -> str:
+    """What happened in one task: one of :data:`OUTCOMES`.
+
+    ``success``; ``untouched``: the distance to the goal (m) never moved ``tolerance`` away
+    from its start, at any replan of the ``trace`` or at the end (for a push, the block was
+    not pushed; rows without a trace are judged by the final distance alone); ``wrong_way``:
+    it ended more than ``tolerance`` further from the goal than it started; ``short``: the
+    rest (moved, but not far enough or not the right way to end inside the threshold).
+    """
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"outcome tolerance must be a positive distance (m), got {tolerance!r}")
+    if result["success"]:
+        return "success"
+    start, final = float(result["initial_distance"]), float(result["final_distance"])
+    seen = [float(e["distance"]) for e in result.get("trace") or [] if "distance" in e] + [final]
+    if max(abs(d - start) for d in seen) < tolerance:
+        return "untouched"
+    if final > start + tolerance:
+        return "wrong_way"
+    return "short"
+
+
+def summarize(results: Sequence[dict[str, Any]], outcome_tolerance: float = 0.01) -> dict[str, Any]:
     """Per-row statistics of per-task results.
 
     Success rate ``p`` with binomial standard error ``sqrt(p (1 - p) / n)``; means of final
@@ -291,7 +323,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
     ``cost_spread_relative``, the median over tasks of :func:`_cost_spread_summary`'s value
     (near 0: the first CEM iteration's best sample was no better than its median one), and
     ``predicted_pixel_motion``, the median over tasks of :func:`_motion_summary`'s value, and
-    ``tracker_error``, the median over tasks of :func:`_tracker_summary`'s (px).
+    ``tracker_error``, the median over tasks of :func:`_tracker_summary`'s (px);
+    ``outcomes``, the number of tasks of each :func:`task_outcome` class (when every result
+    has its initial and final distance).
     """
     n = len(results)
     if n == 0:
@@ -302,6 +336,9 @@ def summarize(results: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "success_rate": p,
         "success_rate_se": math.sqrt(p * (1 - p) / n),
     }
+    if all("initial_distance" in r and "final_distance" in r for r in results):
+        classes = [task_outcome(r, outcome_tolerance) for r in results]
+        out["outcomes"] = {name: classes.count(name) for name in OUTCOMES}
     if all("success_pixels" in r for r in results):  # the paper's pixel criterion at 64-px width
         q = float(np.mean([bool(r["success_pixels"]) for r in results]))
         out["success_rate_pixels"], out["success_rate_pixels_se"] = q, math.sqrt(q * (1 - q) / n)
@@ -365,11 +402,18 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
                 f"| {row} | {_fmt(s['moved_pixel_improvement'], s['moved_pixel_improvement_se'])} "
                 f"| {_fmt(s['stationary_pixel_improvement'], s['stationary_pixel_improvement_se'])} |"
             )
+    counted = {row: s["outcomes"] for row, s in summary.items() if s.get("outcomes")}
+    if counted:
+        lines += ["", "| row | success | untouched | wrong way | short |", "|---|---|---|---|---|"]
+        for row, c in counted.items():
+            lines.append(f"| {row} | " + " | ".join(str(c.get(k, 0)) for k in OUTCOMES) + " |")
     lines += [
         "",
         "Success rate ± binomial standard error (world threshold; \"px\": the same threshold in first-camera "
         "pixels at 64-px width, the paper's criterion); distances ± standard error of the mean; tracker error: "
-        "median over tasks of the mean distance (px) from the row's designated-pixel estimate to the simulator's.",
+        "median over tasks of the mean distance (px) from the row's designated-pixel estimate to the simulator's. "
+        "Outcomes of the tasks (counts): untouched = the goal distance never changed by the suite's outcome "
+        "tolerance; wrong way = it ended that much further than it started; short = the other failures.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -843,7 +887,7 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
     summary = {
         "suite": cfg.suite.name,
         "num_tasks": total,
-        "rows": {name: summarize(res) for name, res in per_row.items()},
+        "rows": {name: summarize(res, cfg.suite.outcome_tolerance) for name, res in per_row.items()},
         "missing_tasks": {name: (m if len(m) <= 20 else f"{len(m)} tasks") for name, m in missing.items() if m},
     }
     if write:
