@@ -515,3 +515,25 @@ def test_near_object_options_reject_bad_values():
         TabletopConfig(near_object_gap=(0.05, 0.01)).validate()
     with pytest.raises(ValueError, match="num_objects=0"):
         TabletopConfig(num_objects=0, cloth=True, near_object_start=0.5).validate()
+
+
+@render
+@needs_gl
+def test_push_start_geometry_names_the_goal_side():
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=1, action_space="xy", seed=0)
+    spec = tasks.make_task("push", env, seed=4)
+    k = spec.designated_objects[0]
+    block = env.ground_truth().object_positions[k, :2]
+    goal = spec.goal_positions[0, :2]
+    unit = (goal - block) / np.linalg.norm(goal - block)
+    for side, sign in (("goal side", 1.0), ("behind", -1.0)):
+        where = block + sign * 0.25 * unit  # 25 cm out, farther than the block's bounding radius
+        env.physics.set_gripper(np.array([where[0], where[1], env.config.push_height]), 0.0, True)
+        env.physics.forward()
+        geo = tasks.push_start_geometry(env, spec)
+        assert geo["goal_side_cosine"] == pytest.approx(sign, abs=1e-6), side
+        assert 0.25 - env.task.scene.blocks[k].radius - 1e-6 <= geo["gripper_gap"] < 0.25, side
+        assert geo["goal_distance"] == pytest.approx(np.linalg.norm(goal - block))
+    env.close()

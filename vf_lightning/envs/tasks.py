@@ -52,6 +52,7 @@ __all__ = [
     "TaskSpec",
     "direction_sector",
     "make_task",
+    "push_start_geometry",
     "scripted_baseline",
     "scripted_plan",
 ]
@@ -409,6 +410,32 @@ def make_task(
         direction=direction,
         info=info,
     )
+
+
+def push_start_geometry(env: TabletopEnv, task: TaskSpec) -> dict[str, float]:
+    """Where the gripper is relative to the first designated block and its goal, now.
+
+    Returns ``gripper_gap`` (m, table plane: from the gripper's centre to the block's outline,
+    0 when over it), ``goal_side_cosine`` (cosine between block→gripper and block→goal: +1
+    with the gripper on the goal side, where pushing the block moves it *away* from the goal,
+    -1 behind it) and ``goal_distance`` (m, block reference point to goal). For rigid families.
+    """
+    from vf_lightning.envs.objects import lblock_outline_distance
+
+    k = int(task.designated_objects[0])
+    if k >= len(env.task.scene.blocks):
+        raise ValueError(f"push_start_geometry needs a designated block; the task designates point {k}")
+    gt = env.ground_truth()
+    block = gt.object_positions[k, :2]
+    gripper = gt.gripper[:2]
+    goal = np.asarray(task.goal_positions[0, :2], dtype=float)
+    to_gripper, to_goal = gripper - block, goal - block
+    norms = float(np.linalg.norm(to_gripper) * np.linalg.norm(to_goal))
+    return {
+        "gripper_gap": lblock_outline_distance(env.task.scene.blocks[k], block, float(gt.object_yaws[k]), gripper),
+        "goal_side_cosine": float(np.dot(to_gripper, to_goal) / norms) if norms > 0 else 0.0,
+        "goal_distance": float(np.linalg.norm(to_goal)),
+    }
 
 
 def scripted_baseline(

@@ -1,0 +1,92 @@
+"""Outcome of each row's tasks against where the gripper starts (push suites).
+
+For every task of a suite, rebuilds the start scene and measures the gripper's distance to
+the designated block's outline and which side of the block it is on
+(`vf_lightning.envs.tasks.push_start_geometry`: goal-side cosine +1 = between the block and
+its goal, where a push moves the block away from the goal). Then counts each row's finished
+tasks (`outputs/.../tasks/ROW/*.json`) by outcome (`evaluation.benchmark.task_outcome`) on
+each side. Seconds of simulator time; no model runs.
+
+    python benchmarks/task_geometry.py --config configs/benchmark/push_cpu.yaml \
+        --output_dir outputs/benchmark/push_cpu_s17_icem --rows registration,predictor_propagation \
+        --output benchmarks/results/task_geometry_s18.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from vf_lightning.evaluation import benchmark as bm
+
+
+def geometry(cfg: bm.BenchmarkConfig, tasks: list[int]) -> dict[int, dict[str, float]]:
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+
+    out = {}
+    for i in tasks:
+        family, _ = bm.family_of(cfg.suite, i)
+        seed = cfg.suite.seed + i
+        env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
+        try:
+            task = env_tasks.make_task(family.name, env, seed, **family.options)
+            out[i] = env_tasks.push_start_geometry(env, task)
+        finally:
+            env.close()
+    return out
+
+
+def outcomes(output_dir: Path, row: str, tolerance: float) -> dict[int, str]:
+    folder = output_dir / "tasks" / row
+    if not folder.is_dir():
+        raise FileNotFoundError(f"no finished tasks of row {row!r}: {folder} does not exist")
+    found = {}
+    for path in sorted(folder.glob("*.json")):
+        result = json.loads(path.read_text())
+        found[int(result["task_index"])] = bm.task_outcome(result, tolerance)
+    return found
+
+
+def table(geo: dict[int, dict[str, float]], per_row: dict[str, dict[int, str]]) -> str:
+    sides = (("goal side (cos > 0)", lambda c: c > 0), ("behind (cos <= 0)", lambda c: c <= 0))
+    lines = [
+        "| row | start | tasks | " + " | ".join(bm.OUTCOMES) + " | median gripper gap (cm) |",
+        "|---|---|---|" + "---|" * len(bm.OUTCOMES) + "---|",
+    ]
+    for row, found in per_row.items():
+        for label, keep in sides:
+            idx = [i for i in found if i in geo and keep(geo[i]["goal_side_cosine"])]
+            counts = [sum(found[i] == k for i in idx) for k in bm.OUTCOMES]
+            gap = f"{100 * np.median([geo[i]['gripper_gap'] for i in idx]):.1f}" if idx else "–"
+            lines.append(f"| {row} | {label} | {len(idx)} | " + " | ".join(map(str, counts)) + f" | {gap} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="benchmark YAML (the suite and env of the run)")
+    ap.add_argument("--output_dir", required=True, help="the evaluate run's output_dir")
+    ap.add_argument("--rows", required=True, help="comma-separated row names")
+    ap.add_argument("--tasks", default=None, help="task range, e.g. 0:50 (default: the whole suite)")
+    ap.add_argument("--output", default=None, help="write per-task geometry and outcomes as JSON here")
+    args = ap.parse_args(argv)
+    cfg, _ = bm.parse_config(["--config", args.config])
+    tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
+    per_row = {row: outcomes(Path(args.output_dir), row.strip(), cfg.suite.outcome_tolerance) for row in args.rows.split(",")}
+    geo = geometry(cfg, tasks)
+    print(table(geo, per_row))
+    if args.output:
+        records = [{"task_index": i, **geo[i], **{row: found.get(i) for row, found in per_row.items()}} for i in tasks]
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps(records, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,45 @@
+"""benchmarks/task_geometry.py: outcomes of finished tasks against the gripper's start side."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.render
+def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
+    out_dir = tmp_path / "run"
+    folder = out_dir / "tasks" / "registration"
+    folder.mkdir(parents=True)
+    finished = {
+        0: {"success": True, "initial_distance": 0.11, "final_distance": 0.02, "trace": [{"distance": 0.11}]},
+        1: {"success": False, "initial_distance": 0.10, "final_distance": 0.30, "trace": [{"distance": 0.10}]},
+    }
+    for i, result in finished.items():
+        (folder / f"{i:04d}.json").write_text(json.dumps({"task_index": i, "row": "registration", **result}))
+    output = tmp_path / "geometry.json"
+    cmd = [
+        sys.executable, "benchmarks/task_geometry.py", "--config", "configs/benchmark/push_cpu.yaml",
+        "--output_dir", str(out_dir), "--rows", "registration", "--tasks", "0:3", "--output", str(output),
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    records = json.loads(output.read_text())
+    assert [r["task_index"] for r in records] == [0, 1, 2]
+    assert [r["registration"] for r in records] == ["success", "wrong_way", None]  # task 2 not run
+    for r in records:
+        assert -1.0 <= r["goal_side_cosine"] <= 1.0 and r["gripper_gap"] >= 0.0
+        assert 0.09 < r["goal_distance"] < 0.14  # push: 0.2-0.25 of the 0.5 m arena
+    lines = [line for line in proc.stdout.splitlines() if line.startswith("| registration |")]
+    assert len(lines) == 2
+    counted = [line.split("|")[3:8] for line in lines]  # tasks, success, untouched, wrong_way, short
+    assert sum(int(c[0]) for c in counted) == 2
+    assert sum(int(c[1]) for c in counted) == 1 and sum(int(c[3]) for c in counted) == 1
+    missing = subprocess.run([*cmd[:-6], "--rows", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert missing.returncode != 0 and "'nope'" in missing.stderr
