@@ -78,7 +78,10 @@ def main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
     cfg, _ = bm.parse_config(["--config", args.config])
     tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
-    per_row = {row: outcomes(Path(args.output_dir), row.strip(), cfg.suite.outcome_tolerance) for row in args.rows.split(",")}
+    try:
+        per_row = {row.strip(): outcomes(Path(args.output_dir), row.strip(), cfg.suite.outcome_tolerance) for row in args.rows.split(",")}
+    except FileNotFoundError as exc:
+        ap.error(str(exc))
     geo = geometry(cfg, tasks)
     print(table(geo, per_row))
     if args.output:

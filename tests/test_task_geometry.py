@@ -42,4 +42,4 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
     assert sum(int(c[0]) for c in counted) == 2
     assert sum(int(c[1]) for c in counted) == 1 and sum(int(c[3]) for c in counted) == 1
     missing = subprocess.run([*cmd[:-6], "--rows", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert missing.returncode != 0 and "'nope'" in missing.stderr
+    assert missing.returncode == 2 and "'nope'" in missing.stderr and "Traceback" not in missing.stderr
