@@ -149,12 +149,13 @@ class TabletopConfig:
         near_object_start: probability that an episode starts with the gripper next to a task
             object instead of anywhere in the workspace: 0 (default) never, 1 always. Play data
             with more contact: from a uniform start the gripper begins >= ``min_spacing`` from
-            every object and only ~7% of the push data's (step, object) pairs move.
+            every object and ~7.7 % of the push data's (step, object) pairs move; at 1,
+            10.4 % (session 18, benchmarks/planning_results.md).
         near_object_gap: ``(low, high)`` distance (m) from the gripper's centre to the nearest
             point of the chosen block's outline in the table plane, for a near-object start
             (the start is uniform over that band around the block); every other body keeps
-            at least ``low``. Closed fingers reach
-            ~0.02 m from the centre, so ``low`` below that starts them touching the block.
+            at least ``low``. Closed fingers reach ~0.02 m from the centre, so ``low`` below
+            that starts them touching the block.
         finger_force: closing/opening force of each finger (N).
         object_density: L-block density (kg/m^3).
         arena_width: side of the square arena used to scale goals (m); defaults to the
