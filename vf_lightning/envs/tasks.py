@@ -43,6 +43,7 @@ import dm_env
 import numpy as np
 
 from vf_lightning.envs import cameras as cams
+from vf_lightning.envs.objects import lblock_outline_distance
 from vf_lightning.envs.scripted import CalibratedCameraBaseline, grasp_yaw
 from vf_lightning.envs.tabletop import CLOTH_POINT_NAMES, SimState, TabletopEnv
 
@@ -420,8 +421,6 @@ def push_start_geometry(env: TabletopEnv, task: TaskSpec) -> dict[str, float]:
     with the gripper on the goal side, where pushing the block moves it *away* from the goal,
     -1 behind it) and ``goal_distance`` (m, block reference point to goal). For rigid families.
     """
-    from vf_lightning.envs.objects import lblock_outline_distance
-
     k = int(task.designated_objects[0])
     if k >= len(env.task.scene.blocks):
         raise ValueError(f"push_start_geometry needs a designated block; the task designates point {k}")
