@@ -1,0 +1,97 @@
+"""Paired row comparison (`vf_lightning.evaluation.paired`, `benchmarks/compare_rows.py`)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vf_lightning.evaluation import paired
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _result(i: int, success: bool, start: float, final: float) -> dict:
+    return {"task_index": i, "success": success, "initial_distance": start, "final_distance": final, "trace": [{"distance": start}]}
+
+
+def _write_row(folder: Path, results: list[dict]) -> None:
+    folder.mkdir(parents=True)
+    for r in results:
+        (folder / f"{r['task_index']:04d}.json").write_text(json.dumps(r))
+
+
+def test_sign_test_matches_the_binomial_by_hand():
+    assert paired.sign_test_p(5, 0) == pytest.approx(2 / 32)
+    assert paired.sign_test_p(0, 5) == pytest.approx(2 / 32)
+    assert paired.sign_test_p(3, 1) == pytest.approx(2 * (1 + 4) / 16)
+    assert paired.sign_test_p(7, 2) == pytest.approx(2 * (1 + 9 + 36) / 512)
+    assert paired.sign_test_p(0, 0) == 1.0
+    with pytest.raises(ValueError, match="-1"):
+        paired.sign_test_p(-1, 2)
+
+
+def test_compare_rows_counts_discordant_pairs_on_common_tasks_only():
+    a = {
+        0: _result(0, True, 0.10, 0.02),
+        1: _result(1, False, 0.10, 0.30),   # wrong way
+        2: _result(2, False, 0.10, 0.10),   # untouched
+        3: _result(3, True, 0.10, 0.01),
+        9: _result(9, True, 0.10, 0.00),    # not in b: left out
+    }
+    b = {
+        0: _result(0, True, 0.10, 0.03),
+        1: _result(1, True, 0.10, 0.04),
+        2: _result(2, True, 0.10, 0.02),
+        3: _result(3, False, 0.10, 0.08),   # short
+        5: _result(5, False, 0.10, 0.10),   # not in a
+    }
+    s = paired.compare_rows(a, b)
+    assert s["tasks"] == [0, 1, 2, 3] and s["num_tasks"] == 4
+    assert (s["a_successes"], s["b_successes"]) == (2, 3)
+    assert s["a_only"] == [3] and s["b_only"] == [1, 2]
+    assert s["success_difference"] == pytest.approx(0.25)
+    # per-task differences 0, +1, +1, -1: mean 0.25, sample variance (3 - 4 * 0.0625) / 3
+    assert s["success_difference_se"] == pytest.approx(math.sqrt((3 - 0.25) / 3 / 4))
+    assert s["sign_test_p"] == pytest.approx(1.0)
+    gains = [-0.01, 0.26, 0.08, -0.07]
+    assert s["improvement_difference"] == pytest.approx(sum(gains) / 4)
+    assert s["transitions"] == {"success->success": 1, "wrong_way->success": 1, "untouched->success": 1, "success->short": 1}
+
+
+def test_compare_rows_refuses_rows_without_common_tasks():
+    with pytest.raises(ValueError, match="share no finished task"):
+        paired.compare_rows({0: _result(0, True, 0.1, 0.0)}, {1: _result(1, True, 0.1, 0.0)})
+
+
+def test_load_row_names_the_missing_folder_and_a_broken_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="'nope'"):
+        paired.load_row(tmp_path, "nope")
+    folder = tmp_path / "tasks" / "registration"
+    _write_row(folder, [_result(0, True, 0.1, 0.0)])
+    (folder / "0001.json").write_text('{"task_index": 1}')
+    with pytest.raises(ValueError, match="0001.json.*'success'"):
+        paired.load_row(tmp_path, "registration")
+
+
+def test_compare_rows_cli_on_two_output_folders(tmp_path):
+    _write_row(tmp_path / "base" / "tasks" / "registration", [_result(i, i == 0, 0.1, 0.02 if i == 0 else 0.1) for i in range(3)])
+    _write_row(tmp_path / "tie" / "tasks" / "registration", [_result(i, i < 2, 0.1, 0.02 if i < 2 else 0.1) for i in range(2)])
+    out = tmp_path / "cmp.json"
+    cmd = [
+        sys.executable, "benchmarks/compare_rows.py", "--a", f"{tmp_path / 'base'}:registration",
+        "--b", f"{tmp_path / 'tie'}:registration", "--output", str(out),
+    ]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    stats = json.loads(out.read_text())
+    assert stats["tasks"] == [0, 1] and stats["b_only"] == [1] and stats["a_only"] == []
+    assert "| successes | 1 (50 %) | 2 (100 %) |" in proc.stdout
+    assert "untouched->success 1" in proc.stdout
+    bad = subprocess.run([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "OUTPUT_DIR:ROW" in bad.stderr and "'registration'" in bad.stderr
+    assert "Traceback" not in bad.stderr

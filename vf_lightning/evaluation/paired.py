@@ -1,0 +1,119 @@
+"""Paired comparison of two benchmark rows on the same tasks.
+
+Two rows of a fixed suite (or the same row under two planner settings, written to two
+output folders) see the same seeded start scenes, so the honest comparison is paired: which
+tasks one solved and the other did not. With 50 tasks, the unpaired binomial errors of two
+success rates (~5-7 points each) hide differences a paired test can see, and they hide the
+opposite too: a "gain" of 6 points made of 5 tasks won and 2 lost is not a gain.
+
+:func:`compare_rows` returns, on the tasks both rows finished: each row's successes; the
+discordant pairs (``a_only``, ``b_only``); the paired success difference ``b - a`` with its
+standard error of the mean of the per-task differences (+1, 0, -1; ddof 1); the exact two-sided
+sign-test (McNemar) p-value on the discordant pairs; the mean paired improvement difference
+(m); and the transition counts between :data:`~vf_lightning.evaluation.benchmark.OUTCOMES`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from vf_lightning.evaluation.benchmark import OUTCOMES, task_outcome
+
+__all__ = ["compare_rows", "load_row", "markdown", "sign_test_p"]
+
+
+def load_row(output_dir: str | Path, row: str) -> dict[int, dict[str, Any]]:
+    """The finished task results of ``row`` in an ``evaluate`` output folder, by task index."""
+    folder = Path(output_dir) / "tasks" / row
+    if not folder.is_dir():
+        raise FileNotFoundError(f"no finished tasks of row {row!r}: {folder} does not exist")
+    found: dict[int, dict[str, Any]] = {}
+    for path in sorted(folder.glob("*.json")):
+        try:
+            result = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path} is not a task result (invalid JSON: {exc})") from exc
+        for key in ("task_index", "success", "initial_distance", "final_distance"):
+            if key not in result:
+                raise ValueError(f"{path} is not a task result: it has no {key!r}")
+        found[int(result["task_index"])] = result
+    return found
+
+
+def sign_test_p(wins: int, losses: int) -> float:
+    """Exact two-sided binomial sign test of ``wins`` against ``losses`` (ties dropped): the
+    probability under p = 1/2 of a split at least as uneven. 1.0 when there are no pairs."""
+    if wins < 0 or losses < 0:
+        raise ValueError(f"wins and losses must be counts >= 0; got {wins}, {losses}")
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    k = min(wins, losses)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def compare_rows(
+    a: Mapping[int, Mapping[str, Any]], b: Mapping[int, Mapping[str, Any]], outcome_tolerance: float = 0.01
+) -> dict[str, Any]:
+    """Paired statistics of rows ``a`` and ``b`` (task index -> result) on their common tasks.
+
+    Raises:
+        ValueError: the rows have no finished task in common.
+    """
+    common = sorted(set(a) & set(b))
+    if not common:
+        raise ValueError(f"the two rows share no finished task (a has {sorted(a)}, b has {sorted(b)})")
+    n = len(common)
+    sa = [bool(a[i]["success"]) for i in common]
+    sb = [bool(b[i]["success"]) for i in common]
+    a_only = [i for i, x, y in zip(common, sa, sb) if x and not y]
+    b_only = [i for i, x, y in zip(common, sa, sb) if y and not x]
+    d = (len(b_only) - len(a_only)) / n
+    se = math.sqrt(max(len(a_only) + len(b_only) - n * d * d, 0.0) / ((n - 1) * n)) if n > 1 else float("nan")
+    gains = [
+        (float(b[i]["initial_distance"]) - float(b[i]["final_distance"]))
+        - (float(a[i]["initial_distance"]) - float(a[i]["final_distance"]))
+        for i in common
+    ]
+    mean_gain = sum(gains) / n
+    gain_se = math.sqrt(sum((g - mean_gain) ** 2 for g in gains) / (n - 1) / n) if n > 1 else float("nan")
+    transitions = {f"{x}->{y}": 0 for x in OUTCOMES for y in OUTCOMES}
+    for i in common:
+        transitions[f"{task_outcome(dict(a[i]), outcome_tolerance)}->{task_outcome(dict(b[i]), outcome_tolerance)}"] += 1
+    return {
+        "tasks": common,
+        "num_tasks": n,
+        "a_successes": sum(sa),
+        "b_successes": sum(sb),
+        "a_only": a_only,
+        "b_only": b_only,
+        "success_difference": d,
+        "success_difference_se": se,
+        "sign_test_p": sign_test_p(len(b_only), len(a_only)),
+        "improvement_difference": mean_gain,
+        "improvement_difference_se": gain_se,
+        "transitions": {k: v for k, v in transitions.items() if v},
+    }
+
+
+def markdown(stats: Mapping[str, Any], a_label: str, b_label: str) -> str:
+    """The comparison as a short Markdown table and an outcome-transition list."""
+    n = stats["num_tasks"]
+    lines = [
+        f"| paired, {n} tasks | {a_label} | {b_label} |",
+        "|---|---|---|",
+        f"| successes | {stats['a_successes']} ({100 * stats['a_successes'] / n:.0f} %) | {stats['b_successes']} ({100 * stats['b_successes'] / n:.0f} %) |",
+        f"| solved by this row only | {len(stats['a_only'])} {stats['a_only']} | {len(stats['b_only'])} {stats['b_only']} |",
+        "",
+        f"Success difference ({b_label} - {a_label}): {100 * stats['success_difference']:+.1f} ± "
+        f"{100 * stats['success_difference_se']:.1f} points (paired), sign test p = {stats['sign_test_p']:.3g}; "
+        f"improvement difference {100 * stats['improvement_difference']:+.2f} ± {100 * stats['improvement_difference_se']:.2f} cm.",
+        "",
+        "Outcome transitions (a -> b): " + ", ".join(f"{k} {v}" for k, v in stats["transitions"].items()),
+    ]
+    return "\n".join(lines) + "\n"
