@@ -29,6 +29,7 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--a", required=True, help="baseline side, OUTPUT_DIR:ROW")
     ap.add_argument("--b", required=True, help="compared side, OUTPUT_DIR:ROW")
+    ap.add_argument("--labels", default=None, help="two comma-separated column names for the table (default: the specs)")
     ap.add_argument("--outcome_tolerance", type=float, default=0.01, help="m; as suite.outcome_tolerance")
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
@@ -37,7 +38,10 @@ def main(argv: list[str]) -> int:
         stats = paired.compare_rows(paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b), args.outcome_tolerance)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))
-    print(paired.markdown(stats, args.a, args.b))
+    labels = args.labels.split(",") if args.labels else [args.a, args.b]
+    if len(labels) != 2:
+        ap.error(f"--labels needs two comma-separated names, got {args.labels!r}")
+    print(paired.markdown(stats, *labels))
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         Path(args.output).write_text(json.dumps({"a": args.a, "b": args.b, **stats}, indent=1) + "\n")

@@ -92,6 +92,10 @@ def test_compare_rows_cli_on_two_output_folders(tmp_path):
     assert stats["tasks"] == [0, 1] and stats["b_only"] == [1] and stats["a_only"] == []
     assert "| successes | 1 (50 %) | 2 (100 %) |" in proc.stdout
     assert "untouched->success 1" in proc.stdout
+    named = subprocess.run([*cmd, "--labels", "plain,tie"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert named.returncode == 0 and "| paired, 2 tasks | plain | tie |" in named.stdout
+    one = subprocess.run([*cmd, "--labels", "plain"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert one.returncode == 2 and "'plain'" in one.stderr
     bad = subprocess.run([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "OUTPUT_DIR:ROW" in bad.stderr and "'registration'" in bad.stderr
     assert "Traceback" not in bad.stderr
