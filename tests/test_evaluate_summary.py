@@ -154,6 +154,27 @@ def test_cem_overlay_restores_the_papers_optimizer_on_push_cpu():
     assert cem.warm_start_std_factor == icem.warm_start_std_factor and cem.action_repeat == icem.action_repeat
 
 
+def test_uniform_step_weight_overlay_changes_only_the_registration_cost_weight():
+    """overlays/uniform_step_weights.yaml: the push_cpu registration row with final_step_weight 1,
+    its tracker and cost otherwise as in push_cpu.yaml, and a cost that weights every step alike."""
+    import torch
+
+    from vf_lightning import registry
+    from vf_lightning.evaluation.benchmark import parse_config
+    from vf_lightning.planning.costs import step_weights
+
+    base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "uniform_step_weights.yaml")])
+    (row,) = cfg.rows
+    (ref,) = [r for r in base.rows if r.name == "registration"]
+    assert row.name == "registration" and row.tracker == ref.tracker == "registration"
+    assert row.cost == {**ref.cost, "final_step_weight": 1.0} and ref.cost["final_step_weight"] == 10.0
+    assert cfg.planner == base.planner and cfg.suite == base.suite
+    cost = registry.build("costs", row.cost)
+    assert cost.final_step_weight == 1.0
+    assert torch.equal(step_weights(13, cost.final_step_weight), torch.ones(13))
+
+
 def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):
     """`evaluate` warns when a checkpoint's play data came from another scene than the suite's."""
     import torch
