@@ -7,6 +7,11 @@ its goal, where a push moves the block away from the goal). Then counts each row
 tasks (`outputs/.../tasks/ROW/*.json`) by outcome (`evaluation.benchmark.task_outcome`) on
 each side. Seconds of simulator time; no model runs.
 
+For each wrong-way task it also reports the onset: the replan whose executed actions first
+took the block more than the outcome tolerance further from the goal, and what that replan
+promised, ``(median cost - plan cost) / |median cost|`` of its first CEM iteration (near 0:
+a tie broken by noise; large: the model was confident in the push that went wrong).
+
     python benchmarks/task_geometry.py --config configs/benchmark/push_cpu.yaml \
         --output_dir outputs/benchmark/push_cpu_s17_icem --rows registration,predictor_propagation \
         --output benchmarks/results/task_geometry_s18.json
@@ -53,6 +58,33 @@ def outcomes(output_dir: Path, row: str, tolerance: float) -> dict[int, str]:
     return found
 
 
+def wrong_way_onset(result: dict, tolerance: float) -> dict[str, float] | None:
+    """``{"step", "promised"}`` of the replan after which the goal distance first grew by more
+    than ``tolerance`` (m) between consecutive replans (or to the end); ``None`` if it never did
+    or the trace lacks the costs."""
+    trace = result.get("trace") or []
+    distances = [float(e["distance"]) for e in trace] + [float(result["final_distance"])]
+    for k in range(len(trace)):
+        if distances[k + 1] > distances[k] + tolerance:
+            entry = trace[k]
+            if "best_cost" not in entry or "median_cost" not in entry or not entry["median_cost"]:
+                return None
+            promised = (float(entry["median_cost"]) - float(entry["best_cost"])) / abs(float(entry["median_cost"]))
+            return {"step": float(entry["step"]), "promised": promised}
+    return None
+
+
+def onsets(output_dir: Path, row: str, tolerance: float) -> dict[int, dict[str, float]]:
+    found = {}
+    for path in sorted((output_dir / "tasks" / row).glob("*.json")):
+        result = json.loads(path.read_text())
+        if bm.task_outcome(result, tolerance) == "wrong_way":
+            onset = wrong_way_onset(result, tolerance)
+            if onset is not None:
+                found[int(result["task_index"])] = onset
+    return found
+
+
 def table(geo: dict[int, dict[str, float]], per_row: dict[str, dict[int, str]]) -> str:
     sides = (("goal side (cos > 0)", lambda c: c > 0), ("behind (cos <= 0)", lambda c: c <= 0))
     lines = [
@@ -84,8 +116,24 @@ def main(argv: list[str]) -> int:
         ap.error(str(exc))
     geo = geometry(cfg, tasks)
     print(table(geo, per_row))
+    per_row_onsets = {row: onsets(Path(args.output_dir), row, cfg.suite.outcome_tolerance) for row in per_row}
+    for row, found in per_row_onsets.items():
+        if found:
+            promised = [o["promised"] for o in found.values()]
+            print(
+                f"{row}: {len(found)} wrong-way onsets; promised improvement median {np.median(promised):.2f} "
+                f"(min {min(promised):.2f}, max {max(promised):.2f}); onset step median {np.median([o['step'] for o in found.values()]):.0f}"
+            )
     if args.output:
-        records = [{"task_index": i, **geo[i], **{row: found.get(i) for row, found in per_row.items()}} for i in tasks]
+        records = [
+            {
+                "task_index": i,
+                **geo[i],
+                **{row: found.get(i) for row, found in per_row.items()},
+                **{f"{row}_wrong_way_onset": found[i] for row, found in per_row_onsets.items() if i in found},
+            }
+            for i in tasks
+        ]
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         Path(args.output).write_text(json.dumps(records, indent=1) + "\n")
     return 0

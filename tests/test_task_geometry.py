@@ -19,7 +19,12 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
     folder.mkdir(parents=True)
     finished = {
         0: {"success": True, "initial_distance": 0.11, "final_distance": 0.02, "trace": [{"distance": 0.11}]},
-        1: {"success": False, "initial_distance": 0.10, "final_distance": 0.30, "trace": [{"distance": 0.10}]},
+        1: {
+            "success": False, "initial_distance": 0.10, "final_distance": 0.30,
+            # 5 mm at the first replan is below the 1 cm tolerance; the jump follows step 3's replan
+            "trace": [{"distance": 0.10, "step": 0, "best_cost": 99.0, "median_cost": 100.0},
+                      {"distance": 0.105, "step": 3, "best_cost": 60.0, "median_cost": 100.0}],
+        },
     }
     for i, result in finished.items():
         (folder / f"{i:04d}.json").write_text(json.dumps({"task_index": i, "row": "registration", **result}))
@@ -36,6 +41,9 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
     for r in records:
         assert -1.0 <= r["goal_side_cosine"] <= 1.0 and r["gripper_gap"] >= 0.0
         assert 0.09 < r["goal_distance"] < 0.14  # push: 0.2-0.25 of the 0.5 m arena
+    assert records[1]["registration_wrong_way_onset"] == pytest.approx({"step": 3.0, "promised": 0.4})
+    assert "registration_wrong_way_onset" not in records[0]
+    assert "registration: 1 wrong-way onsets; promised improvement median 0.40" in proc.stdout
     lines = [line for line in proc.stdout.splitlines() if line.startswith("| registration |")]
     assert len(lines) == 2
     counted = [line.split("|")[3:8] for line in lines]  # tasks, success, untouched, wrong_way, short
