@@ -7,7 +7,9 @@
 # predicted to come back with the gripper by the end of the horizon; a heavy last step lets
 # that end state decide. On the reverse-walk probe (bench_cost_ranking.py --walk reverse,
 # tasks 0:3) uniform weights ranked the samples closer to the simulator (Spearman +0.52
-# against +0.47; elites better than the median sample 29 % against 19 %).
+# against +0.47; elites better than the median sample 29 % against 19 %). Closed loop it did
+# not help: 3 of 25 tasks against the paper weight's 5 of the same 25 (2 won, 4 lost), so the
+# rows keep 10 and this file stays for reruns.
 rows:
   - name: registration
     tracker: registration
