@@ -28,6 +28,7 @@ import numpy as np
 
 import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import paired
 
 
 def geometry(cfg: bm.BenchmarkConfig, tasks: list[int]) -> dict[int, dict[str, float]]:
@@ -47,15 +48,8 @@ def geometry(cfg: bm.BenchmarkConfig, tasks: list[int]) -> dict[int, dict[str, f
     return out
 
 
-def outcomes(output_dir: Path, row: str, tolerance: float) -> dict[int, str]:
-    folder = output_dir / "tasks" / row
-    if not folder.is_dir():
-        raise FileNotFoundError(f"no finished tasks of row {row!r}: {folder} does not exist")
-    found = {}
-    for path in sorted(folder.glob("*.json")):
-        result = json.loads(path.read_text())
-        found[int(result["task_index"])] = bm.task_outcome(result, tolerance)
-    return found
+def outcomes(results: dict[int, dict], tolerance: float) -> dict[int, str]:
+    return {i: bm.task_outcome(result, tolerance) for i, result in results.items()}
 
 
 def wrong_way_onset(result: dict, tolerance: float) -> dict[str, float] | None:
@@ -74,14 +68,12 @@ def wrong_way_onset(result: dict, tolerance: float) -> dict[str, float] | None:
     return None
 
 
-def onsets(output_dir: Path, row: str, tolerance: float) -> dict[int, dict[str, float]]:
+def onsets(results: dict[int, dict], tolerance: float) -> dict[int, dict[str, float]]:
     found = {}
-    for path in sorted((output_dir / "tasks" / row).glob("*.json")):
-        result = json.loads(path.read_text())
-        if bm.task_outcome(result, tolerance) == "wrong_way":
-            onset = wrong_way_onset(result, tolerance)
-            if onset is not None:
-                found[int(result["task_index"])] = onset
+    for i, result in results.items():
+        onset = wrong_way_onset(result, tolerance) if bm.task_outcome(result, tolerance) == "wrong_way" else None
+        if onset is not None:
+            found[i] = onset
     return found
 
 
@@ -111,12 +103,14 @@ def main(argv: list[str]) -> int:
     cfg, _ = bm.parse_config(["--config", args.config])
     tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
     try:
-        per_row = {row.strip(): outcomes(Path(args.output_dir), row.strip(), cfg.suite.outcome_tolerance) for row in args.rows.split(",")}
-    except FileNotFoundError as exc:
+        loaded = {row.strip(): paired.load_row(Path(args.output_dir), row.strip()) for row in args.rows.split(",")}
+    except (FileNotFoundError, ValueError) as exc:
         ap.error(str(exc))
+    tol = cfg.suite.outcome_tolerance
+    per_row = {row: outcomes(results, tol) for row, results in loaded.items()}
     geo = geometry(cfg, tasks)
     print(table(geo, per_row))
-    per_row_onsets = {row: onsets(Path(args.output_dir), row, cfg.suite.outcome_tolerance) for row in per_row}
+    per_row_onsets = {row: onsets(results, tol) for row, results in loaded.items()}
     for row, found in per_row_onsets.items():
         if found:
             promised = [o["promised"] for o in found.values()]
