@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from vf_lightning.evaluation.benchmark import OUTCOMES, task_outcome
+from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
 __all__ = ["compare_rows", "load_row", "markdown", "sign_test_p"]
 
@@ -73,15 +73,13 @@ def compare_rows(
     sb = [bool(b[i]["success"]) for i in common]
     a_only = [i for i, x, y in zip(common, sa, sb) if x and not y]
     b_only = [i for i, x, y in zip(common, sa, sb) if y and not x]
-    d = (len(b_only) - len(a_only)) / n
-    se = math.sqrt(max(len(a_only) + len(b_only) - n * d * d, 0.0) / ((n - 1) * n)) if n > 1 else float("nan")
+    d, se = _mean_se([float(y) - float(x) for x, y in zip(sa, sb)])
     gains = [
         (float(b[i]["initial_distance"]) - float(b[i]["final_distance"]))
         - (float(a[i]["initial_distance"]) - float(a[i]["final_distance"]))
         for i in common
     ]
-    mean_gain = sum(gains) / n
-    gain_se = math.sqrt(sum((g - mean_gain) ** 2 for g in gains) / (n - 1) / n) if n > 1 else float("nan")
+    mean_gain, gain_se = _mean_se(gains)
     transitions = {f"{x}->{y}": 0 for x in OUTCOMES for y in OUTCOMES}
     for i in common:
         transitions[f"{task_outcome(dict(a[i]), outcome_tolerance)}->{task_outcome(dict(b[i]), outcome_tolerance)}"] += 1
