@@ -13,8 +13,9 @@ with each tracker, the simulator-as-model oracle, ...) on the same tasks of a *s
 * ``gifs/<row>_<index>.gif`` — real vs predicted rollouts (with designated-pixel heat maps)
   for the first ``num_gifs`` tasks of each MPC row.
 
-``--tasks 0:10`` runs a slice; ``--shard_index i --num_shards n`` runs every ``n``-th task of
-the selection (processes or machines); ``--merge true`` (optionally ``--merge_from DIR ...``
+``--tasks 0:10`` runs a slice; ``--jobs n`` runs it in ``n`` worker processes that claim tasks
+one at a time (``vf_lightning.evaluation.jobs``) and merges; ``--shard_index i --num_shards n``
+runs every ``n``-th task of the selection (machines without a shared folder); ``--merge true`` (optionally ``--merge_from DIR ...``
 for shards written elsewhere) combines the task files into the tables without running.
 """
 
@@ -50,6 +51,7 @@ __all__ = [
     "merge_results",
     "parse_task_range",
     "run_benchmark",
+    "run_parallel",
     "summarize",
     "task_outcome",
 ]
@@ -793,44 +795,96 @@ def _loggers(cfg: BenchmarkConfig) -> list[Any]:
     return out
 
 
+def _selected_rows(cfg: BenchmarkConfig, only: Sequence[str] | None) -> list[RowConfig]:
+    if not cfg.rows:
+        raise ValueError("the config has no rows to evaluate")
+    names = [r.name for r in cfg.rows]
+    if len(set(names)) != len(names):
+        raise ValueError(f"row names must be unique; got {names}")
+    if not only:
+        return list(cfg.rows)
+    unknown = sorted(set(only) - set(names))
+    if unknown:
+        raise ValueError(f"--only {unknown}: no such rows; the config has {names}")
+    return [r for r in cfg.rows if r.name in only]
+
+
+def _todo(cfg: BenchmarkConfig, rows: Sequence[RowConfig], indices: Sequence[int], report: bool = True) -> dict[str, list[int]]:
+    """Per row, the selected tasks without a finished result (checks the finished ones' fingerprints)."""
+    output_dir = Path(cfg.output_dir)
+    out = {}
+    for row in rows:
+        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), _fingerprint(cfg, row, i)) is None]
+        if report:
+            print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
+        out[row.name] = todo
+    return out
+
+
+def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any]) -> None:
+    for logger in loggers:
+        logger.log_metrics({f"{row}/{k}": float(result[k]) for k in ("success", "final_distance", "improvement")}, step=index)
+
+
+def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
+    for logger in loggers:
+        for row, s in summary["rows"].items():
+            if s.get("num_tasks"):
+                logger.log_metrics({f"summary/{row}/{k}": float(s[k]) for k in ("success_rate", "final_distance", "improvement")}, step=0)
+        if hasattr(logger, "finalize"):
+            logger.finalize("success")
+
+
+def _finish(cfg: BenchmarkConfig, shard_index: int, num_shards: int) -> dict[str, Any]:
+    summary = merge_results(cfg, [Path(cfg.output_dir)], write=num_shards == 1)
+    if num_shards > 1:
+        _write_json(Path(cfg.output_dir) / f"results.shard{shard_index}of{num_shards}.json", summary)
+    return summary
+
+
 def run_benchmark(
     cfg: BenchmarkConfig,
     tasks: str | None = None,
     shard_index: int = 0,
     num_shards: int = 1,
     only: Sequence[str] | None = None,
+    claim_tasks: bool = False,
 ) -> dict[str, Any]:
-    """Run the selected (row, task) pairs that are not finished yet; return the summary."""
+    """Run the selected (row, task) pairs that are not finished yet; return the summary.
+
+    With ``claim_tasks`` this process is one of several workers on the same ``output_dir``
+    (``vf_lightning.evaluation.jobs``): it runs only the tasks whose claim it wins, logs
+    nothing and writes no tables (the process that started the workers merges).
+    """
+    from vf_lightning.evaluation import jobs
+
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
-    if not cfg.rows:
-        raise ValueError("the config has no rows to evaluate")
-    names = [r.name for r in cfg.rows]
-    if len(set(names)) != len(names):
-        raise ValueError(f"row names must be unique; got {names}")
-    rows = cfg.rows
-    if only:
-        unknown = sorted(set(only) - set(names))
-        if unknown:
-            raise ValueError(f"--only {unknown}: no such rows; the config has {names}")
-        rows = [r for r in rows if r.name in only]
+    rows = _selected_rows(cfg, only)
     output_dir = Path(cfg.output_dir)
     indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
-    loggers = _loggers(cfg)
+    todo = _todo(cfg, rows, indices, report=not claim_tasks)
+    loggers = [] if claim_tasks else _loggers(cfg)
     for row in rows:
-        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), _fingerprint(cfg, row, i)) is None]
-        print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
-        if not todo:
-            continue
-        runner = _RowRunner(cfg, row)
-        for i in todo:
-            result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
-            result["fingerprint"] = _fingerprint(cfg, row, i)
-            _write_json(_task_path(output_dir, row.name, i), result)
+        runner = None  # built on the first task this process runs (a worker may win none of the row's)
+        for i in todo[row.name]:
+            path, fingerprint = _task_path(output_dir, row.name, i), _fingerprint(cfg, row, i)
+            if claim_tasks and not jobs.try_claim(path):
+                continue
+            try:
+                if claim_tasks and _load_done(path, fingerprint) is not None:
+                    continue  # another worker finished it after this one listed it
+                if runner is None:
+                    runner = _RowRunner(cfg, row)
+                result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
+                result["fingerprint"] = fingerprint
+                _write_json(path, result)
+            finally:
+                if claim_tasks:
+                    jobs.release(path)
             if record is not None:
                 _write_gif(output_dir / "gifs" / f"{row.name}_{i:04d}.gif", record)
-            for logger in loggers:
-                logger.log_metrics({f"{row.name}/{k}": float(result[k]) for k in ("success", "final_distance", "improvement")}, step=i)
+            _log_task(loggers, row.name, i, result)
             print(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
@@ -839,16 +893,48 @@ def run_benchmark(
                 f"predicted pixel motion={result.get('predicted_pixel_motion', float('nan')):.2f} px",
                 flush=True,
             )
-    summary = merge_results(cfg, [output_dir], write=num_shards == 1)
-    if num_shards > 1:
-        _write_json(output_dir / f"results.shard{shard_index}of{num_shards}.json", summary)
-    for logger in loggers:
-        for row, s in summary["rows"].items():
-            if s.get("num_tasks"):
-                logger.log_metrics({f"summary/{row}/{k}": float(s[k]) for k in ("success_rate", "final_distance", "improvement")}, step=0)
-        if hasattr(logger, "finalize"):
-            logger.finalize("success")
+    if claim_tasks:
+        return merge_results(cfg, [output_dir], write=False)
+    summary = _finish(cfg, shard_index, num_shards)
+    _log_summary(loggers, summary)
     return summary
+
+
+def run_parallel(
+    cfg: BenchmarkConfig,
+    argv: Sequence[str],
+    jobs: int,
+    tasks: str | None = None,
+    shard_index: int = 0,
+    num_shards: int = 1,
+    only: Sequence[str] | None = None,
+) -> tuple[dict[str, Any], list[int]]:
+    """``--jobs N``: check the selection, clear stale claims, run up to N workers, merge.
+
+    Returns the summary and the workers' exit codes. The finished tasks are logged to the
+    configured loggers here, once, after the workers exit.
+    """
+    from vf_lightning.evaluation import jobs as job_tools
+
+    if jobs < 1:
+        raise ValueError(f"--jobs must be >= 1; got {jobs}")
+    rows = _selected_rows(cfg, only)
+    output_dir = Path(cfg.output_dir)
+    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
+    todo = _todo(cfg, rows, indices)
+    for path in job_tools.clear_stale_claims(output_dir):
+        print(f"[evaluate] removed a stale claim of a finished or killed run: {path}", flush=True)
+    pending = sum(not job_tools.claim_path(_task_path(output_dir, row, i)).exists() for row, v in todo.items() for i in v)
+    codes = job_tools.run_workers(argv, min(jobs, pending)) if pending else []
+    loggers = _loggers(cfg)
+    for row in rows:
+        for i in todo[row.name]:
+            path = _task_path(output_dir, row.name, i)
+            if path.is_file():
+                _log_task(loggers, row.name, i, json.loads(path.read_text()))
+    summary = _finish(cfg, shard_index, num_shards)
+    _log_summary(loggers, summary)
+    return summary, codes
 
 
 def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = True) -> dict[str, Any]:
@@ -911,6 +997,14 @@ def _parser():
     parser.add_argument("--only", type=list[str] | None, default=None, help="run only these rows")
     parser.add_argument("--shard_index", type=int, default=0, help="this process's shard (0-based)")
     parser.add_argument("--num_shards", type=int, default=1, help="split the selected tasks over this many shards")
+    parser.add_argument(
+        "--jobs", type=int, default=1,
+        help="worker processes on this machine; they claim tasks one at a time (jobs x num_threads <= cores)",
+    )
+    parser.add_argument(
+        "--claim_tasks", type=bool, default=False,
+        help="run as one of several workers on one output_dir (set by --jobs; by hand for machines sharing a folder)",
+    )
     parser.add_argument("--merge", type=bool, default=False, help="only combine finished task files into results.json/results.md")
     parser.add_argument("--merge_from", type=str, nargs="+", default=[], help="other output folders (shards run elsewhere) to merge in")
     return parser
@@ -928,16 +1022,32 @@ def parse_config(argv: Sequence[str]) -> tuple[BenchmarkConfig, Any]:
 def main(argv: Sequence[str]) -> int:
     """Entry point of ``python -m vf_lightning evaluate``."""
     cfg, args = parse_config(argv)
+    codes: list[int] = []
     try:
         if args.merge:
             sources = [Path(cfg.output_dir), *map(Path, args.merge_from)]
             summary = merge_results(cfg, sources)
+        elif args.jobs != 1 and not args.claim_tasks:
+            summary, codes = run_parallel(cfg, argv, args.jobs, args.tasks, args.shard_index, args.num_shards, args.only)
         else:
-            summary = run_benchmark(cfg, args.tasks, args.shard_index, args.num_shards, args.only)
+            summary = run_benchmark(cfg, args.tasks, args.shard_index, args.num_shards, args.only, args.claim_tasks)
     except (ValueError, FileNotFoundError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: the finished tasks are kept; rerun the same command to resume", file=sys.stderr)
+        return 130
+    if args.claim_tasks:
+        return 0  # a worker: the process that started it prints the tables
     print(markdown_table(cfg.suite.name, summary["rows"], summary["num_tasks"]))
     if summary.get("missing_tasks"):
         print(f"incomplete rows (missing tasks): {summary['missing_tasks']}")
+    failed = [(i, c) for i, c in enumerate(codes) if c != 0]
+    if failed:
+        print(
+            f"error: workers exited with codes {dict(failed)} (worker index: code); their finished tasks are kept, "
+            "rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 1
     return 0
