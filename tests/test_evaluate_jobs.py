@@ -104,3 +104,32 @@ def test_bad_jobs_and_failing_workers_are_reported(tmp_path, capsys):
     # the rows before the failing one are done and kept; no claim is left behind
     assert sorted(p.name for p in (out / "tasks" / "random").iterdir()) == ["0000.json", "0001.json"]
     assert not list(out.glob("tasks/*/*.claim"))
+
+
+def test_ctrl_c_stops_every_worker_and_a_rerun_finishes_the_rest(tmp_path):
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=6)
+    command = [sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--jobs", "2"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.time() + 300
+    while not list(out.glob("tasks/oracle/*.json")) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: parent and workers
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted: the finished tasks are kept" in err
+    finished = {p.name: p.read_text() for p in (out / "tasks" / "oracle").glob("*.json")}
+    assert 1 <= len(finished) < 6
+    for text in finished.values():
+        json.loads(text)  # whole files only
+    rerun = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert f"row oracle: {len(finished)} of 6 tasks already done, {6 - len(finished)} to run" in rerun.stdout
+    assert all((out / "tasks" / "oracle" / name).read_text() == text for name, text in finished.items())
+    assert json.loads((out / "results.json").read_text())["missing_tasks"] == {}
+    assert not list(out.glob("tasks/*/*.claim"))
