@@ -82,3 +82,41 @@ def test_results_go_to_the_configured_loggers(tmp_path):
     (metrics,) = (tmp_path / "logs" / "bench").rglob("metrics.csv")
     text = metrics.read_text()
     assert "random/final_distance" in text and "summary/random/success_rate" in text
+
+
+@pytest.fixture
+def fresh_wandb_run():
+    """No W&B run left over from another test in this process (the logger would reuse it)."""
+    import wandb
+
+    wandb.finish()
+    yield
+    wandb.finish()
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fresh_wandb_run):
+    import yaml
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS, num_tasks=2)
+    cfg = yaml.safe_load(config.read_text())
+    cfg["num_gifs"] = 1
+    cfg["loggers"] = [
+        {"class_path": "lightning.pytorch.loggers.TensorBoardLogger", "init_args": {"save_dir": str(tmp_path / "tb"), "name": "bench"}},
+        {"class_path": "lightning.pytorch.loggers.WandbLogger", "init_args": {"save_dir": str(tmp_path / "wb"), "offline": True}},
+    ]
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config), "--jobs", str(jobs)]) == 0
+    gif = tmp_path / "out" / "gifs" / "oracle_0000.gif"
+    assert gif.is_file() and not (tmp_path / "out" / "gifs" / "oracle_0001.gif").exists()
+    (run,) = (tmp_path / "tb" / "bench").iterdir()
+    events = EventAccumulator(str(run), size_guidance={"images": 0, "scalars": 0}).Reload()
+    images = events.Tags()["images"]
+    assert images == ["oracle/rollout_filmstrip"] or events.Tags().get("tensors")  # moviepy installed: add_video
+    if images:
+        (strip,) = events.Images("oracle/rollout_filmstrip")
+        assert strip.step == 0 and strip.width > strip.height  # the frames side by side
+    assert {"oracle/success", "random/success", "summary/oracle/success_rate"} <= set(events.Tags()["scalars"])
+    media = list((tmp_path / "wb").rglob("media/videos/oracle/rollout_*.gif"))
+    assert len(media) == 1

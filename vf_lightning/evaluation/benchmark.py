@@ -11,7 +11,9 @@ with each tracker, the simulator-as-model oracle, ...) on the same tasks of a *s
 * ``results.json`` and ``results.md`` — per-row success rate with its standard error, final
   distance, improvement, planning seconds per replan step;
 * ``gifs/<row>_<index>.gif`` — real vs predicted rollouts (with designated-pixel heat maps)
-  for the first ``num_gifs`` tasks of each MPC row.
+  for the first ``num_gifs`` tasks of each MPC row; the configured loggers get them too
+  (``<row>/rollout`` at step = task index: a TensorBoard video, or a film strip without
+  moviepy; a W&B video), beside each task's metrics and the summary.
 
 ``--tasks 0:10`` runs a slice; ``--jobs n`` runs it in ``n`` worker processes that claim tasks
 one at a time (``vf_lightning.evaluation.jobs``) and merges; ``--shard_index i --num_shards n``
@@ -821,9 +823,18 @@ def _todo(cfg: BenchmarkConfig, rows: Sequence[RowConfig], indices: Sequence[int
     return out
 
 
-def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any]) -> None:
+def _gif_path(output_dir: Path, row: str, index: int) -> Path:
+    return output_dir / "gifs" / f"{row}_{index:04d}.gif"
+
+
+def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None) -> None:
+    """A finished task's metrics, and its real-vs-predicted rollout (``<row>/rollout`` at step = task index)."""
     for logger in loggers:
         logger.log_metrics({f"{row}/{k}": float(result[k]) for k in ("success", "final_distance", "improvement")}, step=index)
+    if loggers and gif is not None and gif.is_file():
+        from vf_lightning.logging.video import read_gif, send_video
+
+        send_video(loggers, f"{row}/rollout", read_gif(gif), step=index, fps=4, gif_path=gif)
 
 
 def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
@@ -882,9 +893,10 @@ def run_benchmark(
             finally:
                 if claim_tasks:
                     jobs.release(path)
-            if record is not None:
-                _write_gif(output_dir / "gifs" / f"{row.name}_{i:04d}.gif", record)
-            _log_task(loggers, row.name, i, result)
+            gif = _gif_path(output_dir, row.name, i) if record is not None else None
+            if gif is not None:
+                _write_gif(gif, record)
+            _log_task(loggers, row.name, i, result, gif)
             print(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
@@ -931,7 +943,8 @@ def run_parallel(
         for i in todo[row.name]:
             path = _task_path(output_dir, row.name, i)
             if path.is_file():
-                _log_task(loggers, row.name, i, json.loads(path.read_text()))
+                gif = _gif_path(output_dir, row.name, i)
+                _log_task(loggers, row.name, i, json.loads(path.read_text()), gif if row.mode == "mpc" and i < cfg.num_gifs else None)
     summary = _finish(cfg, shard_index, num_shards)
     _log_summary(loggers, summary)
     return summary, codes

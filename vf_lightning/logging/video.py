@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from lightning.pytorch import Callback, LightningModule, Trainer
 
-__all__ = ["PredictionVideoLogger", "designated_pixel_maps", "prediction_grid"]
+__all__ = ["PredictionVideoLogger", "designated_pixel_maps", "prediction_grid", "read_gif", "send_video"]
 
 log = logging.getLogger(__name__)
 
@@ -188,21 +188,41 @@ class PredictionVideoLogger(Callback):
             gif_path = media / f"predictions_step{step:07d}.gif"
             _write_gif(gif_path, video, self.fps)
             self.last_gif = gif_path
-        for logger in trainer.loggers:
-            name = type(logger).__name__
-            if name == "TensorBoardLogger":
-                writer = logger.experiment
-                if importlib.util.find_spec("moviepy") is not None:
-                    writer.add_video(self.tag, video.unsqueeze(0), global_step=step, fps=self.fps)
-                else:  # add_video needs moviepy: log a film strip of the frames instead
-                    strip = torch.cat(list(video), dim=-1)
-                    writer.add_image(
-                        self.tag + "_filmstrip", strip, global_step=step, dataformats="CHW"
-                    )
-            elif name == "WandbLogger":
-                logger.log_video(self.tag, videos=[str(gif_path)], step=step, format=["gif"])
-            else:
-                log.debug("logger %s has no video support; predictions saved to %s", name, gif_path)
+        send_video(trainer.loggers, self.tag, video, step, self.fps, gif_path)
+
+
+def send_video(
+    loggers: Any, tag: str, video: torch.Tensor, step: int, fps: int, gif_path: os.PathLike | None = None
+) -> None:
+    """Send ``video [T, 3, H, W]`` uint8 to each logger under ``tag`` at ``step``.
+
+    TensorBoard: ``add_video`` when moviepy is installed, else a film strip image
+    (``<tag>_filmstrip``). Weights & Biases: the GIF at ``gif_path`` (required for it).
+    Other loggers have no video support and get nothing.
+    """
+    for logger in loggers:
+        name = type(logger).__name__
+        if name == "TensorBoardLogger":
+            writer = logger.experiment
+            if importlib.util.find_spec("moviepy") is not None:
+                writer.add_video(tag, video.unsqueeze(0), global_step=step, fps=fps)
+            else:  # add_video needs moviepy: log a film strip of the frames instead
+                strip = torch.cat(list(video), dim=-1)
+                writer.add_image(tag + "_filmstrip", strip, global_step=step, dataformats="CHW")
+        elif name == "WandbLogger":
+            if gif_path is None:
+                raise ValueError(f"the W&B logger needs the video as a GIF file; none given for {tag!r}")
+            logger.log_video(tag, videos=[str(gif_path)], step=step, format=["gif"])
+        else:
+            log.debug("logger %s has no video support; %s not logged", name, tag)
+
+
+def read_gif(path: os.PathLike) -> torch.Tensor:
+    """Frames of a GIF as ``[T, 3, H, W]`` uint8 (the inverse of ``_write_gif``)."""
+    import imageio.v2 as imageio
+
+    frames = [np.asarray(f)[..., :3] for f in imageio.mimread(path)]
+    return torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).contiguous()
 
 
 def _media_dir(trainer: Trainer) -> Path:
