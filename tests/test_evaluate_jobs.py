@@ -133,3 +133,13 @@ def test_ctrl_c_stops_every_worker_and_a_rerun_finishes_the_rest(tmp_path):
     assert all((out / "tasks" / "oracle" / name).read_text() == text for name, text in finished.items())
     assert json.loads((out / "results.json").read_text())["missing_tasks"] == {}
     assert not list(out.glob("tasks/*/*.claim"))
+
+
+def test_the_parent_polls_while_its_workers_run(tmp_path):
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=2)
+    seen = []
+    codes = jobs.run_workers(["--config", str(config)], 1, poll=lambda: seen.append(len(list(out.glob("tasks/oracle/*.json")))), poll_seconds=0.5)
+    assert codes == [0]
+    # several calls while the worker started and ran (it imports torch and dm_control first), one after
+    assert len(seen) >= 3 and seen[0] == 0 and seen[-1] == 2

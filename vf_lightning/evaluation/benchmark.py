@@ -889,13 +889,13 @@ def run_benchmark(
                     runner = _RowRunner(cfg, row)
                 result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
                 result["fingerprint"] = fingerprint
+                gif = _gif_path(output_dir, row.name, i) if record is not None else None
+                if gif is not None:
+                    _write_gif(gif, record)  # before the result: whoever sees the result finds its GIF whole
                 _write_json(path, result)
             finally:
                 if claim_tasks:
                     jobs.release(path)
-            gif = _gif_path(output_dir, row.name, i) if record is not None else None
-            if gif is not None:
-                _write_gif(gif, record)
             _log_task(loggers, row.name, i, result, gif)
             print(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
@@ -937,14 +937,24 @@ def run_parallel(
     for path in job_tools.clear_stale_claims(output_dir):
         print(f"[evaluate] removed a stale claim of a finished or killed run: {path}", flush=True)
     pending = sum(not job_tools.claim_path(_task_path(output_dir, row, i)).exists() for row, v in todo.items() for i in v)
-    codes = job_tools.run_workers(argv, min(jobs, pending)) if pending else []
     loggers = _loggers(cfg)
-    for row in rows:
-        for i in todo[row.name]:
-            path = _task_path(output_dir, row.name, i)
-            if path.is_file():
-                gif = _gif_path(output_dir, row.name, i)
-                _log_task(loggers, row.name, i, json.loads(path.read_text()), gif if row.mode == "mpc" and i < cfg.num_gifs else None)
+    logged: set[tuple[str, int]] = set()
+
+    def log_finished() -> None:  # the tasks the workers have finished since the last call
+        for row in rows:
+            for i in todo[row.name]:
+                path = _task_path(output_dir, row.name, i)
+                if (row.name, i) in logged or not path.is_file():
+                    continue
+                try:
+                    result = json.loads(path.read_text())
+                except json.JSONDecodeError:
+                    continue  # a torn file of a killed worker: it is redone, and logged, later
+                gif = _gif_path(output_dir, row.name, i) if row.mode == "mpc" and i < cfg.num_gifs else None
+                _log_task(loggers, row.name, i, result, gif)
+                logged.add((row.name, i))
+
+    codes = job_tools.run_workers(argv, min(jobs, pending), poll=log_finished if loggers else None) if pending else []
     summary = _finish(cfg, shard_index, num_shards)
     _log_summary(loggers, summary)
     return summary, codes

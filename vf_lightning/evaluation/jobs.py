@@ -19,7 +19,8 @@ import os
 import socket
 import subprocess
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 __all__ = ["claim_path", "clear_stale_claims", "release", "run_workers", "try_claim"]
@@ -74,12 +75,15 @@ def clear_stale_claims(output_dir: Path) -> list[Path]:
     return removed
 
 
-def run_workers(argv: Sequence[str], jobs: int) -> list[int]:
+def run_workers(
+    argv: Sequence[str], jobs: int, poll: Callable[[], None] | None = None, poll_seconds: float = 5.0
+) -> list[int]:
     """Run ``jobs`` workers of ``python -m vf_lightning evaluate ARGV --claim_tasks true``.
 
     The workers share this process's stdout and stderr (each line names its row and task).
-    Returns their exit codes. On Ctrl-C every worker is terminated before the interrupt
-    propagates; their claims are then stale and the next run clears them.
+    ``poll`` is called every ``poll_seconds`` while they run and once after (the caller logs
+    the tasks finished so far). Returns their exit codes. On Ctrl-C every worker is terminated
+    before the interrupt propagates; a claim left behind is stale and the next run clears it.
     """
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1; got {jobs}")
@@ -87,7 +91,13 @@ def run_workers(argv: Sequence[str], jobs: int) -> list[int]:
     procs = [subprocess.Popen(command) for _ in range(jobs)]
     print(f"[evaluate] {jobs} worker{'s' if jobs != 1 else ''} started (pids {', '.join(str(p.pid) for p in procs)})", flush=True)
     try:
-        return [p.wait() for p in procs]
+        while any(p.poll() is None for p in procs):
+            time.sleep(poll_seconds)
+            if poll is not None:
+                poll()
+        if poll is not None:
+            poll()
+        return [p.returncode for p in procs]
     except BaseException:
         for p in procs:
             if p.poll() is None:
