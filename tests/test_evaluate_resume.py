@@ -96,6 +96,8 @@ def fresh_wandb_run():
 
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fresh_wandb_run):
+    import importlib.util
+
     import yaml
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -112,11 +114,13 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     assert gif.is_file() and not (tmp_path / "out" / "gifs" / "oracle_0001.gif").exists()
     (run,) = (tmp_path / "tb" / "bench").iterdir()
     events = EventAccumulator(str(run), size_guidance={"images": 0, "scalars": 0}).Reload()
-    images = events.Tags()["images"]
-    assert images == ["oracle/rollout_filmstrip"] or events.Tags().get("tensors")  # moviepy installed: add_video
-    if images:
-        (strip,) = events.Images("oracle/rollout_filmstrip")
-        assert strip.step == 0 and strip.width > strip.height  # the frames side by side
+    moviepy = importlib.util.find_spec("moviepy") is not None  # add_video (a GIF image summary), else a film strip
+    tag = "oracle/rollout" if moviepy else "oracle/rollout_filmstrip"
+    assert events.Tags()["images"] == [tag]  # the first task of the MPC row only
+    (image,) = events.Images(tag)
+    assert image.step == 0
+    if not moviepy:
+        assert image.width > image.height  # the frames side by side
     assert {"oracle/success", "random/success", "summary/oracle/success_rate"} <= set(events.Tags()["scalars"])
     media = list((tmp_path / "wb").rglob("media/videos/oracle/rollout_*.gif"))
     assert len(media) == 1

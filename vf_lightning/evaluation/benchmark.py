@@ -827,6 +827,10 @@ def _gif_path(output_dir: Path, row: str, index: int) -> Path:
     return output_dir / "gifs" / f"{row}_{index:04d}.gif"
 
 
+def _records_gif(cfg: BenchmarkConfig, row: RowConfig, index: int) -> bool:
+    return row.mode == "mpc" and index < cfg.num_gifs
+
+
 def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None) -> None:
     """A finished task's metrics, and its real-vs-predicted rollout (``<row>/rollout`` at step = task index)."""
     for logger in loggers:
@@ -887,7 +891,7 @@ def run_benchmark(
                     continue  # another worker finished it after this one listed it
                 if runner is None:
                     runner = _RowRunner(cfg, row)
-                result, record = runner.run(i, record_gif=row.mode == "mpc" and i < cfg.num_gifs)
+                result, record = runner.run(i, record_gif=_records_gif(cfg, row, i))
                 result["fingerprint"] = fingerprint
                 gif = _gif_path(output_dir, row.name, i) if record is not None else None
                 if gif is not None:
@@ -923,8 +927,8 @@ def run_parallel(
 ) -> tuple[dict[str, Any], list[int]]:
     """``--jobs N``: check the selection, clear stale claims, run up to N workers, merge.
 
-    Returns the summary and the workers' exit codes. The finished tasks are logged to the
-    configured loggers here, once, after the workers exit.
+    Returns the summary and the workers' exit codes. The workers log nothing: this process
+    logs each task to the configured loggers once, as its result file appears.
     """
     from vf_lightning.evaluation import jobs as job_tools
 
@@ -950,7 +954,7 @@ def run_parallel(
                     result = json.loads(path.read_text())
                 except json.JSONDecodeError:
                     continue  # a torn file of a killed worker: it is redone, and logged, later
-                gif = _gif_path(output_dir, row.name, i) if row.mode == "mpc" and i < cfg.num_gifs else None
+                gif = _gif_path(output_dir, row.name, i) if _records_gif(cfg, row, i) else None
                 _log_task(loggers, row.name, i, result, gif)
                 logged.add((row.name, i))
 
