@@ -811,8 +811,15 @@ def _selected_rows(cfg: BenchmarkConfig, only: Sequence[str] | None) -> list[Row
     return [r for r in cfg.rows if r.name in only]
 
 
-def _todo(cfg: BenchmarkConfig, rows: Sequence[RowConfig], indices: Sequence[int], report: bool = True) -> dict[str, list[int]]:
-    """Per row, the selected tasks without a finished result (checks the finished ones' fingerprints)."""
+def _todo(
+    cfg: BenchmarkConfig, tasks: str | None, shard_index: int, num_shards: int, only: Sequence[str] | None, report: bool = True
+) -> tuple[list[RowConfig], dict[str, list[int]]]:
+    """The selected rows and, per row, the selected tasks without a finished result.
+
+    Checks the finished results' fingerprints (a file of another configuration is an error).
+    """
+    rows = _selected_rows(cfg, only)
+    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
     output_dir = Path(cfg.output_dir)
     out = {}
     for row in rows:
@@ -820,7 +827,7 @@ def _todo(cfg: BenchmarkConfig, rows: Sequence[RowConfig], indices: Sequence[int
         if report:
             print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
         out[row.name] = todo
-    return out
+    return rows, out
 
 
 def _gif_path(output_dir: Path, row: str, index: int) -> Path:
@@ -875,10 +882,8 @@ def run_benchmark(
 
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
-    rows = _selected_rows(cfg, only)
+    rows, todo = _todo(cfg, tasks, shard_index, num_shards, only, report=not claim_tasks)
     output_dir = Path(cfg.output_dir)
-    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
-    todo = _todo(cfg, rows, indices, report=not claim_tasks)
     loggers = [] if claim_tasks else _loggers(cfg)
     for row in rows:
         runner = None  # built on the first task this process runs (a worker may win none of the row's)
@@ -934,10 +939,8 @@ def run_parallel(
 
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1; got {jobs}")
-    rows = _selected_rows(cfg, only)
+    rows, todo = _todo(cfg, tasks, shard_index, num_shards, only)
     output_dir = Path(cfg.output_dir)
-    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
-    todo = _todo(cfg, rows, indices)
     for path in job_tools.clear_stale_claims(output_dir):
         print(f"[evaluate] removed a stale claim of a finished or killed run: {path}", flush=True)
     pending = sum(not job_tools.claim_path(_task_path(output_dir, row, i)).exists() for row, v in todo.items() for i in v)
