@@ -194,6 +194,39 @@ def test_scratch_action_map_config_is_the_fine_tune_chains_end_state(tmp_path):
     assert cfg["trainer"]["max_steps"] == 2600
 
 
+def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_output(tmp_path):
+    """configs/dna_action_maps_scratch.yaml, layered last on the SNA planning stack, trains the
+    multiobj suite's DNA row exactly like the SNA row's predictor: every data, model and
+    trainer setting is the same except ``variant: dna`` and the output folder, and no callback
+    writes into the SNA run's folder."""
+    import yaml
+
+    sna = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+
+    def composed(configs):
+        cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+        proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return yaml.safe_load(proc.stdout)
+
+    a, b = composed(sna), composed([*sna, "configs/dna_action_maps_scratch.yaml"])
+    assert a["model"]["init_args"]["net"]["init_args"]["variant"] == "sna"
+    assert b["model"]["init_args"]["net"]["init_args"]["variant"] == "dna"
+    assert b["trainer"]["default_root_dir"] == "outputs/dna_action_maps"
+    dirs = [cb["init_args"]["dirpath"] for cb in b["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_action_maps/") for d in dirs)
+    assert b["trainer"]["logger"]["init_args"]["save_dir"] == "outputs/dna_action_maps"
+    # The same callbacks apart from their folders.
+    strip = lambda cbs: [{**cb, "init_args": {k: v for k, v in cb.get("init_args", {}).items() if k != "dirpath"}} for cb in cbs]
+    assert strip(a["trainer"]["callbacks"]) == strip(b["trainer"]["callbacks"])
+    for cfg in (a, b):
+        cfg["model"]["init_args"]["net"]["init_args"].pop("variant")
+        for key in ("default_root_dir", "logger", "callbacks"):
+            cfg["trainer"].pop(key)
+    assert a == b
+
+
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
     """Lightning would parse the checkpoint's hyperparameters over the command line; ours keeps
     the command line's and names each difference."""
@@ -220,6 +253,8 @@ def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
         ["configs/sna.yaml", "configs/sna_planning.yaml"],
         ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml"],
         ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"],
+        ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml",
+         "configs/dna_action_maps_scratch.yaml"],
     ],
     ids=lambda c: "+".join(Path(p).stem for p in c),
 )

@@ -55,7 +55,9 @@ rows:
     tracker: predictor
     cost: {name: pixel_distance, final_step_weight: 10.0}
   - name: dna
-    checkpoint: outputs/dna/checkpoints/last.ckpt   # fit --config configs/dna.yaml
+    # The planning SNA stack with variant dna (configs/dna_action_maps_scratch.yaml, layered
+    # last): same data, schedule and 2600 steps as the SNA row's predictor.
+    checkpoint: outputs/dna_action_maps/checkpoints/last.ckpt
     tracker: predictor
     cost: {name: pixel_distance, final_step_weight: 10.0}
   - name: simulator_oracle
