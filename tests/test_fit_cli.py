@@ -218,7 +218,8 @@ def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_outp
     assert dirs and all(d.startswith("outputs/dna_action_maps/") for d in dirs)
     assert b["trainer"]["logger"]["init_args"]["save_dir"] == "outputs/dna_action_maps"
     # The same callbacks apart from their folders.
-    strip = lambda cbs: [{**cb, "init_args": {k: v for k, v in cb.get("init_args", {}).items() if k != "dirpath"}} for cb in cbs]
+    def strip(cbs):
+        return [{**cb, "init_args": {k: v for k, v in cb.get("init_args", {}).items() if k != "dirpath"}} for cb in cbs]
     assert strip(a["trainer"]["callbacks"]) == strip(b["trainer"]["callbacks"])
     for cfg in (a, b):
         cfg["model"]["init_args"]["net"]["init_args"].pop("variant")
