@@ -13,6 +13,11 @@ by more than 1 px:
 * **gripper**: the same for a pixel started on the fingertip (``gripper_track``); plus the
   correlation, across windows, of its predicted and true displacement at the last frame
   (mean removed: 1 = it knows where each action takes the gripper, 0 = it does not).
+* **still objects**: for an object that stays within 1 px all window, how far the predicted
+  pixel drifts from it (mean over the predicted frames, and at the last), over all still
+  objects and split by whether the true fingertip came within ``--near_px`` of it in that view
+  (the gripper passed over it: occluded it, or touched it without moving it). This is the
+  paper's SNA-vs-DNA question (Table 1): does the pixel survive an occlusion?
 * **gripper in the images**: the centroid of the dark grey (gripper) pixels of the front view,
   predicted against real, at predicted frames 2, 3, 7 and 14: the correlation of their
   displacements with the true fingertip's. On real frames this centroid follows the fingertip
@@ -57,9 +62,11 @@ def gripper_centroid(image: torch.Tensor) -> torch.Tensor | None:
     return torch.stack(((dark * rows).sum() / dark.sum(), (dark * cols).sum() / dark.sum()))
 
 
-def evaluate(module: VideoPredictionModule, dataset: PlayWindowDataset, windows: int, batch_size: int = 4) -> dict:
+def evaluate(module: VideoPredictionModule, dataset: PlayWindowDataset, windows: int, batch_size: int = 4,
+             near_px: float = 4.0) -> dict:
     c = module.net.context_frames
     points: dict[str, list] = {"objects": [], "gripper": []}
+    still: list = []
     centroids: list = []
     with torch.no_grad():
         for s in range(0, min(windows, len(dataset)), batch_size):
@@ -81,6 +88,15 @@ def evaluate(module: VideoPredictionModule, dataset: PlayWindowDataset, windows:
                             continue
                         t_disp = true[i, -1, v, p] - start[i, v, p]
                         if t_disp.norm() <= 1.0:
+                            if p < n_obj and (true[i, :, v, p] - start[i, v, p]).norm(dim=-1).max() <= 1.0:
+                                # A still object: how far its predicted pixel drifts, and whether
+                                # the true fingertip came within near_px of it (passed over it,
+                                # occluding it in this view, or touched it without moving it).
+                                drift = (pred[i, :, v, p] - start[i, v, p]).norm(dim=-1)
+                                tip_seen = visible[i, c:, v, n_obj].bool()
+                                tip_gap = (true[i, :, v, n_obj] - start[i, v, p]).norm(dim=-1)[tip_seen]
+                                near = bool(len(tip_gap) and tip_gap.min() <= near_px)
+                                still.append((drift.mean().item(), drift[-1].item(), near))
                             continue
                         error = (pred[i, :, v, p] - true[i, :, v, p]).norm(dim=-1).mean().item()
                         static = (start[i, v, p][None] - true[i, :, v, p]).norm(dim=-1).mean().item()
@@ -110,6 +126,12 @@ def evaluate(module: VideoPredictionModule, dataset: PlayWindowDataset, windows:
             "predicted_displacement_px": float(np.linalg.norm(p_disp, axis=1).mean()),
             "displacement_corr": correlation(p_disp, t_disp),
         }
+    for name, pick in (("still_objects", None), ("still_objects_gripper_near", True), ("still_objects_gripper_away", False)):
+        rows = [r for r in still if pick is None or r[2] == pick]
+        if rows:
+            a = np.array([r[:2] for r in rows])
+            report[name] = {"n": len(rows), "mean_drift_px": float(a[:, 0].mean()), "final_drift_px": float(a[:, 1].mean()),
+                            "near_px": near_px}
     a = np.array(centroids)
     report["gripper_in_images"] = {}
     for f in FRAMES:
@@ -151,6 +173,8 @@ def main() -> None:
     p.add_argument("--windows", type=int, default=80, help="held-out windows (and training windows with --train_too)")
     p.add_argument("--train_too", action="store_true", help="also score as many training trajectories (underfit or overfit?)")
     p.add_argument("--png", default=None)
+    p.add_argument("--near_px", type=float, default=4.0,
+                   help="a still object counts as passed over when the true fingertip comes this close (px) in a view")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write the report as JSON")
     args = p.parse_args()
@@ -161,12 +185,12 @@ def main() -> None:
     dm.setup("fit")
     common = dict(directory=dm.data_dir, window=dm.sequence_length, views=dm.view_indices, random_windows=False, seed=1,
                   object_tracks=True, gripper_track=True, camera_matrices=True)
-    report = {"checkpoint": args.checkpoint, "held_out": evaluate(module, PlayWindowDataset(trajectories=dm.val_trajectories, **common), args.windows)}
+    report = {"checkpoint": args.checkpoint, "held_out": evaluate(module, PlayWindowDataset(trajectories=dm.val_trajectories, **common), args.windows, near_px=args.near_px)}
     if args.train_too:
         rng = np.random.default_rng(0)
         picked = rng.choice(len(dm.train_trajectories), size=len(dm.val_trajectories), replace=False)
         train = PlayWindowDataset(trajectories=[dm.train_trajectories[i] for i in picked], **common)
-        report["train"] = evaluate(module, train, args.windows)
+        report["train"] = evaluate(module, train, args.windows, near_px=args.near_px)
     if args.png:
         save_png(module, PlayWindowDataset(trajectories=dm.val_trajectories, **common), args.png)
     print(json.dumps(report, indent=2))
