@@ -4,8 +4,9 @@
 # (multiobj.yaml: the paper's CEM, M = 200, every step). The push play data has two objects
 # and both cameras (configs/collect/push.yaml), so a predictor trained by the default configs
 # plans in its own training scene here. Results: benchmarks/planning_results.md.
-#   python -m vf_lightning evaluate --config configs/benchmark/multiobj_cpu.yaml --tasks 0:10 \
-#       --only '[random, simulator_oracle, sna]' --predictor.checkpoint CKPT --jobs 2
+#   python -m vf_lightning evaluate --config configs/benchmark/multiobj_cpu.yaml --tasks 0:20 \
+#       --only '[random, simulator_oracle, sna, dna]' --predictor.checkpoint CKPT --jobs 2
+# (the dna row reads its own checkpoint below: train it with configs/dna_action_maps_scratch.yaml)
 suite:
   name: multiobj
   families:
