@@ -20,6 +20,16 @@ CONFIG = Path(__file__).parent / "configs" / "sna_tiny.yaml"
 REPO = Path(__file__).resolve().parents[1]
 
 
+def print_config(configs: list[str], env: dict | None = None) -> dict:
+    """The config ``fit --config C1 --config C2 ... --print_config`` resolves, parsed."""
+    import yaml
+
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    env = dict(os.environ, PYTHONPATH=str(REPO)) if env is None else env
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return yaml.safe_load(proc.stdout)
+
 def run_fit(cwd: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess:
     env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
     env.setdefault("MUJOCO_GL", "egl")
@@ -132,17 +142,13 @@ def test_ddp_two_cpu_processes(run_dir):
 def test_gpu_planning_config_writes_where_the_device_returns_files(tmp_path, out):
     """configs/sna_planning_gpu.yaml (benchmarks/device/train_sna_gpu.sh) puts every output under
     $OUT when it is set (the device folder whose files come back), else under outputs/sna_gpu."""
-    import yaml
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
     env.pop("OUT", None)
     if out is not None:
         env["OUT"] = str(tmp_path / out)
     configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_planning_gpu.yaml"]
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    cfg = yaml.safe_load(proc.stdout)
+    cfg = print_config(configs, env)
     root = str(tmp_path / out) if out is not None else "outputs/sna_gpu"
     trainer = cfg["trainer"]
     assert trainer["accelerator"] == "gpu" and trainer["default_root_dir"] == root
@@ -158,14 +164,10 @@ def test_gpu_action_map_overlay_adds_the_maps_and_keeps_the_device_outputs(tmp_p
     """configs/sna_action_maps_gpu.yaml, layered last on the device run's configs
     (benchmarks/device/README.md), turns the maps and the camera matrices on and changes only
     the loss weights it names."""
-    import yaml
 
     env = dict(os.environ, PYTHONPATH=str(REPO), OUT=str(tmp_path / "device_out"))
     configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_planning_gpu.yaml", "configs/sna_action_maps_gpu.yaml"]
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    cfg = yaml.safe_load(proc.stdout)
+    cfg = print_config(configs, env)
     model, data = cfg["model"]["init_args"], cfg["data"]["init_args"]
     assert model["net"]["init_args"]["action_map_sigma"] == 1.5 and data["camera_matrices"] is True
     assert model["track_still_weight"] == 2.0 and model["gripper_track_weight"] == 0.0002
@@ -177,14 +179,9 @@ def test_scratch_action_map_config_is_the_fine_tune_chains_end_state(tmp_path):
     """configs/sna_action_maps_scratch.yaml, layered last on the CPU planning configs, trains
     the action-map predictor from step 0 with the loss weights session 13 settled on (not the
     fine-tune's), scheduled sampling from teacher forcing, and the from-scratch learning rate."""
-    import yaml
 
     configs = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"]
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    cfg = yaml.safe_load(proc.stdout)
+    cfg = print_config(configs)
     model, data = cfg["model"]["init_args"], cfg["data"]["init_args"]
     assert model["net"]["init_args"]["action_map_sigma"] == 1.5 and model["net"]["init_args"]["action_film"] is True
     assert (model["track_weight"], model["track_still_weight"], model["gripper_track_weight"]) == (0.003, 2.0, 0.0002)
@@ -199,18 +196,9 @@ def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_outp
     multiobj suite's DNA row exactly like the SNA row's predictor: every data, model and
     trainer setting is the same except ``variant: dna`` and the output folder, and no callback
     writes into the SNA run's folder."""
-    import yaml
 
     sna = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"]
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-
-    def composed(configs):
-        cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
-        proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-        assert proc.returncode == 0, proc.stderr[-3000:]
-        return yaml.safe_load(proc.stdout)
-
-    a, b = composed(sna), composed([*sna, "configs/dna_action_maps_scratch.yaml"])
+    a, b = print_config(sna), print_config([*sna, "configs/dna_action_maps_scratch.yaml"])
     assert a["model"]["init_args"]["net"]["init_args"]["variant"] == "sna"
     assert b["model"]["init_args"]["net"]["init_args"]["variant"] == "dna"
     assert b["trainer"]["default_root_dir"] == "outputs/dna_action_maps"
@@ -264,13 +252,8 @@ def test_shipped_configs_save_the_final_weights(configs):
     when ``max_steps`` ends the run (session 17: the registration config saved every 300 steps
     of 2000, so its last 200 steps were lost). Each shipped stack's ``last.ckpt`` callback must
     fire on the final step."""
-    import yaml
 
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    trainer = yaml.safe_load(proc.stdout)["trainer"]
+    trainer = print_config(configs)["trainer"]
     max_steps = trainer["max_steps"]
     savers = [
         cb["init_args"]
