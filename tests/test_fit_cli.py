@@ -191,14 +191,25 @@ def test_scratch_action_map_config_is_the_fine_tune_chains_end_state(tmp_path):
     assert cfg["trainer"]["max_steps"] == 2600
 
 
-def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_output(tmp_path):
+PLANNING_STACK = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml",
+                  "configs/sna_action_maps_scratch.yaml"]
+
+
+@pytest.fixture(scope="module")
+def planning_stacks() -> tuple[dict, dict]:
+    """The resolved SNA planning stack and the same with configs/dna_action_maps_scratch.yaml last."""
+    return print_config(PLANNING_STACK), print_config([*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml"])
+
+
+def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_output(planning_stacks):
     """configs/dna_action_maps_scratch.yaml, layered last on the SNA planning stack, trains the
     multiobj suite's DNA row exactly like the SNA row's predictor: every data, model and
     trainer setting is the same except ``variant: dna`` and the output folder, and no callback
     writes into the SNA run's folder."""
 
-    sna = ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"]
-    a, b = print_config(sna), print_config([*sna, "configs/dna_action_maps_scratch.yaml"])
+    import copy
+
+    a, b = copy.deepcopy(planning_stacks)
     assert a["model"]["init_args"]["net"]["init_args"]["variant"] == "sna"
     assert b["model"]["init_args"]["net"]["init_args"]["variant"] == "dna"
     assert b["trainer"]["default_root_dir"] == "outputs/dna_action_maps"
@@ -214,6 +225,31 @@ def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_outp
         for key in ("default_root_dir", "logger", "callbacks"):
             cfg["trainer"].pop(key)
     assert a == b
+
+
+def last_checkpoint(cfg: dict) -> str:
+    """Where a resolved fit config's ``save_last`` ModelCheckpoint writes ``last.ckpt``."""
+    dirs = {cb["init_args"]["dirpath"] for cb in cfg["trainer"]["callbacks"] if cb.get("init_args", {}).get("save_last")}
+    assert len(dirs) == 1, dirs
+    return f"{dirs.pop()}/last.ckpt"
+
+
+def test_cpu_benchmarks_read_the_checkpoints_the_planning_stacks_write(planning_stacks):
+    """``evaluate --config configs/benchmark/push_cpu.yaml`` without overrides plans with the DNA
+    planning predictor (session 22), and multiobj_cpu.yaml's sna and dna rows read the SNA and
+    DNA stacks' ``last.ckpt``: a fresh checkout that trains with the documented commands
+    evaluates what it trained, not a stale or missing path."""
+    import yaml
+
+    sna, dna = (last_checkpoint(cfg) for cfg in planning_stacks)
+    assert sna == "outputs/sna_action_maps/checkpoints/last.ckpt"
+    assert dna == "outputs/dna_action_maps/checkpoints/last.ckpt"
+    push = yaml.safe_load((REPO / "configs/benchmark/push_cpu.yaml").read_text())
+    assert push["predictor"]["checkpoint"] == dna
+    multiobj = yaml.safe_load((REPO / "configs/benchmark/multiobj_cpu.yaml").read_text())
+    rows = {row["name"]: row for row in multiobj["rows"]}
+    assert multiobj["predictor"]["checkpoint"] == sna and "checkpoint" not in rows["sna"]
+    assert rows["dna"]["checkpoint"] == dna
 
 
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):

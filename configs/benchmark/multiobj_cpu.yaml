@@ -5,7 +5,7 @@
 # and both cameras (configs/collect/push.yaml), so a predictor trained by the default configs
 # plans in its own training scene here. Results: benchmarks/planning_results.md.
 #   python -m vf_lightning evaluate --config configs/benchmark/multiobj_cpu.yaml --tasks 0:20 \
-#       --only '[random, simulator_oracle, sna, dna]' --predictor.checkpoint CKPT --jobs 2
+#       --only '[random, simulator_oracle, sna, dna]' --jobs 2
 # (the dna row reads its own checkpoint below: train it with configs/dna_action_maps_scratch.yaml)
 suite:
   name: multiobj
@@ -21,7 +21,9 @@ env:
   cameras: [front, side]
   action_space: xy
 predictor:
-  checkpoint: outputs/sna/checkpoints/last.ckpt
+  # The sna row's predictor: the SNA planning stack (configs/sna_action_maps_scratch.yaml
+  # layered last), trained like the dna row's below.
+  checkpoint: outputs/sna_action_maps/checkpoints/last.ckpt
   device: cpu
   precision: auto
   conv_backend: auto

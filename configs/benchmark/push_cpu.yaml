@@ -26,7 +26,14 @@ env:
   cameras: [front, side]
   action_space: xy
 predictor:
-  checkpoint: outputs/sna/checkpoints/last.ckpt
+  # The push planning predictor: DNA trained by the SNA planning stack (fit --config
+  # configs/sna.yaml --config configs/sna_planning.yaml --config configs/sna_action_maps.yaml
+  # --config configs/sna_action_maps_scratch.yaml --config configs/dna_action_maps_scratch.yaml;
+  # 63 min on 2 cores). Session 22, all 50 tasks, registration row: DNA 28 % against the SNA
+  # of the same stack (outputs/sna_action_maps/checkpoints/last.ckpt) 16 %, paired +12 +- 8
+  # points (p 0.21), half the wrong-way pushes, 9.9 s per replan against 14.5
+  # (benchmarks/planning_results.md). The SNA predictor: --predictor.checkpoint PATH.
+  checkpoint: outputs/dna_action_maps/checkpoints/last.ckpt
   device: cpu
   precision: auto            # bf16 autocast where native (~1.7x on AMX CPUs), else fp32 ("32", "bf16")
   conv_backend: auto         # fp32 on CPU: oneDNN off (1.2x on AVX2); bf16: oneDNN ("onednn", "native")
