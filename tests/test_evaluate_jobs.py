@@ -112,7 +112,10 @@ def test_ctrl_c_stops_every_worker_and_a_rerun_finishes_the_rest(tmp_path):
     import time
 
     out = tmp_path / "out"
-    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=6)
+    # 40 steps a task: the interrupt must land before the last task ends. At 6 steps (tasks well
+    # under a second) a CI run beside a 2-job benchmark saw every task finish before the
+    # starved poll loop sent Ctrl-C (session 22: exit 0, not 130).
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=40)
     command = [sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--jobs", "2"]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 300
