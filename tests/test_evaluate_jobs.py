@@ -112,12 +112,13 @@ def test_ctrl_c_stops_every_worker_and_a_rerun_finishes_the_rest(tmp_path):
     import time
 
     out = tmp_path / "out"
-    # 40 steps a task: the interrupt must land before the last task ends. At 6 steps (tasks well
-    # under a second) a CI run beside a 2-job benchmark saw every task finish before the
-    # starved poll loop sent Ctrl-C (session 22: exit 0, not 130).
-    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=40)
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=6)
     command = [sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--jobs", "2"]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # A terminal's Ctrl-C reaches a process whose SIGINT is at its default. A test run started in
+    # the background of a non-interactive shell (`cmd &`) inherits SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler, so the run would finish with 0 (session 22): restore it.
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     while not list(out.glob("tasks/oracle/*.json")) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.2)
