@@ -106,3 +106,26 @@ def write_config(path: Path, output_dir: Path, rows: list[dict], checkpoint: Pat
         cfg["predictor"] = {"checkpoint": str(checkpoint)}
     path.write_text(yaml.safe_dump(cfg))
     return path
+
+
+def tiny_caml_checkpoint(directory: Path, size: tuple[int, int] = (48, 64)) -> Path:
+    """Meta-train a 4-channel CAML classifier for one step on random task batches; save its checkpoint."""
+    from lightning.pytorch import Trainer
+
+    from vf_lightning.models.caml_module import CAMLModule
+
+    torch.manual_seed(0)
+    module = CAMLModule(conv_channels=(4, 4, 4), fc_widths=(8,), test_inner_steps=1, learn_inner_lr=True)
+    batch = {
+        "support": torch.rand(2, 2, 3, *size),
+        "query": torch.rand(2, 2, 3, *size),
+        "query_labels": torch.tensor([[1.0, 0.0], [0.0, 1.0]]),
+    }
+    trainer = Trainer(
+        max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, accelerator="cpu", num_sanity_val_steps=0, limit_val_batches=0,
+    )
+    trainer.fit(module, train_dataloaders=DataLoader([batch], batch_size=None))
+    path = Path(directory) / "tiny_caml.ckpt"
+    trainer.save_checkpoint(path)
+    return path

@@ -127,6 +127,42 @@ def test_learned_inner_lr_gets_a_gradient():
     assert caml.log_inner_lrs.grad is not None and caml.log_inner_lrs.grad.abs().sum() > 0
 
 
+def test_distance_head_step_moves_the_centre_to_the_examples_and_raises_their_logits():
+    torch.manual_seed(0)
+    net = GoalClassifier(conv_channels=(4, 4, 4), strides=(1, 1, 1), fc_widths=(6,), head="distance")
+    caml = CAML(net, inner_lr=0.5).eval()
+    support = dot_tasks(1, 5, 1, torch.Generator().manual_seed(0))[0][0]
+    with torch.no_grad():
+        hidden = net.fc[:-1](net.feature_points(support))  # [K, 6] features the head sees
+    fast = caml.adapt(support, num_steps=1)
+    centre0, centre1 = net.fc[-1].centre.detach(), fast["fc.2.centre"]
+    # the positives' gradient points the centre at their mean feature
+    step = centre1 - centre0
+    to_mean = hidden.mean(0) - centre0
+    assert torch.nn.functional.cosine_similarity(step, to_mean, dim=0) > 0.9
+    assert (caml.predict(support, fast) > caml.predict(support)).all()
+    with pytest.raises(ValueError, match="head must be 'linear' or 'distance'"):
+        GoalClassifier(head="cosine")
+
+
+def test_fc_inner_parameters_adapt_only_the_fully_connected_layers():
+    caml = tiny_caml(inner_parameters="fc", learn_inner_lr=True)
+    support, query, labels, _ = dot_tasks(2, 5, 2, torch.Generator().manual_seed(0))
+    theta = dict(caml.classifier.named_parameters())
+    for mode in ("eval", "train"):
+        getattr(caml, mode)()
+        fast = caml.adapt(support[0], num_steps=2)
+        assert set(fast) == set(theta)
+        for n in theta:
+            changed = not torch.equal(fast[n].detach(), theta[n].detach())
+            assert changed == n.startswith("fc."), n
+    # meta-gradients still reach the (unadapted) convolutions through the features
+    caml.train().meta_loss(support, query, labels)["loss"].backward()
+    assert caml.classifier.convs[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="inner_parameters must be 'all' or 'fc', got 'conv'"):
+        tiny_caml(inner_parameters="conv")
+
+
 # ---------------------------------------------------------------------- meta-training
 @pytest.fixture(scope="module")
 def trained() -> CAML:

@@ -168,6 +168,26 @@ def test_image_mse_minimal_at_goal_image_and_ranks():
         ImageMSECost()(Rollout(torch.zeros(3, 4, 2), images=imgs), Goal(goal_images=goal_img[:, :1]))
 
 
+def test_image_mse_to_the_nearest_example_is_minimal_at_any_example():
+    g = torch.Generator().manual_seed(1)
+    examples = torch.rand(3, 1, 3, H, W, generator=g)  # [K, V, C, H, W]
+    other = torch.rand(1, 3, H, W, generator=g)
+    half = 0.5 * examples[2] + 0.5 * other
+    imgs = torch.stack([x.expand(4, 1, 3, H, W) for x in (examples[0], examples[2], half, other)])  # [M=4, T, ...]
+    cost = ImageMSECost(reference="nearest_example")
+    c = cost(Rollout(torch.zeros(4, 4, 2), images=imgs), Goal(goal_examples=examples))
+    assert c[0] == 0 and c[1] == 0 and 0 < c[2] < c[3]
+    # the goal image alone would score the second example as far as a random image
+    c_goal = ImageMSECost()(Rollout(torch.zeros(4, 4, 2), images=imgs), Goal(goal_images=examples[0]))
+    assert c_goal[0] == 0 and c_goal[1] > c_goal[2]
+    with pytest.raises(ValueError, match="goal_examples"):
+        cost(Rollout(torch.zeros(4, 4, 2), images=imgs), Goal(goal_images=examples[0]))
+    with pytest.raises(ValueError, match="must match"):
+        cost(Rollout(torch.zeros(4, 4, 2), images=imgs), Goal(goal_examples=examples[:, :, :1]))
+    with pytest.raises(ValueError, match="reference must be"):
+        ImageMSECost(reference="closest")
+
+
 def test_costs_load_through_the_registry():
     assert isinstance(registry.build("costs", {"name": "pixel_distance", "final_step_weight": 5.0}), PixelDistanceCost)
     assert isinstance(registry.build("costs", "registration"), RegistrationCost)

@@ -272,6 +272,52 @@ def test_task_specs_shapes_and_goal_image(family):
 
 @render
 @needs_gl
+def test_relative_task_gives_five_examples_of_its_arrangement_and_restores_the_scene():
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=2, cameras=("front",), seed=0)
+    spec = tasks.make_task("relative", env, seed=3005)
+    assert spec.goal_examples.shape == (5, 1, 48, 64, 3) and spec.goal_examples.dtype == np.uint8
+    # every example shows A in the task's direction of B, 0.1-0.18 m apart, at its own place
+    xy = spec.info["goal_example_object_xy"]
+    for a, b in xy:
+        assert tasks.direction_sector(a - b) == spec.direction
+        assert 0.1 - 1e-6 <= np.linalg.norm(a - b) <= 0.18 + 1e-6
+    assert len({tuple(np.round(p[1], 3)) for p in xy}) == 5
+    assert all(np.abs(e.astype(int) - spec.goal_images.astype(int)).sum() > 0 for e in spec.goal_examples)
+    # rendering them left the task's start scene exactly as it was
+    np.testing.assert_array_equal(env.render(), spec.start_images)
+    again = tasks.make_task("relative", env, seed=3005)
+    np.testing.assert_array_equal(again.goal_examples, spec.goal_examples)  # deterministic per seed
+    assert tasks.make_task("relative", env, seed=3005, num_goal_examples=0).goal_examples is None
+    assert tasks.make_task("push", env, seed=3005).goal_examples is None
+    with pytest.raises(ValueError, match="num_goal_examples must be >= 0"):
+        tasks.make_task("relative", env, seed=3005, num_goal_examples=-1)
+    with pytest.raises(ValueError, match=r"example_distance_range must satisfy 0.05 <= min <= max <= 0.2 m.*0.3"):
+        tasks.make_task("relative", env, seed=3005, example_distance_range=(0.1, 0.3))
+
+
+@render
+@needs_gl
+def test_place_arrangement_poses_the_pair_in_the_direction_and_rejects_a_bad_one():
+    from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
+    from vf_lightning.envs.tasks import direction_sector
+
+    env = make_env(num_objects=2, cameras=("front",), seed=1)
+    env.reset(seed=1)
+    rng = np.random.RandomState(0)
+    for d in range(len(DIRECTIONS)):
+        rec = place_arrangement(env, d, rng, distance_range=(0.12, 0.16), angle_jitter_deg=10.0)
+        gt = env.ground_truth()
+        np.testing.assert_allclose(gt.object_positions[:2, :2], rec["object_xy"], atol=1e-5)
+        assert direction_sector(rec["object_xy"][0] - rec["object_xy"][1]) == d
+        assert gt.object_visible[:2, 0].all() and rec["num_distractors"] == 0
+    with pytest.raises(ValueError, match="direction must be an index in 0..7, got 8"):
+        place_arrangement(env, 8, rng)
+
+
+@render
+@needs_gl
 def test_scripted_plan_reaches_and_pushes_the_block_without_stepping():
     from vf_lightning.envs import tasks
 

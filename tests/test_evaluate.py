@@ -93,6 +93,50 @@ def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_
     assert not (out / "gifs").exists()
 
 
+def test_relative_rows_plan_with_the_tasks_examples_and_the_simulator_renders_for_the_classifier(tmp_path, tiny_checkpoint):
+    from evaluate_helpers import tiny_caml_checkpoint
+
+    caml = tiny_caml_checkpoint(tmp_path)
+    rows = [
+        # the simulator as the model with an image-only cost: it must render its futures
+        {"name": "simulator_classifier", "model": "simulator", "cost": {"name": "classifier", "checkpoint": str(caml), "mode": "neg_log"}},
+        {"name": "pixel_error", "cost": {"name": "image_mse", "reference": "nearest_example"}},
+    ]
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "rel.yaml", out, rows, tiny_checkpoint)
+    cfg = yaml.safe_load(config.read_text())
+    cfg["suite"]["families"] = [{"name": "relative", "num_tasks": 2, "options": {"num_goal_examples": 3}}]
+    cfg["env"]["num_objects"] = 2
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config), "--tasks", "0"]) == 0
+    for row in ("simulator_classifier", "pixel_error"):
+        task = json.loads((out / "tasks" / row / "0000.json").read_text())
+        assert task["family"] == "relative" and task["num_replans"] == 2 and task["planning_seconds"] > 0
+        # the arrangement asked for and reached, at the start and the end
+        assert 0 <= task["direction"] < 8 and 0 <= task["final_direction_reached"] < 8
+        assert task["success"] == (task["final_direction_reached"] == task["direction"] and 0.05 <= task["final_pair_distance"] <= 0.2)
+        assert task["initial_success"] == (task["initial_direction_reached"] == task["direction"] and 0.05 <= task["initial_pair_distance"] <= 0.2)
+
+
+def test_goal_examples_are_the_tasks_own_or_its_goal_image():
+    import numpy as np
+    import torch
+
+    from vf_lightning.envs import make_env
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.evaluation.benchmark import goal_examples_of
+
+    env = make_env(num_objects=2, cameras=("front",), seed=0)
+    rel = env_tasks.make_task("relative", env, seed=3000)
+    ex = goal_examples_of(rel, None)
+    assert ex.shape == (5, 1, 3, 48, 64) and ex.dtype == torch.float32
+    np.testing.assert_allclose(ex[2, 0].permute(1, 2, 0).numpy() * 255.0, rel.goal_examples[2, 0], atol=1e-3)
+    push = env_tasks.make_task("push", env, seed=1000)
+    goal = torch.as_tensor(push.goal_images).permute(0, 3, 1, 2).float() / 255.0
+    assert torch.equal(goal_examples_of(push, goal), goal.unsqueeze(0))
+    assert goal_examples_of(push, None) is None
+
+
 def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_checkpoint):
     out = tmp_path / "out"
     config = write_config(tmp_path / "rel.yaml", out, [{"name": "pixel_error", "cost": {"name": "image_mse"}}], tiny_checkpoint)

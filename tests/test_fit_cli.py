@@ -252,6 +252,25 @@ def test_cpu_benchmarks_read_the_checkpoints_the_planning_stacks_write(planning_
     assert rows["dna"]["checkpoint"] == dna
 
 
+def test_relative_benchmarks_read_the_checkpoints_the_caml_and_dsae_configs_write(planning_stacks):
+    """The relative suites' classifier and DSAE rows load what ``fit --config configs/caml.yaml``
+    and ``fit --config configs/dsae.yaml`` write, the two configs render one data set (the
+    same data settings, so the files are shared), and relative_cpu.yaml plans with the push
+    planning predictor."""
+    import yaml
+
+    caml, dsae = print_config(["configs/caml.yaml"]), print_config(["configs/dsae.yaml"])
+    assert caml["data"] == dsae["data"]
+    assert caml["model"]["init_args"]["head"] == "distance" and caml["model"]["init_args"]["inner_parameters"] == "fc"
+    for name in ("relative.yaml", "relative_cpu.yaml"):
+        cfg = yaml.safe_load((REPO / "configs/benchmark" / name).read_text())
+        costs = {row["name"]: row.get("cost", {}) for row in cfg["rows"]}
+        assert costs["classifier"]["checkpoint"] == last_checkpoint(caml), name
+        assert costs["dsae_latent_distance"]["init_args"]["checkpoint"] == last_checkpoint(dsae), name
+    rel_cpu = yaml.safe_load((REPO / "configs/benchmark/relative_cpu.yaml").read_text())
+    assert rel_cpu["predictor"]["checkpoint"] == last_checkpoint(planning_stacks[1])
+
+
 def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
     """Lightning would parse the checkpoint's hyperparameters over the command line; ours keeps
     the command line's and names each difference."""

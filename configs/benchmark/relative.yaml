@@ -44,13 +44,13 @@ planner:
     high: [0.05, 0.05]
 rows:
   - name: classifier
-    cost: {name: classifier, checkpoint: lightning_logs/caml/version_0/checkpoints/last.ckpt}
+    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt}
   - name: dsae_latent_distance
     cost:
       class_path: vf_lightning.planning.latent_cost.LatentDistanceCost
-      init_args: {checkpoint: lightning_logs/dsae/version_0/checkpoints/last.ckpt}
+      init_args: {checkpoint: outputs/dsae/checkpoints/last.ckpt}
   - name: pixel_error
-    cost: {name: image_mse}
+    cost: {name: image_mse, reference: nearest_example}   # the nearest of the five examples
 output_dir: outputs/benchmark/relative
 num_gifs: 3
 num_threads: 1

@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -50,6 +49,8 @@ import numpy as np
 import torch
 from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset
+
+from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
 
 __all__ = [
     "DIRECTIONS",
@@ -65,11 +66,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Compass directions of object A relative to object B, counter-clockwise from +x (East).
-DIRECTIONS: tuple[str, ...] = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
-
 _FORMAT_VERSION = 1
-_HIDDEN_XY = (5.0, 5.0)  # where unused distractors are parked: far outside every camera
 
 
 def direction_of(offset_xy: np.ndarray) -> np.ndarray:
@@ -173,79 +170,18 @@ def _env_for(spec: RelativeSpec):
     )
 
 
-def _yaw_quat(yaw: float) -> list[float]:
-    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
 def _place(env, spec, direction: int, rng: np.random.RandomState, with_distractors: bool) -> dict[str, np.ndarray]:
-    """Draw one configuration of the pair in ``direction`` and write it into the physics."""
-    task, physics = env.task, env.physics
-    cfg = env.config
-    (x0, y0), (x1, y1) = cfg.object_region
-    blocks = task.scene.blocks
-    ids = task._indices(physics)  # body/joint addresses of the env (read-only use)
-    for _attempt in range(1000):
-        jitter = math.radians(spec.angle_jitter_deg)
-        angle = direction * math.pi / 4 + rng.uniform(-jitter, jitter)
-        dist = rng.uniform(*spec.distance_range)
-        offset = dist * np.array([math.cos(angle), math.sin(angle)])
-        b_lo = np.array([x0, y0]) - np.minimum(offset, 0)
-        b_hi = np.array([x1, y1]) - np.maximum(offset, 0)
-        if np.any(b_hi <= b_lo):
-            continue
-        b_xy = rng.uniform(b_lo, b_hi)
-        a_xy = b_xy + offset
-        yaws = rng.uniform(-np.pi, np.pi, size=2)
-        n_dis = int(rng.randint(1, spec.max_distractors + 1)) if with_distractors else 0
-        dis_xy = np.full((spec.max_distractors, 2), np.nan)
-        placed = [(a_xy, blocks[0].radius), (b_xy, blocks[1].radius)]
-        ok = True
-        for k in range(n_dis):
-            r = task.scene.distractors[k].radius
-            for _ in range(200):
-                p = rng.uniform([x0, y0], [x1, y1])
-                if all(np.linalg.norm(p - q) > r + rq + 0.01 for q, rq in placed):
-                    break
-            else:
-                ok = False
-                break
-            dis_xy[k] = p
-            placed.append((p, r))
-        if not ok:
-            continue
-        lo, hi = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
-        g_xy = rng.uniform(lo[:2], hi[:2])
-        g_z = rng.uniform(*spec.gripper_height_range)
-        g_yaw = rng.uniform(-cfg.yaw_range, cfg.yaw_range)
-        physics.set_gripper(np.array([g_xy[0], g_xy[1], g_z]), float(g_yaw), closed=bool(rng.rand() < 0.5))
-        q = physics.data.qpos
-        heights = [b.height for b in blocks] + [d.height for d in task.scene.distractors]
-        for i, adr in enumerate(ids["object_qadr"]):
-            if i < 2:
-                xy, yaw = (a_xy, b_xy)[i], yaws[i]
-            else:
-                k = i - 2
-                xy = dis_xy[k] if k < n_dis else np.asarray(_HIDDEN_XY) + 0.2 * k
-                yaw = 0.0
-            q[adr : adr + 3] = [xy[0], xy[1], heights[i] / 2]
-            q[adr + 3 : adr + 7] = _yaw_quat(float(yaw))
-        physics.data.qvel[:] = 0.0
-        physics.forward()
-        gt = env.ground_truth()
-        v = list(spec.cameras).index(spec.visible_camera or spec.cameras[0])
-        if not bool(gt.object_visible[:2, v].all()):
-            continue
-        return {
-            "object_xy": np.stack([a_xy, b_xy]).astype(np.float32),
-            "object_yaw": yaws.astype(np.float32),
-            "distractor_xy": dis_xy.astype(np.float32),
-            "num_distractors": np.int8(n_dis),
-            "gripper": gt.gripper.astype(np.float32),
-            "object_pixels": gt.object_pixels[:2].astype(np.float32),
-        }
-    raise RuntimeError(
-        f"could not place a visible pair in direction {DIRECTIONS[direction]} after 1000 tries "
-        f"(distance_range={spec.distance_range}, object region x=[{x0}, {x1}], y=[{y0}, {y1}])"
+    """Draw one configuration of the pair in ``direction`` (per ``spec``) and write it into the physics."""
+    return place_arrangement(
+        env,
+        direction,
+        rng,
+        distance_range=spec.distance_range,
+        angle_jitter_deg=spec.angle_jitter_deg,
+        gripper_height_range=spec.gripper_height_range,
+        max_distractors=spec.max_distractors,
+        with_distractors=with_distractors,
+        visible_view=list(spec.cameras).index(spec.visible_camera or spec.cameras[0]),
     )
 
 

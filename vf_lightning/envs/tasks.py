@@ -43,6 +43,7 @@ import dm_env
 import numpy as np
 
 from vf_lightning.envs import cameras as cams
+from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
 from vf_lightning.envs.objects import lblock_outline_distance
 from vf_lightning.envs.scripted import CalibratedCameraBaseline, grasp_yaw
 from vf_lightning.envs.tabletop import CLOTH_POINT_NAMES, SimState, TabletopEnv
@@ -59,8 +60,6 @@ __all__ = [
 ]
 
 FAMILIES = ("push", "multiobj", "relative", "lift", "cloth_fold")
-#: Compass directions of the ``relative`` family, counter-clockwise from +x in 45 degree steps.
-DIRECTIONS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
 
 
 def direction_sector(offset_xy: np.ndarray) -> int:
@@ -92,6 +91,11 @@ class TaskSpec:
         planar: distances in x, y only (True) or in 3D.
         direction: ``relative`` only: index into :data:`DIRECTIONS`.
         info: family-specific extras (e.g. grasp yaw, the folded edge).
+        goal_examples: ``[K, V, H, W, 3]`` uint8 or ``None``: a few images of success other
+            than the goal image, for goal costs that learn the goal from examples (the
+            classifier, the DSAE distance). ``relative`` tasks: the task's own pair in the
+            task's direction at random absolute positions, yaws and arm poses (paper §VII-C:
+            five positive examples); ``None`` for the other families.
     """
 
     family: str
@@ -109,6 +113,7 @@ class TaskSpec:
     planar: bool = True
     direction: int | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    goal_examples: np.ndarray | None = None
 
     @property
     def start_images(self) -> np.ndarray:
@@ -223,6 +228,30 @@ def _render_goal(env: TabletopEnv, place) -> np.ndarray:
     return images
 
 
+def _render_examples(
+    env: TabletopEnv, direction: int, seed: int, count: int, distance_range: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """``[count, V, H, W, 3]`` renders of the pair in ``direction`` (random poses and arm) and
+    the pair's reference points ``[count, 2, 2]`` in them, then the exact simulator state
+    restored. Both blocks are visible in the first camera."""
+    lo, hi = (float(v) for v in distance_range)
+    if not 0.05 <= lo <= hi <= 0.2:
+        raise ValueError(
+            f"example_distance_range must satisfy 0.05 <= min <= max <= 0.2 m (the relative "
+            f"family's success band), got {tuple(distance_range)!r}"
+        )
+    saved = env.get_sim_state()
+    rng = np.random.RandomState([int(seed) % (2**32), 104729])
+    images, points = [], []
+    try:
+        for _ in range(int(count)):
+            points.append(place_arrangement(env, direction, rng, distance_range=(lo, hi))["object_xy"])
+            images.append(env.render())
+    finally:
+        env.set_sim_state(saved)
+    return np.stack(images), np.stack(points)
+
+
 def _fold_vertices(vertices: np.ndarray, n: int, edge: str, radius: float) -> np.ndarray:
     """Cloth vertices folded in half: the ``edge`` half mirrored onto the other half, on top."""
     grid = vertices.reshape(n, n, 3).copy()
@@ -255,6 +284,8 @@ def make_task(
     relative_distance: float = 0.12,
     lift_height: tuple[float, float] = (0.06, 0.12),
     cloth_points: str = "edge",
+    num_goal_examples: int = 5,
+    example_distance_range: tuple[float, float] = (0.1, 0.18),
 ) -> TaskSpec:
     """Reset ``env`` to the scene of ``seed`` and build a task of ``family`` on it.
 
@@ -273,9 +304,15 @@ def make_task(
         cloth_points: ``cloth_fold`` designations: ``"edge"`` (the folded edge's midpoint to
             the opposite edge's midpoint, P = 1) or ``"corners"`` (its two corners onto the
             opposite corners, P = 2).
+        num_goal_examples: ``relative`` only: positive examples rendered into
+            ``TaskSpec.goal_examples`` (paper: 5; 0 = none).
+        example_distance_range: ``relative`` only: (min, max) distance of the pair in those
+            examples (m); inside the success band of 0.05-0.2 m.
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown task family {family!r}; choose one of {list(FAMILIES)}")
+    if int(num_goal_examples) < 0:
+        raise ValueError(f"num_goal_examples must be >= 0, got {num_goal_examples!r}")
     if family == "cloth_fold":
         _check_env(env, family, 0, cloth=True)
     elif family == "lift":
@@ -390,6 +427,10 @@ def make_task(
             e.task.set_cloth_vertices(e.physics, folded)
 
     goal_images = _render_goal(env, place)
+    goal_examples = None
+    if family == "relative" and num_goal_examples > 0:
+        goal_examples, example_xy = _render_examples(env, direction, seed, num_goal_examples, example_distance_range)
+        info["goal_example_object_xy"] = example_xy  # [K, 2, 2]: A and B in each example (m)
     mats = gt.camera_matrices
     designated_pixels = gt.point_pixels[designated].transpose(1, 0, 2).copy()
     goal_pixels = np.stack([cams.project(goals, mats[v])[0] for v in range(len(mats))])
@@ -410,6 +451,7 @@ def make_task(
         planar=planar,
         direction=direction,
         info=info,
+        goal_examples=goal_examples,
     )
 
 

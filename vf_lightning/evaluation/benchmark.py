@@ -59,6 +59,17 @@ __all__ = [
 ]
 
 
+def goal_examples_of(task, goal_images: torch.Tensor | None) -> torch.Tensor | None:
+    """The example-based goal costs' images of success ``[K, V, 3, H, W]`` float in [0, 1].
+
+    The task's own ``goal_examples`` where it has them (``relative`` tasks: K rendered
+    arrangements), otherwise its goal image alone (K = 1); ``None`` without either.
+    """
+    if task.goal_examples is not None:
+        return torch.as_tensor(np.asarray(task.goal_examples)).permute(0, 1, 4, 2, 3).float() / 255.0
+    return None if goal_images is None else goal_images.unsqueeze(0)
+
+
 # ------------------------------------------------------------------------------ config
 @dataclass
 class FamilyConfig:
@@ -524,9 +535,9 @@ class _RowRunner:
             )
             for line in training_scene_warnings(checkpoint, cfg):
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
-        elif row.tracker == "predictor":
+        elif row.tracker == "predictor" and self.uses_pixels:
             raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
-        if row.tracker == "registration":
+        if row.tracker == "registration" and self.uses_pixels:
             from vf_lightning.planning.predictor import RegistrationModel
 
             rc = cfg.registration
@@ -566,6 +577,8 @@ class _RowRunner:
             "seed": seed,
             "success": bool(final["success"]),
             "success_pixels": bool(final.get("success_pixels", final["success"])),
+            "initial_success": bool(initial["success"]),
+            **_arrangement_summary(task, initial, final),
             "initial_distance": float(initial["distance"]),
             "final_distance": float(final["distance"]),
             "improvement": float(initial["distance"] - final["distance"]),
@@ -596,7 +609,8 @@ class _RowRunner:
         if row.model == "simulator":
             sim_env = TabletopEnv(env_config, seed=seed)
             sim_env.reset(seed=seed)
-            predictor = SimulatorPredictor(sim_env)
+            # image-only goal costs (classifier, DSAE, image MSE) score rendered futures
+            predictor = SimulatorPredictor(sim_env, render_images=not self.uses_pixels)
         uses_pixels = self.uses_pixels
         tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options) if uses_pixels else None
         mpc = VisualMPC(
@@ -623,8 +637,7 @@ class _RowRunner:
             goal_images,
             list(task.designated_objects),
             seed=seed,
-            # the classifier's positive examples: the task's goal image (K = 1)
-            goal_examples=None if goal_images is None else goal_images.unsqueeze(0),
+            goal_examples=goal_examples_of(task, goal_images),
         )
         planning_seconds, replans = 0.0, 0
         spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
@@ -720,6 +733,20 @@ def _cost_spread_summary(spreads: list[tuple[float, float]]) -> dict[str, float]
     return {
         "cost_spread": float(np.median(gaps)) if gaps else float("nan"),
         "cost_spread_relative": float(np.median(rel)) if rel else float("nan"),
+    }
+
+
+def _arrangement_summary(task, initial: dict[str, Any], final: dict[str, Any]) -> dict[str, Any]:
+    """``relative`` tasks: the asked compass direction and, at the start and the end, the
+    direction the pair is in and its distance (m); nothing for other families."""
+    if task.family != "relative":
+        return {}
+    return {
+        "direction": int(task.direction),
+        "initial_direction_reached": int(initial["direction_reached"]),
+        "final_direction_reached": int(final["direction_reached"]),
+        "initial_pair_distance": float(initial["pair_distance"]),
+        "final_pair_distance": float(final["pair_distance"]),
     }
 
 

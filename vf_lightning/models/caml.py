@@ -35,6 +35,7 @@ from torch.func import functional_call
 
 __all__ = [
     "CAML",
+    "DistanceHead",
     "FastWeights",
     "GoalClassifier",
     "SpatialSoftArgmax",
@@ -109,6 +110,32 @@ class SpatialSoftArgmax(nn.Module):
         return torch.stack([x, y], dim=-1).flatten(1)
 
 
+class DistanceHead(nn.Module):
+    """Logit ``b − exp(log_scale) / 2 · Σ_j (h_j − c_j)²`` of features ``h: [B, D]`` -> ``[B, 1]``.
+
+    ``c`` (``centre``, zeros), ``b`` (``bias``, 0) and ``log_scale`` (0) are parameters. The
+    gradient of the positives' cross-entropy with respect to ``c`` is
+    ``−mean_k σ(−f_k) · s · (h_k − c)``: it points from ``c`` to the examples' features, and
+    with step size 1, scale 1 and confident negatives (σ(−f) ≈ 1, the state at
+    initialisation) one step puts ``c`` on their mean. The inner loop of :class:`CAML` thus
+    adapts the centre into a prototype of the task's examples; the outer loop learns the
+    features in which that prototype separates the task's successes from its failures. (A
+    mean over ``j`` instead of the sum shrinks that step by ``D``: in our runs meta-training
+    then sat at chance until the learned step sizes grew, or for good.)
+    """
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        if width < 1:
+            raise ValueError(f"width must be >= 1, got {width!r}")
+        self.centre = nn.Parameter(torch.zeros(int(width)))
+        self.bias = nn.Parameter(torch.zeros(()))
+        self.log_scale = nn.Parameter(torch.zeros(()))
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return (self.bias - 0.5 * self.log_scale.exp() * (features - self.centre).pow(2).sum(-1)).unsqueeze(-1)
+
+
 class GoalClassifier(nn.Module):
     """Success classifier ``f(o; θ)``: conv ×3 (+LayerNorm, ReLU) -> soft-argmax -> FC ×2 -> logit.
 
@@ -135,6 +162,13 @@ class GoalClassifier(nn.Module):
             ``α (1 − σ) (1 + h(x_s)·h(x))`` averaged over the support ``x_s`` (``h``: last
             hidden features), a learned similarity to the examples; with a random logit
             layer, meta-training on the relative tasks stayed at chance in our runs.
+            (``head="linear"`` only.)
+        head: the logit layer. ``"linear"`` (the paper: a fully connected layer) or
+            ``"distance"`` (:class:`DistanceHead`: ``b − s/2 · Σ_j (h_j − c_j)²``, a learned
+            centre ``c``). A positives-only gradient step moves ``c`` towards the examples'
+            features, so one step turns the initialisation into a prototype classifier; on
+            the relative tasks this head reached 0.77 held-out accuracy where the linear one
+            stayed at 0.55 (docs/DESIGN.md, "CAML").
     """
 
     def __init__(
@@ -147,8 +181,11 @@ class GoalClassifier(nn.Module):
         temperature: float = 0.1,
         learn_temperature: bool = True,
         zero_init_output: bool = True,
+        head: Literal["linear", "distance"] = "linear",
     ) -> None:
         super().__init__()
+        if head not in ("linear", "distance"):
+            raise ValueError(f"head must be 'linear' or 'distance', got {head!r}")
         conv_channels = [int(c) for c in conv_channels]
         strides = [int(s) for s in strides]
         fc_widths = [int(w) for w in fc_widths]
@@ -182,11 +219,15 @@ class GoalClassifier(nn.Module):
         for hidden in fc_widths:
             fcs += [nn.Linear(width, hidden), nn.ReLU()]
             width = hidden
-        logit = nn.Linear(width, 1)
-        if zero_init_output:
-            nn.init.zeros_(logit.weight)
-            nn.init.zeros_(logit.bias)
+        if head == "distance":
+            logit: nn.Module = DistanceHead(width)
+        else:
+            logit = nn.Linear(width, 1)
+            if zero_init_output:
+                nn.init.zeros_(logit.weight)
+                nn.init.zeros_(logit.bias)
         fcs.append(logit)
+        self.head = head
         self.fc = nn.Sequential(*fcs)
 
     def feature_points(self, images: torch.Tensor) -> torch.Tensor:
@@ -219,6 +260,11 @@ class CAML(nn.Module):
             positives-only step raises every logit, and a learned bias step size lets the
             outer loop calibrate that within tens instead of hundreds of meta-steps. Learned
             step sizes receive gradients only in second-order mode.
+        inner_parameters: which parameters the inner loop adapts: ``"all"`` (MAML, the
+            paper) or ``"fc"`` (only the fully connected layers, names ``fc.*``: the
+            convolutions and the soft-argmax become a meta-learned feature extractor, as in
+            ANIL, Raghu et al. 2020; 2.4x faster meta-steps on the relative tasks with the same
+            held-out accuracy in our runs).
     """
 
     def __init__(
@@ -230,6 +276,7 @@ class CAML(nn.Module):
         inner_reduction: Literal["sum", "mean"] = "mean",
         first_order: bool = False,
         learn_inner_lr: bool = False,
+        inner_parameters: Literal["all", "fc"] = "all",
     ) -> None:
         super().__init__()
         if not isinstance(classifier, nn.Module):
@@ -243,6 +290,8 @@ class CAML(nn.Module):
             )
         if inner_reduction not in ("sum", "mean"):
             raise ValueError(f"inner_reduction must be 'sum' or 'mean', got {inner_reduction!r}")
+        if inner_parameters not in ("all", "fc"):
+            raise ValueError(f"inner_parameters must be 'all' or 'fc', got {inner_parameters!r}")
         self.classifier = classifier
         self.inner_lr = float(inner_lr)
         self.train_inner_steps = int(train_inner_steps)
@@ -251,6 +300,13 @@ class CAML(nn.Module):
         self.first_order = bool(first_order)
         self.learn_inner_lr = bool(learn_inner_lr)
         self._param_names = [n for n, _ in classifier.named_parameters()]
+        self.inner_parameters = inner_parameters
+        self._adapted_names = [n for n in self._param_names if inner_parameters == "all" or n.startswith("fc.")]
+        if not self._adapted_names:
+            raise ValueError(
+                f"inner_parameters={inner_parameters!r} selects no parameter of {type(classifier).__name__} "
+                f"(names: {self._param_names})"
+            )
         if self.learn_inner_lr:
             self.log_inner_lrs = nn.Parameter(
                 torch.full((len(self._param_names),), math.log(self.inner_lr))
@@ -328,19 +384,20 @@ class CAML(nn.Module):
         # planning: no graph back to θ, works when θ is frozen).
         first_order = not create_graph and self.training and torch.is_grad_enabled()
         weights = self.initial_weights()
+        names = self._adapted_names
         with torch.enable_grad():
             if not create_graph and not first_order:
-                weights = {n: w.detach().requires_grad_(True) for n, w in weights.items()}
+                weights = {n: w.detach().requires_grad_(n in names) for n, w in weights.items()}
             for _ in range(steps):
                 loss = self.inner_loss(support_positives, weights)
-                names = list(weights)
                 grads = torch.autograd.grad(loss, [weights[n] for n in names], create_graph=create_graph)
+                weights = dict(weights)
                 if create_graph or first_order:
-                    weights = {n: weights[n] - lrs[n] * g for n, g in zip(names, grads)}
+                    weights.update({n: weights[n] - lrs[n] * g for n, g in zip(names, grads)})
                 else:
-                    weights = {
-                        n: (weights[n] - lrs[n] * g).detach().requires_grad_(True) for n, g in zip(names, grads)
-                    }
+                    weights.update(
+                        {n: (weights[n] - lrs[n] * g).detach().requires_grad_(True) for n, g in zip(names, grads)}
+                    )
         if not create_graph and not first_order:
             weights = {n: w.detach() for n, w in weights.items()}
         return weights

@@ -41,6 +41,7 @@ class CAMLModule(LightningModule):
         temperature: initial spatial-softmax temperature.
         learn_temperature: learn the spatial-softmax temperature.
         zero_init_output: zero-initialise the logit layer (see :class:`GoalClassifier`).
+        head: ``"linear"`` (paper) or ``"distance"`` logit layer (see :class:`GoalClassifier`).
         inner_lr: inner-loop step size ``α`` (orig: ~1.0).
         train_inner_steps: inner steps during meta-training (orig: 1).
         test_inner_steps: inner steps at test time (orig: up to 10), also evaluated in
@@ -49,6 +50,8 @@ class CAMLModule(LightningModule):
             support positives (see :class:`CAML`).
         first_order: first-order approximation (no gradient through the inner gradient).
         learn_inner_lr: meta-learn a step size per parameter tensor (see :class:`CAML`).
+        inner_parameters: ``"all"`` (MAML, paper) or ``"fc"`` (only the fully connected
+            layers adapt; see :class:`CAML`).
         learning_rate: Adam learning rate of the outer loop (orig: 1e-3).
     """
 
@@ -62,12 +65,14 @@ class CAMLModule(LightningModule):
         temperature: float = 0.1,
         learn_temperature: bool = True,
         zero_init_output: bool = True,
+        head: Literal["linear", "distance"] = "linear",
         inner_lr: float = 1.0,
         train_inner_steps: int = 1,
         test_inner_steps: int = 10,
         inner_reduction: Literal["sum", "mean"] = "mean",
         first_order: bool = False,
         learn_inner_lr: bool = False,
+        inner_parameters: Literal["all", "fc"] = "all",
         learning_rate: float = 1e-3,
     ) -> None:
         super().__init__()
@@ -84,6 +89,7 @@ class CAMLModule(LightningModule):
                 temperature=temperature,
                 learn_temperature=learn_temperature,
                 zero_init_output=zero_init_output,
+                head=head,
             ),
             inner_lr=inner_lr,
             train_inner_steps=train_inner_steps,
@@ -91,6 +97,7 @@ class CAMLModule(LightningModule):
             inner_reduction=inner_reduction,
             first_order=first_order,
             learn_inner_lr=learn_inner_lr,
+            inner_parameters=inner_parameters,
         )
         self.learning_rate = float(learning_rate)
 

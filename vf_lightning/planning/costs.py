@@ -16,6 +16,8 @@ The classifier cost (CAML, paper §4.3) is not here: it has no issue yet.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import torch
 
 from vf_lightning.base import Cost, Goal, Rollout
@@ -202,31 +204,54 @@ class RegistrationCost(Cost):
 class ImageMSECost(Cost):
     """Mean squared error between predicted frames and the goal image (the naive baseline).
 
-    ``c = sum_t w_t mean_{v,c,y,x} (I^_t - I_g)^2``.
+    ``c = sum_t w_t mean_{v,c,y,x} (I^_t - I_g)^2``; with ``reference="nearest_example"`` the
+    goal is each of the goal's example images of success in turn and the cost is the smallest
+    (``min_k sum_t w_t mean (I^_t - E_k)^2``): the pixel-error baseline of the paper's
+    relative-arrangement comparison, given the same few examples as the classifier.
 
     Args:
         final_step_weight: weight of the last predicted step.
         quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
+        reference: ``"goal_image"`` (``Goal.goal_images``) or ``"nearest_example"``
+            (``Goal.goal_examples`` ``[K, V, C, Hh, Ww]``).
     """
 
-    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
+    def __init__(
+        self,
+        final_step_weight: float = 10.0,
+        quantile: float | None = None,
+        reference: Literal["goal_image", "nearest_example"] = "goal_image",
+    ) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
+        if reference not in ("goal_image", "nearest_example"):
+            raise ValueError(f"reference must be 'goal_image' or 'nearest_example', got {reference!r}")
         self.final_step_weight = final_step_weight
         self.quantile = _check_quantile(type(self).__name__, quantile)
+        self.reference = reference
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
-        """``[M]`` costs. Needs ``rollout.images`` ``[M,H,V,C,Hh,Ww]`` and ``goal.goal_images``."""
+        """``[M]`` costs. Needs ``rollout.images`` ``[M,H,V,C,Hh,Ww]`` and ``goal.goal_images``
+        (or ``goal.goal_examples`` with ``reference="nearest_example"``)."""
         name = type(self).__name__
         if rollout.images is None:
             raise ValueError(f"{name} needs rollout.images [M, H, V, C, Hh, Ww]; the predictor gave None")
-        if goal.goal_images is None:
-            raise ValueError(f"{name} needs goal.goal_images [V, C, Hh, Ww]; got None")
-        if rollout.images.shape[2:] != goal.goal_images.shape:
+        if self.reference == "nearest_example":
+            if goal.goal_examples is None:
+                raise ValueError(f"{name}(reference='nearest_example') needs goal.goal_examples [K, V, C, Hh, Ww]; got None")
+            refs = goal.goal_examples
+            what = "goal_examples"
+        else:
+            if goal.goal_images is None:
+                raise ValueError(f"{name} needs goal.goal_images [V, C, Hh, Ww]; got None")
+            refs = goal.goal_images.unsqueeze(0)
+            what = "goal_images"
+        if refs.ndim != 5 or refs.shape[1:] != rollout.images.shape[2:]:
             raise ValueError(
-                f"{name}: goal_images {tuple(goal.goal_images.shape)} must match the predicted frames' "
+                f"{name}: {what} {tuple(getattr(goal, what).shape)} must match the predicted frames' "
                 f"[V, C, Hh, Ww] = {tuple(rollout.images.shape[2:])}"
             )
-        err = (rollout.images - goal.goal_images.to(rollout.images)).pow(2).mean((2, 3, 4, 5))  # [M, H]
-        w_t = step_weights(err.shape[1], self.final_step_weight, err.device, err.dtype)
-        return err @ w_t
+        refs = refs.to(rollout.images)
+        w_t = step_weights(rollout.images.shape[1], self.final_step_weight, rollout.images.device, rollout.images.dtype)
+        costs = [(rollout.images - ref).pow(2).mean((2, 3, 4, 5)) @ w_t for ref in refs]  # K x [M]
+        return torch.stack(costs).amin(0)
