@@ -49,6 +49,7 @@ data:
     image_height: 48
     image_width: 64
     distractor_fraction: 0.3333333333333333
+    far_per_pair: 24              # + 24 images per pair 0.25-0.45 m apart: negatives of every task (session 23)
     meta_batch_size: 8            # orig: 8 tasks per meta-batch
     support_size: 5               # K = 5 positives
     query_positives: 5

@@ -135,7 +135,7 @@ def test_distance_head_step_moves_the_centre_to_the_examples_and_raises_their_lo
     with torch.no_grad():
         hidden = net.fc[:-1](net.feature_points(support))  # [K, 6] features the head sees
     fast = caml.adapt(support, num_steps=1)
-    centre0, centre1 = net.fc[-1].centre.detach(), fast["fc.2.centre"]
+    centre0, centre1 = net.fc[-1].centre.detach(), fast["fc.1.centre"]
     # the positives' gradient points the centre at their mean feature
     step = centre1 - centre0
     to_mean = hidden.mean(0) - centre0

@@ -152,3 +152,35 @@ def test_datamodule_generates_once_and_batches_tasks(tmp_path):
         RelativeTasksDataModule(**{**kw, "view": "top"})
     with pytest.raises(ValueError, match="images_per_direction=2 must be >= support_size"):
         RelativeTasksDataModule(**{**kw, "images_per_direction": 2})
+
+
+def test_far_images_are_negatives_of_every_task_of_their_pair(rendered, tmp_path):
+    from dataclasses import replace
+
+    spec = replace(SPEC, num_pairs=1, far_per_pair=6)
+    path = generate_relative_dataset(tmp_path / "far.h5", spec, progress=False)
+    data = load_relative_dataset(path, spec)
+    far = np.flatnonzero(data.direction == -1)
+    assert len(far) == 6 and len(data.direction) == 8 * SPEC.images_per_direction + 6
+    with h5py.File(path) as f:
+        xy = f["object_xy"][()]
+    dist = np.linalg.norm(xy[:, 0] - xy[:, 1], axis=-1)
+    assert (dist[far] >= 0.25 - 1e-6).all() and (dist[far] <= 0.45 + 1e-6).all()
+    # the direction images are those a file without far images holds (far ones come after)
+    plain = load_relative_dataset(generate_relative_dataset(tmp_path / "plain.h5", replace(spec, far_per_pair=0), progress=False))
+    assert np.array_equal(plain.images, data.images[: len(plain.images)])
+    ds = RelativeTaskDataset(data, support_size=2, query_positives=2, query_negatives=3, random=False)
+    for key, neg in ds.negatives.items():
+        assert set(far) <= set(neg.tolist()) and not set(far) & set(ds.positives[key].tolist())
+    with pytest.raises(ValueError, match="far_distance_range must satisfy distance_range max"):
+        replace(SPEC, far_per_pair=2, far_distance_range=(0.15, 0.3)).validate()
+
+
+def test_a_file_written_before_far_images_existed_still_loads(rendered, tmp_path):
+    old = tmp_path / "old.h5"
+    old.write_bytes(rendered.read_bytes())
+    with h5py.File(old, "a") as f:
+        spec = json.loads(f.attrs["spec"])
+        del spec["far_per_pair"], spec["far_distance_range"]
+        f.attrs["spec"] = json.dumps(spec)
+    assert load_relative_dataset(old, SPEC).images.shape[0] == SPEC.num_pairs * 8 * SPEC.images_per_direction

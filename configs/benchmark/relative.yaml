@@ -44,7 +44,7 @@ planner:
     high: [0.05, 0.05]
 rows:
   - name: classifier
-    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt}
+    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt, num_steps: 1}   # adapt as in meta-training
   - name: dsae_latent_distance
     cost:
       class_path: vf_lightning.planning.latent_cost.LatentDistanceCost

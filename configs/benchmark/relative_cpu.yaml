@@ -58,7 +58,11 @@ rows:
     mode: random
   # The paper's classifier cost: 1 - p where the adapted classifier's p >= 0.5, else 1.
   - name: classifier
-    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt}
+    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt, num_steps: 1}   # adapt as in meta-training
+  # The same classifier, cost -log p: a preference among samples the classifier doubts
+  # (the thresholded cost is flat, 1, wherever every sample's p < 0.5).
+  - name: classifier_neg_log
+    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt, num_steps: 1, mode: neg_log}
   - name: dsae_latent_distance
     cost:
       class_path: vf_lightning.planning.latent_cost.LatentDistanceCost
@@ -70,7 +74,13 @@ rows:
   # (the paper's split of failures into prediction/planning and classifier errors).
   - name: simulator_classifier
     model: simulator
-    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt}
+    cost: {name: classifier, checkpoint: outputs/caml/checkpoints/last.ckpt, num_steps: 1}   # adapt as in meta-training
+  # The planner's upper bound: the simulator as the model pushing A to the task's own goal
+  # pose (the designated pixels of A and B with their goal pixels, ground-truth tracking).
+  - name: simulator_oracle
+    model: simulator
+    tracker: ground_truth
+    cost: {name: pixel_distance, final_step_weight: 10.0}
 output_dir: outputs/benchmark/relative_cpu
 num_gifs: 1
 num_threads: 1

@@ -96,6 +96,12 @@ class RelativeSpec:
             above the blocks so the arm never intersects them.
         visible_camera: camera in which both blocks must be visible (``None``: the first).
         seed: base seed; pair ``p`` uses ``seed * 100_003 + p``.
+        far_per_pair: images per pair with the blocks ``far_distance_range`` apart in a
+            random direction, stored with direction ``-1``: negatives of every task of the
+            pair ("in the right direction but not next to each other"; the relative
+            benchmark's success needs 0.05-0.2 m, and its tasks start up to 0.45 m apart).
+            Rendered after the pair's direction images, so 0 reproduces older files.
+        far_distance_range: (min, max) distance of those images (m).
     """
 
     num_pairs: int = 40
@@ -112,6 +118,8 @@ class RelativeSpec:
     visible_camera: str | None = None
     seed: int = 0
     version: int = field(default=_FORMAT_VERSION)
+    far_per_pair: int = 0
+    far_distance_range: tuple[float, float] = (0.25, 0.45)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming an impossible setting."""
@@ -137,6 +145,14 @@ class RelativeSpec:
         zlo, zhi = self.gripper_height_range
         if not 0 < zlo <= zhi:
             raise ValueError(f"gripper_height_range must satisfy 0 < min <= max, got {self.gripper_height_range!r}")
+        if self.far_per_pair < 0:
+            raise ValueError(f"far_per_pair must be >= 0, got {self.far_per_pair!r}")
+        flo, fhi = self.far_distance_range
+        if not self.distance_range[1] < flo <= fhi:
+            raise ValueError(
+                f"far_distance_range must satisfy distance_range max ({self.distance_range[1]}) < min <= max, "
+                f"got {self.far_distance_range!r}"
+            )
         if self.visible_camera is not None and self.visible_camera not in self.cameras:
             raise ValueError(f"visible_camera={self.visible_camera!r} is not in cameras={list(self.cameras)}")
 
@@ -145,6 +161,7 @@ class RelativeSpec:
         d["cameras"] = list(self.cameras)
         d["distance_range"] = list(self.distance_range)
         d["gripper_height_range"] = list(self.gripper_height_range)
+        d["far_distance_range"] = list(self.far_distance_range)
         return d
 
 
@@ -197,7 +214,7 @@ def generate_relative_dataset(path: str | os.PathLike, spec: RelativeSpec, progr
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     env = _env_for(spec)
-    n = spec.num_pairs * len(DIRECTIONS) * spec.images_per_direction
+    n = spec.num_pairs * (len(DIRECTIONS) * spec.images_per_direction + spec.far_per_pair)
     v = len(spec.cameras)
     records: dict[str, list[np.ndarray]] = {
         k: [] for k in ("object_xy", "object_yaw", "distractor_xy", "num_distractors", "gripper", "object_pixels")
@@ -219,6 +236,14 @@ def generate_relative_dataset(path: str | os.PathLike, spec: RelativeSpec, progr
                     for k, val in rec.items():
                         records[k].append(val)
                     i += 1
+            for _ in range(spec.far_per_pair):  # negatives of every task of the pair
+                far = replace(spec, distance_range=spec.far_distance_range)
+                rec = _place(env, far, int(rng.randint(len(DIRECTIONS))), rng, with_distractors=bool(rng.rand() < spec.distractor_fraction))
+                images[i] = env.render()
+                pair[i], direction[i] = p, -1
+                for k, val in rec.items():
+                    records[k].append(val)
+                i += 1
             if progress and (p + 1) % 10 == 0:
                 log.info("relative tasks %s: rendered %d/%d pairs", path.name, p + 1, spec.num_pairs)
     finally:
@@ -269,6 +294,9 @@ def load_relative_dataset(path: str | os.PathLike, expected: RelativeSpec | None
             if not f.attrs.get("complete", False):
                 raise ValueError(f"{path} is incomplete (no 'complete' attribute); delete it to regenerate")
             spec = json.loads(f.attrs["spec"])
+            # settings added after a file format's first release, at the values that reproduce it
+            spec.setdefault("far_per_pair", 0)
+            spec.setdefault("far_distance_range", list(RelativeSpec.far_distance_range))
             data = RelativeImages(
                 images=f["images"][()],
                 pair=f["pair"][()].astype(np.int64),
@@ -422,6 +450,9 @@ class RelativeTasksDataModule(LightningDataModule):
         seed: generation seed of the training split (validation uses ``seed + 1``) and of the
             fixed validation draws.
         generate: render missing files in ``prepare_data``; ``False`` requires them to exist.
+        far_per_pair: images per pair with the blocks far apart, negatives of every task (see
+            :class:`RelativeSpec`).
+        far_distance_range: (min, max) distance of those images (m).
     """
 
     def __init__(
@@ -446,6 +477,8 @@ class RelativeTasksDataModule(LightningDataModule):
         num_workers: int = 0,
         seed: int = 0,
         generate: bool = True,
+        far_per_pair: int = 0,
+        far_distance_range: Sequence[float] = (0.25, 0.45),
     ) -> None:
         super().__init__()
         if meta_batch_size < 1:
@@ -476,6 +509,8 @@ class RelativeTasksDataModule(LightningDataModule):
             max_distractors=max_distractors,
             visible_camera=view,
             seed=seed,
+            far_per_pair=int(far_per_pair),
+            far_distance_range=(float(far_distance_range[0]), float(far_distance_range[1])),
         )
         base.validate()
         self.specs = {

@@ -168,7 +168,8 @@ class GoalClassifier(nn.Module):
             centre ``c``). A positives-only gradient step moves ``c`` towards the examples'
             features, so one step turns the initialisation into a prototype classifier; on
             the relative tasks this head reached 0.77 held-out accuracy where the linear one
-            stayed at 0.55 (docs/DESIGN.md, "CAML").
+            stayed at 0.55 (docs/DESIGN.md, "CAML"). The last hidden layer then has no ReLU:
+            the centre and the features live in a signed embedding.
     """
 
     def __init__(
@@ -216,8 +217,12 @@ class GoalClassifier(nn.Module):
         self.soft_argmax = SpatialSoftArgmax(temperature, learn_temperature)
         fcs: list[nn.Module] = []
         width = 2 * prev
-        for hidden in fc_widths:
-            fcs += [nn.Linear(width, hidden), nn.ReLU()]
+        for i, hidden in enumerate(fc_widths):
+            fcs.append(nn.Linear(width, hidden))
+            # the distance head measures in a signed embedding: no ReLU under it (a dead
+            # ReLU layer there gives every image the same features for good)
+            if head == "linear" or i < len(fc_widths) - 1:
+                fcs.append(nn.ReLU())
             width = hidden
         if head == "distance":
             logit: nn.Module = DistanceHead(width)
