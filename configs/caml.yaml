@@ -10,8 +10,9 @@
 # Two changes from the paper's CAML, both measured on the held-out pairs (docs/DESIGN.md,
 # "CAML", session 23): a distance logit layer (head: distance) and an inner loop over the FC
 # layers only (inner_parameters: fc). With the paper's linear head and all layers adapted,
-# held-out accuracy stayed at 0.55 (AUC 0.59) after 300-850 steps; with these, 0.77 (AUC 0.83)
-# after 1500.
+# held-out accuracy stayed at 0.55 (AUC 0.59) after 300-850 steps; this config: 0.88 (AUC
+# 0.93) on the 96 held-out tasks, 0.75 (AUC 0.81) for the same run without the far
+# negatives (python benchmarks/bench_caml.py --checkpoint outputs/caml/checkpoints/last.ckpt).
 # OMP_NUM_THREADS=1 matters: with 2 threads on the loaded machine a step took 40-60 s.
 # Checkpoints (best val/acc_after, i.e. after the 1-step adaptation used in training, and
 # last) go to outputs/caml/checkpoints/; ClassifierCost loads them with
