@@ -214,6 +214,7 @@ def generate_relative_dataset(path: str | os.PathLike, spec: RelativeSpec, progr
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     env = _env_for(spec)
+    far = replace(spec, distance_range=spec.far_distance_range)  # how the far negatives are placed
     n = spec.num_pairs * (len(DIRECTIONS) * spec.images_per_direction + spec.far_per_pair)
     v = len(spec.cameras)
     records: dict[str, list[np.ndarray]] = {
@@ -237,7 +238,6 @@ def generate_relative_dataset(path: str | os.PathLike, spec: RelativeSpec, progr
                         records[k].append(val)
                     i += 1
             for _ in range(spec.far_per_pair):  # negatives of every task of the pair
-                far = replace(spec, distance_range=spec.far_distance_range)
                 rec = _place(env, far, int(rng.randint(len(DIRECTIONS))), rng, with_distractors=bool(rng.rand() < spec.distractor_fraction))
                 images[i] = env.render()
                 pair[i], direction[i] = p, -1
