@@ -280,3 +280,21 @@ def test_registry_builds_each_optimizer_by_name():
     assert isinstance(registry.build("optimizers", {"name": "cem", "num_samples": 50, "num_elites": 5}), CEM)
     assert isinstance(registry.build("optimizers", {"name": "icem", "noise_beta": 3.0}), ICEM)
     assert isinstance(registry.build("optimizers", {"name": "mppi", "temperature": 2.0}), MPPI)
+
+
+@pytest.mark.parametrize("name", ["cem", "icem"])
+def test_a_mean_on_the_bound_with_a_tiny_std_still_gives_admissible_samples(name):
+    """Elites pressed against the box (a best plan at full speed) put the refitted mean on the
+    bound with a std near its floor: a whole 15-step sequence is then admissible with a chance
+    of about 2**-15, and whole-sequence redraws alone leave every sample out (session 23: a
+    relative task stopped with "all 50 sampled action sequences are outside"). What is still
+    out after the whole-sequence rounds is redrawn entry by entry: resampled, never clipped."""
+    calls: list[torch.Tensor] = []
+    opt = registry.build("optimizers", {"name": name, "num_samples": 50, "num_elites": 5, "num_iterations": 2,
+                                        "action_repeat": 1, "action_low": -0.05, "action_high": 0.05})
+    mean = torch.full((15, 2), 0.05)
+    res = opt.optimize(quadratic(torch.full((15, 2), 0.05), calls), 15, 2, initial_mean=mean,
+                       initial_std=torch.full((15, 2), 1e-4), generator=torch.Generator().manual_seed(0))
+    assert calls and all(c.shape[0] > 0 and (c.abs() <= 0.05).all() for c in calls)
+    assert not any((c.abs() == 0.05).any() for c in calls)  # nothing clipped onto the bound
+    assert (res.best_actions - 0.05).abs().max() < 1e-3

@@ -15,7 +15,8 @@ Shared machinery (:class:`SamplingOptimizer`):
 * **Admissible range** (paper §6: "check if sampled actions are within admissible range,
   otherwise resample"): with ``action_low``/``action_high`` set, a sampled sequence with any
   entry outside the box is redrawn (``inadmissible="resample"``, up to
-  ``max_resample_rounds`` times; sequences still outside are then rejected), or rejected at
+  ``max_resample_rounds`` times, then the entries still outside alone as often again;
+  sequences still outside are then rejected), or rejected at
   once (``"reject"``: it is never evaluated and can never be an elite), or clipped to the box
   (``"clip"``, only when configured).
 * **Warm start** (paper Appendix "Improvements of the CEM-optimizer"):
@@ -286,21 +287,34 @@ class SamplingOptimizer(Optimizer):
             return x.clamp(min=low, max=high), torch.ones(n, dtype=torch.bool, device=x.device)
         ok = self._admissible(x, low, high)
         if self.inadmissible == "resample":
+
+            def redraw_entries(x: torch.Tensor) -> torch.Tensor:
+                outside = torch.zeros_like(x, dtype=torch.bool)
+                if low is not None:
+                    outside |= x < low
+                if high is not None:
+                    outside |= x > high
+                return torch.where(outside, draw(n), x)
+
             for _ in range(self.max_resample_rounds):
                 bad = ~ok
                 num_bad = int(bad.sum())
                 if num_bad == 0:
                     break
                 if elementwise:
-                    outside = torch.zeros_like(x, dtype=torch.bool)
-                    if low is not None:
-                        outside |= x < low
-                    if high is not None:
-                        outside |= x > high
-                    x = torch.where(outside, draw(n), x)
+                    x = redraw_entries(x)
                 else:
                     x[bad] = draw(num_bad)
                 ok = self._admissible(x, low, high)
+            if not elementwise:
+                # A proposal mean on the bound (elites pressed against the box) leaves whole
+                # sequences admissible with a chance of ~2**-entries: redraw what is still
+                # out entry by entry, the truncated proposal there (resampled, not clipped).
+                for _ in range(self.max_resample_rounds):
+                    if bool(ok.all()):
+                        break
+                    x = redraw_entries(x)  # admissible sequences have no entry outside
+                    ok = self._admissible(x, low, high)
         return x, ok
 
     def _evaluate(self, objective: Objective, x: torch.Tensor, ok: torch.Tensor, horizon: int) -> torch.Tensor:
