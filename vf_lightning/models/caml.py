@@ -167,8 +167,9 @@ class GoalClassifier(nn.Module):
             ``"distance"`` (:class:`DistanceHead`: ``b − s/2 · Σ_j (h_j − c_j)²``, a learned
             centre ``c``). A positives-only gradient step moves ``c`` towards the examples'
             features, so one step turns the initialisation into a prototype classifier; on
-            the relative tasks this head reached 0.77 held-out accuracy where the linear one
-            stayed at 0.55 (docs/DESIGN.md, "CAML"). The last hidden layer then has no ReLU:
+            the relative tasks (with ``inner_parameters="fc"``) it reached 0.73 held-out
+            accuracy where the linear one stayed at 0.55 (docs/DESIGN.md, "CAML, session
+            23"). The last hidden layer then has no ReLU:
             the centre and the features live in a signed embedding.
     """
 
@@ -232,7 +233,6 @@ class GoalClassifier(nn.Module):
                 nn.init.zeros_(logit.weight)
                 nn.init.zeros_(logit.bias)
         fcs.append(logit)
-        self.head = head
         self.fc = nn.Sequential(*fcs)
 
     def feature_points(self, images: torch.Tensor) -> torch.Tensor:
@@ -268,8 +268,9 @@ class CAML(nn.Module):
         inner_parameters: which parameters the inner loop adapts: ``"all"`` (MAML, the
             paper) or ``"fc"`` (only the fully connected layers, names ``fc.*``: the
             convolutions and the soft-argmax become a meta-learned feature extractor, as in
-            ANIL, Raghu et al. 2020; 2.4x faster meta-steps on the relative tasks with the same
-            held-out accuracy in our runs).
+            ANIL, Raghu et al. 2020; with the distance head on the relative tasks: 0.1 s per
+            meta-step against 0.2, and 0.65-0.77 held-out accuracy against 0.60 with every
+            layer adapted, in our runs).
     """
 
     def __init__(
