@@ -318,3 +318,67 @@ def test_camera_matrices_need_the_stored_calibration(tmp_path):
     dm.setup()
     with pytest.raises(ValueError, match="camera_matrices=True needs ground_truth/camera_matrices, which trajectory traj-000000[01]"):
         next(iter(dm.val_dataloader()))
+
+
+def _grasp_and_cloth_collections():
+    from vf_lightning.data.collect import CollectionConfig
+    from vf_lightning.envs.config import TabletopConfig
+
+    common = dict(image_height=32, image_width=32, cameras=("front", "side"), action_space="xyz_yaw_grasp")
+    grasp = {"name": "grasp_reflex", "std": [0.05, 0.05, 0.15, 0.17], "action_repeat": 3,
+             "low": [-0.05, -0.05, -0.05, -0.39], "high": [0.05, 0.05, 0.05, 0.39]}
+    cloth = dict(grasp, name="cloth")
+    spec = dict(num_trajectories=2, trajectory_length=8, trajectories_per_shard=2, workers=1)
+    return (
+        CollectionConfig(env=TabletopConfig(num_objects=2, **common), sampler=grasp, **spec),
+        CollectionConfig(env=TabletopConfig(num_objects=0, cloth=True, **common), sampler=cloth, **spec),
+    )
+
+
+def test_several_data_sets_are_collected_split_and_mixed_into_one_batch(tmp_path):
+    """The multitask model's data: real grasp (2 blocks) and cloth (no block) collections,
+    each collected by prepare_data from its own spec, split on its own, and batched together;
+    the cloth windows' object tracks are padded and invisible."""
+    grasp, cloth = _grasp_and_cloth_collections()
+    dirs = [str(tmp_path / "grasp"), str(tmp_path / "cloth")]
+    dm = PlayDataModule(data_dir=dirs, collection=[grasp, cloth], context_frames=2, horizon=3, batch_size=2,
+                        num_workers=0, val_fraction=0.5, object_tracks=True, camera_matrices=True)
+    dm.prepare_data()
+    dm.setup()
+    assert [len(dm.train_trajectories), len(dm.val_trajectories)] == [2, 2]
+    # validation alternates the data sets (limit_val_batches sees both), training holds both
+    assert [ref[0].split("/")[-2] for ref in dm.val_trajectories] == ["grasp", "cloth"]
+    assert {ref[0].split("/")[-2] for ref in dm.train_trajectories} == {"grasp", "cloth"}
+    batch = next(iter(dm.val_dataloader()))
+    assert batch["images"].shape == (2, 5, 2, 3, 32, 32) and batch["actions"].shape == (2, 4, 5)
+    assert batch["object_pixels"].shape == (2, 5, 2, 2, 2) and batch["camera_matrices"].shape == (2, 2, 3, 4)
+    assert batch["object_visible"][0].any() and not batch["object_visible"][1].any()  # cloth: padding only
+    assert torch.all(batch["object_pixels"][1] == 0)
+    scenes = dm.state_dict()
+    assert scenes["data_env"]["num_objects"] == 2 and [e["cloth"] for e in scenes["data_envs"]] == [False, True]
+    # a data set given alone keeps the single-directory layout (shard names relative to it)
+    single = PlayDataModule(data_dir=dirs[1], context_frames=2, horizon=3, num_workers=0, val_fraction=0.5, object_tracks=True)
+    single.setup()
+    assert not single.val_trajectories[0][0].startswith("/") and "data_envs" not in single.state_dict()
+    assert single.val_set[0]["object_pixels"].shape == (5, 2, 0, 2)
+
+
+def test_data_sets_that_cannot_share_a_batch_are_refused_by_name(tmp_path):
+    write_dataset(tmp_path / "a", num_trajectories=2, per_shard=2, length=8, size=32)
+    write_dataset(tmp_path / "b", num_trajectories=2, per_shard=2, length=8, size=16)
+    write_dataset(tmp_path / "c", num_trajectories=2, per_shard=2, length=8, views=1, size=32)
+    kwargs = dict(context_frames=1, horizon=2, num_workers=0, val_fraction=0.5)
+    with pytest.raises(ValueError, match=r"data sets .*a and .*b cannot be mixed: images \[V, H, W, C\] \[2, 32, 32, 3\] against \[2, 16, 16, 3\]"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "b")], **kwargs).setup()
+    with pytest.raises(ValueError, match=r"cannot be mixed: camera_names \['front', 'side'\] against \['front'\]"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "c")], **kwargs).setup()
+    with pytest.raises(ValueError, match="collection has 1 specs for 2 data_dir entries"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "b")], collection=[None], **kwargs)
+    grasp, _cloth = _grasp_and_cloth_collections()
+    with pytest.raises(ValueError, match="one collection spec for 2 data_dir entries .* is ambiguous"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "b")], collection=grasp, **kwargs)
+    with pytest.raises(ValueError, match=r"data_dir=\[\] names no data set"):
+        PlayDataModule(data_dir=[], **kwargs)
+    missing = PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "none")], collection=[None, None], **kwargs)
+    with pytest.raises(FileNotFoundError, match="no complete data set at .*none"):
+        missing.prepare_data()

@@ -148,3 +148,48 @@ def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_check
     task = json.loads((out / "tasks" / "pixel_error" / "0000.json").read_text())
     assert task["family"] == "relative" and task["num_replans"] == 2
     assert "stationary_pixel_improvement" in task  # object 1 is the anchor that must stay
+
+
+def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_model(tmp_path):
+    """configs/benchmark/multitask_cpu.yaml as shipped, cut to one task of each family and two
+    steps: the scripted baseline, visual MPC with a (tiny) 5-d two-view model and the oracle
+    all run the push, lift and cloth-fold tasks, and each task records its family."""
+    import torch
+    from evaluate_helpers import real_play_windows
+    from lightning.pytorch import Trainer
+
+    from vf_lightning.models.sna import SNAPredictor
+    from vf_lightning.models.video_prediction import VideoPredictionModule
+
+    torch.manual_seed(0)
+    windows = real_play_windows(cameras=("front", "side"))
+    for w in windows:  # xy pushes as (dx, dy, dz=0, dyaw=0, grasp=0): only the shapes matter here
+        w["actions"] = torch.cat((w["actions"], torch.zeros(len(w["actions"]), 3)), dim=1)
+    module = VideoPredictionModule(net=SNAPredictor(action_dim=5, variant="dna", ngf=4, lstm_kernel_size=3), tv_weight=0.0)
+    trainer = Trainer(max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                      enable_model_summary=False, accelerator="cpu", num_sanity_val_steps=0, limit_val_batches=0)
+    trainer.fit(module, train_dataloaders=torch.utils.data.DataLoader(windows, batch_size=2))
+    checkpoint = tmp_path / "tiny_multitask.ckpt"
+    trainer.save_checkpoint(checkpoint)
+
+    cfg = yaml.safe_load((REPO / "configs/benchmark/multitask_cpu.yaml").read_text())
+    assert [f["name"] for f in cfg["suite"]["families"]] == ["push", "lift", "cloth_fold"]
+    for family in cfg["suite"]["families"]:
+        family["num_tasks"] = 1
+    cfg["suite"]["max_steps"] = 2
+    cfg["predictor"]["checkpoint"] = str(checkpoint)
+    cfg["planner"].update(horizon=3, replan_every=1)
+    cfg["planner"]["optimizer"].update(name="cem", num_samples=4, num_elites=2, num_iterations=1)
+    cfg["planner"]["optimizer"].pop("population_decay")
+    cfg["rows"] = [r for r in cfg["rows"] if r["name"] in ("calibrated_camera", "visual_mpc", "simulator_oracle")]
+    cfg.update(output_dir=str(tmp_path / "out"), num_gifs=0, loggers=[])
+    config = tmp_path / "multitask.yaml"
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config)]) == 0
+    for row in ("calibrated_camera", "visual_mpc", "simulator_oracle"):
+        tasks = [json.loads((tmp_path / "out" / "tasks" / row / f"{i:04d}.json").read_text()) for i in range(3)]
+        assert [t["family"] for t in tasks] == ["push", "lift", "cloth_fold"], row
+        assert all(t["steps"] == 2 for t in tasks), row
+        if row != "calibrated_camera":
+            assert all(t["num_replans"] == 2 and t["planning_seconds"] > 0 for t in tasks), row
+    assert (tmp_path / "out" / "results.md").read_text().startswith("## multitask")

@@ -213,3 +213,28 @@ def test_tracker_summary_skips_the_first_replan_and_rows_without_ground_truth():
     table = markdown_table("push", {"registration": summary})
     line = next(x for x in table.splitlines() if x.startswith("| registration |"))
     assert "tracker error (px)" in table.splitlines()[2] and line.endswith("| 1.50 |")
+
+
+def test_training_scene_warnings_compare_each_family_with_the_closest_training_scene(tmp_path):
+    """A model trained on several data sets (PlayDataModule with a list of data_dir) records
+    every scene; a family warns only if none of them matches it."""
+    import torch
+
+    from vf_lightning.evaluation.benchmark import (
+        BenchmarkConfig,
+        FamilyConfig,
+        SuiteConfig,
+        training_scene_warnings,
+    )
+
+    families = [FamilyConfig(name="lift", num_tasks=1), FamilyConfig(name="cloth_fold", num_tasks=1, env={"cloth": True, "num_objects": 0})]
+    cfg = BenchmarkConfig(suite=SuiteConfig(families=families), env={"num_objects": 1, "action_space": "xyz_yaw_grasp"})
+    base = {"object_scale": 1.5, "object_two_tone": True, "action_space": "xyz_yaw_grasp"}
+    grasp, cloth = dict(base, num_objects=4, cloth=False), dict(base, num_objects=0, cloth=True)
+    both = tmp_path / "both.ckpt"
+    torch.save({"PlayDataModule": {"data_env": grasp, "data_envs": [grasp, cloth]}}, both)
+    assert training_scene_warnings(both, cfg) == []
+    grasp_only = tmp_path / "grasp.ckpt"
+    torch.save({"PlayDataModule": {"data_env": grasp}}, grasp_only)
+    (line,) = training_scene_warnings(grasp_only, cfg)
+    assert "'cloth_fold'" in line and "cloth: trained=False used=True" in line

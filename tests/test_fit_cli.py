@@ -322,3 +322,49 @@ def test_shipped_configs_save_the_final_weights(configs):
             assert max_steps % every == 0, (
                 f"{configs}: last.ckpt is saved every {every} steps, which max_steps {max_steps} is not a multiple of"
             )
+
+
+def test_multitask_config_trains_the_push_dna_recipe_on_the_grasp_and_cloth_collections(planning_stacks):
+    """configs/dna_multitask.yaml: the push DNA stack's network and losses with 5-d actions
+    (the commanded height drawn in the action maps), on the two collections that
+    configs/collect/grasp.yaml and cloth.yaml write (embedded copies, checked equal), and
+    multitask_cpu.yaml plans with the checkpoint it writes."""
+    import yaml
+
+    mt = print_config(["configs/dna_multitask.yaml"])
+    push = planning_stacks[1]
+    net, push_net = mt["model"]["init_args"]["net"]["init_args"], push["model"]["init_args"]["net"]["init_args"]
+    assert net["action_dim"] == 5 and net["action_map_z_limits"] == [0.002, 0.2]
+    own = {"action_dim", "action_scale", "action_map_z_limits"}
+    assert {k: v for k, v in net.items() if k not in own} == {k: v for k, v in push_net.items() if k not in own}
+    schedule = {"net", "lr_decay_steps"}
+    assert {k: v for k, v in mt["model"]["init_args"].items() if k not in schedule} == {
+        k: v for k, v in push["model"]["init_args"].items() if k not in schedule
+    }
+    data = mt["data"]["init_args"]
+    assert data["data_dir"] == ["data/grasp", "data/cloth"]
+    for name, spec in zip(("grasp", "cloth"), data["collection"]):
+        standalone = print_collect_config(f"configs/collect/{name}.yaml")
+        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
+            assert spec[key] == standalone[key], (name, key)
+    for key in ("motion_weight", "object_tracks", "gripper_track", "camera_matrices", "batch_size"):
+        assert data[key] == push["data"]["init_args"][key], key
+    bench = yaml.safe_load((REPO / "configs/benchmark/multitask_cpu.yaml").read_text())
+    assert bench["predictor"]["checkpoint"] == last_checkpoint(mt)
+    assert bench["env"]["action_space"] == spec["env"]["action_space"]
+
+
+def print_collect_config(path: str) -> dict:
+    """The collection spec a ``collect --config PATH`` file resolves to (defaults filled in)."""
+    from dataclasses import asdict
+
+    import yaml
+
+    from vf_lightning.data.collect import CollectionConfig
+    from vf_lightning.envs.config import TabletopConfig
+
+    raw = yaml.safe_load((REPO / path).read_text())
+    fields = {k: v for k, v in raw.items() if k in CollectionConfig.__dataclass_fields__ and k != "env"}
+    out = asdict(CollectionConfig(env=TabletopConfig(**raw["env"]), **fields))
+    out["env"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["env"].items()}
+    return out

@@ -54,6 +54,49 @@ def test_commanded_positions_clip_to_the_workspace_after_every_action():
         SNAPredictor(action_dim=2, action_map_sigma=1.0, action_map_workspace=[[0.1, 0.1], [0.0, 0.2]])
 
 
+def test_commanded_positions_follow_dz_with_z_limits_and_hold_z_without():
+    """xyz actions (dz third): with z_limits the commanded height integrates dz and is clipped
+    after every action like x and y; without, it stays at the anchor's (the push behaviour)."""
+    states = torch.tensor([[[0.0, 0.0, 0.10, 0, 0], [0.0, 0.0, 0.05, 0, 0]]])
+    actions = torch.tensor([[[0.0, 0.0, 0.5, 0, 0], [0.01, 0.0, -0.02, 0.3, 1.0], [0.0, 0.0, -0.04, 0, 1.0], [0.0, 0.0, 0.03, 0, -1.0]]])
+    before, after = commanded_positions(states, actions, 1, low=(-0.25, -0.25), high=(0.25, 0.25), z_limits=(0.002, 0.2))
+    # t = 0 < anchor: the stored state plus its action, dz included
+    torch.testing.assert_close(after[0, 0], torch.tensor([0.0, 0.0, 0.60]))
+    # 0.05 - 0.02 = 0.03, then clipped at 0.002 (not -0.01), then up 3 cm from the clip
+    torch.testing.assert_close(after[0, 1:, 2], torch.tensor([0.03, 0.002, 0.032]))
+    torch.testing.assert_close(before[0, 2:, 2], torch.tensor([0.03, 0.002]))
+    torch.testing.assert_close(after[0, 1:, 0], torch.tensor([0.01, 0.01, 0.01]))  # yaw and grasp do not move it
+    _, held = commanded_positions(states, actions, 1, low=(-0.25, -0.25), high=(0.25, 0.25))
+    torch.testing.assert_close(held[0, 1:, 2], torch.full((3,), 0.05))
+    _, unclipped_xy = commanded_positions(states, actions, 1, z_limits=(0.002, 0.2))  # z bounds alone
+    torch.testing.assert_close(unclipped_xy[0, 1:, 2], torch.tensor([0.03, 0.002, 0.032]))
+    with pytest.raises(ValueError, match=r"z_limits=\(0.002, 0.2\) needs actions \[B, N, A>=3\]"):
+        commanded_positions(states, actions[..., :2], 1, z_limits=(0.002, 0.2))
+    with pytest.raises(ValueError, match="z_limits must be"):
+        commanded_positions(states, actions, 1, z_limits=(0.2, 0.1))
+    with pytest.raises(ValueError, match=r"action_map_z_limits must be \[z_low, z_high\]"):
+        SNAPredictor(action_dim=5, action_map_sigma=1.0, action_map_z_limits=[0.2, 0.0])
+    with pytest.raises(ValueError, match="action_map_z_limits needs actions with dz third"):
+        SNAPredictor(action_dim=2, action_map_sigma=1.0, action_map_z_limits=[0.0, 0.2])
+
+
+def test_the_network_draws_the_commanded_height_with_action_map_z_limits():
+    """With z limits a pure-dz action moves the maps of a camera that sees height; without,
+    the network draws the gripper where it started."""
+    side = torch.tensor([[40.0, 0.0, 0.0, 8.0], [0.0, 0.0, -40.0, 40.0], [0.0, 1.0, 0.0, 1.0]])  # row = 40 - 40 z
+    cams = torch.stack([DOWN, side])[None]
+    states = torch.tensor([[[0.0, 0.0, 0.05, 0, 0]] * 2])
+    actions = torch.zeros(1, 3, 5)
+    actions[..., 2] = 0.05  # straight up, 5 cm per action
+    lifted = SNAPredictor(action_dim=5, action_map_sigma=1.0, action_map_z_limits=[0.002, 0.2])
+    flat = SNAPredictor(action_dim=5, action_map_sigma=1.0)
+    up = lifted._action_pixels(states, actions, cams, 2, 2)  # [B, N, V, 2 (before/after), 2]
+    still = flat._action_pixels(states, actions, cams, 2, 2)
+    # after the last action z = 0.05 + 0.10 = 0.15 (action 0 precedes the anchor frame)
+    torch.testing.assert_close(up[0, -1, 1, 1], torch.tensor([40.0 - 40 * 0.15, 8.0]))
+    torch.testing.assert_close(still[0, -1, 1, 1], torch.tensor([40.0 - 40 * 0.05, 8.0]))
+
+
 def test_commanded_positions_rejects_bad_shapes():
     with pytest.raises(ValueError, match=r"states must be \[B, T, S>=3\]"):
         commanded_positions(torch.zeros(1, 2, 2), torch.zeros(1, 3, 2), 1)

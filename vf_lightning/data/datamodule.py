@@ -78,6 +78,9 @@ class PlayWindowDataset(Dataset):
             targets of ``VideoPredictionModule(gripper_track_weight > 0)``.
         camera_matrices: also return the window's ``camera_matrices [V, 3, 4]`` (first frame;
             the cameras are fixed), which ``SNAPredictor(action_map_sigma > 0)`` needs.
+        pad_objects: with ``object_tracks``, pad the object axis to this many objects (padded
+            entries invisible, pixels 0), so that windows of data sets with different object
+            counts (a cloth scene has none) stack into one batch. ``None`` = the stored count.
     """
 
     def __init__(
@@ -96,9 +99,13 @@ class PlayWindowDataset(Dataset):
         object_tracks: bool = False,
         gripper_track: bool = False,
         camera_matrices: bool = False,
+        pad_objects: int | None = None,
     ) -> None:
         self.directory = Path(directory)
         self.object_tracks = bool(object_tracks)
+        if pad_objects is not None and pad_objects < 0:
+            raise ValueError(f"pad_objects must be None or >= 0, got {pad_objects!r}")
+        self.pad_objects = pad_objects
         self.gripper_track = bool(gripper_track)
         self.camera_matrices = bool(camera_matrices)
         self.trajectories = list(trajectories)
@@ -231,6 +238,15 @@ class PlayWindowDataset(Dataset):
         # stored per object, [T, N, V, ...]; returned per view like the images
         pix = np.asarray(pixels[start:stop], dtype=np.float32)[:, :, self.views].transpose(0, 2, 1, 3)
         vis = np.asarray(visible[start:stop], dtype=bool)[:, :, self.views].transpose(0, 2, 1)
+        if self.pad_objects is not None:
+            extra = self.pad_objects - pix.shape[2]
+            if extra < 0:
+                raise ValueError(
+                    f"trajectory {key} in {self.directory / shard} has {pix.shape[2]} objects, more than "
+                    f"pad_objects={self.pad_objects}"
+                )
+            pix = np.concatenate((pix, np.zeros((*pix.shape[:2], extra, 2), np.float32)), axis=2)
+            vis = np.concatenate((vis, np.zeros((*vis.shape[:2], extra), bool)), axis=2)
         return {
             "object_pixels": torch.from_numpy(np.ascontiguousarray(pix)),
             "object_visible": torch.from_numpy(np.ascontiguousarray(vis)),
@@ -241,7 +257,11 @@ class PlayDataModule(LightningDataModule):
     """Play-data windows for video prediction and registration training.
 
     Args:
-        data_dir: data set directory (``manifest.json`` + ``shard-*.h5``).
+        data_dir: data set directory (``manifest.json`` + ``shard-*.h5``), or a list of them to
+            train one model on several collections (the paper's multi-task model: grasp and
+            cloth play data). Every directory must store the same cameras, image size, action
+            and state dimensions (checked; the error names the first difference); each is split
+            into train and val by trajectory on its own, and the windows of all are mixed.
         context_frames: frames given to the model before it predicts (orig: 2).
         horizon: frames predicted (orig: 13); windows have ``context_frames + horizon``.
         views: cameras to return, as indices into the stored views or camera names
@@ -277,11 +297,13 @@ class PlayDataModule(LightningDataModule):
         pin_memory: pin batches in page-locked memory (for GPU training).
         collection: how to collect the data set when ``data_dir`` has none (env config,
             sampler, number of trajectories, T, workers); ``None`` = require existing data.
+            With a list of directories: a list of the same length, one spec per directory
+            (``None`` entries: that directory must exist).
     """
 
     def __init__(
         self,
-        data_dir: str = "data/push",
+        data_dir: str | list[str] = "data/push",
         context_frames: int = 2,
         horizon: int = 13,
         views: list[int | str] | None = None,
@@ -300,7 +322,7 @@ class PlayDataModule(LightningDataModule):
         camera_matrices: bool = False,
         verify_checksums: bool = True,
         pin_memory: bool = False,
-        collection: CollectionConfig | None = None,
+        collection: CollectionConfig | list[CollectionConfig | None] | None = None,
     ) -> None:
         super().__init__()
         if context_frames < 1:
@@ -319,8 +341,27 @@ class PlayDataModule(LightningDataModule):
             raise ValueError(f"motion_weight must be a finite number > 0, got {motion_weight!r}")
         if not (np.isfinite(motion_threshold) and motion_threshold >= 0):
             raise ValueError(f"motion_threshold must be a finite number >= 0 (m), got {motion_threshold!r}")
+        dirs = [data_dir] if isinstance(data_dir, str | os.PathLike) else list(data_dir)
+        if not dirs:
+            raise ValueError("data_dir=[] names no data set; give a directory or a list of them")
+        if isinstance(collection, list | tuple):
+            if len(collection) != len(dirs):
+                raise ValueError(
+                    f"collection has {len(collection)} specs for {len(dirs)} data_dir entries {dirs}; "
+                    f"give one per directory (null where it must already exist)"
+                )
+            collections = list(collection)
+        elif collection is not None and len(dirs) > 1:
+            raise ValueError(
+                f"one collection spec for {len(dirs)} data_dir entries {dirs} is ambiguous; give a list, one per directory"
+            )
+        else:
+            collections = [collection] * len(dirs)
         self.save_hyperparameters(ignore=["collection"])
-        self.data_dir = Path(data_dir)
+        #: every data set directory, in order; ``data_dir`` is the first (its manifest gives the shapes)
+        self.data_dirs = [Path(d) for d in dirs]
+        self.collections: list[CollectionConfig | None] = collections
+        self.data_dir = self.data_dirs[0]
         self.context_frames = int(context_frames)
         self.horizon = int(horizon)
         self.views = None if views is None else list(views)
@@ -340,8 +381,9 @@ class PlayDataModule(LightningDataModule):
         self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
-        self.collection = collection
+        self.collection = collections[0]
         self.manifest: dict[str, Any] | None = None
+        self.manifests: list[dict[str, Any]] = []
         self.view_indices: list[int] = []
         self.train_trajectories: list[TrajectoryRef] = []
         self.val_trajectories: list[TrajectoryRef] = []
@@ -354,40 +396,45 @@ class PlayDataModule(LightningDataModule):
         return self.context_frames + self.horizon
 
     # ------------------------------------------------------------------ data on disk
-    def _is_complete(self) -> bool:
-        manifest = load_manifest(self.data_dir) if (self.data_dir / MANIFEST_NAME).exists() else None
+    @staticmethod
+    def _is_complete(directory: Path) -> bool:
+        manifest = load_manifest(directory) if (directory / MANIFEST_NAME).exists() else None
         return bool(manifest and manifest.get("counts", {}).get("complete"))
 
     def prepare_data(self) -> None:
-        """Collect the data set first when ``data_dir`` has none and a spec is configured."""
-        if self._is_complete():
-            if self.collection is not None:
-                manifest = load_manifest(self.data_dir)
-                diffs = spec_differences(manifest["spec"], self.collection.spec())
+        """Collect each data set first when its directory has none and a spec is configured."""
+        for directory, collection in zip(self.data_dirs, self.collections):
+            self._prepare_one(directory, collection)
+
+    def _prepare_one(self, directory: Path, collection: CollectionConfig | None) -> None:
+        if self._is_complete(directory):
+            if collection is not None:
+                manifest = load_manifest(directory)
+                diffs = spec_differences(manifest["spec"], collection.spec())
                 if diffs:
                     log.warning(
                         "using the existing data set %s, collected with a different spec than "
                         "the configured collection (%s)",
-                        self.data_dir,
+                        directory,
                         "; ".join(diffs),
                     )
             return
-        if self.collection is None:
+        if collection is None:
             raise FileNotFoundError(
-                f"no complete data set at {self.data_dir} (no {MANIFEST_NAME} with all shards) "
+                f"no complete data set at {directory} (no {MANIFEST_NAME} with all shards) "
                 f"and no `collection` spec to collect one; run `python -m vf_lightning collect` "
                 f"or set data.init_args.collection"
             )
         log.info(
             "data set %s missing or incomplete: collecting %d trajectories of %d frames with "
             "sampler %s (%d workers)",
-            self.data_dir,
-            self.collection.num_trajectories,
-            self.collection.trajectory_length,
-            self.collection.sampler,
-            self.collection.workers,
+            directory,
+            collection.num_trajectories,
+            collection.trajectory_length,
+            collection.sampler,
+            collection.workers,
         )
-        collect(self.collection, self.data_dir, progress=True)
+        collect(collection, directory, progress=True)
 
     def _resolve_views(self, manifest: dict[str, Any]) -> list[int]:
         stored = int(manifest["shapes"]["images"][1])
@@ -413,30 +460,30 @@ class PlayDataModule(LightningDataModule):
         """Verify the shards, choose views and split trajectories into train and val."""
         if self.manifest is not None:
             return
-        if not (self.data_dir / MANIFEST_NAME).exists() and self.collection is not None:
-            self.prepare_data()  # setup() called without the trainer's prepare_data step
-        manifest = verify_dataset(self.data_dir, checksums=self.verify_checksums)
-        if not manifest["counts"]["complete"]:
-            log.warning(
-                "data set %s is incomplete: %d of %d trajectories",
-                self.data_dir,
-                manifest["counts"]["trajectories"],
-                manifest["counts"]["expected_trajectories"],
-            )
+        for directory, collection in zip(self.data_dirs, self.collections):
+            if not (directory / MANIFEST_NAME).exists() and collection is not None:
+                self._prepare_one(directory, collection)  # setup() called without the trainer's prepare_data step
+        manifests = [verify_dataset(d, checksums=self.verify_checksums) for d in self.data_dirs]
+        for directory, manifest in zip(self.data_dirs, manifests):
+            if not manifest["counts"]["complete"]:
+                log.warning(
+                    "data set %s is incomplete: %d of %d trajectories",
+                    directory,
+                    manifest["counts"]["trajectories"],
+                    manifest["counts"]["expected_trajectories"],
+                )
+        manifest = manifests[0]
+        for directory, other in zip(self.data_dirs[1:], manifests[1:]):
+            self._check_compatible(manifest, directory, other)
         self.view_indices = self._resolve_views(manifest)
-        refs: list[TrajectoryRef] = []
-        for name in manifest["shards"]:
-            info = check_shard(self.data_dir / name)
-            refs += [(name, key, length) for key, length in sorted(info["trajectories"].items())]
-        if len(refs) < 2 and self.val_fraction > 0:
-            raise ValueError(
-                f"{self.data_dir} holds {len(refs)} trajectory; a train/val split by trajectory needs >= 2 "
-                f"(or val_fraction=0)"
-            )
-        order = np.random.default_rng(self.seed).permutation(len(refs))
-        num_val = 0 if self.val_fraction == 0 else min(len(refs) - 1, max(1, round(self.val_fraction * len(refs))))
-        self.val_trajectories = [refs[i] for i in sorted(order[:num_val])]
-        self.train_trajectories = [refs[i] for i in sorted(order[num_val:])]
+        splits = [self._split(d, multi=len(self.data_dirs) > 1) for d in self.data_dirs]
+        self.train_trajectories = [ref for train, _val in splits for ref in train]
+        # validation interleaves the data sets, so that limit_val_batches sees all of them
+        vals = [val for _train, val in splits]
+        self.val_trajectories = [v[i] for i in range(max(map(len, vals))) for v in vals if i < len(v)]
+        pad = None
+        if self.object_tracks and len(self.data_dirs) > 1:
+            pad = max(int(m["shapes"]["ground_truth"]["object_pixels"][1]) for m in manifests)
         common = {
             "directory": self.data_dir,
             "window": self.sequence_length,
@@ -444,6 +491,7 @@ class PlayDataModule(LightningDataModule):
             "object_tracks": self.object_tracks,
             "gripper_track": self.gripper_track,
             "camera_matrices": self.camera_matrices,
+            "pad_objects": pad,
         }
         self.train_start_weights = None
         if self.motion_weight != 1.0:
@@ -460,7 +508,43 @@ class PlayDataModule(LightningDataModule):
             **common,
         )
         self.val_set = PlayWindowDataset(trajectories=self.val_trajectories, random_windows=False, seed=self.seed, **common)
+        self.manifests = manifests
         self.manifest = manifest
+
+    def _split(self, directory: Path, multi: bool) -> tuple[list[TrajectoryRef], list[TrajectoryRef]]:
+        """``(train, val)`` trajectories of one data set, split by trajectory with ``seed``.
+
+        With several data sets the shard names are absolute paths, so that one window dataset
+        reads all of them (``Path(first) / absolute`` is the absolute path).
+        """
+        manifest = load_manifest(directory)
+        refs: list[TrajectoryRef] = []
+        for name in manifest["shards"]:
+            info = check_shard(directory / name)
+            shard = str((directory / name).resolve()) if multi else name
+            refs += [(shard, key, length) for key, length in sorted(info["trajectories"].items())]
+        if len(refs) < 2 and self.val_fraction > 0:
+            raise ValueError(
+                f"{directory} holds {len(refs)} trajectory; a train/val split by trajectory needs >= 2 "
+                f"(or val_fraction=0)"
+            )
+        order = np.random.default_rng(self.seed).permutation(len(refs))
+        num_val = 0 if self.val_fraction == 0 else min(len(refs) - 1, max(1, round(self.val_fraction * len(refs))))
+        return [refs[i] for i in sorted(order[num_val:])], [refs[i] for i in sorted(order[:num_val])]
+
+    def _check_compatible(self, first: dict[str, Any], directory: Path, other: dict[str, Any]) -> None:
+        """Raise ``ValueError`` where ``directory``'s data cannot share batches with ``data_dir``'s."""
+        checks = [
+            ("camera_names", first.get("camera_names"), other.get("camera_names")),
+            ("images [V, H, W, C]", first["shapes"]["images"][1:], other["shapes"]["images"][1:]),
+            ("action dimension", first["shapes"]["actions"][1], other["shapes"]["actions"][1]),
+            ("state dimension", first["shapes"]["states"][1], other["shapes"]["states"][1]),
+        ]
+        for what, a, b in checks:
+            if list(np.atleast_1d(a)) != list(np.atleast_1d(b)):
+                raise ValueError(
+                    f"data sets {self.data_dir} and {directory} cannot be mixed: {what} {a} against {b}"
+                )
 
     def _motion_start_weights(self, trajectories: Sequence[TrajectoryRef]) -> list[np.ndarray]:
         """Weight of each window start per trajectory: ``motion_weight`` where an object moves.
@@ -533,12 +617,17 @@ class PlayDataModule(LightningDataModule):
 
         ``{"data_env": spec["env"]}`` of the data set's manifest, so that a benchmark can
         check that it plans in the scene the model was trained on
-        (:func:`vf_lightning.envs.config.scene_differences`). Empty before :meth:`setup`.
+        (:func:`vf_lightning.envs.config.scene_differences`). With several data sets also
+        ``data_envs``, every one's scene in ``data_dir`` order. Empty before :meth:`setup`.
         """
         if self.manifest is None:
             return {}
-        env = (self.manifest.get("spec") or {}).get("env")
-        return {"data_env": env} if env is not None else {}
+        envs = [(m.get("spec") or {}).get("env") for m in self.manifests or [self.manifest]]
+        if envs[0] is None:
+            return {}
+        if len(envs) == 1:
+            return {"data_env": envs[0]}
+        return {"data_env": envs[0], "data_envs": envs}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """Nothing to restore: the scene is re-read from the data set at :meth:`setup`."""

@@ -42,8 +42,10 @@ CAMERA_NAMES: tuple[str, ...] = ("front", "side", "top")
 
 #: Settings that change what a model trained on play data sees or what its actions do; a
 #: benchmark scene that differs from the training scene in any of them is a different domain.
-#: (Object counts, cameras, splits and time limits are task choices and may differ.)
+#: (Object counts, cameras, splits and time limits are task choices and may differ; a cloth
+#: is not: its dynamics are another material's.)
 SCENE_FIELDS: tuple[str, ...] = (
+    "cloth",
     "object_scale",
     "object_two_tone",
     "image_height",
@@ -61,7 +63,7 @@ SCENE_FIELDS: tuple[str, ...] = (
 
 
 #: What the scene was before a field existed (data collected then does not name it).
-_BEFORE_FIELD: dict[str, object] = {"object_scale": 1.0, "object_two_tone": False}
+_BEFORE_FIELD: dict[str, object] = {"object_scale": 1.0, "object_two_tone": False, "cloth": False}
 
 
 def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:

@@ -482,17 +482,20 @@ def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig)
     """Where the suite's scenes differ from the scene a checkpoint's play data came from.
 
     Reads the ``data_env`` that :class:`~vf_lightning.data.datamodule.PlayDataModule` saves in
-    each checkpoint; checkpoints written before it did yield one "not recorded" line.
+    each checkpoint (a model trained on several data sets: the closest of its ``data_envs``);
+    checkpoints written before it did yield one "not recorded" line.
     """
     from vf_lightning.envs.config import scene_differences
 
     ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    trained = next((v.get("data_env") for v in ckpt.values() if isinstance(v, dict) and "data_env" in v), None)
-    if trained is None:
+    saved = next((v for v in ckpt.values() if isinstance(v, dict) and "data_env" in v), None)
+    if saved is None:
         return [f"{checkpoint} does not record the scene its training data came from; cannot check it"]
+    trained_envs = saved.get("data_envs") or [saved["data_env"]]
     out = []
     for family in cfg.suite.families:
-        diffs = scene_differences(trained, _env_config(cfg, family))
+        # a model trained on several data sets: compare with the closest of their scenes
+        diffs = min((scene_differences(env, _env_config(cfg, family)) for env in trained_envs), key=len)
         if diffs:
             out.append(f"family {family.name!r} plans in another scene than {checkpoint} was trained on: " + "; ".join(diffs))
     return out

@@ -35,6 +35,7 @@ def commanded_positions(
     anchor: int,
     low: tuple[float, float] | None = None,
     high: tuple[float, float] | None = None,
+    z_limits: tuple[float, float] | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The commanded fingertip position before and after each action.
 
@@ -46,12 +47,15 @@ def commanded_positions(
         anchor: the last frame whose state is known (the last context frame, ``Tc - 1``).
         low, high: the workspace's ``(x, y)`` bounds (m): the path is clipped to them after
             every action, as the controller clips its target. ``None``: no clip.
+        z_limits: ``(z_low, z_high)`` (m): the actions' third entry is ``dz`` (``A >= 3``,
+            the ``xyz*`` action spaces) and the height is integrated too, clipped to these
+            after every action. ``None``: ``z`` stays at the anchor's (``"xy"`` pushing).
 
     Returns:
         ``before, after``, each ``[B, N, 3]``. For ``t < anchor``: the state of frame ``t`` and
         it plus action ``t``. From ``anchor`` on: the state at ``anchor`` plus the sum of the
-        actions so far (``before``) and including action ``t`` (``after``); ``z`` stays at the
-        anchor's.
+        actions so far (``before``) and including action ``t`` (``after``); without
+        ``z_limits`` ``z`` stays at the anchor's.
     """
     if states.dim() != 3 or states.shape[-1] < 3:
         raise ValueError(f"states must be [B, T, S>=3] with x, y, z first; got {tuple(states.shape)}")
@@ -61,9 +65,16 @@ def commanded_positions(
         )
     if not 0 <= anchor < states.shape[1]:
         raise ValueError(f"anchor must index a given state frame in [0, {states.shape[1]}); got {anchor}")
+    if z_limits is not None:
+        if actions.shape[-1] < 3:
+            raise ValueError(f"z_limits={z_limits} needs actions [B, N, A>=3] with dz third; got {tuple(actions.shape)}")
+        if len(z_limits) != 2 or not float(z_limits[0]) < float(z_limits[1]):
+            raise ValueError(f"z_limits must be (z_low, z_high) with z_low < z_high; got {z_limits}")
     b, n = actions.shape[:2]
     delta = torch.zeros(b, n, 3, dtype=torch.float32, device=actions.device)
     delta[..., :2] = actions[..., :2].float()
+    if z_limits is not None:
+        delta[..., 2] = actions[..., 2].float()
     xyz = states[..., :3].float()
     k = min(anchor, n)
     befores, afters = [], []
@@ -73,11 +84,13 @@ def commanded_positions(
     if (low is None) != (high is None):
         raise ValueError(f"give both workspace bounds or neither; got low={low}, high={high}")
     if n > k:
-        if low is None:
+        if low is None and z_limits is None:
             path = xyz[:, anchor : anchor + 1] + torch.cumsum(delta[:, k:], dim=1)  # after each action
         else:
-            lo = torch.tensor([*low, -torch.inf], dtype=torch.float32, device=actions.device)
-            hi = torch.tensor([*high, torch.inf], dtype=torch.float32, device=actions.device)
+            z_lo, z_hi = (-torch.inf, torch.inf) if z_limits is None else (float(z_limits[0]), float(z_limits[1]))
+            xy_lo, xy_hi = (low, high) if low is not None else ((-torch.inf,) * 2, (torch.inf,) * 2)
+            lo = torch.tensor([*xy_lo, z_lo], dtype=torch.float32, device=actions.device)
+            hi = torch.tensor([*xy_hi, z_hi], dtype=torch.float32, device=actions.device)
             if not (lo[:2] < hi[:2]).all():
                 raise ValueError(f"workspace bounds need low < high; got low={low}, high={high}")
             target, steps = xyz[:, anchor], []
@@ -117,10 +130,11 @@ def commanded_pixels(
     anchor: int,
     low: tuple[float, float] | None = None,
     high: tuple[float, float] | None = None,
+    z_limits: tuple[float, float] | None = None,
 ) -> torch.Tensor:
     """``[B, N, V, 2, 2]``: the commanded fingertip pixel (row, col) before ``[..., 0, :]`` and
     after ``[..., 1, :]`` each action, in every view (:func:`commanded_positions`)."""
-    before, after = commanded_positions(states, actions, anchor, low, high)
+    before, after = commanded_positions(states, actions, anchor, low, high, z_limits)
     return torch.stack((project_points(before, camera_matrices), project_points(after, camera_matrices)), dim=3)
 
 

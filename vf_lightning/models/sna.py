@@ -250,6 +250,11 @@ class SNAPredictor(nn.Module):
         action_map_workspace: ``[[x_low, y_low], [x_high, y_high]]`` (m), the workspace the
             controller clips its target to (``TabletopConfig.workspace_low/high``); the
             commanded path is clipped the same way. ``None``: no clip.
+        action_map_z_limits: ``[z_low, z_high]`` (m): the maps follow the commanded height too
+            (``dz``, the third action entry of the ``xyz*`` action spaces), clipped to these
+            (``TabletopConfig`` workspace z, as the grasp sampler's ``z_limits``), so that a
+            lift moves the side view's blob. ``None``: the height stays at the last context
+            state's, right for ``"xy"`` pushing whose gripper height is fixed.
     """
 
     def __init__(
@@ -278,6 +283,7 @@ class SNAPredictor(nn.Module):
         action_film: bool = False,
         action_map_sigma: float = 0.0,
         action_map_workspace: list[list[float]] | None = ((-0.25, -0.25), (0.25, 0.25)),
+        action_map_z_limits: list[float] | None = None,
     ) -> None:
         super().__init__()
         if not action_map_sigma >= 0:
@@ -332,6 +338,7 @@ class SNAPredictor(nn.Module):
             "channels_last": channels_last, "action_film": action_film,
             "action_map_sigma": action_map_sigma,
             "action_map_workspace": None if action_map_workspace is None else [list(map(float, b)) for b in action_map_workspace],
+            "action_map_z_limits": None if action_map_z_limits is None else [float(z) for z in action_map_z_limits],
         }  # fmt: skip
         self.action_map_bounds: tuple[tuple[float, float], tuple[float, float]] | tuple[None, None] = (None, None)
         if action_map_workspace is not None:
@@ -341,6 +348,14 @@ class SNAPredictor(nn.Module):
                     f"action_map_workspace must be [[x_low, y_low], [x_high, y_high]] with low < high; got {action_map_workspace}"
                 )
             self.action_map_bounds = (bounds[0], bounds[1])
+        self.action_map_z_limits: tuple[float, float] | None = None
+        if action_map_z_limits is not None:
+            z = [float(v) for v in action_map_z_limits]
+            if len(z) != 2 or not z[0] < z[1]:
+                raise ValueError(f"action_map_z_limits must be [z_low, z_high] with z_low < z_high; got {action_map_z_limits}")
+            if action_dim < 3:
+                raise ValueError(f"action_map_z_limits needs actions with dz third (action_dim >= 3); got action_dim={action_dim}")
+            self.action_map_z_limits = (z[0], z[1])
         self.action_map_sigma = float(action_map_sigma)
         #: extra first-layer input channels (commanded gripper before/after the action).
         self.num_action_maps = 2 if self.action_map_sigma > 0 else 0
@@ -847,7 +862,9 @@ class SNAPredictor(nn.Module):
             raise ValueError(
                 f"action_map_sigma={self.action_map_sigma} needs camera_matrices [B={b}, V={views}, 3, 4]; got {got}"
             )
-        return commanded_pixels(states[:, :context], actions, camera_matrices, context - 1, *self.action_map_bounds)
+        return commanded_pixels(
+            states[:, :context], actions, camera_matrices, context - 1, *self.action_map_bounds, self.action_map_z_limits
+        )
 
     def _check_states(self, states: torch.Tensor | None, b: int, t: int) -> torch.Tensor | None:
         if not self.use_state:
