@@ -153,7 +153,8 @@ def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_check
 def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_model(tmp_path):
     """configs/benchmark/multitask_cpu.yaml as shipped, cut to one task of each family and two
     steps: the scripted baseline, visual MPC with a (tiny) 5-d two-view model and the oracle
-    all run the push, lift and cloth-fold tasks, and each task records its family."""
+    all run the push, lift and cloth-fold tasks, each task records its family, and every
+    family gets its rollout GIF."""
     import torch
     from evaluate_helpers import real_play_windows
     from lightning.pytorch import Trainer
@@ -182,7 +183,7 @@ def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_m
     cfg["planner"]["optimizer"].update(name="cem", num_samples=4, num_elites=2, num_iterations=1)
     cfg["planner"]["optimizer"].pop("population_decay")
     cfg["rows"] = [r for r in cfg["rows"] if r["name"] in ("calibrated_camera", "visual_mpc", "simulator_oracle")]
-    cfg.update(output_dir=str(tmp_path / "out"), num_gifs=0, loggers=[])
+    cfg.update(output_dir=str(tmp_path / "out"), num_gifs=1, loggers=[])
     config = tmp_path / "multitask.yaml"
     config.write_text(yaml.safe_dump(cfg))
     assert main(["--config", str(config)]) == 0
@@ -193,3 +194,6 @@ def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_m
         if row != "calibrated_camera":
             assert all(t["num_replans"] == 2 and t["planning_seconds"] > 0 for t in tasks), row
     assert (tmp_path / "out" / "results.md").read_text().startswith("## multitask")
+    # num_gifs counts per family: one rollout of each skill per planning row
+    gifs = sorted(p.name for p in (tmp_path / "out" / "gifs").iterdir())
+    assert gifs == [f"{row}_{i:04d}.gif" for row in ("simulator_oracle", "visual_mpc") for i in range(3)]

@@ -238,3 +238,20 @@ def test_training_scene_warnings_compare_each_family_with_the_closest_training_s
     torch.save({"PlayDataModule": {"data_env": grasp}}, grasp_only)
     (line,) = training_scene_warnings(grasp_only, cfg)
     assert "'cloth_fold'" in line and "cloth: trained=False used=True" in line
+
+
+def test_planner_reflex_needs_a_sampler_with_a_grasp_reflex(tmp_path, capsys):
+    """planner.reflex applies the sampler's reflex to every candidate: a Gaussian sampler has
+    none, and the row says so before any task runs."""
+    from evaluate_helpers import write_config
+
+    from vf_lightning.evaluation.benchmark import main
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", [{"name": "oracle", "model": "simulator", "tracker": "ground_truth"}])
+    text = config.read_text().replace("planner:\n", "planner:\n  reflex: true\n", 1)
+    config.write_text(text)
+    assert main(["--config", str(config), "--tasks", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "row 'oracle': planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); got {" in err
+    assert "'name': 'gaussian'" in err
+    assert not list((tmp_path / "out").glob("tasks/oracle/*.json"))

@@ -284,3 +284,40 @@ def test_action_map_predictor_plans_with_the_observed_calibration():
     blind = PlanningContext(images=ctx.images, states=ctx.states, actions=ctx.actions)
     with pytest.raises(ValueError, match=r"draws action maps .* camera_matrices None"):
         predictor.rollout(blind, actions, pd)
+
+
+def test_action_filter_shapes_every_candidate_and_the_executed_plan():
+    """VisualMPC(action_filter=reflex): the model only ever sees candidates whose gripper
+    command is the reflex's, and the executed action is the filtered plan's first step."""
+    from vf_lightning.sampling.grasp_reflex import GraspReflexSampler
+
+    env = make_env(seed=0, cameras=("front",), action_space="xyz_yaw_grasp")
+    ts = env.reset(seed=2)
+    sim = make_env(seed=0, cameras=("front",), action_space="xyz_yaw_grasp")
+    sim.reset(seed=2)
+    reflex = GraspReflexSampler(std=[0.05, 0.05, 0.15, 0.17], z_threshold=0.03, z_limits=(0.005, 0.2), closed_opening_below=0.08)
+
+    class Recording(SimulatorPredictor):
+        seen: list = []
+
+        def rollout(self, context, actions, pixel_distributions=None):
+            self.seen.append(actions.clone())
+            return super().rollout(context, actions, pixel_distributions)
+
+    predictor = Recording(sim)
+    optimizer = CEM(num_samples=8, num_iterations=2, num_elites=2, action_repeat=1, initial_std=[0.05, 0.05, 0.15, 0.17, 1.0],
+                    action_low=[-0.05, -0.05, -0.05, -0.39, -1.0], action_high=[0.05, 0.05, 0.05, 0.39, 1.0])
+    gt = env.ground_truth()
+    designated = torch.tensor(gt.object_pixels[0][:, None], dtype=torch.float32)
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=5, horizon=4,
+                    sampler=reflex, action_filter=reflex.apply_reflex)
+    obs = observe(env, ts)
+    mpc.reset(obs, designated, designated + 3.0, designated_objects=[0], seed=0)
+    action, info = mpc.act(obs, env.get_sim_state())
+    state = torch.as_tensor(obs.state, dtype=torch.float32)
+    assert len(predictor.seen) == 2  # one call per CEM iteration
+    for candidates in predictor.seen:
+        torch.testing.assert_close(candidates, reflex.apply_reflex(candidates, state))
+    torch.testing.assert_close(info.plan, reflex.apply_reflex(info.plan[None], state)[0])
+    np.testing.assert_allclose(action, info.plan[0].numpy())
+    assert set(info.plan[:, 4].tolist()) <= {-1.0, 1.0}

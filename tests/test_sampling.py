@@ -166,3 +166,29 @@ def test_reflex_reopens_at_once_when_the_grasp_missed():
     down.reset(0)
     down.closed = True
     assert down.act(np.array([0.0, 0.0, 0.05, 0.0, -0.02]))[-1] == 1.0  # below the threshold: closed
+
+
+def test_apply_reflex_closes_below_the_threshold_for_every_candidate_and_lets_the_plan_release():
+    """The reflex as the planner's gripper controller: the command closes wherever the
+    cumulative commanded height is below z_threshold, whatever the candidate asked; above it
+    a closed gripper holds or opens as the candidate says, an open one stays open."""
+    s = GraspReflexSampler(z_threshold=0.03, z_limits=(0.005, 0.2), closed_opening_below=0.08)
+    state = torch.tensor([0.0, 0.0, 0.10, 0.0, 0.09])  # 10 cm up, gripper open
+    dz = torch.tensor([-0.05, -0.05, 0.0, 0.05, 0.05, 0.05])  # heights 0.05, 0.005 (clamped), 0.005, 0.055, 0.105, 0.155
+    actions = torch.zeros(3, 6, 5)
+    actions[..., 2] = dz
+    actions[0, :, 4] = -1.0  # never asks to close
+    actions[1, :, 4] = torch.tensor([1.0, -1.0, -1.0, 1.0, 1.0, -0.2])  # holds while lifting, then lets go
+    actions[2, :, 4] = 1.0  # asks to close from the start, in the air
+    out = s.apply_reflex(actions, state)
+    assert torch.equal(out[..., :4], actions[..., :4])  # movements untouched
+    np.testing.assert_array_equal(out[0, :, 4].numpy(), [-1, 1, 1, -1, -1, -1])  # caught at the bottom, opened above
+    np.testing.assert_array_equal(out[1, :, 4].numpy(), [-1, 1, 1, 1, 1, -1])
+    np.testing.assert_array_equal(out[2, :, 4].numpy(), [-1, 1, 1, 1, 1, 1])  # nothing closes in the air
+    # a gripper already closed at the start (opening below closed_opening_below) holds above the threshold
+    held = s.apply_reflex(torch.cat([torch.zeros(1, 2, 4), torch.ones(1, 2, 1)], dim=-1), torch.tensor([0.0, 0.0, 0.1, 0.0, 0.02]))
+    np.testing.assert_array_equal(held[0, :, 4].numpy(), [1, 1])
+    with pytest.raises(ValueError, match=r"actions must be \[M, H, A=5\]"):
+        s.apply_reflex(actions[..., :4], state)
+    with pytest.raises(ValueError, match=r"state must be \[S\] with the wrist height at index 2"):
+        s.apply_reflex(actions, state[:2])

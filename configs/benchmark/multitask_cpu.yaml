@@ -47,6 +47,10 @@ planner:
     action_low: [-0.05, -0.05, -0.05, -0.3927, -1.0]
     action_high: [0.05, 0.05, 0.05, 0.3927, 1.0]
     inadmissible: resample
+  # The reflex as the robot's gripper controller for every candidate, not only the sampler's
+  # first iteration (the original's autograsp environments). Without it the simulator as the
+  # model lifted 1 of 10 blocks: CEM's refit drops the close at the bottom of a descent.
+  reflex: true
   sampler:                    # the grasp play-data distribution (configs/collect/grasp.yaml)
     name: grasp_reflex
     std: [0.05, 0.05, 0.15, 0.17453292519943295]

@@ -11,7 +11,7 @@ with each tracker, the simulator-as-model oracle, ...) on the same tasks of a *s
 * ``results.json`` and ``results.md`` — per-row success rate with its standard error, final
   distance, improvement, planning seconds per replan step;
 * ``gifs/<row>_<index>.gif`` — real vs predicted rollouts (with designated-pixel heat maps)
-  for the first ``num_gifs`` tasks of each MPC row; the configured loggers get them too
+  for the first ``num_gifs`` tasks of each family in each MPC row; the configured loggers get them too
   (``<row>/rollout`` at step = task index: a TensorBoard video, or a film strip without
   moviepy; a W&B video), beside each task's metrics and the summary.
 
@@ -172,6 +172,11 @@ class PlannerConfig:
         optimizer: the optimizer plugin, ``{name: cem, ...}`` or ``{class_path, init_args}``.
         sampler: the first-iteration sampler plugin (the data-collection distribution), or
             ``None`` for ``N(0, initial_std)``.
+        reflex: apply the sampler's grasp reflex to every candidate of every iteration and to
+            the executed plan (:meth:`~vf_lightning.sampling.grasp_reflex.GraspReflexSampler.apply_reflex`:
+            the gripper closes wherever the commanded height is below the threshold, as the
+            original's autograsp controller); needs a sampler with ``apply_reflex``
+            (``grasp_reflex``, ``cloth``). False: only the first iteration has the reflex.
     """
 
     horizon: int = 13
@@ -180,6 +185,7 @@ class PlannerConfig:
     pixel_sigma: float = 0.0
     optimizer: dict[str, Any] = field(default_factory=lambda: {"name": "cem"})
     sampler: dict[str, Any] | None = field(default_factory=lambda: {"name": "gaussian"})
+    reflex: bool = False
 
 
 @dataclass
@@ -271,10 +277,18 @@ def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
         "env": cfg.env,
         "predictor": asdict(cfg.predictor),
         "registration": asdict(cfg.registration),
-        "planner": asdict(cfg.planner),
+        "planner": _planner_fingerprint(cfg.planner),
         "row": asdict(row),
     }
     return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
+    """The planner's fields; ``reflex`` only when on, so results from before it existed resume."""
+    out = asdict(planner)
+    if not out["reflex"]:
+        del out["reflex"]
+    return out
 
 
 def _write_json(path: Path, data: Any) -> None:
@@ -520,6 +534,11 @@ class _RowRunner:
         self.registration = None
         if row.mode == "random" and self.sampler is None:
             raise ValueError(f"row {row.name!r} (mode random) needs planner.sampler")
+        if planner.reflex and not hasattr(self.sampler, "apply_reflex"):
+            raise ValueError(
+                f"row {row.name!r}: planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); "
+                f"got {planner.sampler!r}"
+            )
         if row.mode != "mpc":
             return
         optimizer_spec = {**planner.optimizer, **row.optimizer}
@@ -628,6 +647,7 @@ class _RowRunner:
             sampler=self.sampler,
             pixel_sigma=planner.pixel_sigma,
             record_predictions=record is not None,
+            action_filter=self.sampler.apply_reflex if planner.reflex else None,
         )
         obs = observation_of(env, timestep)
         goal_images = None
@@ -865,7 +885,8 @@ def _gif_path(output_dir: Path, row: str, index: int) -> Path:
 
 
 def _records_gif(cfg: BenchmarkConfig, row: RowConfig, index: int) -> bool:
-    return row.mode == "mpc" and index < cfg.num_gifs
+    """The first ``num_gifs`` tasks of every family (a multitask suite shows each skill)."""
+    return row.mode == "mpc" and family_of(cfg.suite, index)[1] < cfg.num_gifs
 
 
 def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None) -> None:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import inspect
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,6 +79,11 @@ class VisualMPC:
         pixel_sigma: std in pixels of the distributions built from tracked points (0 =
             bilinear point mass).
         record_predictions: after each replan, also predict the chosen plan (for GIFs).
+        action_filter: ``(actions [M, H, A], state [S]) -> actions``, applied to every
+            candidate before the model sees it and to the plan that is executed, e.g. the
+            grasp reflex as the robot's gripper controller
+            (:meth:`~vf_lightning.sampling.grasp_reflex.GraspReflexSampler.apply_reflex`);
+            ``None``: the optimizer's actions as they are.
     """
 
     def __init__(
@@ -93,6 +99,7 @@ class VisualMPC:
         sampler: Sampler | None = None,
         pixel_sigma: float = 0.0,
         record_predictions: bool = False,
+        action_filter: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor] | None = None,
     ) -> None:
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1; got {horizon}")
@@ -109,6 +116,8 @@ class VisualMPC:
         self.sampler = sampler
         self.pixel_sigma = pixel_sigma
         self.record_predictions = record_predictions
+        self.action_filter = action_filter
+        self.plan: torch.Tensor | None = None
         self._started = False
 
     # ------------------------------------------------------------------ episode
@@ -156,6 +165,7 @@ class VisualMPC:
         if designated_pixels is not None:
             self.estimate = self.tracker.reset(observation, designated_pixels.float(), self.goal_pixels, goal_images)
         self.result: OptimizationResult | None = None
+        self.plan = None
         self.steps_since_plan = 0
         self.previous_context: PlanningContext | None = None
         self._started = True
@@ -219,6 +229,8 @@ class VisualMPC:
                 initial_mean, initial_std = self.optimizer.warm_start(self.result, shift=self.steps_since_plan)
             fn = objective(self.predictor, self.cost, context, self._distributions(self.estimate), self._goal(self.estimate), diagnostics)
             state = torch.as_tensor(observation.state, dtype=torch.float32) if observation.state is not None else None
+            if self.action_filter is not None:
+                fn = _filtered(fn, self.action_filter, state)
             kwargs = {"state": state} if "state" in inspect.signature(self.optimizer.optimize).parameters else {}
             start = time.perf_counter()
             self.result = self.optimizer.optimize(
@@ -233,7 +245,10 @@ class VisualMPC:
             )
             seconds = time.perf_counter() - start
             self.steps_since_plan = 0
-        plan = self.result.best_actions
+            self.plan = self.result.best_actions
+            if self.action_filter is not None:  # execute what the model was shown
+                self.plan = self.action_filter(self.plan.unsqueeze(0), state)[0]
+        plan = self.plan
         action = plan[self.steps_since_plan].detach().cpu().float()
         predicted = None
         if replan and self.record_predictions:
@@ -252,3 +267,16 @@ class VisualMPC:
             max_pixel_motion=list(diagnostics.get("max_pixel_motion", [])),
         )
         return action.numpy(), info
+
+
+def _filtered(
+    fn: Callable[[torch.Tensor], torch.Tensor],
+    action_filter: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor],
+    state: torch.Tensor | None,
+) -> Callable[[torch.Tensor], torch.Tensor]:
+    """``fn`` on the filtered candidates."""
+
+    def evaluate(actions: torch.Tensor) -> torch.Tensor:
+        return fn(action_filter(actions, state))
+
+    return evaluate

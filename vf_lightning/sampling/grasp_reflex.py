@@ -220,6 +220,48 @@ class GraspReflexSampler(GaussianSampler):
             commands.append(self._command(closed))
         return torch.cat([torch.stack(steps, dim=1), torch.stack(commands, dim=1)[..., None]], dim=-1)
 
+    def apply_reflex(self, actions: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """The reflex as the robot's own gripper controller in planning: ``[M, H, A]`` -> ``[M, H, A]``.
+
+        The sampler's reflex shapes only the first CEM iteration; the Gaussian refit that
+        follows treats the gripper command as one more continuous dimension, so later
+        iterations seldom close the gripper at the bottom of a descent and planning finds no
+        grasp (measured: the simulator as the model lifted 1 of 10 blocks). The original
+        planned with the reflex inside the robot's controller (its autograsp environments:
+        4-d actions, the gripper closing below a height threshold). This is that rule applied
+        to every candidate, so that the optimizer searches movements and the gripper follows:
+
+        * at every step whose cumulative commanded height (from ``state[height_index]``,
+          clamped to ``z_limits``) is below ``z_threshold``, the command is "close";
+        * above it, a closed gripper holds while the candidate's own command is nearer
+          ``close_command`` than ``open_command`` and opens otherwise (the plan can still put
+          an object down); an open gripper stays open (nothing is caught in the air).
+
+        The movement entries are returned unchanged; the gripper command is the last entry.
+        """
+        if actions.dim() != 3 or actions.shape[-1] != self.action_dim:
+            raise ValueError(f"actions must be [M, H, A={self.action_dim}]; got {tuple(actions.shape)}")
+        state = torch.as_tensor(state, dtype=torch.float32, device=actions.device)
+        if state.ndim != 1 or state.shape[0] <= self.height_index:
+            raise ValueError(f"state must be [S] with the wrist height at index {self.height_index}; got {tuple(state.shape)}")
+        m, h = actions.shape[:2]
+        height = state[self.height_index].expand(m).clone()
+        closed = torch.zeros(m, dtype=torch.bool, device=actions.device)
+        if self.closed_opening_below is not None and state.shape[0] > self.opening_index:
+            closed[:] = bool(state[self.opening_index] < self.closed_opening_below)
+        middle = 0.5 * (self.open_command + self.close_command)
+        wants_closed = (actions[..., -1] > middle) if self.close_command > middle else (actions[..., -1] < middle)
+        commands = []
+        for t in range(h):
+            height = height + actions[:, t, self.height_index].float()
+            if self.z_limits is not None:
+                height = height.clamp(self.z_limits[0], self.z_limits[1])
+            closed = (height < self.z_threshold) | (closed & wants_closed[:, t])
+            commands.append(self._command(closed))
+        out = actions.clone()
+        out[..., -1] = torch.stack(commands, dim=1).to(actions.dtype)
+        return out
+
     def __repr__(self) -> str:
         return (
             f"{super().__repr__()[:-1]}, z_threshold={self.z_threshold}, "
