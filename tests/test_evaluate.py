@@ -193,7 +193,12 @@ def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_m
         assert all(t["steps"] == 2 for t in tasks), row
         if row != "calibrated_camera":
             assert all(t["num_replans"] == 2 and t["planning_seconds"] > 0 for t in tasks), row
-    assert (tmp_path / "out" / "results.md").read_text().startswith("## multitask")
+    table = (tmp_path / "out" / "results.md").read_text()
+    assert table.startswith("## multitask")
+    # each skill on its own: successes per family, next to the pixel criterion and the distance
+    assert "| row | push | lift | cloth_fold |" in table
+    summary = json.loads((tmp_path / "out" / "results.json").read_text())["rows"]["calibrated_camera"]
+    assert {name: f["num_tasks"] for name, f in summary["families"].items()} == {"push": 1, "lift": 1, "cloth_fold": 1}
     # num_gifs counts per family: one rollout of each skill per planning row
     gifs = sorted(p.name for p in (tmp_path / "out" / "gifs").iterdir())
     assert gifs == [f"{row}_{i:04d}.gif" for row in ("simulator_oracle", "visual_mpc") for i in range(3)]

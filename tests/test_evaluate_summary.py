@@ -255,3 +255,22 @@ def test_planner_reflex_needs_a_sampler_with_a_grasp_reflex(tmp_path, capsys):
     assert "row 'oracle': planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); got {" in err
     assert "'name': 'gaussian'" in err
     assert not list((tmp_path / "out").glob("tasks/oracle/*.json"))
+
+
+def test_summary_counts_each_family_of_a_multitask_row():
+    from vf_lightning.evaluation.benchmark import markdown_table, summarize
+
+    def task(family, success, final):
+        return {"family": family, "success": success, "success_pixels": True, "final_distance": final,
+                "initial_distance": 0.2, "improvement": 0.2 - final}
+
+    results = [task("push", True, 0.01), task("push", False, 0.09), task("lift", False, 0.07)]
+    summary = summarize(results)
+    assert summary["families"] == {
+        "push": {"num_tasks": 2, "successes": 1, "successes_pixels": 2, "final_distance": pytest.approx(0.05)},
+        "lift": {"num_tasks": 1, "successes": 0, "successes_pixels": 1, "final_distance": pytest.approx(0.07)},
+    }
+    table = markdown_table("multitask", {"mpc": summary})
+    assert "| mpc | 1/2 (px 2; 5.0 cm) | 0/1 (px 1; 7.0 cm) |" in table
+    # one family: no per-family table
+    assert "| row | push |" not in markdown_table("push", {"mpc": summarize(results[:2])})

@@ -84,6 +84,14 @@ rows:
     model: simulator
     tracker: ground_truth
     cost: {name: pixel_distance, final_step_weight: 10.0}
+  # The same with the paper's sample count (M = 200, 10 elites; iCEM 200/100/50): how much of
+  # the oracle's lift failures is search. About 2.8 s per replan on lift tasks; run on the lift
+  # family (--tasks 10:20): cloth replans take 4x the M = 50 oracle's 5-8 s.
+  - name: simulator_oracle_m200
+    model: simulator
+    tracker: ground_truth
+    cost: {name: pixel_distance, final_step_weight: 10.0}
+    optimizer: {num_samples: 200, num_elites: 10}
 output_dir: outputs/benchmark/multitask_cpu
 num_gifs: 3
 num_threads: 1

@@ -354,7 +354,8 @@ def summarize(results: Sequence[dict[str, Any]], outcome_tolerance: float = 0.01
     ``predicted_pixel_motion``, the median over tasks of :func:`_motion_summary`'s value, and
     ``tracker_error``, the median over tasks of :func:`_tracker_summary`'s (px);
     ``outcomes``, the number of tasks of each :func:`task_outcome` class (when every result
-    has its initial and final distance).
+    has its initial and final distance); ``families``, per task family of the results, its
+    task count, successes (world and pixel criterion) and mean final distance.
     """
     n = len(results)
     if n == 0:
@@ -386,6 +387,17 @@ def summarize(results: Sequence[dict[str, Any]], outcome_tolerance: float = 0.01
         values = [float(r[key]) for r in results if math.isfinite(float(r.get(key, float("nan"))))]
         out[key] = float(np.median(values)) if values else float("nan")
     out["wall_seconds"] = sum(float(r.get("wall_seconds", 0.0)) for r in results)
+    names = list(dict.fromkeys(r["family"] for r in results if "family" in r))
+    if names:
+        out["families"] = {}
+        for name in names:
+            group = [r for r in results if r.get("family") == name]
+            out["families"][name] = {
+                "num_tasks": len(group),
+                "successes": sum(bool(r["success"]) for r in group),
+                "successes_pixels": sum(bool(r.get("success_pixels")) for r in group),
+                "final_distance": _mean_se([r.get("final_distance") for r in group])[0],
+            }
     return out
 
 
@@ -431,6 +443,19 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
                 f"| {row} | {_fmt(s['moved_pixel_improvement'], s['moved_pixel_improvement_se'])} "
                 f"| {_fmt(s['stationary_pixel_improvement'], s['stationary_pixel_improvement_se'])} |"
             )
+    by_family = {row: s["families"] for row, s in summary.items() if s.get("families")}
+    names = list(dict.fromkeys(name for fams in by_family.values() for name in fams))
+    if len(names) < 2:
+        by_family = {}
+    if by_family:  # several task families (multitask): each skill on its own
+        lines += ["", "| row | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for row, fams in by_family.items():
+            cells = [
+                f"{f['successes']}/{f['num_tasks']} (px {f['successes_pixels']}; {_fmt(f['final_distance'], float('nan'), 100)} cm)"
+                if (f := fams.get(name)) else "–"
+                for name in names
+            ]
+            lines.append(f"| {row} | " + " | ".join(cells) + " |")
     counted = {row: s["outcomes"] for row, s in summary.items() if s.get("outcomes")}
     if counted:
         lines += ["", "| row | success | untouched | wrong way | short |", "|---|---|---|---|---|"]
@@ -442,7 +467,8 @@ def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected
         "pixels at 64-px width, the paper's criterion); distances ± standard error of the mean; tracker error: "
         "median over tasks of the mean distance (px) from the row's designated-pixel estimate to the simulator's. "
         "Outcomes of the tasks (counts): untouched = the goal distance never changed by the suite's outcome "
-        "tolerance; wrong way = it ended that much further than it started; short = the other failures.",
+        "tolerance; wrong way = it ended that much further than it started; short = the other failures."
+        + (" Per family: successes/tasks (pixel-criterion successes; mean final distance)." if by_family else ""),
     ]
     return "\n".join(lines) + "\n"
 
