@@ -78,6 +78,26 @@ def test_sequence_metrics_psnr_and_ssim():
         metric.update(pred, target[:, :2])
 
 
+def test_sequence_metrics_are_fp32_inside_bf16_autocast():
+    """bf16-mixed validation runs the metric under autocast: SSIM must still be computed in
+    fp32 (its variances of near-flat tabletop frames cancel to noise in bf16; before the fix
+    real play frames scored -0.94 instead of 0.94)."""
+    torch.manual_seed(0)
+    target = torch.full((2, 3, 2, 3, 48, 64), 0.6)
+    target[..., 10:20, 20:34] = torch.rand(2, 3, 2, 3, 10, 14)  # a block on a flat table
+    pred = (target + 0.01 * torch.randn_like(target)).clamp(0, 1)
+    reference = SequenceImageMetrics()
+    reference.update(pred, target)
+    expected = reference.compute()
+    under = SequenceImageMetrics()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        under.update(pred, target)
+    got = under.compute()
+    torch.testing.assert_close(got["ssim"], expected["ssim"])
+    torch.testing.assert_close(got["psnr"], expected["psnr"])
+    assert (0 < got["ssim"]).all() and (got["ssim"] <= 1).all()
+
+
 def test_training_step_losses_and_scheduled_sampling(tmp_path):
     module = make_module(schedule_sampling_k=10.0)
     dm = SyntheticPushDataModule()

@@ -171,7 +171,11 @@ class SequenceImageMetrics(Metric):
         b, _, v = pred.shape[:3]
         flat_p = pred.transpose(0, 1).reshape(n * b * v, *pred.shape[3:])
         flat_t = target.transpose(0, 1).reshape(n * b * v, *pred.shape[3:])
-        ssim = structural_similarity_index_measure(flat_p, flat_t, data_range=1.0, reduction="none")
+        # fp32 even inside bf16-mixed validation: SSIM's Gaussian convolutions under autocast
+        # run in bf16, and its variances E[x^2] - E[x]^2 of near-flat tabletop images then
+        # cancel to noise (measured: 0.94 in fp32, -0.94 in bf16 on the same play frames).
+        with torch.autocast(device_type=flat_p.device.type, enabled=False):
+            ssim = structural_similarity_index_measure(flat_p, flat_t, data_range=1.0, reduction="none")
         ssim = ssim.view(n, b * v).sum(dim=1)
         self.squared_error[:n] += se.double()
         self.ssim[:n] += ssim.double()
