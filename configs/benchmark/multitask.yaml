@@ -40,6 +40,7 @@ planner:
     initial_std: [0.05, 0.05, 0.15, 0.17453292519943295, 1.0]
     action_low: [-0.05, -0.05, -0.05, -0.3927, -1.0]
     action_high: [0.05, 0.05, 0.05, 0.3927, 1.0]
+  reflex: true                # the grasp reflex for every candidate (the original's autograsp)
   sampler:                    # the grasp play-data distribution (configs/collect/grasp.yaml)
     name: grasp_reflex
     std: [0.05, 0.05, 0.15, 0.17453292519943295]
