@@ -381,7 +381,6 @@ class PlayDataModule(LightningDataModule):
         self.train_start_weights: list[np.ndarray] | None = None
         self.verify_checksums = bool(verify_checksums)
         self.pin_memory = bool(pin_memory)
-        self.collection = collections[0]
         self.manifest: dict[str, Any] | None = None
         self.manifests: list[dict[str, Any]] = []
         self.view_indices: list[int] = []
@@ -476,7 +475,7 @@ class PlayDataModule(LightningDataModule):
         for directory, other in zip(self.data_dirs[1:], manifests[1:]):
             self._check_compatible(manifest, directory, other)
         self.view_indices = self._resolve_views(manifest)
-        splits = [self._split(d, multi=len(self.data_dirs) > 1) for d in self.data_dirs]
+        splits = [self._split(d, m, multi=len(self.data_dirs) > 1) for d, m in zip(self.data_dirs, manifests)]
         self.train_trajectories = [ref for train, _val in splits for ref in train]
         # validation interleaves the data sets, so that limit_val_batches sees all of them
         vals = [val for _train, val in splits]
@@ -511,13 +510,12 @@ class PlayDataModule(LightningDataModule):
         self.manifests = manifests
         self.manifest = manifest
 
-    def _split(self, directory: Path, multi: bool) -> tuple[list[TrajectoryRef], list[TrajectoryRef]]:
+    def _split(self, directory: Path, manifest: dict[str, Any], multi: bool) -> tuple[list[TrajectoryRef], list[TrajectoryRef]]:
         """``(train, val)`` trajectories of one data set, split by trajectory with ``seed``.
 
         With several data sets the shard names are absolute paths, so that one window dataset
         reads all of them (``Path(first) / absolute`` is the absolute path).
         """
-        manifest = load_manifest(directory)
         refs: list[TrajectoryRef] = []
         for name in manifest["shards"]:
             info = check_shard(directory / name)
