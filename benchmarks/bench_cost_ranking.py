@@ -13,6 +13,10 @@ the failure that the closed-loop rows show (no predicted contact, nothing to ran
         --checkpoint simulator --tasks 0:2          # the oracle against itself: spearman 1
     python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
         --checkpoint CKPT --tasks 0:2 --walk reverse # gripper on the goal side: does pulling move the block?
+    python benchmarks/bench_cost_ranking.py --config configs/benchmark/push_cpu.yaml \
+        --checkpoint CKPT --tasks 0:50 --probe_every 3 \
+        --replay outputs/benchmark/push_cpu:simulator_oracle --replay_successes
+        # walk the oracle's own episodes; does the model rank the oracle's next actions among its elites?
 """
 
 from __future__ import annotations
@@ -32,7 +36,30 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.evaluation.ranking import WALKS, probe_task, summarize_probes
 
 
-def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push", compare_costs: dict[str, dict] | None = None, keep_samples: bool = False) -> dict:
+def load_replays(spec: str, tasks: list[int], successes_only: bool) -> dict[int, np.ndarray]:
+    """``DIR:ROW`` -> the executed ``actions`` of each task result in ``DIR/tasks/ROW`` (``evaluate``'s layout).
+
+    With ``successes_only``, tasks the row failed are left out. A task without a result, or a
+    result without ``actions`` (written before they were recorded), is an error that names it.
+    """
+    folder, sep, row = spec.rpartition(":")
+    if not sep or not folder or not row:
+        raise ValueError(f"--replay {spec!r}: expected DIR:ROW, e.g. outputs/benchmark/push_cpu:simulator_oracle")
+    out: dict[int, np.ndarray] = {}
+    for index in tasks:
+        path = bm._task_path(Path(folder), row, index)
+        if not path.exists():
+            raise FileNotFoundError(f"--replay {spec!r}: no result for task {index} ({path}); run that row on these tasks first")
+        result = json.loads(path.read_text())
+        if "actions" not in result:
+            raise ValueError(f"--replay {spec!r}: {path} has no 'actions' (written before evaluate recorded them); rerun the row")
+        if successes_only and not result.get("success"):
+            continue
+        out[index] = np.asarray(result["actions"], dtype=np.float64)
+    return out
+
+
+def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int], probe_every: int, num_samples: int | None, contact_px: float, walk: str = "push", compare_costs: dict[str, dict] | None = None, keep_samples: bool = False, replays: dict[int, np.ndarray] | None = None) -> dict:
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
     from vf_lightning.planning.predictor import SimulatorPredictor, VideoPredictor
@@ -65,14 +92,16 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
             model_env.reset(seed=seed)
             task_model = SimulatorPredictor(model_env, pixel_sigma=cfg.planner.pixel_sigma)
         results = probe_task(
-            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk, extra_costs, keep_samples
+            task_model, cost, sampler, env, task, oracle_env, cfg.planner.horizon, m, cfg.suite.max_steps, probe_every, seed, contact_px, cfg.planner.pixel_sigma, elites, walk, extra_costs, keep_samples,
+            replay_actions=None if replays is None else replays[index],
         )
         for r in results:
             r["task_index"] = index
             print(
                 f"[ranking] task {index} step {r['step']:2d} gripper {100 * r['gripper_distance']:5.1f} cm  contact {r['contact_fraction']:.2f}  "
                 f"spearman {r['spearman']:+.2f}  pick {r['pick_quality']:+.2f}  elites {r['elite_quality']:+.2f}  auc {r['contact_auc']:.2f}  cos {r['direction_cosine']:+.2f}  corr {r['displacement_correlation']:+.2f}  "
-                f"motion model/true (contact) {r['model_motion_contact']:.2f}/{r['true_motion_contact']:.2f} px",
+                f"motion model/true (contact) {r['model_motion_contact']:.2f}/{r['true_motion_contact']:.2f} px"
+                + (f"  reference rank model/true {r['reference_model_rank']:.2f}/{r['reference_true_rank']:.2f}  progress model/true {r['reference_progress_model']:+.2f}/{r['reference_progress_true']:+.2f} px" if "reference_model_rank" in r else ""),
                 flush=True,
             )
         probes.extend(results)
@@ -86,6 +115,7 @@ def run(cfg: bm.BenchmarkConfig, checkpoint: str, row_name: str, tasks: list[int
         "compare_costs": compare_costs or {},
         "tasks": tasks,
         "num_samples": m,
+        "num_elites": elites,
         "probe_every": probe_every,
         "contact_px": contact_px,
         "seconds": time.perf_counter() - start,
@@ -123,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--walk", choices=WALKS, default="push", help="states probed: the scripted push toward the goal ('push'), or the push away from it, the gripper arriving from the goal side ('reverse': pulling toward the goal must not move the block)")
     p.add_argument("--compare_cost", action="append", default=[], metavar="NAME=JSON",
                    help="another cost scored on the same rollouts, e.g. 'median={\"name\": \"pixel_distance\", \"quantile\": 0.5}'; repeatable")
+    p.add_argument("--replay", default=None, metavar="DIR:ROW",
+                   help="walk the episodes a benchmark row executed (its task results' 'actions') and score their next actions as a reference plan among the samples (sets --walk replay)")
+    p.add_argument("--replay_successes", action="store_true", help="with --replay: only the tasks that row solved")
     p.add_argument("--keep_samples", action="store_true", help="also write every sample's model/simulator cost, displacement and actions to the JSON")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write the results as JSON here")
@@ -132,7 +165,15 @@ def main(argv: list[str] | None = None) -> int:
         compare = parse_compare_costs(args.compare_cost)
         cfg, _ = bm.parse_config(["--config", args.config])
         tasks = bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite))
-        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, args.walk, compare, args.keep_samples) for c in args.checkpoint]
+        replays, walk = None, args.walk
+        if args.replay is not None:
+            replays, walk = load_replays(args.replay, tasks, args.replay_successes), "replay"
+            tasks = sorted(replays)
+            if not tasks:
+                raise ValueError(f"--replay {args.replay!r}: the row solved none of the tasks {args.tasks}")
+        elif args.walk == "replay" or args.replay_successes:
+            raise ValueError("--walk replay and --replay_successes need --replay DIR:ROW")
+        out = [run(cfg, c, args.row, tasks, args.probe_every, args.num_samples, args.contact_px, walk, compare, args.keep_samples, replays) for c in args.checkpoint]
     except (ValueError, FileNotFoundError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -146,6 +187,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"better than the median sample in {100 * s[f'{scope}/elite_quality_better']:.0f} %)  contact {s[f'{scope}/contact_fraction']:.3f}  auc {s[f'{scope}/contact_auc']:.3f}  direction cos {s[f'{scope}/direction_cosine']:+.2f}  displacement corr {s[f'{scope}/displacement_correlation']:+.2f}  "
                 f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px  "
                 f"elites' progress to the goal, model/true {s[f'{scope}/elite_progress_model']:+.2f}/{s[f'{scope}/elite_progress_true']:+.2f} px"
+            )
+        if "all/reference_model_rank" in s:
+            print(
+                f"  reference (the replayed row's next actions): rank among the samples, model {s['all/reference_model_rank']:.3f} / simulator {s['all/reference_true_rank']:.3f}  "
+                f"within the model's {res['num_elites']} elites in {100 * s['all/reference_model_elite']:.0f} % of probes  "
+                f"quality model {s['all/reference_model_quality_median']:+.2f} / simulator {s['all/reference_true_quality_median']:+.2f} (medians)  "
+                f"progress to the goal model/true {s['all/reference_progress_model']:+.2f}/{s['all/reference_progress_true']:+.2f} px"
             )
         for name in compare:
             print(

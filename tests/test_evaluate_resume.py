@@ -124,3 +124,30 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     assert {"oracle/success", "random/success", "summary/oracle/success_rate"} <= set(events.Tags()["scalars"])
     media = list((tmp_path / "wb").rglob("media/videos/oracle/rollout_*.gif"))
     assert len(media) == 1
+
+
+def test_each_task_result_records_the_executed_actions_and_they_replay_the_episode(tmp_path):
+    import numpy as np
+
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+    from vf_lightning.evaluation import benchmark as bm
+
+    out = tmp_path / "out"
+    rows = [*FAST_ROWS, {"name": "calibrated_camera", "mode": "scripted"}]
+    config = write_config(tmp_path / "c.yaml", out, rows, num_tasks=2, max_steps=6)
+    assert main(["--config", str(config), "--tasks", "1:2"]) == 0
+    cfg, _ = bm.parse_config(["--config", str(config)])
+    family, _ = bm.family_of(cfg.suite, 1)
+    for row in ("random", "oracle", "calibrated_camera"):
+        result = json.loads((out / "tasks" / row / "0001.json").read_text())
+        actions = np.asarray(result["actions"])
+        assert actions.shape == (6, 2), row
+        # the seed and the recorded actions give the same episode again
+        env = TabletopEnv(bm._env_config(cfg, family), seed=result["seed"])
+        task = env_tasks.make_task(family.name, env, result["seed"], **family.options)
+        for a in actions:
+            env.step(a)
+        assert task.evaluate(env)["distance"] == pytest.approx(result["final_distance"], abs=1e-6), row
+        env.close()
+    assert np.abs(actions).max() > 0  # the scripted push moved

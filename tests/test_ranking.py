@@ -19,6 +19,7 @@ from vf_lightning.evaluation.ranking import (
     pick_quality,
     probe_task,
     rankdata,
+    reference_scores,
     spearman,
     summarize_probes,
 )
@@ -198,3 +199,87 @@ def test_bench_cost_ranking_cli_with_the_simulator(tmp_path):
     assert "spearman" in proc.stdout
     bad = subprocess.run([*cmd[:-2], "--row", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "'nope'" in bad.stderr and "predictor_propagation" in bad.stderr
+
+
+def test_reference_scores_rank_sample_zero_among_the_others():
+    samples = {
+        "model_cost": [2.0, 1.0, 3.0, 5.0, 4.0],  # the model ranks the reference second of five
+        "true_cost": [0.5, 1.0, 3.0, 5.0, 4.0],  # the simulator: better than every sample
+        "model_displacement": [[[[0.0, 2.0]]], *[[[[0.0, 0.0]]]] * 4],  # [M, V=1, P=1, 2]
+        "true_displacement": [[[[0.0, -1.0]]], *[[[[0.0, 0.0]]]] * 4],
+        "goal_direction": [[[0.0, 1.0]]],
+    }
+    r = reference_scores(samples, num_elites=1)
+    assert r["reference_model_rank"] == 0.25 and r["reference_true_rank"] == 0.0
+    assert r["reference_model_elite"] == 0.0  # one sample beats it: not among 1 elite
+    assert reference_scores(samples, num_elites=2)["reference_model_elite"] == 1.0
+    # median of the others 3.5, best 1: (3.5 - 2) / 2.5 and (3.5 - 0.5) / 2.5
+    assert r["reference_model_quality"] == pytest.approx(0.6) and r["reference_true_quality"] == pytest.approx(1.2)
+    assert r["reference_progress_model"] == 2.0 and r["reference_progress_true"] == -1.0
+    flat = {**samples, "model_cost": [1.0, 2.0, 2.0]}
+    assert np.isnan(reference_scores(flat)["reference_model_quality"])
+    with pytest.raises(ValueError, match="at least one sample; got 1"):
+        reference_scores({"model_cost": [1.0], "true_cost": [1.0]})
+
+
+@pytest.mark.render
+def test_the_replay_walk_follows_the_recorded_episode_and_scores_its_next_actions():
+    from vf_lightning.envs import make_env
+    from vf_lightning.envs.tasks import scripted_plan
+    from vf_lightning.planning.predictor import SimulatorPredictor
+
+    env, task, oracle_env = _task()
+    pushed = _probe(SimulatorPredictor(make_env(num_objects=1, action_space="xy", seed=1000)), env, task, oracle_env)
+    after_push = env.ground_truth().object_positions.copy()
+
+    env, task, oracle_env = _task()
+    plan = scripted_plan(env, task, max_steps=24)  # the calibrated-camera push, as a recorded episode
+    results = _probe(SimulatorPredictor(make_env(num_objects=1, action_space="xy", seed=1000)), env, task, oracle_env, walk="replay", replay_actions=plan)
+    # the same states as the scripted walk: the block ends where the push left it
+    assert np.allclose(env.ground_truth().object_positions, after_push)
+    assert [r["step"] for r in results] == [r["step"] for r in pushed] == [0, 8, 16]
+    assert "samples" not in results[0]
+    for r in results:  # the model is the simulator: it ranks the reference as the simulator does
+        assert r["reference_model_rank"] == r["reference_true_rank"]
+        assert r["reference_progress_model"] == pytest.approx(r["reference_progress_true"], abs=1e-4)
+    # the scripted push moves the block toward the goal: the reference beats most samples
+    assert max(r["reference_progress_true"] for r in results) > 1.0
+    assert min(r["reference_true_rank"] for r in results) < 0.1
+    summary = summarize_probes(results)
+    assert summary["all/reference_true_rank_n"] == 3 and "all/reference_model_quality_median" in summary
+
+    env, task, oracle_env = _task()
+    model = SimulatorPredictor(make_env(num_objects=1, action_space="xy", seed=1000))
+    with pytest.raises(ValueError, match=r"\[>= 24 steps, 2\].*\(10, 2\)"):
+        _probe(model, env, task, oracle_env, walk="replay", replay_actions=plan[:10])
+    with pytest.raises(ValueError, match="exactly when walk is 'replay'"):
+        _probe(model, env, task, oracle_env, walk="replay")
+    with pytest.raises(ValueError, match="exactly when walk is 'replay'"):
+        _probe(model, env, task, oracle_env, replay_actions=plan)
+
+
+@pytest.mark.render
+def test_bench_cost_ranking_replays_a_rows_recorded_episodes(tmp_path):
+    from vf_lightning.envs.tasks import scripted_plan
+
+    env, task, _ = _task(1000)
+    plan = scripted_plan(env, task, max_steps=45)
+    rows = tmp_path / "bench" / "tasks" / "oracle"
+    rows.mkdir(parents=True)
+    (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True, "actions": plan.tolist()}))
+    (rows / "0001.json").write_text(json.dumps({"task_index": 1, "success": False, "actions": plan.tolist()}))
+    out = tmp_path / "replay.json"
+    cmd = [sys.executable, "benchmarks/bench_cost_ranking.py", "--checkpoint", "simulator", "--tasks", "0:2", "--probe_every", "20",
+           "--num_samples", "8", "--replay", f"{tmp_path / 'bench'}:oracle", "--replay_successes", "--output", str(out)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(out.read_text())[0]
+    assert data["walk"] == "replay" and data["tasks"] == [0]  # task 1 failed: left out
+    assert len(data["probes"]) == 3 and "reference_model_rank" in data["probes"][0]
+    assert "reference (the replayed row's next actions)" in proc.stdout
+    (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True}))
+    bad = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "has no 'actions'" in bad.stderr and "0000.json" in bad.stderr
+    (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True, "actions": plan.tolist()}))
+    missing = subprocess.run([*cmd[:-5], "--tasks", "0:3", "--replay", f"{tmp_path / 'bench'}:oracle"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert missing.returncode == 2 and "no result for task 2" in missing.stderr

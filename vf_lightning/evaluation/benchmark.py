@@ -607,6 +607,7 @@ class _RowRunner:
         task = env_tasks.make_task(family.name, env, seed, **family.options)
         timestep = task.timestep
         initial = task.evaluate(env)
+        executed = _record_actions(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
         planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": []}
@@ -641,6 +642,7 @@ class _RowRunner:
             **_motion_summary(diag["motions"]),
             **_tracker_summary(diag["trace"]),
             "trace": diag["trace"],
+            "actions": executed,
             "wall_seconds": time.perf_counter() - start,
         }
         return result, (record if record_gif and record["real"] else None)
@@ -724,6 +726,24 @@ class _RowRunner:
         if sim_env is not None:
             sim_env.close()
         return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace}
+
+
+def _record_actions(env: Any) -> list[list[float]]:
+    """From now on, every action ``env`` executes is appended to the returned list.
+
+    The task result's ``actions`` (``[max_steps, A]``, what the simulator was given): an
+    episode replays from its seed, e.g. the oracle's path in ``benchmarks/bench_cost_ranking.py
+    --walk replay``.
+    """
+    executed: list[list[float]] = []
+    step = env.step
+
+    def logged_step(action):
+        executed.append([round(float(a), 6) for a in np.asarray(action, dtype=np.float64).reshape(-1)])
+        return step(action)
+
+    env.step = logged_step
+    return executed
 
 
 def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, float], true_pixels: torch.Tensor | None) -> dict[str, float]:

@@ -53,7 +53,7 @@ from vf_lightning.base import Goal, Rollout
 from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor
 
-__all__ = ["auc", "displacement_correlation", "elite_quality", "pick_quality", "WALKS", "mirrored_goal_task", "probe", "probe_task", "rankdata", "spearman", "summarize_probes"]
+__all__ = ["auc", "displacement_correlation", "elite_quality", "pick_quality", "WALKS", "mirrored_goal_task", "probe", "probe_task", "rankdata", "reference_scores", "spearman", "summarize_probes"]
 
 
 def rankdata(x: np.ndarray) -> np.ndarray:
@@ -253,7 +253,7 @@ def probe(
     }
 
 
-WALKS = ("push", "reverse")
+WALKS = ("push", "reverse", "replay")
 
 
 def mirrored_goal_task(task: Any, env: Any) -> Any:
@@ -289,8 +289,9 @@ def probe_task(
     walk: str = "push",
     extra_costs: Mapping[str, Callable[[Rollout, Goal], torch.Tensor]] | None = None,
     keep_samples: bool = False,
+    replay_actions: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
-    """Probe one task (freshly built, env at its start) every ``probe_every`` steps of the scripted push.
+    """Probe one task (freshly built, env at its start) every ``probe_every`` steps of a walk.
 
     Args:
         env: the task's :class:`~vf_lightning.envs.tabletop.TabletopEnv`, at the task's start.
@@ -305,10 +306,19 @@ def probe_task(
             goal. There, the samples that move the gripper toward the goal pull away from the
             block and must not move it: a model that drags the block along with the gripper
             ranks them best (``model_motion_free`` high, ``elite_quality`` < 0).
+            ``"replay"`` walks ``replay_actions``, a recorded episode (a benchmark task
+            result's ``actions``, e.g. the simulator oracle's successful path), and adds its
+            next ``horizon`` actions to every probe's samples as a *reference* plan (sample
+            0; zeros past the episode's end). :func:`reference_scores` says how the model and
+            the simulator rank it among the ``M`` samples: if the model ranks the plan that
+            solved the task among its elites, the planner's samples, not the model, are what
+            failed (see ``benchmarks/bench_cost_ranking.py --walk replay``).
         extra_costs, keep_samples: passed to :func:`probe`.
+        replay_actions: ``[max_steps, A]`` the episode to walk (``walk="replay"`` only).
 
     Returns one :func:`probe` dict per probed state, with ``step`` and the gripper's distance
-    to the designated object (``gripper_distance``, m) added.
+    to the designated object (``gripper_distance``, m) added, and for ``"replay"`` the
+    :func:`reference_scores` keys.
     """
     from vf_lightning.envs.tasks import scripted_plan
     from vf_lightning.evaluation.benchmark import observation_of
@@ -322,7 +332,15 @@ def probe_task(
     oracle = SimulatorPredictor(oracle_env, pixel_sigma=pixel_sigma)
     objects = list(task.designated_objects)
     tracker = GroundTruthTracker(objects)
-    plan = scripted_plan(env, task if walk == "push" else mirrored_goal_task(task, env), max_steps=max_steps)
+    if (walk == "replay") != (replay_actions is not None):
+        raise ValueError(f"replay_actions is given exactly when walk is 'replay'; got walk {walk!r} and replay_actions {'set' if replay_actions is not None else 'None'}")
+    if walk == "replay":
+        plan = np.asarray(replay_actions, dtype=np.float64)
+        expected_dim = int(env.action_spec().shape[0])
+        if plan.ndim != 2 or plan.shape[1] != expected_dim or len(plan) < max_steps:
+            raise ValueError(f"replay_actions must be [>= {max_steps} steps, {expected_dim}] (the task's episode); got {plan.shape}")
+    else:
+        plan = scripted_plan(env, task if walk == "push" else mirrored_goal_task(task, env), max_steps=max_steps)
     action_dim = plan.shape[1]
     generator = torch.Generator().manual_seed(int(seed))
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
@@ -342,7 +360,17 @@ def probe_task(
             model_ctx = PlanningContext.from_history(frames, states, executed, tc, action_dim, sim_state, objects, obs.camera_matrices)
             oracle_ctx = PlanningContext.from_history(frames, states, executed, 1, action_dim, sim_state, objects, obs.camera_matrices)
             actions = sampler.sample(num_samples, horizon, state=obs.state, generator=generator)
-            result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs, keep_samples)
+            if walk == "replay":
+                reference = torch.zeros(1, horizon, action_dim, dtype=actions.dtype)
+                future = torch.as_tensor(plan[step : step + horizon], dtype=actions.dtype)
+                reference[0, : len(future)] = future
+                actions = torch.cat((reference, actions))
+                result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs, True)
+                result.update(reference_scores(result["samples"], num_elites))
+                if not keep_samples:
+                    del result["samples"]
+            else:
+                result = probe(model, oracle, cost, model_ctx, oracle_ctx, dists, goal, actions, contact_px, num_elites, extra_costs, keep_samples)
             gt = obs.ground_truth
             result["gripper_distance"] = float(np.linalg.norm(gt.gripper[:2] - gt.object_positions[objects[0], :2]))
             result["step"] = step
@@ -353,6 +381,56 @@ def probe_task(
         estimate = tracker.update(obs, None, None)
         frames.append(obs.images)
         states.append(obs.state)
+    return out
+
+
+REFERENCE_KEYS = (
+    "reference_model_rank", "reference_true_rank", "reference_model_elite", "reference_model_quality",
+    "reference_true_quality", "reference_progress_model", "reference_progress_true",
+)
+
+
+def reference_scores(samples: Mapping[str, Any], num_elites: int = 5) -> dict[str, float]:
+    """How the model and the simulator rank sample 0 (a reference plan) among the others.
+
+    ``samples`` is :func:`probe`'s ``keep_samples`` output, with the reference first. Keys:
+
+    * ``reference_model_rank`` / ``reference_true_rank``: share of the other samples that the
+      model / the simulator scores strictly better than the reference (0: it is the best);
+    * ``reference_model_elite``: 1.0 when fewer than ``num_elites`` samples beat it in the
+      model, i.e. CEM would refit to it had it been sampled;
+    * ``reference_model_quality`` / ``reference_true_quality``: ``(median - reference) /
+      (median - best)`` of the other samples' costs, in each one's own costs (1: as good as
+      the best sample; 0: a typical sample; > 1: better than every sample; NaN when the
+      samples' costs are all equal);
+    * ``reference_progress_model`` / ``reference_progress_true``: px toward the goal that the
+      reference moves the designated pixels (mean over views and pixels) in the model and in
+      the simulator.
+    """
+    model_costs = np.asarray(samples["model_cost"], dtype=np.float64)
+    true_costs = np.asarray(samples["true_cost"], dtype=np.float64)
+    if len(model_costs) < 2:
+        raise ValueError(f"reference_scores needs the reference and at least one sample; got {len(model_costs)} costs")
+
+    def quality(costs: np.ndarray) -> float:
+        rest = costs[1:]
+        spread = float(np.median(rest) - rest.min())
+        return float((np.median(rest) - costs[0]) / spread) if spread > 0 else float("nan")
+
+    out = {
+        "reference_model_rank": float((model_costs[1:] < model_costs[0]).mean()),
+        "reference_true_rank": float((true_costs[1:] < true_costs[0]).mean()),
+        "reference_model_elite": float(int((model_costs[1:] < model_costs[0]).sum()) < num_elites),
+        "reference_model_quality": quality(model_costs),
+        "reference_true_quality": quality(true_costs),
+    }
+    direction = samples.get("goal_direction")
+    for key, name in (("model_displacement", "reference_progress_model"), ("true_displacement", "reference_progress_true")):
+        if direction is None:
+            out[name] = float("nan")
+        else:
+            disp = np.asarray(samples[key][0], dtype=np.float64)  # [V, P, 2]
+            out[name] = float((disp * np.asarray(direction, dtype=np.float64)).sum(-1).mean())
     return out
 
 
@@ -370,13 +448,14 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
 
     def agg(rows: Sequence[dict[str, float]]) -> dict[str, float]:
         keys = ["spearman", "pick_quality", "elite_quality", "contact_fraction", "contact_auc", "direction_cosine", "displacement_correlation", "model_motion_contact", "model_motion_free", "true_motion_contact", "elite_progress_model", "elite_progress_true", *extra]
+        keys += [k for k in REFERENCE_KEYS if any(k in r for r in rows)]
         out: dict[str, float] = {"probes": float(len(rows))}
         for k in keys:
             vals = np.array([r.get(k, float("nan")) for r in rows], dtype=np.float64)
             vals = vals[np.isfinite(vals)]
             out[k] = float(vals.mean()) if len(vals) else float("nan")
             out[f"{k}_n"] = float(len(vals))
-            if k.split(":")[-1] in ("pick_quality", "elite_quality"):  # ratios with small denominators: a few probes dominate the mean
+            if k.split(":")[-1] in ("pick_quality", "elite_quality", "reference_model_quality", "reference_true_quality"):  # ratios with small denominators: a few probes dominate the mean
                 out[f"{k}_median"] = float(np.median(vals)) if len(vals) else float("nan")
                 out[f"{k}_better"] = float((vals > 0).mean()) if len(vals) else float("nan")
         return out
