@@ -188,12 +188,15 @@ def main(argv: list[str] | None = None) -> int:
                 f"motion model contact/free {s[f'{scope}/model_motion_contact']:.2f}/{s[f'{scope}/model_motion_free']:.2f} px, true {s[f'{scope}/true_motion_contact']:.2f} px  "
                 f"elites' progress to the goal, model/true {s[f'{scope}/elite_progress_model']:+.2f}/{s[f'{scope}/elite_progress_true']:+.2f} px"
             )
-        if "all/reference_model_rank" in s:
+        for scope in ("all", "reference_push"):
+            if f"{scope}/reference_model_rank" not in s or not s[f"{scope}/probes"]:
+                continue
             print(
-                f"  reference (the replayed row's next actions): rank among the samples, model {s['all/reference_model_rank']:.3f} / simulator {s['all/reference_true_rank']:.3f}  "
-                f"within the model's {res['num_elites']} elites in {100 * s['all/reference_model_elite']:.0f} % of probes  "
-                f"quality model {s['all/reference_model_quality_median']:+.2f} / simulator {s['all/reference_true_quality_median']:+.2f} (medians)  "
-                f"progress to the goal model/true {s['all/reference_progress_model']:+.2f}/{s['all/reference_progress_true']:+.2f} px"
+                f"  reference (the replayed row's next actions), {'all probes' if scope == 'all' else 'probes where it pushes toward the goal'} ({s[f'{scope}/probes']:.0f}): "
+                f"rank among the samples, model {s[f'{scope}/reference_model_rank']:.3f} / simulator {s[f'{scope}/reference_true_rank']:.3f}  "
+                f"within the model's {res['num_elites']} elites in {100 * s[f'{scope}/reference_model_elite']:.0f} % of probes  "
+                f"quality model {s[f'{scope}/reference_model_quality_median']:+.2f} / simulator {s[f'{scope}/reference_true_quality_median']:+.2f} (medians)  "
+                f"progress to the goal model/true {s[f'{scope}/reference_progress_model']:+.2f}/{s[f'{scope}/reference_progress_true']:+.2f} px"
             )
         for name in compare:
             print(

@@ -227,6 +227,32 @@ def test_dna_planning_config_differs_from_the_sna_stack_only_in_variant_and_outp
     assert a == b
 
 
+def test_dna_finetune_starts_from_the_dna_stacks_weights_and_changes_only_its_schedule_and_track_weight(planning_stacks):
+    """configs/dna_action_maps_finetune.yaml, layered last on the DNA stack, starts a new run
+    from the weights the DNA stack saves, writes into its own folder (never the DNA run's), and
+    changes only the schedule, the learning rate and the track weight: the data, the network
+    and every other loss are the DNA stack's."""
+    import copy
+
+    dna = copy.deepcopy(planning_stacks[1])
+    tuned = print_config([*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"])
+    model = tuned["model"]["init_args"]
+    assert model["init_checkpoint"] == last_checkpoint(dna) == "outputs/dna_action_maps/checkpoints/last.ckpt"
+    assert model["track_weight"] == 0.01 > dna["model"]["init_args"]["track_weight"]
+    assert model["schedule_sampling_k"] == 0.0 and model["schedule_sampling_floor"] == dna["model"]["init_args"]["schedule_sampling_floor"]
+    assert model["lr"] == 0.0003 and model["lr_decay_steps"] == [1000, 2500] and model["end_lr"] == 0.00003
+    assert tuned["trainer"]["max_steps"] == 2500
+    dirs = [cb["init_args"]["dirpath"] for cb in tuned["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_finetune/") for d in dirs)
+    assert tuned["trainer"]["logger"]["init_args"]["save_dir"] == tuned["trainer"]["default_root_dir"] == "outputs/dna_finetune"
+    for cfg in (dna, tuned):
+        for key in ("init_checkpoint", "track_weight", "schedule_sampling_k", "lr", "lr_decay_steps", "end_lr"):
+            cfg["model"]["init_args"].pop(key, None)
+        for key in ("default_root_dir", "logger", "callbacks", "max_steps", "max_time"):
+            cfg["trainer"].pop(key)
+    assert dna == tuned
+
+
 def last_checkpoint(cfg: dict) -> str:
     """Where a resolved fit config's ``save_last`` ModelCheckpoint writes ``last.ckpt``."""
     dirs = {cb["init_args"]["dirpath"] for cb in cfg["trainer"]["callbacks"] if cb.get("init_args", {}).get("save_last")}
@@ -299,6 +325,8 @@ def test_resume_trains_with_the_settings_given_not_the_checkpoints(run_dir):
         ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml"],
         ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml",
          "configs/dna_action_maps_scratch.yaml"],
+        ["configs/sna.yaml", "configs/sna_planning.yaml", "configs/sna_action_maps.yaml", "configs/sna_action_maps_scratch.yaml",
+         "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"],
     ],
     ids=lambda c: "+".join(Path(p).stem for p in c),
 )

@@ -247,6 +247,10 @@ def test_the_replay_walk_follows_the_recorded_episode_and_scores_its_next_action
     assert min(r["reference_true_rank"] for r in results) < 0.1
     summary = summarize_probes(results)
     assert summary["all/reference_true_rank_n"] == 3 and "all/reference_model_quality_median" in summary
+    pushes = sum(r["reference_progress_true"] > 1.0 for r in results)
+    assert 1 <= summary["reference_push/probes"] == pushes
+    assert summarize_probes(results, reference_push_px=1e6)["reference_push/probes"] == 0
+    assert "reference_push/probes" not in summarize_probes(pushed)  # no reference: no such scope
 
     env, task, oracle_env = _task()
     model = SimulatorPredictor(make_env(num_objects=1, action_space="xy", seed=1000))

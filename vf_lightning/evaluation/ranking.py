@@ -434,8 +434,12 @@ def reference_scores(samples: Mapping[str, Any], num_elites: int = 5) -> dict[st
     return out
 
 
-def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
+def summarize_probes(results: Sequence[dict[str, float]], reference_push_px: float = 1.0) -> dict[str, float]:
     """Means over probes (NaNs skipped): ``all/...`` probes and ``contact/...``, those where some sample makes contact.
+
+    Probes with a reference plan (``walk="replay"``) add ``reference_push/...``: those where
+    the reference really moves the designated pixels more than ``reference_push_px`` toward
+    the goal (the replayed episode's pushes, where the model must see the progress).
 
     Each mean ``k`` comes with ``k_n``, the number of probes it averages (a NaN, e.g. a
     Spearman correlation over equal true costs, does not count). The pick and elite
@@ -462,4 +466,7 @@ def summarize_probes(results: Sequence[dict[str, float]]) -> dict[str, float]:
 
     summary = {f"all/{k}": v for k, v in agg(results).items()}
     summary.update({f"contact/{k}": v for k, v in agg([r for r in results if r["contact_fraction"] > 0]).items()})
+    if any("reference_progress_true" in r for r in results):
+        pushing = [r for r in results if r.get("reference_progress_true", float("nan")) > reference_push_px]
+        summary.update({f"reference_push/{k}": v for k, v in agg(pushing).items()})
     return summary
