@@ -287,3 +287,29 @@ def test_bench_cost_ranking_replays_a_rows_recorded_episodes(tmp_path):
     (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True, "actions": plan.tolist()}))
     missing = subprocess.run([*cmd[:-5], "--tasks", "0:3", "--replay", f"{tmp_path / 'bench'}:oracle"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert missing.returncode == 2 and "no result for task 2" in missing.stderr
+
+
+def test_replay_by_outcome_groups_the_probes_by_another_rows_outcome_classes(tmp_path):
+    def probe(task, step, progress, rank):
+        return {"task_index": task, "step": step, "reference_progress_true": progress, "reference_progress_model": progress / 2,
+                "reference_model_rank": rank, "reference_true_rank": 0.0, "reference_model_elite": float(rank < 0.1)}
+
+    probes = [probe(0, 0, 5.0, 0.8), probe(0, 6, 4.0, 0.4), probe(0, 12, 0.0, 0.0), probe(1, 0, 6.0, 0.0)]
+    (tmp_path / "p.json").write_text(json.dumps([{"probes": probes}]))
+    row = tmp_path / "bench" / "tasks" / "gt"
+    row.mkdir(parents=True)
+    (row / "0000.json").write_text(json.dumps({"task_index": 0, "success": False, "initial_distance": 0.1, "final_distance": 0.1}))
+    (row / "0001.json").write_text(json.dumps({"task_index": 1, "success": True, "initial_distance": 0.1, "final_distance": 0.01}))
+    cmd = [sys.executable, "benchmarks/replay_by_outcome.py", "--probes", str(tmp_path / "p.json"), "--row", f"{tmp_path / 'bench'}:gt",
+           "--output", str(tmp_path / "g.json")]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    groups = json.loads((tmp_path / "g.json").read_text())
+    assert groups["pushing"]["probes"] == 3 and groups["still"]["probes"] == 1
+    assert groups["pushing/untouched"]["model_rank"] == pytest.approx(0.6)  # task 0 never moved: untouched
+    assert groups["first_push/untouched"]["model_rank"] == 0.8  # its first pushing probe, step 0
+    assert groups["pushing/success"]["model_elite"] == 1.0 and groups["pushing/short"]["probes"] == 0
+    assert "| pushing/untouched | 2 (1) | 0.60 (0.60) | 0 % | +2.25 / +4.50 |" in proc.stdout
+    (row / "0001.json").unlink()
+    bad = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "no result for the probed tasks [1]" in bad.stderr
