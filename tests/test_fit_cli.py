@@ -262,7 +262,7 @@ def last_checkpoint(cfg: dict) -> str:
 
 def test_cpu_benchmarks_read_the_checkpoints_the_planning_stacks_write(planning_stacks):
     """``evaluate --config configs/benchmark/push_cpu.yaml`` without overrides plans with the DNA
-    planning predictor (session 22), and multiobj_cpu.yaml's sna and dna rows read the SNA and
+    planning predictor fine-tuned by configs/dna_action_maps_finetune.yaml (session 25), and multiobj_cpu.yaml's sna and dna rows read the SNA and
     DNA stacks' ``last.ckpt``: a fresh checkout that trains with the documented commands
     evaluates what it trained, not a stale or missing path."""
     import yaml
@@ -270,8 +270,10 @@ def test_cpu_benchmarks_read_the_checkpoints_the_planning_stacks_write(planning_
     sna, dna = (last_checkpoint(cfg) for cfg in planning_stacks)
     assert sna == "outputs/sna_action_maps/checkpoints/last.ckpt"
     assert dna == "outputs/dna_action_maps/checkpoints/last.ckpt"
+    tuned = last_checkpoint(print_config([*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"]))
+    assert tuned == "outputs/dna_finetune/checkpoints/last.ckpt"
     push = yaml.safe_load((REPO / "configs/benchmark/push_cpu.yaml").read_text())
-    assert push["predictor"]["checkpoint"] == dna
+    assert push["predictor"]["checkpoint"] == tuned  # session 25: the fine-tuned DNA plans the push suite
     multiobj = yaml.safe_load((REPO / "configs/benchmark/multiobj_cpu.yaml").read_text())
     rows = {row["name"]: row for row in multiobj["rows"]}
     assert multiobj["predictor"]["checkpoint"] == sna and "checkpoint" not in rows["sna"]

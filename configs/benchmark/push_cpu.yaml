@@ -26,14 +26,17 @@ env:
   cameras: [front, side]
   action_space: xy
 predictor:
-  # The push planning predictor: DNA trained by the SNA planning stack (fit --config
+  # The push planning predictor (session 25): the DNA of the SNA planning stack (fit --config
   # configs/sna.yaml --config configs/sna_planning.yaml --config configs/sna_action_maps.yaml
   # --config configs/sna_action_maps_scratch.yaml --config configs/dna_action_maps_scratch.yaml;
-  # 63 min on 2 cores). Session 22, all 50 tasks, registration row: DNA 28 % against the SNA
-  # of the same stack (outputs/sna_action_maps/checkpoints/last.ckpt) 16 %, paired +12 +- 8
-  # points (p 0.21), half the wrong-way pushes, 9.9 s per replan against 14.5
-  # (benchmarks/planning_results.md). The SNA predictor: --predictor.checkpoint PATH.
-  checkpoint: outputs/dna_action_maps/checkpoints/last.ckpt
+  # 63 min on 2 cores), fine-tuned with a 3.3x heavier track loss (the same command with
+  # --config configs/dna_action_maps_finetune.yaml last; 56 min). Ground-truth row: 40 % of
+  # the 50 tasks; on the 31 that the DNA before the fine-tune also ran on the same machine,
+  # 15 against 5 (paired +32 +- 11 points, sign test p 0.013; benchmarks/planning_results.md,
+  # session 25). Session 22's DNA
+  # without the fine-tune: --predictor.checkpoint outputs/dna_action_maps/checkpoints/last.ckpt;
+  # the SNA predictor: outputs/sna_action_maps/checkpoints/last.ckpt.
+  checkpoint: outputs/dna_finetune/checkpoints/last.ckpt
   device: cpu
   precision: auto            # bf16 autocast where native (~1.7x on AMX CPUs), else fp32 ("32", "bf16")
   conv_backend: auto         # fp32 on CPU: oneDNN off (1.2x on AVX2); bf16: oneDNN ("onednn", "native")
