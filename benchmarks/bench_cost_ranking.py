@@ -33,6 +33,7 @@ import torch
 import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning import registry
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import paired
 from vf_lightning.evaluation.ranking import WALKS, probe_task, summarize_probes
 
 
@@ -42,12 +43,10 @@ def load_replays(spec: str, tasks: list[int], successes_only: bool) -> dict[int,
     With ``successes_only``, tasks the row failed are left out. A task without a result, or a
     result without ``actions`` (written before they were recorded), is an error that names it.
     """
-    folder, sep, row = spec.rpartition(":")
-    if not sep or not folder or not row:
-        raise ValueError(f"--replay {spec!r}: expected DIR:ROW, e.g. outputs/benchmark/push_cpu:simulator_oracle")
+    folder, row = paired.parse_row_spec(spec, "--replay")
     out: dict[int, np.ndarray] = {}
     for index in tasks:
-        path = bm._task_path(Path(folder), row, index)
+        path = bm._task_path(folder, row, index)
         if not path.exists():
             raise FileNotFoundError(f"--replay {spec!r}: no result for task {index} ({path}); run that row on these tasks first")
         result = json.loads(path.read_text())

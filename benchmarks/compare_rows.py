@@ -18,13 +18,6 @@ from pathlib import Path
 from vf_lightning.evaluation import paired
 
 
-def _side(spec: str) -> tuple[Path, str]:
-    folder, sep, row = spec.rpartition(":")
-    if not sep or not folder or not row:
-        raise ValueError(f"expected OUTPUT_DIR:ROW (e.g. outputs/benchmark/push_cpu:registration), got {spec!r}")
-    return Path(folder), row
-
-
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--a", required=True, help="baseline side, OUTPUT_DIR:ROW")
@@ -34,7 +27,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
     try:
-        (dir_a, row_a), (dir_b, row_b) = _side(args.a), _side(args.b)
+        (dir_a, row_a), (dir_b, row_b) = paired.parse_row_spec(args.a, "--a"), paired.parse_row_spec(args.b, "--b")
         stats = paired.compare_rows(paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b), args.outcome_tolerance)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))

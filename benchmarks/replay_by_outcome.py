@@ -33,10 +33,7 @@ OUTCOMES = ("success", "untouched", "wrong_way", "short")
 
 def load_outcomes(spec: str, tolerance: float = 0.01) -> dict[int, str]:
     """``OUTPUT_DIR:ROW`` or ``FILE.json:KEY`` -> outcome class per task index."""
-    source, sep, row = spec.rpartition(":")
-    if not sep or not source or not row:
-        raise ValueError(f"--row {spec!r}: expected OUTPUT_DIR:ROW or FILE.json:KEY")
-    path = Path(source)
+    path, row = paired.parse_row_spec(spec, "--row (or FILE.json:KEY)")
     if path.suffix == ".json":
         data = json.loads(path.read_text())
         rows = data.get("tasks", {}) if isinstance(data, dict) else {}

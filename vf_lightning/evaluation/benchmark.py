@@ -733,7 +733,7 @@ def _record_actions(env: Any) -> list[list[float]]:
 
     The task result's ``actions`` (``[max_steps, A]``, what the simulator was given): an
     episode replays from its seed, e.g. the oracle's path in ``benchmarks/bench_cost_ranking.py
-    --walk replay``.
+    --replay DIR:ROW``.
     """
     executed: list[list[float]] = []
     step = env.step

@@ -23,7 +23,15 @@ from typing import Any
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
-__all__ = ["compare_rows", "load_row", "markdown", "sign_test_p"]
+__all__ = ["compare_rows", "load_row", "markdown", "parse_row_spec", "sign_test_p"]
+
+
+def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
+    """``"OUTPUT_DIR:ROW"`` (an ``evaluate`` output folder and a row in it) -> ``(Path, row)``."""
+    folder, sep, row = spec.rpartition(":")
+    if not sep or not folder or not row:
+        raise ValueError(f"{what}: expected OUTPUT_DIR:ROW (e.g. outputs/benchmark/push_cpu:registration), got {spec!r}")
+    return Path(folder), row
 
 
 def load_row(output_dir: str | Path, row: str) -> dict[int, dict[str, Any]]:

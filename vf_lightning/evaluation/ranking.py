@@ -312,7 +312,7 @@ def probe_task(
             0; zeros past the episode's end). :func:`reference_scores` says how the model and
             the simulator rank it among the ``M`` samples: if the model ranks the plan that
             solved the task among its elites, the planner's samples, not the model, are what
-            failed (see ``benchmarks/bench_cost_ranking.py --walk replay``).
+            failed (see ``benchmarks/bench_cost_ranking.py --replay``).
         extra_costs, keep_samples: passed to :func:`probe`.
         replay_actions: ``[max_steps, A]`` the episode to walk (``walk="replay"`` only).
 
