@@ -148,6 +148,90 @@ def test_each_task_result_records_the_executed_actions_and_they_replay_the_episo
         task = env_tasks.make_task(family.name, env, result["seed"], **family.options)
         for a in actions:
             env.step(a)
-        assert task.evaluate(env)["distance"] == pytest.approx(result["final_distance"], abs=1e-6), row
+        # unrounded actions: the replay is exact, not merely close
+        assert task.evaluate(env)["distance"] == pytest.approx(result["final_distance"], abs=1e-12), row
         env.close()
     assert np.abs(actions).max() > 0  # the scripted push moved
+
+
+def test_planner_hold_within_px_holds_at_the_goal_and_the_counterfactual_replay_agrees(tmp_path):
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from vf_lightning.evaluation import benchmark as bm
+
+    # results written before the hold existed keep their fingerprints
+    assert {"hold_within_px", "rest_action"}.isdisjoint(bm._planner_fingerprint(bm.PlannerConfig()))
+    assert bm._planner_fingerprint(bm.PlannerConfig(hold_within_px=2.0))["hold_within_px"] == 2.0
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "plain", [FAST_ROWS[1]], num_tasks=2, max_steps=6)
+    # a tolerance wider than the image: the tracker is "at the goal" from the first step
+    assert main(["--config", str(config), "--tasks", "1:2", "--planner.hold_within_px", "1000", "--output_dir", str(tmp_path / "held")]) == 0
+    held = json.loads((tmp_path / "held" / "tasks" / "oracle" / "0001.json").read_text())
+    assert held["held_steps"] == 6 and held["num_replans"] == 0 and held["planning_seconds"] == 0.0
+    assert np.array_equal(np.asarray(held["actions"]), np.zeros((6, 2)))
+    assert abs(held["improvement"]) < 1e-3  # the block was left where it was
+
+    assert main(["--config", str(config), "--tasks", "1:2"]) == 0
+    plain = json.loads((tmp_path / "plain" / "tasks" / "oracle" / "0001.json").read_text())
+    assert plain["held_steps"] == 0 and plain["num_replans"] > 0 and abs(plain["improvement"]) > 1e-3
+    out = tmp_path / "cf.json"
+    cmd = [sys.executable, "benchmarks/hold_counterfactual.py", "--config", str(config), "--row", f"{tmp_path / 'plain'}:oracle",
+           "--tracker", "ground_truth", "--hold_px", "0.001", "1000", "--output", str(out)]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "| 1000.0 |" in run.stdout
+    data = json.loads(out.read_text())
+    (task,) = data["tasks"]
+    assert task["final_replay_divergence_m"] == 0.0  # unrounded actions replay exactly
+    assert task["hold"]["0.001"]["step"] is None and task["hold"]["0.001"]["final_distance"] == plain["final_distance"]
+    # held at step 0, the counterfactual outcome is the start, as the real held run ended
+    assert task["hold"]["1000.0"]["step"] == 0
+    assert task["hold"]["1000.0"]["final_distance"] == pytest.approx(held["final_distance"], abs=1e-3)
+    # at the start the ground-truth estimate is the designated pixel: the task's pixel distance
+    assert task["points"][0]["tracked_px"] == pytest.approx(plain["initial_pixel_distance"], abs=1e-3)
+    bad = subprocess.run([*cmd[:-5], "--hold_px", "0", "--output", str(out)], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--hold_px must all be > 0; got [0.0]" in bad.stderr
+
+
+def test_hold_counterfactual_replays_predictor_propagation_and_registration_exactly(tmp_path):
+    """The replayed trackers reproduce what the row's own trackers recorded, to the last bit."""
+    import subprocess
+    import sys
+
+    from evaluate_helpers import tiny_predictor_checkpoint, tiny_registration_checkpoint
+
+    ckpt, reg = tiny_predictor_checkpoint(tmp_path), tiny_registration_checkpoint(tmp_path)
+    rows = [
+        {"name": "predictor_propagation", "tracker": "predictor", "cost": {"name": "pixel_distance"}},
+        {"name": "registration", "tracker": "registration", "cost": {"name": "registration"}},
+    ]
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", rows, checkpoint=ckpt, num_tasks=1, max_steps=4)
+    assert main(["--config", str(config), "--registration.checkpoint", str(reg)]) == 0
+    for row, extra in (("predictor_propagation", ["--tracker", "predictor", "--checkpoint", str(ckpt)]),
+                       ("registration", ["--tracker", "registration", "--registration_checkpoint", str(reg)])):
+        out = tmp_path / f"{row}.json"
+        cmd = [sys.executable, "benchmarks/hold_counterfactual.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:{row}", *extra,
+               "--hold_px", "2", "--output", str(out)]
+        run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
+        (task,) = json.loads(out.read_text())["tasks"]
+        assert len(task["points"]) == 4  # replan_every 1: every step
+        assert task["max_tracker_error_mismatch_px"] < 1e-5, (row, task["points"])
+        assert task["final_replay_divergence_m"] == 0.0
+    missing = subprocess.run([*cmd[:6], "--tracker", "registration"], capture_output=True, text=True, timeout=120)
+    assert missing.returncode == 2 and "--tracker registration needs --registration_checkpoint" in missing.stderr
+
+
+def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
+    from vf_lightning.evaluation import benchmark as bm
+
+    rows = [{"name": "registration", "tracker": "registration", "cost": {"name": "registration"}, "tracker_options": {}},
+            {"name": "opencv", "tracker": "opencv", "tracker_options": {"box_size": 8}}]
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", rows)
+    cfg, _ = bm.parse_config(["--config", str(config), "--registration.use_goal", "false"])
+    reg, cv = cfg.rows
+    assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False}
+    assert bm.tracker_options(cfg, cv) == {"box_size": 8}  # other trackers get only their own options

@@ -321,3 +321,50 @@ def test_action_filter_shapes_every_candidate_and_the_executed_plan():
     torch.testing.assert_close(info.plan, reflex.apply_reflex(info.plan[None], state)[0])
     np.testing.assert_allclose(action, info.plan[0].numpy())
     assert set(info.plan[:, 4].tolist()) <= {-1.0, 1.0}
+
+
+def test_tracked_goal_distance_weights_the_sources_and_takes_the_worst_pixel():
+    from vf_lightning.planning.mpc import tracked_goal_distance
+    from vf_lightning.planning.trackers import TrackEstimate
+
+    goal = torch.tensor([[[10.0, 10.0], [20.0, 20.0]]])  # [V=1, P=2, 2]
+    # R=2 sources, source-major: start-image estimates of pixels 0 and 1, then goal-image ones
+    pixels = torch.tensor([[[10.0, 10.0], [20.0, 21.0], [10.0, 14.0], [20.0, 21.0]]])
+    assert tracked_goal_distance(TrackEstimate(pixels), goal) == pytest.approx(2.0)  # pixel 0: (0 + 4) / 2
+    weights = torch.tensor([[3.0, 1.0, 1.0, 1.0]]) / 6.0
+    assert tracked_goal_distance(TrackEstimate(pixels, None, weights), goal) == pytest.approx(1.0)  # max(1, 1)
+    with pytest.raises(ValueError, match=r"\[V, R \* P, 2\]"):
+        tracked_goal_distance(TrackEstimate(pixels[:, :3]), goal)
+
+
+def test_hold_within_px_holds_still_at_the_goal_and_plans_afresh_once_the_block_is_moved():
+    env, ts, designated, _, _ = push_setup()
+    sim = make_env(seed=0, cameras=("front",))
+    sim.reset(seed=3)
+    optimizer = RecordingCEM(num_samples=8, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.03, action_low=-0.05, action_high=0.05)
+    mpc = VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, horizon=3, replan_every=2, hold_within_px=3.0)
+    goal_pixels = designated + torch.tensor([0.0, 2.0])  # 2 px away: inside the tolerance
+    obs = observe(env, ts)
+    mpc.reset(obs, designated, goal_pixels, designated_objects=[0], seed=0)
+    start = env.ground_truth().object_positions[0].copy()
+    truth = GroundTruthTracker([0])
+    truth.reset(obs, designated, goal_pixels)
+    for _ in range(3):
+        action, info = mpc.act(obs, env.get_sim_state())
+        assert info.held and not info.replanned and np.isnan(info.best_cost)
+        assert np.array_equal(action, np.zeros(2, dtype=np.float32))
+        obs = observe(env, env.step(action))
+    assert optimizer.initial_means == []  # the optimizer never ran
+    assert np.abs(env.ground_truth().object_positions[0] - start).max() < 1e-3  # the block stayed put
+    for _ in range(6):  # push the block along +x, well out of the tolerance
+        obs = observe(env, env.step(np.array([0.05, 0.0])))
+    moved = float((truth.update(obs, None, None).pixels - designated).norm())
+    assert moved > 5.0, moved
+    action, info = mpc.act(obs, env.get_sim_state())
+    assert info.replanned and not info.held
+    assert optimizer.initial_means == [None]  # afresh: no warm start from the held plan
+    # the rest action is configurable, and bad settings name the value
+    with pytest.raises(ValueError, match="hold_within_px must be > 0"):
+        VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=0.0)
+    with pytest.raises(ValueError, match=r"rest_action must have action_dim=2 entries; got \[0.0\]"):
+        VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=1.0, rest_action=[0.0])

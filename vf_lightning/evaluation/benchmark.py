@@ -177,6 +177,11 @@ class PlannerConfig:
             the gripper closes wherever the commanded height is below the threshold, as the
             original's autograsp controller); needs a sampler with ``apply_reflex``
             (``grasp_reflex``, ``cloth``). False: only the first iteration has the reflex.
+        hold_within_px: hold still instead of replanning while the row's tracker puts every
+            designated pixel within this many pixels (at the images' size) of its goal
+            (:class:`~vf_lightning.planning.mpc.VisualMPC`); ``None``: plan to the end, as
+            paper Alg. 1. The task result counts the held steps (``held_steps``).
+        rest_action: the action that holds the robot still (default zeros).
     """
 
     horizon: int = 13
@@ -186,6 +191,8 @@ class PlannerConfig:
     optimizer: dict[str, Any] = field(default_factory=lambda: {"name": "cem"})
     sampler: dict[str, Any] | None = field(default_factory=lambda: {"name": "gaussian"})
     reflex: bool = False
+    hold_within_px: float | None = None
+    rest_action: list[float] | None = None
 
 
 @dataclass
@@ -284,10 +291,14 @@ def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
 
 
 def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
-    """The planner's fields; ``reflex`` only when on, so results from before it existed resume."""
+    """The planner's fields; ``reflex`` only when on and the hold fields only when set, so
+    results from before they existed resume."""
     out = asdict(planner)
     if not out["reflex"]:
         del out["reflex"]
+    for key in ("hold_within_px", "rest_action"):
+        if out[key] is None:
+            del out[key]
     return out
 
 
@@ -610,7 +621,7 @@ class _RowRunner:
         executed = _record_actions(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
-        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": []}
+        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": [], "held_steps": 0}
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
@@ -637,6 +648,7 @@ class _RowRunner:
             **_split_improvements(task, initial, final),
             "steps": cfg.suite.max_steps,
             "num_replans": replans,
+            "held_steps": diag["held_steps"],
             "planning_seconds": planning_seconds,
             **_cost_spread_summary(diag["spreads"]),
             **_motion_summary(diag["motions"]),
@@ -662,7 +674,7 @@ class _RowRunner:
             # image-only goal costs (classifier, DSAE, image MSE) score rendered futures
             predictor = SimulatorPredictor(sim_env, render_images=not self.uses_pixels)
         uses_pixels = self.uses_pixels
-        tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **row.tracker_options) if uses_pixels else None
+        tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **tracker_options(self.cfg, row)) if uses_pixels else None
         mpc = VisualMPC(
             predictor,
             self.cost,
@@ -676,6 +688,8 @@ class _RowRunner:
             pixel_sigma=planner.pixel_sigma,
             record_predictions=record is not None,
             action_filter=self.sampler.apply_reflex if planner.reflex else None,
+            hold_within_px=planner.hold_within_px,
+            rest_action=planner.rest_action,
         )
         obs = observation_of(env, timestep)
         goal_images = None
@@ -690,7 +704,7 @@ class _RowRunner:
             seed=seed,
             goal_examples=goal_examples_of(task, goal_images),
         )
-        planning_seconds, replans = 0.0, 0
+        planning_seconds, replans, held = 0.0, 0, 0
         spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
         motions: list[float] = []  # largest predicted designated-pixel motion of each first iteration (px)
         trace: list[dict[str, float]] = []  # one entry per replan (see _trace_entry)
@@ -702,6 +716,7 @@ class _RowRunner:
         offset = 0
         for step in range(self.cfg.suite.max_steps):
             action, info = mpc.act(obs, env.get_sim_state() if sim_env is not None else None)
+            held += int(info.held)
             if info.replanned:
                 planning_seconds += info.planning_seconds
                 replans += 1
@@ -725,7 +740,14 @@ class _RowRunner:
                 offset += 1
         if sim_env is not None:
             sim_env.close()
-        return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace}
+        return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held}
+
+
+def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
+    """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal`` for
+    the registration tracker, then the row's ``tracker_options``."""
+    base = {"use_start": cfg.registration.use_start, "use_goal": cfg.registration.use_goal} if row.tracker == "registration" else {}
+    return {**base, **row.tracker_options}
 
 
 def _record_actions(env: Any) -> list[list[float]]:
@@ -733,13 +755,15 @@ def _record_actions(env: Any) -> list[list[float]]:
 
     The task result's ``actions`` (``[max_steps, A]``, what the simulator was given): an
     episode replays from its seed, e.g. the oracle's path in ``benchmarks/bench_cost_ranking.py
-    --replay DIR:ROW``.
+    --replay DIR:ROW``. The values are stored unrounded (a float32 action is exact as a JSON
+    float), so the replay is bit-identical; rows run before session 26 stored 6 decimals,
+    and contacts amplify that rounding to millimetres over an episode.
     """
     executed: list[list[float]] = []
     step = env.step
 
     def logged_step(action):
-        executed.append([round(float(a), 6) for a in np.asarray(action, dtype=np.float64).reshape(-1)])
+        executed.append([float(a) for a in np.asarray(action, dtype=np.float64).reshape(-1)])
         return step(action)
 
     env.step = logged_step

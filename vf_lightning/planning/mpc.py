@@ -30,7 +30,7 @@ from vf_lightning.planning.pixels import points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor, objective
 from vf_lightning.planning.trackers import Observation, Tracker, TrackEstimate
 
-__all__ = ["PlanInfo", "VisualMPC"]
+__all__ = ["PlanInfo", "VisualMPC", "tracked_goal_distance"]
 
 
 @dataclass
@@ -48,6 +48,8 @@ class PlanInfo:
         max_pixel_motion: per objective call of this replan (one per CEM iteration), the largest
             predicted displacement (px) of a designated pixel over the samples (see
             :func:`vf_lightning.planning.predictor.objective`); empty without designated pixels.
+        held: the controller held still instead of planning, because the tracker put every
+            designated pixel within ``hold_within_px`` of its goal (see :class:`VisualMPC`).
     """
 
     replanned: bool
@@ -58,6 +60,30 @@ class PlanInfo:
     predicted: Rollout | None = None
     history: list[dict[str, float]] = field(default_factory=list)
     max_pixel_motion: list[float] = field(default_factory=list)
+    held: bool = False
+
+
+def tracked_goal_distance(estimate: TrackEstimate, goal_pixels: torch.Tensor) -> float:
+    """The largest distance (px) from a tracked designated pixel to its goal pixel.
+
+    ``estimate.pixels`` is ``[V, R * P, 2]`` (``R`` sources, source-major, as the registration
+    tracker returns them) and ``goal_pixels`` ``[V, P, 2]``. Each pixel's distance is the mean
+    over its ``R`` estimates, weighted by ``estimate.weights`` where given (eq. 4's lambda);
+    the result is the maximum over views and pixels, so it is small only if every designated
+    pixel is at its goal in every view.
+    """
+    v, p, _ = goal_pixels.shape
+    pixels = estimate.pixels.float()
+    if pixels.shape[0] != v or pixels.shape[1] % p:
+        raise ValueError(f"estimate pixels {tuple(pixels.shape)} do not match goal pixels {tuple(goal_pixels.shape)} ([V, R * P, 2] against [V, P, 2])")
+    r = pixels.shape[1] // p
+    distance = (pixels.reshape(v, r, p, 2) - goal_pixels.float().unsqueeze(1)).norm(dim=-1)  # [V, R, P]
+    if estimate.weights is None:
+        per_pixel = distance.mean(dim=1)
+    else:
+        w = estimate.weights.float().reshape(v, r, p)
+        per_pixel = (w * distance).sum(dim=1) / w.sum(dim=1).clamp_min(1e-12)
+    return float(per_pixel.max())
 
 
 class VisualMPC:
@@ -84,6 +110,17 @@ class VisualMPC:
             grasp reflex as the robot's gripper controller
             (:meth:`~vf_lightning.sampling.grasp_reflex.GraspReflexSampler.apply_reflex`);
             ``None``: the optimizer's actions as they are.
+        hold_within_px: when the controller would replan and the tracker puts every
+            designated pixel within this many pixels of its goal (:func:`tracked_goal_distance`,
+            at the tracker's image size), it does not plan: it executes ``rest_action`` and asks
+            again at the next step, planning afresh (no warm start) once the pixel has left
+            the tolerance. The robot's own estimate decides, never the simulator's (except for
+            the ground-truth tracker, whose estimate it is). Without it a planner whose model
+            under-predicts pushes keeps pushing a block that already reached its goal.
+            ``None`` (default): plan at every replanning step until the episode ends, as
+            paper Alg. 1.
+        rest_action: ``[A]`` the action that holds the robot still (default zeros: the
+            tabletop's actions are position deltas).
     """
 
     def __init__(
@@ -100,7 +137,13 @@ class VisualMPC:
         pixel_sigma: float = 0.0,
         record_predictions: bool = False,
         action_filter: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor] | None = None,
+        hold_within_px: float | None = None,
+        rest_action: list[float] | None = None,
     ) -> None:
+        if hold_within_px is not None and not hold_within_px > 0:
+            raise ValueError(f"hold_within_px must be > 0 (pixels) or None; got {hold_within_px!r}")
+        if rest_action is not None and len(rest_action) != action_dim:
+            raise ValueError(f"rest_action must have action_dim={action_dim} entries; got {list(rest_action)!r}")
         if horizon < 1:
             raise ValueError(f"horizon must be >= 1; got {horizon}")
         if not 1 <= replan_every <= horizon:
@@ -117,6 +160,8 @@ class VisualMPC:
         self.pixel_sigma = pixel_sigma
         self.record_predictions = record_predictions
         self.action_filter = action_filter
+        self.hold_within_px = hold_within_px
+        self.rest_action = torch.zeros(action_dim) if rest_action is None else torch.as_tensor(rest_action, dtype=torch.float32)
         self.plan: torch.Tensor | None = None
         self._started = False
 
@@ -221,6 +266,8 @@ class VisualMPC:
                 self.estimate = self.tracker.update(observation, self.previous_context, self.executed[-1].unsqueeze(0))
         context = self._context(sim_state)
         replan = self.result is None or self.steps_since_plan >= self.replan_every
+        if replan and self._at_goal():
+            return self._hold(context)
         seconds = 0.0
         diagnostics: dict[str, list[float]] = {}
         if replan:
@@ -266,6 +313,22 @@ class VisualMPC:
             history=list(self.result.history) if replan else [],
             max_pixel_motion=list(diagnostics.get("max_pixel_motion", [])),
         )
+        return action.numpy(), info
+
+    def _at_goal(self) -> bool:
+        if self.hold_within_px is None or self.estimate is None or self.goal_pixels is None:
+            return False
+        return tracked_goal_distance(self.estimate, self.goal_pixels) <= self.hold_within_px
+
+    def _hold(self, context: PlanningContext) -> tuple[np.ndarray, PlanInfo]:
+        """Execute the rest action; the next step asks again (``result`` cleared: no warm start)."""
+        self.result = None
+        self.plan = self.rest_action.unsqueeze(0).expand(self.horizon, -1).clone()
+        self.steps_since_plan = 1
+        action = self.rest_action.clone()
+        self.executed.append(action)
+        self.previous_context = context
+        info = PlanInfo(replanned=False, planning_seconds=0.0, best_cost=float("nan"), plan=self.plan.clone(), estimate=self.estimate, held=True)
         return action.numpy(), info
 
 

@@ -1,0 +1,217 @@
+"""What ``planner.hold_within_px`` would have made of a finished benchmark row, without replanning.
+
+A controller with ``hold_within_px`` acts exactly as one without it until the first replanning
+step at which its tracker puts the designated pixels within the tolerance of their goals
+(:func:`vf_lightning.planning.mpc.tracked_goal_distance`); from then on it executes the rest
+action, and the block, at rest, stays where it is. So the row's recorded episode (its task
+results' ``actions``) says what the hold would have done: this script replays each episode in
+the simulator, runs the tracker on every real frame (the registration network, or the
+simulator's ground truth), and for each tolerance takes the task's outcome at the first
+replanning step inside it, or the recorded outcome where there is none. Outcomes use the
+recorded trace's distances; the replay's own distances are compared with them
+(``replay_divergence_m``): rows recorded before session 26 stored their actions to 6
+decimals, which contacts amplify to millimetres over an episode, so a hold decided after the
+replay diverged is approximate (the summary gives the largest divergence where a hold began).
+
+    python benchmarks/hold_counterfactual.py --config configs/benchmark/push_cpu.yaml \\
+        --row outputs/benchmark/push_cpu_s26:registration --tracker registration \\
+        --registration_checkpoint outputs/registration_s26_2000.ckpt --hold_px 1 2 3 4 \\
+        --output benchmarks/results/hold_counterfactual_registration_s26.json
+
+With ``--tracker predictor`` (predictor propagation, ``--checkpoint`` the row's predictor) the
+model advects the designated pixel along the replayed episode from the same contexts the
+controller gave it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import paired
+
+TRACKERS = ("ground_truth", "registration", "predictor")
+
+
+def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, registration, hold_px: list[float], predictor=None) -> dict:
+    """One task: the tracked goal distance (px) and true distance (m) at each replanning step.
+
+    ``predictor`` (for ``tracker_name="predictor"``): the planning model; its propagation is
+    fed the contexts the controller built (the last real frames and the executed actions).
+    """
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+    from vf_lightning.planning.mpc import tracked_goal_distance
+    from vf_lightning.planning.predictor import PlanningContext
+    from vf_lightning.planning.trackers import GroundTruthTracker, build_tracker
+
+    index = int(result["task_index"])
+    family, _ = bm.family_of(cfg.suite, index)
+    seed = cfg.suite.seed + index
+    if int(result["seed"]) != seed:
+        raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
+    env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
+    task = env_tasks.make_task(family.name, env, seed, **family.options)
+    options = {"use_start": cfg.registration.use_start, "use_goal": cfg.registration.use_goal} if tracker_name == "registration" else {}
+    tracker = build_tracker(tracker_name, predictor, registration, list(task.designated_objects), **options)
+    goal_images = None
+    if task.goal_images is not None:
+        goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
+    goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
+    obs = bm.observation_of(env, task.timestep)
+    estimate = tracker.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels, goal_images)
+    actions = np.asarray(result["actions"], dtype=np.float64)
+    recorded = {int(e["step"]): float(e["distance"]) for e in result.get("trace", [])}
+    recorded_error = {int(e["step"]): float(e["tracker_error"]) for e in result.get("trace", [])}
+    truth = GroundTruthTracker(list(task.designated_objects))
+    true_pixels = truth.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels).pixels
+    every = cfg.planner.replan_every
+    points = []
+    frames, states, executed = [obs.images.float()], [obs.state], []
+    tc = int(getattr(predictor, "context_frames", 1))
+    for step, action in enumerate(actions):
+        context = None
+        if predictor is not None:  # as VisualMPC._context builds it before acting
+            context = PlanningContext.from_history(frames, states, executed, tc, actions.shape[1], None, list(task.designated_objects), obs.camera_matrices)
+        if step % every == 0:
+            replayed = float(task.evaluate(env)["distance"])
+            distance = recorded.get(step, replayed)
+            points.append({
+                "step": step,
+                "tracked_px": tracked_goal_distance(estimate, goal_pixels),
+                "distance": distance,
+                "replay_divergence_m": abs(replayed - distance),
+                # the tracker's error against the simulator, replayed and as the row recorded it
+                "tracker_error": float((estimate.pixels.float() - true_pixels.float()).norm(dim=-1).mean()),
+                "recorded_tracker_error": recorded_error.get(step, float("nan")),
+                "success": bool(distance < task.threshold),
+            })
+        timestep = env.step(action)
+        obs = bm.observation_of(env, timestep)
+        executed.append(torch.as_tensor(action, dtype=torch.float32))
+        frames.append(obs.images.float())
+        states.append(obs.state)
+        estimate = tracker.update(obs, context, executed[-1].unsqueeze(0))
+        true_pixels = truth.update(obs, None, None).pixels
+    final = float(task.evaluate(env)["distance"])
+    env.close()
+    # the trace records 0 at step 0 by definition (both are the task's pixel), so compare after it
+    mismatch = [abs(q["tracker_error"] - q["recorded_tracker_error"]) for q in points[1:] if np.isfinite(q["recorded_tracker_error"])]
+    out = {
+        "task_index": index,
+        "max_tracker_error_mismatch_px": max(mismatch, default=0.0),
+        "success": bool(result["success"]),
+        "final_distance": float(result["final_distance"]),
+        "final_replay_divergence_m": abs(final - float(result["final_distance"])),
+        "points": points,
+        "hold": {},
+    }
+    for tol in hold_px:
+        first = next((p for p in points if p["tracked_px"] <= tol), None)
+        out["hold"][str(tol)] = (
+            {"step": None, "success": out["success"], "final_distance": out["final_distance"], "replay_divergence_m": out["final_replay_divergence_m"]}
+            if first is None
+            else {"step": first["step"], "success": first["success"], "final_distance": first["distance"], "replay_divergence_m": first["replay_divergence_m"]}
+        )
+    return out
+
+
+def summarize(tasks: list[dict], hold_px: list[float]) -> dict:
+    n = len(tasks)
+    base = sum(t["success"] for t in tasks)
+    rows = {"none": {"successes": base, "tasks": n, "max_tracker_error_mismatch_px": max(t["max_tracker_error_mismatch_px"] for t in tasks)}}
+    for tol in hold_px:
+        h = [t["hold"][str(tol)] for t in tasks]
+        held = [(t, x) for t, x in zip(tasks, h) if x["step"] is not None]
+        rows[str(tol)] = {
+            "successes": sum(x["success"] for x in h),
+            "tasks": n,
+            "held": len(held),
+            "held_at_success": sum(x["success"] for _, x in held),
+            "held_short": sum(not x["success"] for _, x in held),
+            "saved": sum(x["success"] and not t["success"] for t, x in held),
+            "lost": sum(t["success"] and not x["success"] for t, x in held),
+            "max_divergence_m_at_hold": max((x["replay_divergence_m"] for _, x in held), default=0.0),
+        }
+    return rows
+
+
+def markdown(rows: dict) -> str:
+    """The summary as a Markdown table, with the replay's largest tracker-error mismatch."""
+    lines = ["| hold_within_px | success | held | held inside the success radius | held outside it | saved | lost | replay divergence at the hold (mm, max) |", "|---|---|---|---|---|---|---|---|"]
+    for tol, r in rows.items():
+        n = r["tasks"]
+        s = r["successes"]
+        se = 100 * (s / n * (1 - s / n) / n) ** 0.5
+        if tol == "none":
+            lines.append(f"| none (as run) | {s}/{n} ({100 * s / n:.0f} ± {se:.0f} %) | – | – | – | – | – | – |")
+        else:
+            lines.append(f"| {tol} | {s}/{n} ({100 * s / n:.0f} ± {se:.0f} %) | {r['held']} | {r['held_at_success']} | {r['held_short']} | {r['saved']} | {r['lost']} | {1000 * r['max_divergence_m_at_hold']:.2f} |")
+    lines.append("")
+    lines.append(f"Largest difference between the replayed and the recorded tracker error: {rows['none']['max_tracker_error_mismatch_px']:.3f} px.")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="the benchmark YAML the row ran with")
+    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row to replay (an evaluate output folder and a row name)")
+    p.add_argument("--tracker", choices=TRACKERS, required=True, help="the tracker whose estimate decides the hold (the row's own)")
+    p.add_argument("--registration_checkpoint", default=None, help="registration .ckpt (--tracker registration)")
+    p.add_argument("--checkpoint", default=None, help="the row's predictor .ckpt (--tracker predictor; default: the config's predictor.checkpoint)")
+    p.add_argument("--hold_px", type=float, nargs="+", default=[1.0, 2.0, 3.0, 4.0], help="tolerances (px at the images' size)")
+    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
+    p.add_argument("--num_threads", type=int, default=1)
+    p.add_argument("--output", default=None, help="write per-task points and the summary as JSON here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.num_threads)
+    try:
+        if any(not t > 0 for t in args.hold_px):
+            raise ValueError(f"--hold_px must all be > 0; got {args.hold_px}")
+        cfg, _ = bm.parse_config(["--config", args.config])
+        directory, row = paired.parse_row_spec(args.row, "--row")
+        results = paired.load_row(directory, row)
+        if args.tasks is not None:
+            keep = set(bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite)))
+            results = {i: r for i, r in results.items() if i in keep}
+        if not results:
+            raise ValueError(f"--row {args.row!r}: no finished tasks to replay")
+        missing = [i for i, r in results.items() if "actions" not in r]
+        if missing:
+            raise ValueError(f"--row {args.row!r}: tasks {missing} have no recorded actions (run before session 25)")
+        registration = None
+        if args.tracker == "registration":
+            if args.registration_checkpoint is None:
+                raise ValueError("--tracker registration needs --registration_checkpoint")
+            from vf_lightning.planning.predictor import RegistrationModel
+
+            rc = cfg.registration
+            registration = RegistrationModel.from_checkpoint(args.registration_checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+        predictor = None
+        if args.tracker == "predictor":
+            from vf_lightning.planning.predictor import VideoPredictor
+
+            pc = cfg.predictor
+            checkpoint = args.checkpoint or pc.checkpoint
+            if checkpoint is None:
+                raise ValueError("--tracker predictor needs --checkpoint (or predictor.checkpoint in the config)")
+            predictor = VideoPredictor.from_checkpoint(checkpoint, pc.class_path, pc.device, pc.chunk_size, precision=pc.precision, conv_backend=pc.conv_backend)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    tasks = [replay_task(cfg, results[i], args.tracker, registration, args.hold_px, predictor) for i in sorted(results)]
+    rows = summarize(tasks, args.hold_px)
+    print(markdown(rows))
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "summary": rows, "tasks": tasks}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
