@@ -274,3 +274,14 @@ def test_summary_counts_each_family_of_a_multitask_row():
     assert "| mpc | 1/2 (px 2; 5.0 cm) | 0/1 (px 1; 7.0 cm) |" in table
     # one family: no per-family table
     assert "| row | push |" not in markdown_table("push", {"mpc": summarize(results[:2])})
+
+
+def test_hold_overlay_sets_only_the_planners_hold_tolerance():
+    from vf_lightning.evaluation.benchmark import parse_config
+
+    base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "hold.yaml")])
+    assert base.planner.hold_within_px is None and cfg.planner.hold_within_px == 2.0
+    assert cfg.planner.rest_action is None  # zeros: the tabletop's position deltas
+    cfg.planner.hold_within_px = None
+    assert cfg.planner == base.planner and cfg.rows == base.rows and cfg.suite == base.suite

@@ -398,3 +398,25 @@ def print_collect_config(path: str) -> dict:
     out = asdict(CollectionConfig(env=TabletopConfig(**raw["env"]), **fields))
     out["env"] = {k: list(v) if isinstance(v, tuple) else v for k, v in out["env"].items()}
     return out
+
+
+def test_second_dna_finetune_starts_from_the_first_and_changes_only_the_track_weight():
+    """configs/dna_action_maps_finetune2.yaml, layered after the first fine-tune, starts from
+    the weights the first fine-tune saves, writes into its own folder and changes nothing but
+    the track weight (0.01 -> 0.03)."""
+    stack = [*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"]
+    first = print_config(stack)
+    second = print_config([*stack, "configs/dna_action_maps_finetune2.yaml"])
+    model = second["model"]["init_args"]
+    assert model["init_checkpoint"] == last_checkpoint(first) == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert model["track_weight"] == 0.03 > first["model"]["init_args"]["track_weight"]
+    assert last_checkpoint(second) == "outputs/dna_finetune2/checkpoints/last.ckpt"
+    dirs = [cb["init_args"]["dirpath"] for cb in second["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_finetune2/") for d in dirs)
+    assert second["trainer"]["logger"]["init_args"]["save_dir"] == second["trainer"]["default_root_dir"] == "outputs/dna_finetune2"
+    for cfg in (first, second):
+        for key in ("init_checkpoint", "track_weight"):
+            cfg["model"]["init_args"].pop(key)
+        for key in ("default_root_dir", "logger", "callbacks"):
+            cfg["trainer"].pop(key)
+    assert first == second

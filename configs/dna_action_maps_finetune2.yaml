@@ -1,0 +1,46 @@
+# A second fine-tune of the push planning DNA: from the first fine-tune's weights, the
+# object-track loss 3x heavier again (0.01 -> 0.03), the same 2500-step schedule. Layer it
+# after configs/dna_action_maps_finetune.yaml:
+#   python -m vf_lightning fit --config configs/sna.yaml --config configs/sna_planning.yaml \
+#       --config configs/sna_action_maps.yaml --config configs/sna_action_maps_scratch.yaml \
+#       --config configs/dna_action_maps_scratch.yaml --config configs/dna_action_maps_finetune.yaml \
+#       --config configs/dna_action_maps_finetune2.yaml
+# Measured reason (benchmarks/planning_results.md, sessions 25-26): the first step
+# (0.003 -> 0.01) raised the predicted progress of the oracle's pushes from +1.76 to +2.47 of
+# the real +5.89 px and the ground-truth row from 5 to 15 of 31 tasks; the model still
+# under-predicts pushes by more than half. Gate before a closed-loop row: the replay probe's
+# reference_push progress (bench_cost_ranking.py --replay outputs/benchmark/push_cpu_s25:simulator_oracle).
+trainer:
+  default_root_dir: outputs/dna_finetune2
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: outputs/dna_finetune2
+      name: tensorboard
+      default_hp_metric: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
+      init_args:
+        dirpath: outputs/dna_finetune2/checkpoints
+        filename: step-{step}
+        save_top_k: -1
+        every_n_train_steps: 250
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
+      init_args:
+        dirpath: outputs/dna_finetune2/checkpoints
+        filename: latest-{step}
+        save_top_k: 1
+        save_last: true
+        every_n_train_steps: 50
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args:
+        logging_interval: step
+    - class_path: vf_lightning.logging.video.PredictionVideoLogger
+      init_args:
+        every_n_epochs: 2
+        num_sequences: 4
+        fps: 4
+model:
+  init_args:
+    init_checkpoint: outputs/dna_finetune/checkpoints/last.ckpt
+    track_weight: 0.03                # first fine-tune: 0.01; DNA stack: 0.003
