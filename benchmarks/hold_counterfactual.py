@@ -6,8 +6,13 @@ step at which its tracker puts the designated pixels within the tolerance of the
 action, and the block, at rest, stays where it is. So the row's recorded episode (its task
 results' ``actions``) says what the hold would have done: this script replays each episode in
 the simulator, runs the tracker on every real frame (the registration network, or the
-simulator's ground truth), and for each tolerance takes the task's outcome at the first
-replanning step inside it, or the recorded outcome where there is none. Outcomes use the
+simulator's ground truth). At the first replanning step inside each tolerance it branches:
+from that state it steps the rest action and asks the tracker again at every step, as the
+held controller does (a hold ends beyond ``--release_ratio`` times the tolerance, as
+``planner.hold_release_ratio``). Held to the end, the task's outcome is the state the branch ends in. If
+the estimate leaves the tolerance, the controller would plan again and the replay cannot
+follow: that task is "released", its outcome unknown, and the summary gives a range. Without
+a hold the outcome is the recorded one. Outcomes use the
 recorded trace's distances; the replay's own distances are compared with them
 (``replay_divergence_m``): rows recorded before session 26 stored their actions to 6
 decimals, which contacts amplify to millimetres over an episode, so a hold decided after the
@@ -26,6 +31,7 @@ controller gave it.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 from pathlib import Path
@@ -39,7 +45,7 @@ from vf_lightning.evaluation import paired
 TRACKERS = ("ground_truth", "registration", "predictor")
 
 
-def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, registration, hold_px: list[float], predictor=None) -> dict:
+def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, registration, hold_px: list[float], predictor=None, release_ratio: float = 2.0) -> dict:
     """One task: the tracked goal distance (px) and true distance (m) at each replanning step.
 
     ``predictor`` (for ``tracker_name="predictor"``): the planning model; its propagation is
@@ -75,16 +81,41 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
     points = []
     frames, states, executed = [obs.images.float()], [obs.state], []
     tc = int(getattr(predictor, "context_frames", 1))
+    objects = list(task.designated_objects)
+
+    def context_of(frames, states, executed):  # as VisualMPC._context builds it before acting
+        return PlanningContext.from_history(frames, states, executed, tc, actions.shape[1], None, objects, obs.camera_matrices) if predictor is not None else None
+
+    def hold_branch(step: int, tol: float) -> dict:
+        """From ``step`` on, the rest action while the tracker stays within ``tol`` (the held controller)."""
+        saved = env.get_sim_state()
+        held_tracker = copy.copy(tracker)  # trackers replace, never mutate, their state on update
+        f, st, ex = list(frames), list(states), list(executed)
+        rest = np.zeros(actions.shape[1])
+        released = None
+        for k in range(step, len(actions)):
+            context = context_of(f, st, ex)
+            o = bm.observation_of(env, env.step(rest))
+            ex.append(torch.zeros(actions.shape[1]))
+            f.append(o.images.float())
+            st.append(o.state)
+            if k + 1 < len(actions) and tracked_goal_distance(held_tracker.update(o, context, ex[-1].unsqueeze(0)), goal_pixels) > release_ratio * tol:
+                released = k + 1  # the controller would plan again here: the replay cannot follow
+                break
+        scores = task.evaluate(env)
+        env.set_sim_state(saved)
+        return {"released_step": released, "held_final_distance": float(scores["distance"]), "held_success": bool(scores["success"])}
+
+    branches: dict[str, dict] = {}
     for step, action in enumerate(actions):
-        context = None
-        if predictor is not None:  # as VisualMPC._context builds it before acting
-            context = PlanningContext.from_history(frames, states, executed, tc, actions.shape[1], None, list(task.designated_objects), obs.camera_matrices)
+        context = context_of(frames, states, executed)
         if step % every == 0:
             replayed = float(task.evaluate(env)["distance"])
             distance = recorded.get(step, replayed)
+            tracked = tracked_goal_distance(estimate, goal_pixels)
             points.append({
                 "step": step,
-                "tracked_px": tracked_goal_distance(estimate, goal_pixels),
+                "tracked_px": tracked,
                 "distance": distance,
                 "replay_divergence_m": abs(replayed - distance),
                 # the tracker's error against the simulator, replayed and as the row recorded it
@@ -92,6 +123,9 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
                 "recorded_tracker_error": recorded_error.get(step, float("nan")),
                 "success": bool(distance < task.threshold),
             })
+            for tol in hold_px:
+                if str(tol) not in branches and tracked <= tol:
+                    branches[str(tol)] = {"step": step, **hold_branch(step, tol)}
         timestep = env.step(action)
         obs = bm.observation_of(env, timestep)
         executed.append(torch.as_tensor(action, dtype=torch.float32))
@@ -113,30 +147,48 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
         "hold": {},
     }
     for tol in hold_px:
-        first = next((p for p in points if p["tracked_px"] <= tol), None)
-        out["hold"][str(tol)] = (
-            {"step": None, "success": out["success"], "final_distance": out["final_distance"], "replay_divergence_m": out["final_replay_divergence_m"]}
-            if first is None
-            else {"step": first["step"], "success": first["success"], "final_distance": first["distance"], "replay_divergence_m": first["replay_divergence_m"]}
-        )
+        b = branches.get(str(tol))
+        if b is None:
+            out["hold"][str(tol)] = {"step": None, "released_step": None, "success": out["success"], "final_distance": out["final_distance"],
+                                     "replay_divergence_m": out["final_replay_divergence_m"]}
+            continue
+        first = next(q for q in points if q["step"] == b["step"])
+        released = b["released_step"] is not None
+        out["hold"][str(tol)] = {
+            "step": b["step"],
+            "released_step": b["released_step"],
+            # held to the end: the state the rest actions leave; released: unknown (None)
+            "success": None if released else b["held_success"],
+            "final_distance": None if released else b["held_final_distance"],
+            "success_at_hold": first["success"],
+            "replay_divergence_m": first["replay_divergence_m"],
+        }
     return out
 
 
 def summarize(tasks: list[dict], hold_px: list[float]) -> dict:
+    """Per tolerance: successes with the hold (a range where a hold was released, since the
+    replanned remainder is unknown), holds, and their outcomes against the row as run."""
     n = len(tasks)
     base = sum(t["success"] for t in tasks)
     rows = {"none": {"successes": base, "tasks": n, "max_tracker_error_mismatch_px": max(t["max_tracker_error_mismatch_px"] for t in tasks)}}
     for tol in hold_px:
-        h = [t["hold"][str(tol)] for t in tasks]
-        held = [(t, x) for t, x in zip(tasks, h) if x["step"] is not None]
+        pairs = [(t, t["hold"][str(tol)]) for t in tasks]
+        held = [(t, x) for t, x in pairs if x["step"] is not None]
+        kept = [(t, x) for t, x in held if x["released_step"] is None]
+        released = [(t, x) for t, x in held if x["released_step"] is not None]
+        known = sum(x["success"] for _, x in pairs if x["step"] is None) + sum(x["success"] for _, x in kept)
         rows[str(tol)] = {
-            "successes": sum(x["success"] for x in h),
             "tasks": n,
+            "successes_min": known,
+            "successes_max": known + len(released),
             "held": len(held),
-            "held_at_success": sum(x["success"] for _, x in held),
-            "held_short": sum(not x["success"] for _, x in held),
-            "saved": sum(x["success"] and not t["success"] for t, x in held),
-            "lost": sum(t["success"] and not x["success"] for t, x in held),
+            "held_to_the_end": len(kept),
+            "released": len(released),
+            "held_inside_radius": sum(x["success_at_hold"] for _, x in held),
+            "held_outside_radius": sum(not x["success_at_hold"] for _, x in held),
+            "saved": sum(x["success"] and not t["success"] for t, x in kept),
+            "lost": sum(t["success"] and not x["success"] for t, x in kept),
             "max_divergence_m_at_hold": max((x["replay_divergence_m"] for _, x in held), default=0.0),
         }
     return rows
@@ -144,15 +196,22 @@ def summarize(tasks: list[dict], hold_px: list[float]) -> dict:
 
 def markdown(rows: dict) -> str:
     """The summary as a Markdown table, with the replay's largest tracker-error mismatch."""
-    lines = ["| hold_within_px | success | held | held inside the success radius | held outside it | saved | lost | replay divergence at the hold (mm, max) |", "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| hold_within_px | success | held | held to the end | released (outcome unknown) | held inside / outside the radius | saved | lost | replay divergence at the hold (mm, max) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for tol, r in rows.items():
         n = r["tasks"]
-        s = r["successes"]
-        se = 100 * (s / n * (1 - s / n) / n) ** 0.5
         if tol == "none":
-            lines.append(f"| none (as run) | {s}/{n} ({100 * s / n:.0f} ± {se:.0f} %) | – | – | – | – | – | – |")
-        else:
-            lines.append(f"| {tol} | {s}/{n} ({100 * s / n:.0f} ± {se:.0f} %) | {r['held']} | {r['held_at_success']} | {r['held_short']} | {r['saved']} | {r['lost']} | {1000 * r['max_divergence_m_at_hold']:.2f} |")
+            s = r["successes"]
+            lines.append(f"| none (as run) | {s}/{n} ({100 * s / n:.0f} %) | – | – | – | – | – | – | – |")
+            continue
+        lo, hi = r["successes_min"], r["successes_max"]
+        success = f"{lo}/{n} ({100 * lo / n:.0f} %)" if lo == hi else f"{lo}-{hi}/{n} ({100 * lo / n:.0f}-{100 * hi / n:.0f} %)"
+        lines.append(
+            f"| {tol} | {success} | {r['held']} | {r['held_to_the_end']} | {r['released']} | {r['held_inside_radius']} / {r['held_outside_radius']} "
+            f"| {r['saved']} | {r['lost']} | {1000 * r['max_divergence_m_at_hold']:.2f} |"
+        )
     lines.append("")
     lines.append(f"Largest difference between the replayed and the recorded tracker error: {rows['none']['max_tracker_error_mismatch_px']:.3f} px.")
     return "\n".join(lines)
@@ -166,6 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--registration_checkpoint", default=None, help="registration .ckpt (--tracker registration)")
     p.add_argument("--checkpoint", default=None, help="the row's predictor .ckpt (--tracker predictor; default: the config's predictor.checkpoint)")
     p.add_argument("--hold_px", type=float, nargs="+", default=[1.0, 2.0, 3.0, 4.0], help="tolerances (px at the images' size)")
+    p.add_argument("--release_ratio", type=float, default=2.0, help="as planner.hold_release_ratio: a hold ends beyond this times the tolerance")
     p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task points and the summary as JSON here")
@@ -174,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if any(not t > 0 for t in args.hold_px):
             raise ValueError(f"--hold_px must all be > 0; got {args.hold_px}")
+        if not args.release_ratio >= 1.0:
+            raise ValueError(f"--release_ratio must be >= 1; got {args.release_ratio}")
         cfg, _ = bm.parse_config(["--config", args.config])
         directory, row = paired.parse_row_spec(args.row, "--row")
         results = paired.load_row(directory, row)
@@ -204,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
             predictor = VideoPredictor.from_checkpoint(checkpoint, pc.class_path, pc.device, pc.chunk_size, precision=pc.precision, conv_backend=pc.conv_backend)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
-    tasks = [replay_task(cfg, results[i], args.tracker, registration, args.hold_px, predictor) for i in sorted(results)]
+    tasks = [replay_task(cfg, results[i], args.tracker, registration, args.hold_px, predictor, args.release_ratio) for i in sorted(results)]
     rows = summarize(tasks, args.hold_px)
     print(markdown(rows))
     if args.output:

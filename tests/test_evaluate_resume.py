@@ -163,7 +163,7 @@ def test_planner_hold_within_px_holds_at_the_goal_and_the_counterfactual_replay_
     from vf_lightning.evaluation import benchmark as bm
 
     # results written before the hold existed keep their fingerprints
-    assert {"hold_within_px", "rest_action"}.isdisjoint(bm._planner_fingerprint(bm.PlannerConfig()))
+    assert {"hold_within_px", "rest_action", "hold_release_ratio"}.isdisjoint(bm._planner_fingerprint(bm.PlannerConfig()))
     assert bm._planner_fingerprint(bm.PlannerConfig(hold_within_px=2.0))["hold_within_px"] == 2.0
 
     config = write_config(tmp_path / "c.yaml", tmp_path / "plain", [FAST_ROWS[1]], num_tasks=2, max_steps=6)

@@ -356,15 +356,27 @@ def test_hold_within_px_holds_still_at_the_goal_and_plans_afresh_once_the_block_
         obs = observe(env, env.step(action))
     assert optimizer.initial_means == []  # the optimizer never ran
     assert np.abs(env.ground_truth().object_positions[0] - start).max() < 1e-3  # the block stayed put
-    for _ in range(6):  # push the block along +x, well out of the tolerance
-        obs = observe(env, env.step(np.array([0.05, 0.0])))
-    moved = float((truth.update(obs, None, None).pixels - designated).norm())
-    assert moved > 5.0, moved
+    # hysteresis: once holding, only beyond hold_release_ratio (2) x 3 px does it plan again
+    from vf_lightning.planning.mpc import tracked_goal_distance
+
+    pushed = between = 0
+    while tracked_goal_distance(truth.update(obs, None, None), goal_pixels) <= 6.0:
+        obs = observe(env, env.step(np.array([0.05, 0.0])))  # push the block along +x
+        pushed += 1
+        if 3.0 < tracked_goal_distance(truth.update(obs, None, None), goal_pixels) <= 6.0:
+            action, info = mpc.act(obs, env.get_sim_state())  # outside the tolerance, inside the release
+            assert info.held, pushed
+            between += 1
+            obs = observe(env, env.step(action))
+        assert pushed < 20
+    assert between >= 1  # the band between the tolerance and the release was visited
     action, info = mpc.act(obs, env.get_sim_state())
     assert info.replanned and not info.held
     assert optimizer.initial_means == [None]  # afresh: no warm start from the held plan
     # the rest action is configurable, and bad settings name the value
     with pytest.raises(ValueError, match="hold_within_px must be > 0"):
         VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=0.0)
+    with pytest.raises(ValueError, match="hold_release_ratio must be >= 1"):
+        VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=1.0, hold_release_ratio=0.5)
     with pytest.raises(ValueError, match=r"rest_action must have action_dim=2 entries; got \[0.0\]"):
         VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=1.0, rest_action=[0.0])

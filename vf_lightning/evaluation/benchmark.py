@@ -182,6 +182,8 @@ class PlannerConfig:
             (:class:`~vf_lightning.planning.mpc.VisualMPC`); ``None``: plan to the end, as
             paper Alg. 1. The task result counts the held steps (``held_steps``).
         rest_action: the action that holds the robot still (default zeros).
+        hold_release_ratio: once holding, plan again only beyond this times
+            ``hold_within_px`` (hysteresis, >= 1).
     """
 
     horizon: int = 13
@@ -193,6 +195,7 @@ class PlannerConfig:
     reflex: bool = False
     hold_within_px: float | None = None
     rest_action: list[float] | None = None
+    hold_release_ratio: float = 2.0
 
 
 @dataclass
@@ -296,8 +299,8 @@ def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
     out = asdict(planner)
     if not out["reflex"]:
         del out["reflex"]
-    for key in ("hold_within_px", "rest_action"):
-        if out[key] is None:
+    if out["hold_within_px"] is None:
+        for key in ("hold_within_px", "rest_action", "hold_release_ratio"):
             del out[key]
     return out
 
@@ -690,6 +693,7 @@ class _RowRunner:
             action_filter=self.sampler.apply_reflex if planner.reflex else None,
             hold_within_px=planner.hold_within_px,
             rest_action=planner.rest_action,
+            hold_release_ratio=planner.hold_release_ratio,
         )
         obs = observation_of(env, timestep)
         goal_images = None

@@ -121,6 +121,11 @@ class VisualMPC:
             paper Alg. 1.
         rest_action: ``[A]`` the action that holds the robot still (default zeros: the
             tabletop's actions are position deltas).
+        hold_release_ratio: hysteresis of the hold: once holding, the controller plans again
+            only when the estimate is farther than ``hold_release_ratio * hold_within_px``
+            from the goal (>= 1). The gripper settles for a step after it stops and the
+            registration estimate moves by a few tenths of a pixel with it, so without
+            hysteresis (1.0) a hold at the tolerance's edge is released at once.
     """
 
     def __init__(
@@ -139,7 +144,10 @@ class VisualMPC:
         action_filter: Callable[[torch.Tensor, torch.Tensor | None], torch.Tensor] | None = None,
         hold_within_px: float | None = None,
         rest_action: list[float] | None = None,
+        hold_release_ratio: float = 2.0,
     ) -> None:
+        if not hold_release_ratio >= 1.0:
+            raise ValueError(f"hold_release_ratio must be >= 1 (the release distance is at least the hold tolerance); got {hold_release_ratio!r}")
         if hold_within_px is not None and not hold_within_px > 0:
             raise ValueError(f"hold_within_px must be > 0 (pixels) or None; got {hold_within_px!r}")
         if rest_action is not None and len(rest_action) != action_dim:
@@ -161,6 +169,8 @@ class VisualMPC:
         self.record_predictions = record_predictions
         self.action_filter = action_filter
         self.hold_within_px = hold_within_px
+        self.hold_release_ratio = hold_release_ratio
+        self.holding = False
         self.rest_action = torch.zeros(action_dim) if rest_action is None else torch.as_tensor(rest_action, dtype=torch.float32)
         self.plan: torch.Tensor | None = None
         self._started = False
@@ -213,6 +223,7 @@ class VisualMPC:
         self.plan = None
         self.steps_since_plan = 0
         self.previous_context: PlanningContext | None = None
+        self.holding = False
         self._started = True
 
     def _context(self, sim_state: Any) -> PlanningContext:
@@ -268,6 +279,7 @@ class VisualMPC:
         replan = self.result is None or self.steps_since_plan >= self.replan_every
         if replan and self._at_goal():
             return self._hold(context)
+        self.holding = False
         seconds = 0.0
         diagnostics: dict[str, list[float]] = {}
         if replan:
@@ -318,11 +330,13 @@ class VisualMPC:
     def _at_goal(self) -> bool:
         if self.hold_within_px is None or self.estimate is None or self.goal_pixels is None:
             return False
-        return tracked_goal_distance(self.estimate, self.goal_pixels) <= self.hold_within_px
+        tolerance = self.hold_within_px * (self.hold_release_ratio if self.holding else 1.0)
+        return tracked_goal_distance(self.estimate, self.goal_pixels) <= tolerance
 
     def _hold(self, context: PlanningContext) -> tuple[np.ndarray, PlanInfo]:
         """Execute the rest action; the next step asks again (``result`` cleared: no warm start)."""
         self.result = None
+        self.holding = True
         self.plan = self.rest_action.unsqueeze(0).expand(self.horizon, -1).clone()
         self.steps_since_plan = 1
         action = self.rest_action.clone()
