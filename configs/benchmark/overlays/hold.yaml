@@ -6,7 +6,9 @@
 # 2 px: the push tasks' success radius (5 cm) is 3.1-4.9 px at 64-px width, and the
 # registration tracker's median error is 1.3 px (session 26). Not the default: paper Alg. 1
 # plans to the end of the episode, and the counterfactual replay of session 26's rows
-# (benchmarks/hold_counterfactual.py) gives only +1 task with ground truth and +2 with
-# registration at 2 px (benchmarks/planning_results.md, session 26).
+# (benchmarks/hold_counterfactual.py) gives -1 to +1 task with ground truth and +2 with
+# registration at 2 px; the real held runs on those tasks confirmed +1 (registration 11 of
+# 50; benchmarks/planning_results.md, session 26). A hold ends beyond hold_release_ratio
+# (default 2) times the tolerance.
 planner:
   hold_within_px: 2.0
