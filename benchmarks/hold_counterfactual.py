@@ -64,11 +64,9 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
         raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
     env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
     task = env_tasks.make_task(family.name, env, seed, **family.options)
-    options = {"use_start": cfg.registration.use_start, "use_goal": cfg.registration.use_goal} if tracker_name == "registration" else {}
+    options = bm.tracker_options(cfg, bm.RowConfig(tracker=tracker_name))
     tracker = build_tracker(tracker_name, predictor, registration, list(task.designated_objects), **options)
-    goal_images = None
-    if task.goal_images is not None:
-        goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
+    goal_images = bm.goal_images_of(task)
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
     obs = bm.observation_of(env, task.timestep)
     estimate = tracker.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels, goal_images)

@@ -59,6 +59,13 @@ __all__ = [
 ]
 
 
+def goal_images_of(task) -> torch.Tensor | None:
+    """The task's goal images ``[V, 3, H, W]`` float in [0, 1] (from ``[V, H, W, 3]`` uint8), or ``None``."""
+    if task.goal_images is None:
+        return None
+    return torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
+
+
 def goal_examples_of(task, goal_images: torch.Tensor | None) -> torch.Tensor | None:
     """The example-based goal costs' images of success ``[K, V, 3, H, W]`` float in [0, 1].
 
@@ -696,9 +703,7 @@ class _RowRunner:
             hold_release_ratio=planner.hold_release_ratio,
         )
         obs = observation_of(env, timestep)
-        goal_images = None
-        if task.goal_images is not None:  # [V, H, W, 3] uint8 -> [V, 3, H, W] float
-            goal_images = torch.as_tensor(np.asarray(task.goal_images)).permute(0, 3, 1, 2).float() / 255.0
+        goal_images = goal_images_of(task)
         mpc.reset(
             obs,
             torch.as_tensor(task.designated_pixels, dtype=torch.float32) if uses_pixels else None,
