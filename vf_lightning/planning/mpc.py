@@ -113,8 +113,8 @@ class VisualMPC:
         hold_within_px: when the controller would replan and the tracker puts every
             designated pixel within this many pixels of its goal (:func:`tracked_goal_distance`,
             at the tracker's image size), it does not plan: it executes ``rest_action`` and asks
-            again at the next step, planning afresh (no warm start) once the pixel has left
-            the tolerance. The robot's own estimate decides, never the simulator's (except for
+            again at the next step, planning afresh (no warm start) once the pixel is farther
+            than ``hold_release_ratio`` times the tolerance. The robot's own estimate decides, never the simulator's (except for
             the ground-truth tracker, whose estimate it is). Without it a planner whose model
             under-predicts pushes keeps pushing a block that already reached its goal.
             ``None`` (default): plan at every replanning step until the episode ends, as
