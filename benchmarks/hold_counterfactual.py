@@ -64,8 +64,9 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
         raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
     env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
     task = env_tasks.make_task(family.name, env, seed, **family.options)
+    objects = list(task.designated_objects)
     options = bm.tracker_options(cfg, bm.RowConfig(tracker=tracker_name))
-    tracker = build_tracker(tracker_name, predictor, registration, list(task.designated_objects), **options)
+    tracker = build_tracker(tracker_name, predictor, registration, objects, **options)
     goal_images = bm.goal_images_of(task)
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
     obs = bm.observation_of(env, task.timestep)
@@ -73,13 +74,12 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
     actions = np.asarray(result["actions"], dtype=np.float64)
     recorded = {int(e["step"]): float(e["distance"]) for e in result.get("trace", [])}
     recorded_error = {int(e["step"]): float(e["tracker_error"]) for e in result.get("trace", [])}
-    truth = GroundTruthTracker(list(task.designated_objects))
+    truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels).pixels
     every = cfg.planner.replan_every
     points = []
     frames, states, executed = [obs.images.float()], [obs.state], []
     tc = int(getattr(predictor, "context_frames", 1))
-    objects = list(task.designated_objects)
 
     def context_of(frames, states, executed):  # as VisualMPC._context builds it before acting
         return PlanningContext.from_history(frames, states, executed, tc, actions.shape[1], None, objects, obs.camera_matrices) if predictor is not None else None
@@ -117,7 +117,7 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
                 "distance": distance,
                 "replay_divergence_m": abs(replayed - distance),
                 # the tracker's error against the simulator, replayed and as the row recorded it
-                "tracker_error": float((estimate.pixels.float() - true_pixels.float()).norm(dim=-1).mean()),
+                "tracker_error": bm.tracker_error(estimate.pixels, true_pixels),
                 "recorded_tracker_error": recorded_error.get(step, float("nan")),
                 "success": bool(distance < task.threshold),
             })

@@ -789,7 +789,7 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
     if step == 0:
         error = 0.0
     elif true_pixels is not None and info.estimate is not None:
-        error = float((info.estimate.pixels.float() - true_pixels.float()).norm(dim=-1).mean())
+        error = tracker_error(info.estimate.pixels, true_pixels)
     return {
         "step": float(step),
         "distance": float(scores["distance"]),
@@ -798,6 +798,12 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
         "max_pixel_motion": float(info.max_pixel_motion[0]) if info.max_pixel_motion else float("nan"),
         "tracker_error": error,
     }
+
+
+def tracker_error(estimated_pixels: torch.Tensor, true_pixels: torch.Tensor) -> float:
+    """Mean px distance of a tracker's ``[V, R * P, 2]`` estimates from the simulator's ``[V, P, 2]``
+    pixels (a task's ``trace`` ``tracker_error``; one designated pixel broadcasts over the sources)."""
+    return float((estimated_pixels.float() - true_pixels.float()).norm(dim=-1).mean())
 
 
 def _tracker_summary(trace: list[dict[str, float]]) -> dict[str, float]:
