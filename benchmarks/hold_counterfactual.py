@@ -32,15 +32,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from vf_lightning.evaluation import benchmark as bm
-from vf_lightning.evaluation import paired
 
 TRACKERS = ("ground_truth", "registration", "predictor")
 
@@ -51,25 +48,17 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, tracker_name: str, regist
     ``predictor`` (for ``tracker_name="predictor"``): the planning model; its propagation is
     fed the contexts the controller built (the last real frames and the executed actions).
     """
-    from vf_lightning.envs import tasks as env_tasks
-    from vf_lightning.envs.tabletop import TabletopEnv
     from vf_lightning.planning.mpc import tracked_goal_distance
     from vf_lightning.planning.predictor import PlanningContext
     from vf_lightning.planning.trackers import GroundTruthTracker, build_tracker
 
+    env, task, obs = bm.replay_start(cfg, result)
     index = int(result["task_index"])
-    family, _ = bm.family_of(cfg.suite, index)
-    seed = cfg.suite.seed + index
-    if int(result["seed"]) != seed:
-        raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
-    env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
-    task = env_tasks.make_task(family.name, env, seed, **family.options)
     objects = list(task.designated_objects)
     options = bm.tracker_options(cfg, bm.RowConfig(tracker=tracker_name))
     tracker = build_tracker(tracker_name, predictor, registration, objects, **options)
     goal_images = bm.goal_images_of(task)
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
-    obs = bm.observation_of(env, task.timestep)
     estimate = tracker.reset(obs, torch.as_tensor(task.designated_pixels, dtype=torch.float32), goal_pixels, goal_images)
     actions = np.asarray(result["actions"], dtype=np.float64)
     recorded = {int(e["step"]): float(e["distance"]) for e in result.get("trace", [])}
@@ -235,24 +224,12 @@ def main(argv: list[str] | None = None) -> int:
         if not args.release_ratio >= 1.0:
             raise ValueError(f"--release_ratio must be >= 1; got {args.release_ratio}")
         cfg, _ = bm.parse_config(["--config", args.config])
-        directory, row = paired.parse_row_spec(args.row, "--row")
-        results = paired.load_row(directory, row)
-        if args.tasks is not None:
-            keep = set(bm.parse_task_range(args.tasks, bm.num_tasks(cfg.suite)))
-            results = {i: r for i, r in results.items() if i in keep}
-        if not results:
-            raise ValueError(f"--row {args.row!r}: no finished tasks to replay")
-        missing = [i for i, r in results.items() if "actions" not in r]
-        if missing:
-            raise ValueError(f"--row {args.row!r}: tasks {missing} have no recorded actions (run before session 25)")
+        results = bm.recorded_episodes(cfg, args.row, args.tasks)
         registration = None
         if args.tracker == "registration":
             if args.registration_checkpoint is None:
                 raise ValueError("--tracker registration needs --registration_checkpoint")
-            from vf_lightning.planning.predictor import RegistrationModel
-
-            rc = cfg.registration
-            registration = RegistrationModel.from_checkpoint(args.registration_checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+            registration = bm.registration_model(cfg, args.registration_checkpoint)
         predictor = None
         if args.tracker == "predictor":
             from vf_lightning.planning.predictor import VideoPredictor
@@ -268,8 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = summarize(tasks, args.hold_px)
     print(markdown(rows))
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "summary": rows, "tasks": tasks}, indent=1) + "\n")
+        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], rows, tasks)
     return 0
 
 

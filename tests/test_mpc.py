@@ -380,3 +380,78 @@ def test_hold_within_px_holds_still_at_the_goal_and_plans_afresh_once_the_block_
         VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=1.0, hold_release_ratio=0.5)
     with pytest.raises(ValueError, match=r"rest_action must have action_dim=2 entries; got \[0.0\]"):
         VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, hold_within_px=1.0, rest_action=[0.0])
+
+
+class BlockMatcher(RegistrationModel):
+    """Classic block matching in place of the network (exhaustive SSD search of a 5x5 patch
+    within ``radius`` px of each reference pixel): the registration tracker's search-centre
+    logic, not the network, is under test, and this search has a known, hard range."""
+
+    def __init__(self, radius: int = 4):
+        self.radius = radius
+
+    def track(self, current, references, reference_points):
+        r, v, p, _ = reference_points.shape
+        points = reference_points.clone()
+        errors = torch.zeros(r, v, p)
+        h, w = current.shape[-2:]
+        for i in range(r):
+            for j in range(v):
+                for k in range(p):
+                    y, x = (int(round(c)) for c in reference_points[i, j, k].tolist())
+                    patch = references[i, j, :, y - 2 : y + 3, x - 2 : x + 3]
+                    best = (float("inf"), y, x)
+                    for dy in range(-self.radius, self.radius + 1):
+                        for dx in range(-self.radius, self.radius + 1):
+                            yy, xx = y + dy, x + dx
+                            if 2 <= yy < h - 2 and 2 <= xx < w - 2:
+                                ssd = float(((current[j, :, yy - 2 : yy + 3, xx - 2 : xx + 3] - patch) ** 2).sum())
+                                best = min(best, (ssd, yy, xx))
+                    errors[i, j, k] = best[0]
+                    points[i, j, k] = torch.tensor([best[1], best[2]], dtype=torch.float32)
+        return points, errors
+
+
+def square_at(col: int) -> torch.Tensor:
+    """``[V=1, 3, 32, 48]``: a white 4x4 square with its top-left corner at (10, col)."""
+    images = torch.zeros(1, 3, 32, 48)
+    images[..., 10:14, col : col + 4] = 1.0
+    return images
+
+
+def test_translate_images_moves_by_whole_pixels_and_repeats_the_border():
+    from vf_lightning.planning.trackers import translate_images
+
+    images = torch.arange(2 * 1 * 5 * 6, dtype=torch.float32).view(2, 1, 5, 6)
+    moved = translate_images(images, torch.tensor([[2, -1], [0, 0]]))
+    assert torch.equal(moved[1], images[1])
+    assert torch.equal(moved[0, 0, 2:, :5], images[0, 0, :3, 1:])  # pixel x + (2, -1) is the input's x
+    assert torch.equal(moved[0, 0, 0], moved[0, 0, 2]) and torch.equal(moved[0, 0, :, 5], moved[0, 0, :, 4])
+
+
+@pytest.mark.parametrize("centre", ["reference", "tracked", "both"])
+def test_registration_search_centred_on_the_estimate_follows_a_block_beyond_the_search_range(centre):
+    """The square moves 3 px a frame, 15 px in all, against a +-4 px search; its goal is 24 px
+    from the start. Searching around the reference pixels (the paper) loses it as soon as it is
+    out of range of both; searching around the previous estimate follows it to the pixel."""
+    designated = torch.tensor([[[10.0, 8.0]]])  # the square's corner
+    goal_pixels = torch.tensor([[[10.0, 32.0]]])
+    tracker = RegistrationTracker(BlockMatcher(radius=4), search_centre=centre)
+    assert tracker.num_sources == (4 if centre == "both" else 2)
+    est = tracker.reset(Observation(square_at(8)), designated, goal_pixels, square_at(32))
+    for step in range(1, 6):
+        est = tracker.update(Observation(square_at(8 + 3 * step)), None, torch.zeros(1, 2))
+    true = torch.tensor([10.0, 23.0])
+    w = est.weights[0] / est.weights[0].sum()
+    fused = (w.unsqueeze(-1) * est.pixels[0]).sum(0)
+    if centre == "reference":
+        assert (fused - true).norm() > 5.0, fused  # lost: each search ends at its range's edge
+    else:
+        assert torch.allclose(fused, true, atol=1e-3), (fused, est.pixels, w)
+        # the goal image's square, translated onto the estimate, matches exactly too
+        assert torch.allclose(est.pixels[0, 1 if centre == "tracked" else 3], true)
+
+
+def test_registration_tracker_names_a_bad_search_centre():
+    with pytest.raises(ValueError, match=r"search_centre must be one of \('reference', 'tracked', 'both'\), got 'previous'"):
+        RegistrationTracker(BlockMatcher(), search_centre="previous")

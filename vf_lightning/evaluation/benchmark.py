@@ -155,6 +155,9 @@ class RegistrationConfig:
         error_window: half width of the photometric-error window.
         use_start: register to the start image.
         use_goal: register to the goal image.
+        search_centre: where each registration searches: ``reference`` (paper: around the
+            reference's designated pixel), ``tracked`` (around the previous estimate) or
+            ``both`` (see :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
         device: where it runs.
     """
 
@@ -164,6 +167,7 @@ class RegistrationConfig:
     error_window: int = 0
     use_start: bool = True
     use_goal: bool = True
+    search_centre: str = "reference"
     device: str = "cpu"
 
 
@@ -293,11 +297,20 @@ def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
         "task": {"family": asdict(family) | {"num_tasks": None}, "seed": cfg.suite.seed + index, "max_steps": cfg.suite.max_steps},
         "env": cfg.env,
         "predictor": asdict(cfg.predictor),
-        "registration": asdict(cfg.registration),
+        "registration": _registration_fingerprint(cfg.registration),
         "planner": _planner_fingerprint(cfg.planner),
         "row": asdict(row),
     }
     return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any]:
+    """The registration fields; ``search_centre`` only when not the paper's, so results from
+    before it existed resume."""
+    out = asdict(registration)
+    if out["search_centre"] == "reference":
+        del out["search_centre"]
+    return out
 
 
 def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
@@ -607,12 +620,10 @@ class _RowRunner:
         elif row.tracker == "predictor" and self.uses_pixels:
             raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
         if row.tracker == "registration" and self.uses_pixels:
-            from vf_lightning.planning.predictor import RegistrationModel
-
             rc = cfg.registration
             if rc.checkpoint is None:
                 raise ValueError(f"row {row.name!r} uses the registration tracker but registration.checkpoint is not set")
-            self.registration = RegistrationModel.from_checkpoint(rc.checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+            self.registration = registration_model(cfg)
             for line in training_scene_warnings(rc.checkpoint, cfg):
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
 
@@ -752,10 +763,60 @@ class _RowRunner:
         return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held}
 
 
+def registration_model(cfg: BenchmarkConfig, checkpoint: str | os.PathLike | None = None):
+    """The registration network of ``cfg.registration`` (its window, error window and device),
+    from ``checkpoint`` or else ``registration.checkpoint``."""
+    from vf_lightning.planning.predictor import RegistrationModel
+
+    rc = cfg.registration
+    return RegistrationModel.from_checkpoint(checkpoint or rc.checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
+
+
+def write_replay(path: str | os.PathLike, argv: Sequence[str], summary: Any, tasks: list[dict[str, Any]]) -> None:
+    """A replay script's JSON: its command line, summary and per-task records."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps({"argv": list(argv), "summary": summary, "tasks": tasks}, indent=1) + "\n")
+
+
+def recorded_episodes(cfg: BenchmarkConfig, spec: str, tasks: str | None = None) -> dict[int, dict[str, Any]]:
+    """A finished row's task results (``spec`` = ``DIR:ROW``) with their recorded actions, by
+    task index, for replaying (``tasks``: a subset such as ``"0:25"``)."""
+    from vf_lightning.evaluation import paired
+
+    directory, row = paired.parse_row_spec(spec, "--row")
+    results = paired.load_row(directory, row)
+    if tasks is not None:
+        keep = set(parse_task_range(tasks, num_tasks(cfg.suite)))
+        results = {i: r for i, r in results.items() if i in keep}
+    if not results:
+        raise ValueError(f"--row {spec!r}: no finished tasks to replay")
+    missing = [i for i, r in results.items() if "actions" not in r]
+    if missing:
+        raise ValueError(f"--row {spec!r}: tasks {missing} have no recorded actions (run before session 25)")
+    return results
+
+
+def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
+    """The environment, task and first observation of a recorded task result, rebuilt from its
+    seed as ``evaluate`` built them (``(env, task, observation)``; close the env when done)."""
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+
+    index = int(result["task_index"])
+    family, _ = family_of(cfg.suite, index)
+    seed = cfg.suite.seed + index
+    if int(result["seed"]) != seed:
+        raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
+    env = TabletopEnv(_env_config(cfg, family), seed=seed)
+    task = env_tasks.make_task(family.name, env, seed, **family.options)
+    return env, task, observation_of(env, task.timestep)
+
+
 def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
-    """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal`` for
-    the registration tracker, then the row's ``tracker_options``."""
-    base = {"use_start": cfg.registration.use_start, "use_goal": cfg.registration.use_goal} if row.tracker == "registration" else {}
+    """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal``/
+    ``search_centre`` for the registration tracker, then the row's ``tracker_options``."""
+    reg = cfg.registration
+    base = {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre} if row.tracker == "registration" else {}
     return {**base, **row.tracker_options}
 
 

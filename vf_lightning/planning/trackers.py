@@ -125,28 +125,61 @@ class PredictorTracker(Tracker):
         return TrackEstimate(distribution_mean(self.distributions), self.distributions.clone())
 
 
+SEARCH_CENTRES = ("reference", "tracked", "both")
+
+
+def translate_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
+    """``images [N, C, H, W]`` moved by integer ``shifts [N, 2]`` (rows, cols): the output's
+    pixel ``x + shift`` is the input's ``x``; uncovered pixels repeat the border."""
+    n, _, h, w = images.shape
+    rows = torch.arange(h, dtype=torch.float32, device=images.device).view(1, h, 1) - shifts[:, 0].float().view(n, 1, 1)
+    cols = torch.arange(w, dtype=torch.float32, device=images.device).view(1, 1, w) - shifts[:, 1].float().view(n, 1, 1)
+    grid = torch.stack((
+        (2.0 * cols / max(w - 1, 1) - 1.0).expand(n, h, w),
+        (2.0 * rows / max(h - 1, 1) - 1.0).expand(n, h, w),
+    ), dim=-1)
+    return torch.nn.functional.grid_sample(images, grid.to(images.dtype), mode="nearest", padding_mode="border", align_corners=True)
+
+
 class RegistrationTracker(Tracker):
     """Registration to the start image and (if given) the goal image, weighted by eq. (4).
+
+    The registration network searches a bounded window (the correlation head's
+    ``max_displacement``) around each reference's designated pixel, so the paper's tracker
+    loses a block pushed farther than that from both the start and the goal position.
+    ``search_centre="tracked"`` centres each search on the tracker's previous estimate
+    instead: the reference image is translated by the integer offset from its designated
+    pixel to that estimate before registering, so the window follows the block while the
+    position is still measured against the reference (no drift accumulates, unlike chaining
+    registrations frame to frame). ``"both"`` keeps the paper's searches and adds the centred
+    ones as further sources, and eq. (4)'s lambda weighs them all.
 
     Args:
         model: the trained registration network with its test-time procedure.
         use_start: register to the start image ``I_0`` (with the designated pixels ``d_0``).
         use_goal: register to the goal image ``I_g`` (with the goal pixels ``d_g``); needs
             goal images.
+        search_centre: ``"reference"`` (paper §4.2: around the reference's own pixel),
+            ``"tracked"`` (around the previous estimate, the lambda-weighted mean over
+            sources; at the start, the designated pixels) or ``"both"`` (twice the sources).
     """
 
-    def __init__(self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True) -> None:
+    def __init__(self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True, search_centre: str = "reference") -> None:
         if not (use_start or use_goal):
             raise ValueError("RegistrationTracker needs use_start or use_goal (or both)")
+        if search_centre not in SEARCH_CENTRES:
+            raise ValueError(f"search_centre must be one of {SEARCH_CENTRES}, got {search_centre!r}")
         self.model = model
         self.use_start = use_start
         self.use_goal = use_goal
+        self.search_centre = search_centre
         self.references: torch.Tensor | None = None
         self.reference_points: torch.Tensor | None = None
+        self.centre: torch.Tensor | None = None  # [V, P, 2] the previous estimate
 
     @property
     def num_sources(self) -> int:  # type: ignore[override]
-        return int(self.use_start) + int(self.use_goal)
+        return (int(self.use_start) + int(self.use_goal)) * (2 if self.search_centre == "both" else 1)
 
     def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
         refs, pts = [], []
@@ -162,15 +195,38 @@ class RegistrationTracker(Tracker):
         self.references = torch.stack(refs)  # [R, V, C, H, W]
         pts = torch.stack(pts)  # [R, V, P, 2]; a goal may project just outside the frame
         self.reference_points = clamp_to_image(pts, h, w)
+        self.centre = clamp_to_image(designated_pixels.float(), h, w)
         return self._estimate(observation)
 
+    def _centred(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """References translated so that each designated pixel sits at the previous estimate:
+        ``[R * P, V, C, H, W]`` images and ``[R * P, V, 1, 2]`` points (one pixel each)."""
+        refs, pts = self.references, self.reference_points
+        r, v, c, h, w = refs.shape
+        p = pts.shape[2]
+        shifts = torch.round(self.centre.unsqueeze(0) - pts)  # [R, V, P, 2]
+        images = refs.unsqueeze(2).expand(r, v, p, c, h, w).permute(0, 2, 1, 3, 4, 5).reshape(-1, c, h, w)
+        moved = translate_images(images, shifts.permute(0, 2, 1, 3).reshape(-1, 2))
+        points = clamp_to_image(pts + shifts, h, w)
+        return moved.view(r * p, v, c, h, w), points.permute(0, 2, 1, 3).reshape(r * p, v, 1, 2)
+
     def _estimate(self, observation: Observation) -> TrackEstimate:
-        points, errors = self.model.track(observation.images.float(), self.references, self.reference_points)
         h, w = observation.images.shape[-2:]
-        points = clamp_to_image(points, h, w)
-        r, v, p, _ = points.shape
-        pixels = points.permute(1, 0, 2, 3).reshape(v, r * p, 2)  # source-major along the pixel axis
-        inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, r * p)
+        r, v, p, _ = self.reference_points.shape
+        sets = []
+        if self.search_centre in ("reference", "both"):
+            sets.append(self.model.track(observation.images.float(), self.references, self.reference_points))
+        if self.search_centre in ("tracked", "both"):
+            refs, pts = self._centred()
+            points, errors = self.model.track(observation.images.float(), refs, pts)  # [R * P, V, 1, ...]
+            sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
+        points = clamp_to_image(torch.cat([s[0] for s in sets]), h, w)  # [R', V, P, 2]
+        errors = torch.cat([s[1] for s in sets])  # [R', V, P]
+        inverse = errors.clamp_min(1e-6).reciprocal()
+        self.centre = (inverse.unsqueeze(-1) * points).sum(0) / inverse.sum(0).unsqueeze(-1)  # lambda over sources
+        n = points.shape[0]
+        pixels = points.permute(1, 0, 2, 3).reshape(v, n * p, 2)  # source-major along the pixel axis
+        inverse = inverse.permute(1, 0, 2).reshape(v, n * p)
         return TrackEstimate(pixels, None, inverse / inverse.sum())
 
     def update(self, observation, context, executed_actions) -> TrackEstimate:

@@ -1,0 +1,138 @@
+"""Registration-tracker variants on the real frames of a finished benchmark row.
+
+Replays each recorded episode (the task results' ``actions``) in the simulator and, at every
+replanning step, asks several registration trackers where the designated pixels are, against
+the simulator's ground truth. The frames are the row's own, so the variants see exactly the
+states the controller met (including its wrong-way pushes); the actions stay the recorded
+ones, so this measures tracking, not what a better tracker would have made the robot do.
+
+Per variant it reports, over the replans after the first:
+
+* ``fused``: the error (px) of the lambda-weighted mean position over the sources (eq. 4);
+* ``weighted``: the lambda-weighted mean of the sources' errors, what the registration cost
+  effectively sees (it weighs each source's distance to the goal by lambda);
+* ``mean``: the unweighted mean over sources (the ``tracker_error`` that rows record);
+* the share of replans with a fused error above 3 and 6 px, and the tasks whose fused error
+  ever exceeds 6 px ("lost").
+
+    python benchmarks/replay_trackers.py --config configs/benchmark/push_cpu.yaml \\
+        --row outputs/benchmark/push_cpu_s26:registration \\
+        --registration_checkpoint outputs/registration_s26_2000.ckpt \\
+        --variants reference tracked both --output benchmarks/results/replay_trackers_s27.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+import torch
+
+from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.planning.trackers import SEARCH_CENTRES
+
+
+def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
+    """``fused``, ``weighted`` and ``mean`` errors (px) of a registration estimate ``[V, R * P, 2]``
+    against the true ``[V, P, 2]`` pixels (see the module docstring)."""
+    v, p, _ = true_pixels.shape
+    pixels = estimate.pixels.float().reshape(v, -1, p, 2)  # [V, R, P, 2]
+    w = estimate.weights.float().reshape(v, -1, p)
+    w = w / w.sum(dim=1, keepdim=True).clamp_min(1e-12)  # lambda over the sources of each pixel
+    fused = (w.unsqueeze(-1) * pixels).sum(1)
+    each = (pixels - true_pixels.float().unsqueeze(1)).norm(dim=-1)  # [V, R, P]
+    return {
+        "fused": float((fused - true_pixels.float()).norm(dim=-1).mean()),
+        "weighted": float((w * each).sum(1).mean()),
+        "mean": float(each.mean()),
+    }
+
+
+def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str]) -> dict:
+    """One task: each variant's errors at every replanning step of the recorded episode."""
+    from vf_lightning.planning.trackers import GroundTruthTracker, RegistrationTracker
+
+    env, task, obs = bm.replay_start(cfg, result)
+    objects = list(task.designated_objects)
+    goal_images = bm.goal_images_of(task)
+    goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
+    designated = torch.as_tensor(task.designated_pixels, dtype=torch.float32)
+    reg = cfg.registration
+    trackers = {name: RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=name) for name in variants}
+    estimates = {name: t.reset(obs, designated, goal_pixels, goal_images) for name, t in trackers.items()}
+    truth = GroundTruthTracker(objects)
+    true_pixels = truth.reset(obs, designated, goal_pixels).pixels
+    points = []
+    actions = np.asarray(result["actions"], dtype=np.float64)
+    for step, action in enumerate(actions):
+        if step % cfg.planner.replan_every == 0:
+            points.append({"step": step, "distance": float(task.evaluate(env)["distance"]),
+                           **{name: errors_of(e, true_pixels) for name, e in estimates.items()}})
+        obs = bm.observation_of(env, env.step(action))
+        estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
+        true_pixels = truth.update(obs, None, None).pixels
+    env.close()
+    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "points": points}
+
+
+def summarize(tasks: list[dict], variants: list[str]) -> dict:
+    """Per variant: median / mean / 90th percentile of each error over the replans after the
+    first, the share above 3 and 6 px (fused), and the tasks that ever exceed 6 px."""
+    out = {}
+    for name in variants:
+        rows = [q[name] for t in tasks for q in t["points"][1:]]
+        fused = np.array([r["fused"] for r in rows])
+        stats = {
+            kind: {"median": float(np.median(v)), "mean": float(np.mean(v)), "p90": float(np.percentile(v, 90))}
+            for kind, v in ((k, np.array([r[k] for r in rows])) for k in ("fused", "weighted", "mean"))
+        }
+        lost = [t["task_index"] for t in tasks if max(q[name]["fused"] for q in t["points"][1:]) > 6.0]
+        out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)), "lost_tasks": lost}
+    return out
+
+
+def markdown(summary: dict) -> str:
+    lines = [
+        "| search_centre | fused error (px) median / mean / p90 | lambda-weighted error median / mean | unweighted mean | replans > 3 px | > 6 px | tasks ever > 6 px |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, s in summary.items():
+        f, w, m = s["fused"], s["weighted"], s["mean"]
+        lines.append(
+            f"| {name} | {f['median']:.2f} / {f['mean']:.2f} / {f['p90']:.2f} | {w['median']:.2f} / {w['mean']:.2f} | {m['mean']:.2f} "
+            f"| {100 * s['above_3px']:.1f} % | {100 * s['above_6px']:.1f} % | {len(s['lost_tasks'])} {s['lost_tasks']} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="the benchmark YAML the row ran with")
+    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed")
+    p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
+    p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES), help=f"search_centre values, of {SEARCH_CENTRES}")
+    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
+    p.add_argument("--num_threads", type=int, default=1)
+    p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.num_threads)
+    try:
+        bad = [v for v in args.variants if v not in SEARCH_CENTRES]
+        if bad:
+            raise ValueError(f"--variants {bad}: expected values of {SEARCH_CENTRES}")
+        cfg, _ = bm.parse_config(["--config", args.config])
+        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        registration = bm.registration_model(cfg, args.registration_checkpoint)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    tasks = [replay_task(cfg, results[i], registration, args.variants) for i in sorted(results)]
+    summary = summarize(tasks, args.variants)
+    print(markdown(summary))
+    if args.output:
+        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], summary, tasks)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
