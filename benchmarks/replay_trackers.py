@@ -33,6 +33,14 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.planning.trackers import SEARCH_CENTRES
 
 
+def parse_variant(spec: str) -> tuple[str, int | None]:
+    """``"both/1"`` -> ``("both", 1)``; ``"tracked"`` -> ``("tracked", None)`` (the config's step)."""
+    centre, sep, step = spec.partition("/")
+    if centre not in SEARCH_CENTRES or (sep and not (step.isdigit() and int(step) >= 1)):
+        raise ValueError(f"--variants {spec!r}: expected one of {SEARCH_CENTRES}, optionally with /STEP (a whole number of pixels >= 1)")
+    return centre, int(step) if sep else None
+
+
 def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     """``fused``, ``weighted`` and ``mean`` errors (px) of a registration estimate ``[V, R * P, 2]``
     against the true ``[V, P, 2]`` pixels (see the module docstring)."""
@@ -59,7 +67,10 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     goal_pixels = torch.as_tensor(task.goal_pixels, dtype=torch.float32)
     designated = torch.as_tensor(task.designated_pixels, dtype=torch.float32)
     reg = cfg.registration
-    trackers = {name: RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=name) for name in variants}
+    trackers = {}
+    for name in variants:
+        centre, step = parse_variant(name)
+        trackers[name] = RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=centre, centre_step=step or reg.centre_step)
     estimates = {name: t.reset(obs, designated, goal_pixels, goal_images) for name, t in trackers.items()}
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
@@ -111,16 +122,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="the benchmark YAML the row ran with")
     p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed")
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
-    p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES), help=f"search_centre values, of {SEARCH_CENTRES}")
+    p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES),
+                   help=f"search_centre values, of {SEARCH_CENTRES}, each optionally with /STEP for its centre_step (e.g. both/1)")
     p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
     args = p.parse_args(argv)
     torch.set_num_threads(args.num_threads)
     try:
-        bad = [v for v in args.variants if v not in SEARCH_CENTRES]
-        if bad:
-            raise ValueError(f"--variants {bad}: expected values of {SEARCH_CENTRES}")
+        for v in args.variants:
+            parse_variant(v)
         cfg, _ = bm.parse_config(["--config", args.config])
         results = bm.recorded_episodes(cfg, args.row, args.tasks)
         registration = bm.registration_model(cfg, args.registration_checkpoint)

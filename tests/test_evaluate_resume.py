@@ -226,18 +226,18 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
     # the search-centre replay: its paper variant reproduces the row's recorded tracker errors
     out = tmp_path / "trackers.json"
     cmd = [sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:registration",
-           "--registration_checkpoint", str(reg), "--variants", "reference", "tracked", "--output", str(out)]
+           "--registration_checkpoint", str(reg), "--variants", "reference", "tracked/1", "--output", str(out)]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
-    assert "| reference |" in run.stdout and "| tracked |" in run.stdout
+    assert "| reference |" in run.stdout and "| tracked/1 |" in run.stdout
     (task,) = json.loads(out.read_text())["tasks"]
     recorded = json.loads((tmp_path / "out" / "tasks" / "registration" / "0000.json").read_text())["trace"]
     assert [q["step"] for q in task["points"]] == [e["step"] for e in recorded] == [0, 1, 2, 3]
     for q, e in zip(task["points"][1:], recorded[1:]):  # the trace records 0 at step 0 by definition
         assert abs(q["reference"]["mean"] - e["tracker_error"]) < 1e-5, (q, e)
-        assert q["tracked"]["fused"] >= 0.0 and q["reference"]["fused"] <= q["reference"]["mean"] + 1e-6
+        assert q["tracked/1"]["fused"] >= 0.0 and q["reference"]["fused"] <= q["reference"]["mean"] + 1e-6
     bad = subprocess.run([*cmd[:-5], "--variants", "previous"], capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "--variants ['previous']: expected values of ('reference', 'tracked', 'both')" in bad.stderr
+    assert bad.returncode == 2 and "--variants 'previous': expected one of ('reference', 'tracked', 'both')" in bad.stderr
 
 
 def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
@@ -248,9 +248,9 @@ def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
     config = write_config(tmp_path / "c.yaml", tmp_path / "out", rows)
     cfg, _ = bm.parse_config(["--config", str(config), "--registration.use_goal", "false", "--registration.search_centre", "tracked"])
     reg, cv = cfg.rows
-    assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False, "search_centre": "tracked"}
+    assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False, "search_centre": "tracked", "centre_step": 8}
     # results written before search_centre existed keep their fingerprints; another centre changes them
-    assert "search_centre" not in bm._registration_fingerprint(bm.RegistrationConfig())
+    assert {"search_centre", "centre_step"}.isdisjoint(bm._registration_fingerprint(bm.RegistrationConfig()))
     paper, _ = bm.parse_config(["--config", str(config)])
     assert bm._fingerprint(paper, reg, 0) != bm._fingerprint(cfg, reg, 0) != bm._fingerprint(cfg, reg, 1)
     assert bm.tracker_options(cfg, cv) == {"box_size": 8}  # other trackers get only their own options

@@ -429,14 +429,15 @@ def test_translate_images_moves_by_whole_pixels_and_repeats_the_border():
     assert torch.equal(moved[0, 0, 0], moved[0, 0, 2]) and torch.equal(moved[0, 0, :, 5], moved[0, 0, :, 4])
 
 
-@pytest.mark.parametrize("centre", ["reference", "tracked", "both"])
-def test_registration_search_centred_on_the_estimate_follows_a_block_beyond_the_search_range(centre):
-    """The square moves 3 px a frame, 15 px in all, against a +-4 px search; its goal is 24 px
+@pytest.mark.parametrize(("centre", "step"), [("reference", 1), ("tracked", 1), ("both", 1), ("tracked", 4), ("both", 4)])
+def test_registration_search_centred_on_the_estimate_follows_a_block_beyond_the_search_range(centre, step):
+    """The square moves 3 px a frame, 15 px in all, against a +-6 px search; its goal is 24 px
     from the start. Searching around the reference pixels (the paper) loses it as soon as it is
-    out of range of both; searching around the previous estimate follows it to the pixel."""
+    out of range of both; searching around the previous estimate (moved in whole steps of
+    ``step`` px) follows it to the pixel."""
     designated = torch.tensor([[[10.0, 8.0]]])  # the square's corner
     goal_pixels = torch.tensor([[[10.0, 32.0]]])
-    tracker = RegistrationTracker(BlockMatcher(radius=4), search_centre=centre)
+    tracker = RegistrationTracker(BlockMatcher(radius=6), search_centre=centre, centre_step=step)
     assert tracker.num_sources == (4 if centre == "both" else 2)
     est = tracker.reset(Observation(square_at(8)), designated, goal_pixels, square_at(32))
     for step in range(1, 6):
@@ -455,3 +456,17 @@ def test_registration_search_centred_on_the_estimate_follows_a_block_beyond_the_
 def test_registration_tracker_names_a_bad_search_centre():
     with pytest.raises(ValueError, match=r"search_centre must be one of \('reference', 'tracked', 'both'\), got 'previous'"):
         RegistrationTracker(BlockMatcher(), search_centre="previous")
+    with pytest.raises(ValueError, match=r"centre_step must be a whole number of pixels >= 1, got 0"):
+        RegistrationTracker(BlockMatcher(), search_centre="both", centre_step=0)
+
+
+def test_centred_search_within_half_a_step_of_the_reference_is_the_papers():
+    """With ``centre_step`` 8 a block 3 px from its start pixel leaves the start search where
+    the paper puts it (no translation), while the goal search, 24 px away, moves by 24."""
+    tracker = RegistrationTracker(BlockMatcher(radius=6), search_centre="both", centre_step=8)
+    tracker.reset(Observation(square_at(8)), torch.tensor([[[10.0, 8.0]]]), torch.tensor([[[10.0, 32.0]]]), square_at(32))
+    tracker.centre = torch.tensor([[[10.0, 11.0]]])
+    _, points = tracker._centred()
+    assert torch.equal(points[:, 0, 0], torch.tensor([[10.0, 8.0], [10.0, 8.0]]))  # start: 0; goal: 32 - 24
+    est = tracker.update(Observation(square_at(11)), None, torch.zeros(1, 2))
+    assert torch.equal(est.pixels[0, 0], est.pixels[0, 2]) and torch.equal(est.pixels[0, 0], torch.tensor([10.0, 11.0]))

@@ -158,6 +158,7 @@ class RegistrationConfig:
         search_centre: where each registration searches: ``reference`` (paper: around the
             reference's designated pixel), ``tracked`` (around the previous estimate) or
             ``both`` (see :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
+        centre_step: the centred searches move in whole multiples of this many pixels.
         device: where it runs.
     """
 
@@ -168,6 +169,7 @@ class RegistrationConfig:
     use_start: bool = True
     use_goal: bool = True
     search_centre: str = "reference"
+    centre_step: int = 8
     device: str = "cpu"
 
 
@@ -305,11 +307,11 @@ def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
 
 
 def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any]:
-    """The registration fields; ``search_centre`` only when not the paper's, so results from
-    before it existed resume."""
+    """The registration fields; ``search_centre`` and ``centre_step`` only when the search is
+    not the paper's, so results from before they existed resume."""
     out = asdict(registration)
     if out["search_centre"] == "reference":
-        del out["search_centre"]
+        del out["search_centre"], out["centre_step"]
     return out
 
 
@@ -814,9 +816,13 @@ def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
 
 def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
     """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal``/
-    ``search_centre`` for the registration tracker, then the row's ``tracker_options``."""
+    ``search_centre``/``centre_step`` for the registration tracker, then the row's ``tracker_options``."""
     reg = cfg.registration
-    base = {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre} if row.tracker == "registration" else {}
+    base = (
+        {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre, "centre_step": reg.centre_step}
+        if row.tracker == "registration"
+        else {}
+    )
     return {**base, **row.tracker_options}
 
 

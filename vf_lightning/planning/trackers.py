@@ -152,7 +152,11 @@ class RegistrationTracker(Tracker):
     pixel to that estimate before registering, so the window follows the block while the
     position is still measured against the reference (no drift accumulates, unlike chaining
     registrations frame to frame). ``"both"`` keeps the paper's searches and adds the centred
-    ones as further sources, and eq. (4)'s lambda weighs them all.
+    ones as further sources, and eq. (4)'s lambda weighs them all. The translation is rounded
+    to a multiple of ``centre_step`` pixels: the network halves its resolution three times, and
+    only a shift by a multiple of 8 moves its features exactly (an odd shift changes the
+    pooling grid, which measurably moved estimates at the goal), so within half a step of the
+    reference pixel the centred search is the paper's.
 
     Args:
         model: the trained registration network with its test-time procedure.
@@ -162,13 +166,20 @@ class RegistrationTracker(Tracker):
         search_centre: ``"reference"`` (paper §4.2: around the reference's own pixel),
             ``"tracked"`` (around the previous estimate, the lambda-weighted mean over
             sources; at the start, the designated pixels) or ``"both"`` (twice the sources).
+        centre_step: the centred searches' translations are whole multiples of this many
+            pixels (8: the network's coarsest grid; 1: any whole pixel).
     """
 
-    def __init__(self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True, search_centre: str = "reference") -> None:
+    def __init__(
+        self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True, search_centre: str = "reference", centre_step: int = 8
+    ) -> None:
         if not (use_start or use_goal):
             raise ValueError("RegistrationTracker needs use_start or use_goal (or both)")
         if search_centre not in SEARCH_CENTRES:
             raise ValueError(f"search_centre must be one of {SEARCH_CENTRES}, got {search_centre!r}")
+        if isinstance(centre_step, bool) or not isinstance(centre_step, int) or centre_step < 1:
+            raise ValueError(f"centre_step must be a whole number of pixels >= 1, got {centre_step!r}")
+        self.centre_step = centre_step
         self.model = model
         self.use_start = use_start
         self.use_goal = use_goal
@@ -204,7 +215,7 @@ class RegistrationTracker(Tracker):
         refs, pts = self.references, self.reference_points
         r, v, c, h, w = refs.shape
         p = pts.shape[2]
-        shifts = torch.round(self.centre.unsqueeze(0) - pts)  # [R, V, P, 2]
+        shifts = torch.round((self.centre.unsqueeze(0) - pts) / self.centre_step) * self.centre_step  # [R, V, P, 2]
         images = refs.unsqueeze(2).expand(r, v, p, c, h, w).permute(0, 2, 1, 3, 4, 5).reshape(-1, c, h, w)
         moved = translate_images(images, shifts.permute(0, 2, 1, 3).reshape(-1, 2))
         points = clamp_to_image(pts + shifts, h, w)
