@@ -206,7 +206,8 @@ def markdown(rows: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="the benchmark YAML the row ran with")
+    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
+                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
     p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row to replay (an evaluate output folder and a row name)")
     p.add_argument("--tracker", choices=TRACKERS, required=True, help="the tracker whose estimate decides the hold (the row's own)")
     p.add_argument("--registration_checkpoint", default=None, help="registration .ckpt (--tracker registration)")
@@ -223,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--hold_px must all be > 0; got {args.hold_px}")
         if not args.release_ratio >= 1.0:
             raise ValueError(f"--release_ratio must be >= 1; got {args.release_ratio}")
-        cfg, _ = bm.parse_config(["--config", args.config])
+        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
         results = bm.recorded_episodes(cfg, args.row, args.tasks)
         registration = None
         if args.tracker == "registration":

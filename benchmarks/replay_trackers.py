@@ -119,7 +119,8 @@ def markdown(summary: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", default="configs/benchmark/push_cpu.yaml", help="the benchmark YAML the row ran with")
+    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
+                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
     p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed")
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
     p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES),
@@ -132,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for v in args.variants:
             parse_variant(v)
-        cfg, _ = bm.parse_config(["--config", args.config])
+        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
         results = bm.recorded_episodes(cfg, args.row, args.tasks)
         registration = bm.registration_model(cfg, args.registration_checkpoint)
     except (ValueError, FileNotFoundError) as exc:

@@ -276,7 +276,7 @@ def test_summary_counts_each_family_of_a_multitask_row():
     assert "| row | push |" not in markdown_table("push", {"mpc": summarize(results[:2])})
 
 
-def test_hold_overlay_sets_only_the_planners_hold_tolerance():
+def test_hold_and_search_both_overlays_set_only_their_own_fields():
     from vf_lightning.evaluation.benchmark import parse_config
 
     base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
@@ -285,3 +285,7 @@ def test_hold_overlay_sets_only_the_planners_hold_tolerance():
     assert cfg.planner.rest_action is None  # zeros: the tabletop's position deltas
     cfg.planner.hold_within_px = None
     assert cfg.planner == base.planner and cfg.rows == base.rows and cfg.suite == base.suite
+    both, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "search_both.yaml")])
+    assert base.registration.search_centre == "reference" and (both.registration.search_centre, both.registration.centre_step) == ("both", 8)
+    both.registration.search_centre = "reference"
+    assert both.registration == base.registration and both.planner == base.planner and both.rows == base.rows
