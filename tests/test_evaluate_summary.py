@@ -289,3 +289,9 @@ def test_hold_and_search_both_overlays_set_only_their_own_fields():
     assert base.registration.search_centre == "reference" and (both.registration.search_centre, both.registration.centre_step) == ("both", 8)
     both.registration.search_centre = "reference"
     assert both.registration == base.registration and both.planner == base.planner and both.rows == base.rows
+    noisy, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "ground_truth_noise.yaml")])
+    (gt,) = [r for r in base.rows if r.name == "ground_truth_registration"]
+    assert [r.tracker_options for r in noisy.rows] == [{"noise_px": 1.0}, {"noise_px": 2.0}]
+    for row in noisy.rows:  # the ground-truth row but for the noise
+        assert (row.tracker, row.cost, row.mode, row.model) == (gt.tracker, gt.cost, gt.mode, gt.model)
+    assert noisy.planner == base.planner and noisy.registration == base.registration

@@ -145,6 +145,27 @@ def test_ground_truth_tracker_follows_the_pushed_block():
     assert not torch.allclose(est.pixels, designated + 1.0, atol=0.5)  # it moved
 
 
+def test_ground_truth_tracker_noise_has_the_configured_size_and_repeats_per_task():
+    from vf_lightning.planning.trackers import build_tracker
+
+    env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
+    obs = observe(env, ts)
+    exact = GroundTruthTracker([0])
+    exact.reset(obs, designated, goal_pixels)
+    truth = exact.update(obs, None, None).pixels
+    noisy = build_tracker("ground_truth", designated_objects=[0], noise_px=1.5, noise_seed=3)
+    runs = []
+    for _ in range(2):  # a reset restarts the noise: every task sees the same sequence
+        noisy.reset(obs, designated, goal_pixels)
+        runs.append(torch.stack([noisy.update(obs, None, None).pixels for _ in range(400)]))
+    assert torch.equal(runs[0], runs[1])
+    offsets = runs[0] - truth
+    assert abs(float(offsets.std()) - 1.5) < 0.1 and abs(float(offsets.mean())) < 0.1
+    assert not torch.equal(runs[0][0], runs[0][1])  # independent draws at each update
+    with pytest.raises(ValueError, match=r"noise_px must be a finite number of pixels >= 0, got -1"):
+        GroundTruthTracker([0], noise_px=-1)
+
+
 def test_opencv_tracker_follows_a_shifted_frame():
     env, ts, designated, goal_pixels, _ = push_setup()
     obs = observe(env, ts)

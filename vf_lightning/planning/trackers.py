@@ -313,13 +313,25 @@ class OpenCVTracker(Tracker):
 class GroundTruthTracker(Tracker):
     """Oracle: the designated objects' true projected pixels (plus each pixel's initial offset).
 
+    ``noise_px`` turns it into a diagnostic: every update adds independent Gaussian noise of
+    that standard deviation (px, per coordinate) to the true pixels, so a row measures how
+    much a tracker error of a given size costs the planner, with everything else as in the
+    ground-truth row (a learned tracker's error also depends on what the robot did).
+
     Args:
         designated_objects: object index of each designated pixel (task objects first, as in
             :class:`~vf_lightning.envs.tabletop.GroundTruth`).
+        noise_px: standard deviation of the added noise (0: the exact oracle).
+        noise_seed: seed of the noise, drawn afresh at each reset (the same sequence per task).
     """
 
-    def __init__(self, designated_objects: list[int] | None = None) -> None:
+    def __init__(self, designated_objects: list[int] | None = None, noise_px: float = 0.0, noise_seed: int = 0) -> None:
+        if not (isinstance(noise_px, (int, float)) and noise_px >= 0 and np.isfinite(noise_px)):
+            raise ValueError(f"noise_px must be a finite number of pixels >= 0, got {noise_px!r}")
         self.designated_objects = designated_objects
+        self.noise_px = float(noise_px)
+        self.noise_seed = int(noise_seed)
+        self.generator: torch.Generator | None = None
         self.offset: torch.Tensor | None = None
 
     def _true(self, observation: Observation) -> torch.Tensor:
@@ -334,6 +346,7 @@ class GroundTruthTracker(Tracker):
 
     def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
         self.offset = designated_pixels.float() - self._true(observation)
+        self.generator = torch.Generator().manual_seed(self.noise_seed)
         return TrackEstimate(designated_pixels.clone().float())
 
     def update(self, observation, context, executed_actions) -> TrackEstimate:
@@ -341,6 +354,8 @@ class GroundTruthTracker(Tracker):
             raise RuntimeError("GroundTruthTracker.update called before reset")
         h, w = observation.images.shape[-2:]
         pix = self._true(observation) + self.offset
+        if self.noise_px > 0:
+            pix = pix + self.noise_px * torch.randn(pix.shape, generator=self.generator)
         return TrackEstimate(clamp_to_image(pix, h, w))
 
 
@@ -363,5 +378,5 @@ def build_tracker(
     if name == "opencv":
         return OpenCVTracker(**kwargs)
     if name == "ground_truth":
-        return GroundTruthTracker(designated_objects)
+        return GroundTruthTracker(designated_objects, **kwargs)
     raise ValueError(f"unknown tracker {name!r}; expected one of 'predictor', 'registration', 'opencv', 'ground_truth'")
