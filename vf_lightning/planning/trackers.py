@@ -154,9 +154,9 @@ class RegistrationTracker(Tracker):
     registrations frame to frame). ``"both"`` keeps the paper's searches and adds the centred
     ones as further sources, and eq. (4)'s lambda weighs them all. The translation is rounded
     to a multiple of ``centre_step`` pixels: the network halves its resolution three times, and
-    only a shift by a multiple of 8 moves its features exactly (an odd shift changes the
-    pooling grid, which measurably moved estimates at the goal), so within half a step of the
-    reference pixel the centred search is the paper's.
+    only a shift by a multiple of 8 moves its features exactly (another shift changes the
+    pooling grid), so within half a step of the reference pixel the centred search is the
+    paper's. On replayed push episodes steps of 1, 4 and 8 px tracked about equally well.
 
     Args:
         model: the trained registration network with its test-time procedure.
