@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from vf_lightning.evaluation import benchmark as bm
-from vf_lightning.planning.trackers import SEARCH_CENTRES
+from vf_lightning.planning.trackers import SEARCH_CENTRES, fused_pixels
 
 
 def parse_variant(spec: str) -> tuple[str, int | None]:
@@ -48,7 +48,7 @@ def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     pixels = estimate.pixels.float().reshape(v, -1, p, 2)  # [V, R, P, 2]
     w = estimate.weights.float().reshape(v, -1, p)
     w = w / w.sum(dim=1, keepdim=True).clamp_min(1e-12)  # lambda over the sources of each pixel
-    fused = (w.unsqueeze(-1) * pixels).sum(1)
+    fused = fused_pixels(estimate, p)
     each = (pixels - true_pixels.float().unsqueeze(1)).norm(dim=-1)  # [V, R, P]
     return {
         "fused": float((fused - true_pixels.float()).norm(dim=-1).mean()),

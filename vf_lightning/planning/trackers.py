@@ -41,6 +41,7 @@ __all__ = [
     "TrackEstimate",
     "Tracker",
     "build_tracker",
+    "fused_pixels",
 ]
 
 
@@ -126,6 +127,17 @@ class PredictorTracker(Tracker):
 
 
 SEARCH_CENTRES = ("reference", "tracked", "both")
+
+
+def fused_pixels(estimate: TrackEstimate, num_pixels: int) -> torch.Tensor:
+    """``[V, P, 2]``: each designated pixel's estimates (``[V, R * P, 2]``, source-major) averaged
+    over the ``R`` sources, weighted by ``estimate.weights`` (eq. 4's lambda) where given."""
+    v, n, _ = estimate.pixels.shape
+    pixels = estimate.pixels.float().reshape(v, n // num_pixels, num_pixels, 2)
+    if estimate.weights is None:
+        return pixels.mean(dim=1)
+    w = estimate.weights.float().reshape(v, n // num_pixels, num_pixels)
+    return (w.unsqueeze(-1) * pixels).sum(1) / w.sum(1).clamp_min(1e-12).unsqueeze(-1)
 
 
 def translate_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
@@ -233,12 +245,12 @@ class RegistrationTracker(Tracker):
             sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
         points = clamp_to_image(torch.cat([s[0] for s in sets]), h, w)  # [R', V, P, 2]
         errors = torch.cat([s[1] for s in sets])  # [R', V, P]
-        inverse = errors.clamp_min(1e-6).reciprocal()
-        self.centre = (inverse.unsqueeze(-1) * points).sum(0) / inverse.sum(0).unsqueeze(-1)  # lambda over sources
         n = points.shape[0]
         pixels = points.permute(1, 0, 2, 3).reshape(v, n * p, 2)  # source-major along the pixel axis
-        inverse = inverse.permute(1, 0, 2).reshape(v, n * p)
-        return TrackEstimate(pixels, None, inverse / inverse.sum())
+        inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, n * p)
+        estimate = TrackEstimate(pixels, None, inverse / inverse.sum())
+        self.centre = fused_pixels(estimate, p)
+        return estimate
 
     def update(self, observation, context, executed_actions) -> TrackEstimate:
         if self.references is None:
