@@ -254,3 +254,35 @@ def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
     paper, _ = bm.parse_config(["--config", str(config)])
     assert bm._fingerprint(paper, reg, 0) != bm._fingerprint(cfg, reg, 0) != bm._fingerprint(cfg, reg, 1)
     assert bm.tracker_options(cfg, cv) == {"box_size": 8}  # other trackers get only their own options
+
+
+def test_planner_seed_offset_reseeds_only_the_planner_and_its_own_results(tmp_path, capsys):
+    """``planner.seed_offset`` gives the MPC rows another planner random stream on the same
+    tasks: the oracle plans other actions from the same start scene, the random row is
+    untouched, offset 0 is today's fingerprint, and results of one offset never resume another."""
+    from vf_lightning.evaluation import benchmark as bm
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS, num_tasks=2, max_steps=3)
+    runs = {}
+    for offset in (0, 1):
+        out = tmp_path / f"offset{offset}"
+        assert main(["--config", str(config), "--tasks", "0:1", "--planner.seed_offset", str(offset), "--output_dir", str(out)]) == 0
+        runs[offset] = {row: json.loads((out / "tasks" / row / "0000.json").read_text()) for row in ("random", "oracle")}
+    assert runs[0]["oracle"]["seed"] == runs[1]["oracle"]["seed"] == 1000
+    assert runs[0]["oracle"]["initial_distance"] == runs[1]["oracle"]["initial_distance"]  # the same task
+    assert runs[0]["oracle"]["actions"] != runs[1]["oracle"]["actions"]  # another planner stream
+    assert runs[0]["random"]["actions"] == runs[1]["random"]["actions"]
+    base, _ = bm.parse_config(["--config", str(config)])
+    shifted, _ = bm.parse_config(["--config", str(config), "--planner.seed_offset", "1"])
+    oracle = base.rows[1]
+    assert "seed_offset" not in bm._planner_fingerprint(base.planner)  # results from before the option resume
+    assert bm._fingerprint(base, oracle, 0) != bm._fingerprint(shifted, oracle, 0)
+    capsys.readouterr()
+    assert main(["--config", str(config), "--tasks", "0:1", "--planner.seed_offset", "1", "--output_dir", str(tmp_path / "offset0")]) == 2
+    assert "written by a different configuration" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the parser names the key and the value
+        main(["--config", str(config), "--planner.seed_offset", "1.5"])
+    assert 'Parser key "planner.seed_offset"' in capsys.readouterr().err
+    bad = write_config(tmp_path / "bad.yaml", tmp_path / "bad", [{**FAST_ROWS[1], "planner": {"seed_offset": 1.5}}])
+    assert main(["--config", str(bad)]) == 2
+    assert "row 'oracle': planner.seed_offset must be a whole number, got 1.5" in capsys.readouterr().err

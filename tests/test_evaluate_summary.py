@@ -277,7 +277,7 @@ def test_summary_counts_each_family_of_a_multitask_row():
 
 
 def test_hold_and_search_both_overlays_set_only_their_own_fields():
-    from vf_lightning.evaluation.benchmark import parse_config
+    from vf_lightning.evaluation.benchmark import parse_config, tracker_options
 
     base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
     cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "hold.yaml")])
@@ -295,3 +295,11 @@ def test_hold_and_search_both_overlays_set_only_their_own_fields():
     for row in noisy.rows:  # the ground-truth row but for the noise
         assert (row.tracker, row.cost, row.mode, row.model) == (gt.tracker, gt.cost, gt.mode, gt.model)
     assert noisy.planner == base.planner and noisy.registration == base.registration
+    fused, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "registration_fused.yaml")])
+    assert [(r.name, r.model, r.tracker, r.tracker_options) for r in fused.rows] == [
+        ("registration_fused", "predictor", "registration", {"fuse": True}),
+        ("simulator_registration_fused", "simulator", "registration", {"fuse": True}),
+    ]
+    for row in fused.rows:  # scored as the ground-truth row is
+        assert row.cost == gt.cost and tracker_options(fused, row)["fuse"] is True
+    assert fused.planner == base.planner and fused.registration == base.registration

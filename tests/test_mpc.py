@@ -491,3 +491,29 @@ def test_centred_search_within_half_a_step_of_the_reference_is_the_papers():
     assert torch.equal(points[:, 0, 0], torch.tensor([[10.0, 8.0], [10.0, 8.0]]))  # start: 0; goal: 32 - 24
     est = tracker.update(Observation(square_at(11)), None, torch.zeros(1, 2))
     assert torch.equal(est.pixels[0, 0], est.pixels[0, 2]) and torch.equal(est.pixels[0, 0], torch.tensor([10.0, 11.0]))
+
+
+@pytest.mark.parametrize("centre", ["reference", "both"])
+def test_fused_registration_tracker_gives_one_lambda_weighted_pixel_per_designated_pixel(centre):
+    """``fuse=True`` returns the lambda-weighted mean over the sources, one per designated pixel,
+    without weights: what the ``pixel_distance`` cost reads; the sources themselves are the
+    unfused tracker's."""
+    designated = torch.tensor([[[10.0, 8.0], [11.0, 9.0]]])
+    goal_pixels = torch.tensor([[[10.0, 32.0], [11.0, 33.0]]])
+    kwargs = {"search_centre": centre, "centre_step": 4}
+    sources = RegistrationTracker(BlockMatcher(radius=6), **kwargs)
+    fused = RegistrationTracker(BlockMatcher(radius=6), fuse=True, **kwargs)
+    assert fused.num_sources == 1 and sources.num_sources == (4 if centre == "both" else 2)
+    for tracker in (sources, fused):
+        tracker.reset(Observation(square_at(8)), designated, goal_pixels, square_at(32))
+    for step in range(1, 4):
+        obs = Observation(square_at(8 + 3 * step) * 0.9 + 0.05 * step)  # imperfect matches: unequal lambdas
+        a = sources.update(obs, None, torch.zeros(1, 2))
+        b = fused.update(obs, None, torch.zeros(1, 2))
+        assert b.pixels.shape == (1, 2, 2) and b.weights is None and b.distributions is None
+        for k in range(2):  # designated pixel k's sources sit at s * P + k (source-major)
+            w = a.weights[0, k::2]
+            expected = (w.unsqueeze(-1) * a.pixels[0, k::2]).sum(0) / w.sum()
+            assert torch.allclose(b.pixels[0, k], expected, atol=1e-5), (k, b.pixels, a.pixels, a.weights)
+    with pytest.raises(ValueError, match="fuse must be true or false, got 'yes'"):
+        RegistrationTracker(BlockMatcher(), fuse="yes")

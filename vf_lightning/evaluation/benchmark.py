@@ -197,6 +197,10 @@ class PlannerConfig:
         rest_action: the action that holds the robot still (default zeros).
         hold_release_ratio: once holding, plan again only beyond this times
             ``hold_within_px`` (hysteresis, >= 1).
+        seed_offset: the MPC rows' planner random stream of task ``i`` is seeded with the
+            task's seed plus this (0: the task's seed, as before the option existed). The
+            tasks themselves (scene, goal) do not change, so two runs that differ only in it
+            measure how much a row's per-task outcomes depend on the planner's sampling.
     """
 
     horizon: int = 13
@@ -209,6 +213,7 @@ class PlannerConfig:
     hold_within_px: float | None = None
     rest_action: list[float] | None = None
     hold_release_ratio: float = 2.0
+    seed_offset: int = 0
 
 
 @dataclass
@@ -316,11 +321,13 @@ def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any
 
 
 def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
-    """The planner's fields; ``reflex`` only when on and the hold fields only when set, so
-    results from before they existed resume."""
+    """The planner's fields; ``reflex`` only when on, the hold fields only when set and
+    ``seed_offset`` only when not 0, so results from before they existed resume."""
     out = asdict(planner)
     if not out["reflex"]:
         del out["reflex"]
+    if out["seed_offset"] == 0:
+        del out["seed_offset"]
     if out["hold_within_px"] is None:
         for key in ("hold_within_px", "rest_action", "hold_release_ratio"):
             del out[key]
@@ -590,6 +597,8 @@ class _RowRunner:
             if not hasattr(planner, key):
                 raise ValueError(f"row {row.name!r}: unknown planner override {key!r}; PlannerConfig fields are {sorted(asdict(planner))}")
             setattr(planner, key, value)
+        if isinstance(planner.seed_offset, bool) or not isinstance(planner.seed_offset, int):
+            raise ValueError(f"row {row.name!r}: planner.seed_offset must be a whole number, got {planner.seed_offset!r}")
         self.planner = planner
         self.sampler = registry.build("samplers", planner.sampler) if planner.sampler else None
         self.predictor = None
@@ -723,7 +732,7 @@ class _RowRunner:
             torch.as_tensor(task.goal_pixels, dtype=torch.float32) if uses_pixels else None,
             goal_images,
             list(task.designated_objects),
-            seed=seed,
+            seed=seed + planner.seed_offset,
             goal_examples=goal_examples_of(task, goal_images),
         )
         planning_seconds, replans, held = 0.0, 0, 0

@@ -670,7 +670,9 @@ def load_predictor(checkpoint_path: str | os.PathLike, map_location: Any = "cpu"
     path = os.fspath(checkpoint_path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"predictor checkpoint {path!r} does not exist")
-    module = VideoPredictionModule.load_from_checkpoint(path, map_location=map_location, weights_only=True)
+    # the weights a fine-tune started from are in this checkpoint's own: its init_checkpoint
+    # (saved as a hyper-parameter) need not exist where the checkpoint is loaded
+    module = VideoPredictionModule.load_from_checkpoint(path, map_location=map_location, weights_only=True, init_checkpoint=None)
     net = module.net.eval()
     net.requires_grad_(False)
     return net

@@ -180,10 +180,19 @@ class RegistrationTracker(Tracker):
             sources; at the start, the designated pixels) or ``"both"`` (twice the sources).
         centre_step: the centred searches' translations are whole multiples of this many
             pixels (8: the network's coarsest grid; 1: any whole pixel).
+        fuse: return one estimate per designated pixel, the lambda-weighted mean over the
+            sources (:func:`fused_pixels`), without weights, for the ``pixel_distance`` cost
+            (a diagnostic: paper §4.2 plans from every source and weighs their costs).
     """
 
     def __init__(
-        self, model: RegistrationModel, use_start: bool = True, use_goal: bool = True, search_centre: str = "reference", centre_step: int = 8
+        self,
+        model: RegistrationModel,
+        use_start: bool = True,
+        use_goal: bool = True,
+        search_centre: str = "reference",
+        centre_step: int = 8,
+        fuse: bool = False,
     ) -> None:
         if not (use_start or use_goal):
             raise ValueError("RegistrationTracker needs use_start or use_goal (or both)")
@@ -191,7 +200,10 @@ class RegistrationTracker(Tracker):
             raise ValueError(f"search_centre must be one of {SEARCH_CENTRES}, got {search_centre!r}")
         if isinstance(centre_step, bool) or not isinstance(centre_step, int) or centre_step < 1:
             raise ValueError(f"centre_step must be a whole number of pixels >= 1, got {centre_step!r}")
+        if not isinstance(fuse, bool):
+            raise ValueError(f"fuse must be true or false, got {fuse!r}")
         self.centre_step = centre_step
+        self.fuse = fuse
         self.model = model
         self.use_start = use_start
         self.use_goal = use_goal
@@ -202,6 +214,8 @@ class RegistrationTracker(Tracker):
 
     @property
     def num_sources(self) -> int:  # type: ignore[override]
+        if self.fuse:
+            return 1
         return (int(self.use_start) + int(self.use_goal)) * (2 if self.search_centre == "both" else 1)
 
     def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
@@ -250,7 +264,7 @@ class RegistrationTracker(Tracker):
         inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, n * p)
         estimate = TrackEstimate(pixels, None, inverse / inverse.sum())
         self.centre = fused_pixels(estimate, p)
-        return estimate
+        return TrackEstimate(self.centre.clone()) if self.fuse else estimate
 
     def update(self, observation, context, executed_actions) -> TrackEstimate:
         if self.references is None:

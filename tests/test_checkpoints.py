@@ -1,0 +1,71 @@
+"""Released checkpoints (:mod:`vf_lightning.checkpoints`): smaller, and they plan exactly as the originals."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+from evaluate_helpers import (
+    real_play_windows,
+    tiny_predictor_checkpoint,
+    tiny_registration_checkpoint,
+)
+
+from vf_lightning.checkpoints import TRAINING_STATE, release_checkpoint, sha256
+from vf_lightning.models.registration_module import load_registration_network
+from vf_lightning.models.video_prediction import load_predictor
+
+
+def test_released_predictor_drops_the_training_state_and_predicts_the_same(tmp_path):
+    source = tiny_predictor_checkpoint(tmp_path)
+    original = torch.load(source, map_location="cpu", weights_only=False)
+    assert set(TRAINING_STATE) & set(original)  # what the release must drop is there
+    released_path = tmp_path / "released" / "sna.ckpt"
+    released = release_checkpoint(source, released_path)
+    assert not set(TRAINING_STATE) & set(released)
+    assert released["released_from"] == {"path": str(source), "sha256": sha256(source), "global_step": original["global_step"]}
+    assert released_path.stat().st_size < source.stat().st_size
+    window = real_play_windows(num=1, length=4)[0]
+    images, actions, states = window["images"][None], window["actions"][None], window["states"][None]
+    with torch.no_grad():
+        a = load_predictor(source)(images, actions, states).images
+        b = load_predictor(released_path)(images, actions, states).images
+    assert torch.equal(a, b)
+
+
+def test_a_fine_tuned_predictor_loads_where_its_init_checkpoint_does_not_exist(tmp_path):
+    """A fine-tune saves ``init_checkpoint`` (the run it started from) as a hyper-parameter; a
+    released or copied checkpoint must load without that file."""
+    source = tiny_predictor_checkpoint(tmp_path)
+    blob = torch.load(source, map_location="cpu", weights_only=False)
+    blob["hyper_parameters"]["init_checkpoint"] = str(tmp_path / "gone" / "last.ckpt")
+    moved = tmp_path / "fine_tuned.ckpt"
+    torch.save(blob, moved)
+    net = load_predictor(moved)
+    assert all(torch.equal(v, blob["state_dict"][f"net.{k}"]) for k, v in net.state_dict().items())
+
+
+def test_released_registration_network_loads_and_bad_paths_are_named(tmp_path):
+    source = tiny_registration_checkpoint(tmp_path)
+    released = tmp_path / "registration.ckpt"
+    release_checkpoint(source, released)
+    a, b = load_registration_network(source), load_registration_network(released)
+    assert all(torch.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
+    with pytest.raises(FileNotFoundError, match="checkpoint '.*missing.ckpt' does not exist"):
+        release_checkpoint(tmp_path / "missing.ckpt", tmp_path / "out.ckpt")
+    plain = tmp_path / "plain.pt"
+    torch.save({"weights": torch.zeros(2)}, plain)
+    with pytest.raises(ValueError, match="is not a Lightning checkpoint"):
+        release_checkpoint(plain, tmp_path / "out.ckpt")
+    before = released.read_bytes()
+    with pytest.raises(ValueError, match="is the source checkpoint"):
+        release_checkpoint(released, released)
+    assert released.read_bytes() == before and not (tmp_path / "out.ckpt").exists()
+    run = subprocess.run([sys.executable, "-m", "vf_lightning.checkpoints", str(source), str(tmp_path / "cli.ckpt")],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and f"sha256 {sha256(tmp_path / 'cli.ckpt')}" in run.stdout, run.stderr
+    bad = subprocess.run([sys.executable, "-m", "vf_lightning.checkpoints", str(plain), str(tmp_path / "x.ckpt")],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "is not a Lightning checkpoint" in bad.stderr
