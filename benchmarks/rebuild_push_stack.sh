@@ -16,6 +16,12 @@ cd "$(dirname "$0")/.."
 export MUJOCO_GL="${MUJOCO_GL:-egl}" WANDB_MODE="${WANDB_MODE:-offline}"
 stages=("$@")
 [ ${#stages[@]} -eq 0 ] && stages=(collect dna finetune registration)
+for stage in "${stages[@]}"; do  # every name checked before anything runs
+    case $stage in
+        collect|dna|finetune|finetune2|registration) ;;
+        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2 or registration" >&2; exit 2 ;;
+    esac
+done
 
 stack=(--config configs/sna.yaml --config configs/sna_planning.yaml --config configs/sna_action_maps.yaml
        --config configs/sna_action_maps_scratch.yaml --config configs/dna_action_maps_scratch.yaml)
@@ -54,6 +60,5 @@ for stage in "${stages[@]}"; do
                 echo "[rebuild] registration: $(date -u +%H:%M:%S) fit"
                 python -m vf_lightning fit --config configs/registration.yaml
             fi ;;
-        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2 or registration" >&2; exit 2 ;;
     esac
 done

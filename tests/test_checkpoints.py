@@ -69,3 +69,12 @@ def test_released_registration_network_loads_and_bad_paths_are_named(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "vf_lightning.checkpoints", str(plain), str(tmp_path / "x.ckpt")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "is not a Lightning checkpoint" in bad.stderr
+
+
+def test_rebuild_script_names_an_unknown_stage_before_training_anything():
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "rebuild_push_stack.sh"
+    run = subprocess.run(["bash", str(script), "collect", "registration_net"], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2
+    assert "unknown stage 'registration_net'; expected collect, dna, finetune, finetune2 or registration" in run.stderr

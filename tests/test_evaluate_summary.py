@@ -303,3 +303,18 @@ def test_hold_and_search_both_overlays_set_only_their_own_fields():
     for row in fused.rows:  # scored as the ground-truth row is
         assert row.cost == gt.cost and tracker_options(fused, row)["fuse"] is True
     assert fused.planner == base.planner and fused.registration == base.registration
+
+
+def test_planner_seed_overlay_changes_only_the_planner_seed_of_the_ground_truth_row():
+    from vf_lightning.evaluation.benchmark import _fingerprint, parse_config
+
+    base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    seeds, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "planner_seed.yaml")])
+    (gt,) = [r for r in base.rows if r.name == "ground_truth_registration"]
+    assert [(r.name, r.planner) for r in seeds.rows] == [
+        ("ground_truth_registration", {}), ("ground_truth_seed1", {"seed_offset": 1}), ("ground_truth_seed2", {"seed_offset": 2}),
+    ]
+    assert seeds.rows[0] == gt and _fingerprint(seeds, seeds.rows[0], 3) == _fingerprint(base, gt, 3)  # resumes the suite's row
+    for row in seeds.rows[1:]:
+        assert (row.tracker, row.cost, row.mode, row.model, row.tracker_options) == (gt.tracker, gt.cost, gt.mode, gt.model, gt.tracker_options)
+    assert seeds.planner == base.planner and seeds.registration == base.registration
