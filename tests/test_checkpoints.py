@@ -79,35 +79,3 @@ def test_rebuild_script_names_an_unknown_stage_before_training_anything():
     assert run.returncode == 2
     assert "unknown stage 'registration_net'; expected collect, dna, finetune, finetune2 or registration" in run.stderr
 
-
-REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
-
-
-def released_entries():
-    import json
-
-    return json.loads((REPO / "checkpoints" / "manifest.json").read_text())["checkpoints"]
-
-
-def test_released_checkpoints_match_their_manifest_and_plan_in_the_push_scene():
-    """The committed ``checkpoints/`` files are what the manifest says (SHA-256, step), load as
-    their kind, were trained on the push suite's scene, and ``overlays/released.yaml`` points
-    the push suite at them."""
-    from vf_lightning.evaluation.benchmark import parse_config, training_scene_warnings
-
-    entries = released_entries()
-    assert {"dna_action_maps", "dna_finetune"} <= set(entries)
-    configs = REPO / "configs" / "benchmark"
-    cfg, _ = parse_config(["--config", str(configs / "push_cpu.yaml"), "--config", str(configs / "overlays" / "released.yaml")])
-    assert cfg.predictor.checkpoint == "checkpoints/dna_finetune.ckpt"
-    for name, entry in entries.items():
-        path = REPO / entry["file"]
-        assert sha256(path) == entry["sha256"], name
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        assert blob["global_step"] == entry["step"] and not set(TRAINING_STATE) & set(blob), name
-        if entry["kind"] == "predictor":
-            net = load_predictor(path)
-            assert net.variant == "dna" and net.num_action_maps > 0, name
-        else:
-            load_registration_network(path)
-        assert training_scene_warnings(path, cfg) == [], name

@@ -7,10 +7,7 @@ the data set's scene that ``evaluate`` checks the suite against, the step) and r
 it came from, so the result is a third of the size and loads wherever the checkpoint does
 (``VideoPredictionModule`` / ``RegistrationModule`` checkpoints alike)::
 
-    python -m vf_lightning.checkpoints outputs/dna_finetune/checkpoints/last.ckpt checkpoints/dna_finetune.ckpt
-
-The repository's ``checkpoints/`` folder holds released checkpoints of the push planning stack
-(``checkpoints/README.md``: recipe, step and SHA-256 of each).
+    python -m vf_lightning.checkpoints outputs/dna_finetune/checkpoints/last.ckpt outputs/released/dna_finetune.ckpt
 """
 
 from __future__ import annotations
