@@ -78,4 +78,3 @@ def test_rebuild_script_names_an_unknown_stage_before_training_anything():
     run = subprocess.run(["bash", str(script), "collect", "registration_net"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert "unknown stage 'registration_net'; expected collect, dna, finetune, finetune2 or registration" in run.stderr
-
