@@ -10,6 +10,9 @@
 # the real +5.89 px and the ground-truth row from 5 to 15 of 31 tasks; the model still
 # under-predicts pushes by more than half. Gate before a closed-loop row: the replay probe's
 # reference_push progress (bench_cost_ranking.py --replay outputs/benchmark/push_cpu_s25:simulator_oracle).
+# Closed loop (session 30, push_cpu.yaml tasks 0-31, same CPU as the first fine-tune's rows):
+# ground truth 12 against 15, registration 12 against 11 (paired -9 +- 11, +3 +- 12 points), so
+# push_cpu.yaml keeps the first fine-tune. Object track error on validation 2.74 against 2.90 px.
 trainer:
   default_root_dir: outputs/dna_finetune2
   logger:
