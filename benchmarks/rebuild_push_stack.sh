@@ -9,7 +9,7 @@
 #   dna           the planning DNA from scratch, 2600 steps (63 min)  -> outputs/dna_action_maps
 #   finetune      heavier object-track loss, 2500 steps (56 min)      -> outputs/dna_finetune (push_cpu's predictor)
 #   finetune2     track weight 0.03, 2500 steps (53 min)              -> outputs/dna_finetune2
-#   registration  the registration network, 2000 steps (19 min)       -> runs/registration/... (push_cpu's tracker)
+#   registration  the registration network, 2000 steps (19-29 min)    -> runs/registration/... (push_cpu's tracker)
 # Nothing else should run beside a stage: a 2-thread fit beside another process slows ~5x.
 set -euo pipefail
 cd "$(dirname "$0")/.."
