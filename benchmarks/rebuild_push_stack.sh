@@ -9,6 +9,8 @@
 #   dna           the planning DNA from scratch, 2600 steps (63 min)  -> outputs/dna_action_maps
 #   finetune      heavier object-track loss, 2500 steps (56 min)      -> outputs/dna_finetune (push_cpu's predictor)
 #   finetune2     track weight 0.03, 2500 steps (53 min)              -> outputs/dna_finetune2
+#   finetune_more_data  from finetune, on data/push + data/push_seed1 (5000 trajectories; collected
+#                 first when missing, 2.4 min), 2500 steps             -> outputs/dna_finetune_more_data
 #   registration  the registration network, 2000 steps (19-29 min)    -> runs/registration/... (push_cpu's tracker)
 # Nothing else should run beside a stage: a 2-thread fit beside another process slows ~5x.
 set -euo pipefail
@@ -18,8 +20,8 @@ stages=("$@")
 [ ${#stages[@]} -eq 0 ] && stages=(collect dna finetune registration)
 for stage in "${stages[@]}"; do  # every name checked before anything runs
     case $stage in
-        collect|dna|finetune|finetune2|registration) ;;
-        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2 or registration" >&2; exit 2 ;;
+        collect|dna|finetune|finetune2|finetune_more_data|registration) ;;
+        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data or registration" >&2; exit 2 ;;
     esac
 done
 
@@ -52,6 +54,8 @@ for stage in "${stages[@]}"; do
             --config configs/dna_action_maps_finetune.yaml ;;
         finetune2) fit finetune2 outputs/dna_finetune2/checkpoints/last.ckpt 2500 "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune2.yaml ;;
+        finetune_more_data) fit finetune_more_data outputs/dna_finetune_more_data/checkpoints/last.ckpt 2500 "${stack[@]}" \
+            --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_more_data.yaml ;;
         registration)
             # its logger numbers versions, and push_cpu.yaml reads version_0: never resumed into a new one
             if [ -f runs/registration/tensorboard/version_0/checkpoints/last.ckpt ]; then

@@ -74,6 +74,73 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
     assert gif.is_file() and gif.stat().st_size > 0
 
 
+def test_a_list_of_checkpoints_plans_with_their_ensemble(tmp_path, tiny_checkpoint):
+    """``--predictor.checkpoint '[A, B]'`` on the command line plans with the ensemble of the
+    two networks: on the same task and seeds it executes other actions than A alone and B
+    alone (B is A with perturbed weights), an ensemble of two copies of A acts as A, and a bad
+    list is refused before anything runs."""
+    import torch
+
+    from vf_lightning.evaluation.benchmark import ModelConfig, video_predictor
+    from vf_lightning.planning.predictor import EnsemblePredictor
+
+    other = tmp_path / "perturbed.ckpt"
+    ckpt = torch.load(tiny_checkpoint, map_location="cpu", weights_only=False)
+    gen = torch.Generator().manual_seed(0)
+    ckpt["state_dict"] = {k: v + 0.05 * v.std().nan_to_num() * torch.randn(v.shape, generator=gen) if v.is_floating_point() and v.numel() > 1 else v
+                          for k, v in ckpt["state_dict"].items()}
+    torch.save(ckpt, other)
+    # the goal-image cost reads the predicted frames, which the two networks predict differently
+    rows = [{"name": "gt", "tracker": "ground_truth", "cost": {"name": "image_mse"}}]
+    executed = {}
+
+    def config_for(name: str, checkpoint) -> Path:  # 16 samples, 2 iterations: a pick among many
+        path = write_config(tmp_path / f"{name}.yaml", tmp_path / name, rows, tiny_checkpoint)
+        cfg = yaml.safe_load(path.read_text())
+        cfg["planner"]["optimizer"].update(num_samples=16, num_elites=4, num_iterations=2)
+        cfg["predictor"]["checkpoint"] = checkpoint if isinstance(checkpoint, list) else str(checkpoint)
+        path.write_text(yaml.safe_dump(cfg))
+        return path
+
+    for name, checkpoint in (("a", tiny_checkpoint), ("b", other)):
+        config = config_for(name, checkpoint)
+        assert main(["--config", str(config), "--tasks", "0", "--num_gifs", "0"]) == 0
+        executed[name] = json.loads((tmp_path / name / "tasks" / "gt" / "0000.json").read_text())["actions"]
+    config = config_for("ens", tiny_checkpoint)
+    env = {**os.environ, "WANDB_MODE": "disabled", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--tasks", "0", "--num_gifs", "0",
+         "--predictor.checkpoint", f"[{tiny_checkpoint}, {other}]"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert f"row gt: plans with the ensemble of 2 predictors ['{tiny_checkpoint}', '{other}']" in proc.stdout
+    task = json.loads((tmp_path / "ens" / "tasks" / "gt" / "0000.json").read_text())
+    assert task["num_replans"] == 2
+    assert executed["a"] != executed["b"] and task["actions"] not in (executed["a"], executed["b"])
+    # two copies of A (the YAML list form): the mean of equal rollouts is A's, so are the actions
+    copy = tmp_path / "copy.ckpt"
+    copy.write_bytes(Path(tiny_checkpoint).read_bytes())
+    config = config_for("twice", [str(tiny_checkpoint), str(copy)])
+    assert main(["--config", str(config), "--tasks", "0", "--num_gifs", "0"]) == 0
+    twice = json.loads((tmp_path / "twice" / "tasks" / "gt" / "0000.json").read_text())["actions"]
+    assert torch.allclose(torch.tensor(twice), torch.tensor(executed["a"]), atol=1e-5)
+    assert isinstance(video_predictor(ModelConfig(), [str(tiny_checkpoint), str(other)]), EnsemblePredictor)
+    with pytest.raises(ValueError, match=r"row 'x': an ensemble checkpoint list needs at least 2 paths; got \[.*tiny_sna.ckpt'\]"):
+        video_predictor(ModelConfig(), [str(tiny_checkpoint)], "row 'x'")
+    with pytest.raises(ValueError, match="lists .*tiny_sna.ckpt.* more than once"):
+        video_predictor(ModelConfig(), [str(tiny_checkpoint), str(other), str(tiny_checkpoint)])
+    with pytest.raises(FileNotFoundError, match="nowhere.ckpt"):
+        video_predictor(ModelConfig(), [str(tiny_checkpoint), str(tmp_path / "nowhere.ckpt")])
+    bad = subprocess.run(
+        [sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--tasks", "0", "--output_dir", str(tmp_path / "bad"),
+         "--predictor.checkpoint", f"[{tiny_checkpoint}, {tiny_checkpoint}]"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+    )
+    assert bad.returncode == 2 and "more than once" in bad.stderr
+    assert not (tmp_path / "bad" / "tasks").exists()
+
+
 def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_checkpoint, tiny_registration):
     out = tmp_path / "out"
     rows = [

@@ -400,6 +400,43 @@ def print_collect_config(path: str) -> dict:
     return out
 
 
+def test_more_data_finetune_continues_the_first_on_data_push_and_push_seed1():
+    """configs/dna_action_maps_finetune_more_data.yaml, layered after the first fine-tune, starts
+    from the first fine-tune's last.ckpt, trains on data/push plus data/push_seed1 with one
+    collection spec per directory equal to configs/collect/push.yaml's and push_seed1.yaml's
+    (so a fresh checkout collects exactly those), writes into its own folder and otherwise
+    changes only the learning-rate schedule."""
+    import yaml
+
+    stack = [*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"]
+    first = print_config(stack)
+    more = print_config([*stack, "configs/dna_action_maps_finetune_more_data.yaml"])
+    model = more["model"]["init_args"]
+    assert model["init_checkpoint"] == last_checkpoint(first) == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert model["track_weight"] == first["model"]["init_args"]["track_weight"]
+    assert model["lr"] < first["model"]["init_args"]["lr"] and model["end_lr"] < model["lr"]
+    data = more["data"]["init_args"]
+    assert data["data_dir"] == ["data/push", "data/push_seed1"]
+    for spec, path in zip(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_seed1.yaml"), strict=True):
+        standalone = print_collect_config(path)
+        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
+            assert spec[key] == standalone[key], (path, key)
+    assert [s["seed"] for s in data["collection"]] == [0, 1]
+    assert yaml.safe_load((REPO / "configs/collect/push_seed1.yaml").read_text())["output_dir"] == "data/push_seed1"
+    assert last_checkpoint(more) == "outputs/dna_finetune_more_data/checkpoints/last.ckpt"
+    dirs = [cb["init_args"]["dirpath"] for cb in more["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_finetune_more_data/") for d in dirs)
+    assert more["trainer"]["logger"]["init_args"]["save_dir"] == more["trainer"]["default_root_dir"] == "outputs/dna_finetune_more_data"
+    for cfg in (first, more):
+        for key in ("init_checkpoint", "lr", "end_lr"):
+            cfg["model"]["init_args"].pop(key)
+        for key in ("data_dir", "collection"):
+            cfg["data"]["init_args"].pop(key)
+        for key in ("default_root_dir", "logger", "callbacks"):
+            cfg["trainer"].pop(key)
+    assert first == more
+
+
 def test_second_dna_finetune_starts_from_the_first_and_changes_only_the_track_weight():
     """configs/dna_action_maps_finetune2.yaml, layered after the first fine-tune, starts from
     the weights the first fine-tune saves, writes into its own folder and changes nothing but

@@ -224,6 +224,47 @@ def test_opencv_tracker_box_at_the_border_and_registration_goal_outside_the_fram
     assert torch.allclose(est.pixels[0, 1], torch.tensor([0.0, 63.0]))
 
 
+def test_ensemble_averages_its_members_and_its_pixel_cost_is_their_mean_cost():
+    """An EnsemblePredictor of two differently initialised networks: its distributions are the
+    members' mean (still distributions), its frames their mean frames, and the pixel_distance
+    cost of its rollout is the mean of the members' costs (the cost is linear in the maps)."""
+    from vf_lightning.base import Goal
+    from vf_lightning.planning.pixels import points_to_distributions
+    from vf_lightning.planning.predictor import EnsemblePredictor, PlanningContext
+
+    first = VideoPredictor(tiny_sna())
+    torch.manual_seed(1)
+    second = VideoPredictor(SNAPredictor(action_dim=2, ngf=4, num_transformed_images=1, lstm_kernel_size=3).eval())
+    ensemble = EnsemblePredictor([first, second])
+    assert ensemble.context_frames == 2
+    ctx = PlanningContext(images=torch.rand(2, 1, 3, 48, 64, generator=torch.Generator().manual_seed(0)))
+    pd = points_to_distributions(torch.tensor([[[20.0, 30.0]]]), 48, 64, sigma=2.0)
+    actions = torch.randn(4, 3, 2, generator=torch.Generator().manual_seed(2)) * 0.05
+    a, b, both = first.rollout(ctx, actions, pd), second.rollout(ctx, actions, pd), ensemble.rollout(ctx, actions, pd)
+    # untrained members move the pixel little, but differently; their frames differ a lot
+    assert (a.pixel_distributions - b.pixel_distributions).abs().max() > 1e-5 and (a.images - b.images).abs().max() > 0.1
+    assert torch.allclose(both.pixel_distributions, (a.pixel_distributions + b.pixel_distributions) / 2, rtol=0, atol=1e-8)
+    assert torch.allclose(both.pixel_distributions.sum((-2, -1)), torch.ones(4, 3, 1, 1), atol=1e-4)
+    assert torch.allclose(both.images, (a.images + b.images) / 2) and both.actions is actions
+    goal = Goal(goal_pixels=torch.tensor([[[30.0, 50.0]]]))
+    cost = PixelDistanceCost()
+    assert not torch.equal(cost(a, goal), cost(b, goal))
+    assert torch.allclose(cost(both, goal), (cost(a, goal) + cost(b, goal)) / 2, rtol=1e-6, atol=0)
+    without_pixels = ensemble.rollout(ctx, actions, None)
+    assert without_pixels.pixel_distributions is None and without_pixels.images.shape == (4, 3, 1, 3, 48, 64)
+
+
+def test_ensemble_names_what_it_cannot_combine():
+    from vf_lightning.planning.predictor import EnsemblePredictor
+
+    one = VideoPredictor(tiny_sna())
+    with pytest.raises(ValueError, match="an ensemble needs at least 2 predictors; got 1"):
+        EnsemblePredictor([one])
+    other = SimulatorPredictor(env=None)
+    with pytest.raises(ValueError, match=r"want different context_frames \[1, 2\]"):
+        EnsemblePredictor([one, other])
+
+
 def test_bf16_rollouts_match_fp32():
     from vf_lightning.planning.pixels import points_to_distributions
     from vf_lightning.planning.predictor import PlanningContext

@@ -124,8 +124,11 @@ class ModelConfig:
     """A trained video predictor.
 
     Attributes:
-        checkpoint: ``.ckpt`` written by ``python -m vf_lightning fit`` (VideoPredictionModule).
-        class_path: another LightningModule class that wrote the checkpoint, or ``None``.
+        checkpoint: ``.ckpt`` written by ``python -m vf_lightning fit`` (VideoPredictionModule),
+            or a list of two or more: an ensemble (:class:`~vf_lightning.planning.predictor.EnsemblePredictor`)
+            whose rollouts average the members' designated-pixel distributions and frames, so
+            each sample's cost is the members' mean; planning takes the members' times summed.
+        class_path: another LightningModule class that wrote the checkpoint(s), or ``None``.
         device: where it runs.
         chunk_size: evaluate the M samples in chunks of this size (``None`` = all at once).
         precision: ``"32"``, ``"bf16"`` (bfloat16 autocast; faster on AMX/AVX512-bf16 CPUs, several
@@ -136,7 +139,7 @@ class ModelConfig:
             (native for fp32 on a CPU with NNPACK; :func:`vf_lightning.precision.resolve_conv_backend`).
     """
 
-    checkpoint: str | None = None
+    checkpoint: str | list[str] | None = None
     class_path: str | None = None
     device: str = "cpu"
     chunk_size: int | None = None
@@ -228,7 +231,8 @@ class RowConfig:
             ``opencv`` or ``ground_truth``.
         cost: the cost plugin, ``{name: pixel_distance, ...}``.
         model: ``predictor`` (the trained network) or ``simulator`` (oracle: MuJoCo itself).
-        checkpoint: overrides ``predictor.checkpoint`` for this row (e.g. the DNA model).
+        checkpoint: overrides ``predictor.checkpoint`` for this row (e.g. the DNA model); a
+            list is an ensemble, as there.
         optimizer: keys merged into ``planner.optimizer`` for this row (e.g. fewer samples
             for the oracle).
         planner: overrides of other :class:`PlannerConfig` fields for this row.
@@ -240,7 +244,7 @@ class RowConfig:
     tracker: Literal["predictor", "registration", "opencv", "ground_truth"] = "predictor"
     cost: dict[str, Any] = field(default_factory=lambda: {"name": "pixel_distance"})
     model: Literal["predictor", "simulator"] = "predictor"
-    checkpoint: str | None = None
+    checkpoint: str | list[str] | None = None
     optimizer: dict[str, Any] = field(default_factory=dict)
     planner: dict[str, Any] = field(default_factory=dict)
     tracker_options: dict[str, Any] = field(default_factory=dict)
@@ -617,17 +621,15 @@ class _RowRunner:
         self.cost = registry.build("costs", row.cost)
         self.uses_pixels = _uses_designated_pixels(self.cost)
         if row.model == "predictor":
-            from vf_lightning.planning.predictor import VideoPredictor
-
             checkpoint = row.checkpoint or cfg.predictor.checkpoint
             if checkpoint is None:
                 raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
-            self.predictor = VideoPredictor.from_checkpoint(
-                checkpoint, cfg.predictor.class_path, cfg.predictor.device, cfg.predictor.chunk_size, return_images=True,
-                precision=cfg.predictor.precision, conv_backend=cfg.predictor.conv_backend,
-            )
-            for line in training_scene_warnings(checkpoint, cfg):
-                print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
+            self.predictor = video_predictor(cfg.predictor, checkpoint, f"row {row.name!r}")
+            if not isinstance(checkpoint, str):
+                print(f"[evaluate] row {row.name}: plans with the ensemble of {len(checkpoint)} predictors {list(checkpoint)}", flush=True)
+            for path in [checkpoint] if isinstance(checkpoint, str) else checkpoint:
+                for line in training_scene_warnings(path, cfg):
+                    print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
         elif row.tracker == "predictor" and self.uses_pixels:
             raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
         if row.tracker == "registration" and self.uses_pixels:
@@ -772,6 +774,29 @@ class _RowRunner:
         if sim_env is not None:
             sim_env.close()
         return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held}
+
+
+def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str = "predictor.checkpoint"):
+    """The planner's model from ``checkpoint``: one path, or a list of two or more distinct
+    paths for an :class:`~vf_lightning.planning.predictor.EnsemblePredictor` of them, each
+    loaded with ``mc``'s class path, device, chunk size, precision and convolution backend."""
+    from vf_lightning.planning.predictor import EnsemblePredictor, VideoPredictor
+
+    paths = [checkpoint] if isinstance(checkpoint, str | os.PathLike) else list(checkpoint)
+    if not paths or (len(paths) == 1 and not isinstance(checkpoint, str | os.PathLike)):
+        raise ValueError(f"{where}: an ensemble checkpoint list needs at least 2 paths; got {list(paths)!r} (give one path as a string)")
+    repeated = sorted({str(p) for p in paths if [str(q) for q in paths].count(str(p)) > 1})
+    if repeated:
+        raise ValueError(f"{where}: the ensemble lists {repeated} more than once; each member must be another checkpoint")
+    missing = [str(p) for p in paths if not Path(p).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{where}: checkpoint file(s) {missing} not found")
+    members = [
+        VideoPredictor.from_checkpoint(p, mc.class_path, mc.device, mc.chunk_size, return_images=True,
+                                       precision=mc.precision, conv_backend=mc.conv_backend)
+        for p in paths
+    ]
+    return members[0] if len(members) == 1 else EnsemblePredictor(members)
 
 
 def registration_model(cfg: BenchmarkConfig, checkpoint: str | os.PathLike | None = None):

@@ -8,6 +8,10 @@ into a :class:`~vf_lightning.base.Rollout` that costs can score:
   ``rollout(context_images, context_states, actions, pixel_distributions)``); all ``M``
   sequences go through the network in one batched call (optionally in fixed-size chunks to
   bound memory) under ``torch.inference_mode``, never one sample at a time.
+* :class:`EnsemblePredictor` averages several predictors' rollouts (an equal-weight mixture
+  of their designated-pixel distributions), so a cost linear in the distributions, like
+  ``pixel_distance`` and ``registration``, scores each sample by its mean cost over the
+  members: CEM cannot pick a sample for one model's idiosyncratic error.
 * :class:`SimulatorPredictor` is the oracle ("simulator-as-model" row of the benchmark): it
   restores the simulator's exact state and executes each candidate in MuJoCo itself, reading
   where the designated objects go from the simulator's ground truth. MuJoCo steps one state
@@ -38,6 +42,7 @@ from vf_lightning.precision import resolve_conv_backend, resolve_precision, use_
 from vf_lightning.registry import import_class_path
 
 __all__ = [
+    "EnsemblePredictor",
     "PlanningContext",
     "Predictor",
     "RegistrationModel",
@@ -292,6 +297,47 @@ class VideoPredictor(Predictor):
             actions=actions,
             images=torch.cat(outs_img) if outs_img else None,
             pixel_distributions=torch.cat(outs_pd) if outs_pd else None,
+        )
+
+
+class EnsemblePredictor(Predictor):
+    """Several predictors as one model: their rollouts averaged.
+
+    Each member predicts all ``M`` sequences (one batched call each, in turn); the ensemble's
+    ``pixel_distributions`` are the members' mean, an equal-weight mixture that stays a
+    distribution, and its ``images`` the members' mean frames. The expected distance of a
+    mixture is the mean of the members' expected distances, so the ``pixel_distance`` and
+    ``registration`` costs of an ensemble rollout are the members' costs averaged, as in
+    PETS-style ensemble planning; planning time is the members' times summed.
+
+    Args:
+        members: two or more predictors with the same ``context_frames``.
+    """
+
+    def __init__(self, members: Sequence[Predictor]) -> None:
+        members = list(members)
+        if len(members) < 2:
+            raise ValueError(f"an ensemble needs at least 2 predictors; got {len(members)}")
+        frames = sorted({int(getattr(m, "context_frames", 1)) for m in members})
+        if len(frames) != 1:
+            raise ValueError(f"the ensemble's predictors want different context_frames {frames}; they must agree")
+        self.members = members
+        self.context_frames = frames[0]
+
+    def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
+        """Every member's rollout of the same ``M`` sequences, averaged."""
+        outs = [m.rollout(context, actions, pixel_distributions) for m in self.members]
+        extras = sorted({k for o in outs for k in o.extras})
+        if extras:
+            raise ValueError(f"an ensemble averages images and pixel distributions only; its members returned extras {extras}")
+        if pixel_distributions is not None and any(o.pixel_distributions is None for o in outs):
+            missing = [type(m).__name__ for m, o in zip(self.members, outs) if o.pixel_distributions is None]
+            raise ValueError(f"ensemble members {missing} returned no pixel distributions")
+        images = [o.images for o in outs]
+        return Rollout(
+            actions=actions,
+            images=torch.stack(images).mean(0) if all(i is not None for i in images) else None,
+            pixel_distributions=None if pixel_distributions is None else torch.stack([o.pixel_distributions for o in outs]).mean(0),
         )
 
 
