@@ -14,6 +14,12 @@
 # data_dir is split by itself with the same seed), so val/* mixes 100 of data/push's held-out
 # trajectories with 400 of data/push_seed1's; the like-for-like number is a `validate` run on
 # data/push alone (the command is in planning_results).
+# Measured (session 31, 56 min on 2 cores): held-out object track error 2.90 -> 2.88 px on
+# data/push and 2.60 -> 2.52 px on data/push_seed1 (PSNR 26.27 -> 26.35, 26.09 -> 26.15 dB);
+# closed loop, push_cpu.yaml tasks 0-31: ground truth 13 against the first fine-tune's 15,
+# registration 9 against 11 (paired -6 +- 10 and -6 +- 11 points), so push_cpu.yaml keeps the
+# first fine-tune. The first fine-tune already generalised to unseen play (2.60 px on the new
+# data against 2.90 on its own held-out split): 1000 trajectories were not the limit.
 trainer:
   max_steps: 2500
   max_time: "00:01:30:00"
