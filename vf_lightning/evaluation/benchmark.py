@@ -625,9 +625,10 @@ class _RowRunner:
             if checkpoint is None:
                 raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
             self.predictor = video_predictor(cfg.predictor, checkpoint, f"row {row.name!r}")
-            if not isinstance(checkpoint, str):
-                print(f"[evaluate] row {row.name}: plans with the ensemble of {len(checkpoint)} predictors {list(checkpoint)}", flush=True)
-            for path in [checkpoint] if isinstance(checkpoint, str) else checkpoint:
+            paths = _checkpoint_paths(checkpoint)
+            if len(paths) > 1:
+                print(f"[evaluate] row {row.name}: plans with the ensemble of {len(paths)} predictors {paths}", flush=True)
+            for path in paths:
                 for line in training_scene_warnings(path, cfg):
                     print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
         elif row.tracker == "predictor" and self.uses_pixels:
@@ -776,19 +777,24 @@ class _RowRunner:
         return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held}
 
 
+def _checkpoint_paths(checkpoint: str | os.PathLike | Sequence[str]) -> list[str]:
+    """A ``checkpoint`` setting as a list of paths: one path, or an ensemble's list."""
+    return [str(checkpoint)] if isinstance(checkpoint, str | os.PathLike) else [str(p) for p in checkpoint]
+
+
 def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str = "predictor.checkpoint"):
     """The planner's model from ``checkpoint``: one path, or a list of two or more distinct
     paths for an :class:`~vf_lightning.planning.predictor.EnsemblePredictor` of them, each
     loaded with ``mc``'s class path, device, chunk size, precision and convolution backend."""
     from vf_lightning.planning.predictor import EnsemblePredictor, VideoPredictor
 
-    paths = [checkpoint] if isinstance(checkpoint, str | os.PathLike) else list(checkpoint)
+    paths = _checkpoint_paths(checkpoint)
     if not paths or (len(paths) == 1 and not isinstance(checkpoint, str | os.PathLike)):
         raise ValueError(f"{where}: an ensemble checkpoint list needs at least 2 paths; got {list(paths)!r} (give one path as a string)")
-    repeated = sorted({str(p) for p in paths if [str(q) for q in paths].count(str(p)) > 1})
+    repeated = sorted({p for p in paths if paths.count(p) > 1})
     if repeated:
         raise ValueError(f"{where}: the ensemble lists {repeated} more than once; each member must be another checkpoint")
-    missing = [str(p) for p in paths if not Path(p).is_file()]
+    missing = [p for p in paths if not Path(p).is_file()]
     if missing:
         raise FileNotFoundError(f"{where}: checkpoint file(s) {missing} not found")
     members = [
