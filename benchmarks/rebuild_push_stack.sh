@@ -11,6 +11,8 @@
 #   finetune2     track weight 0.03, 2500 steps (53 min)              -> outputs/dna_finetune2
 #   finetune_more_data  from finetune, on data/push + data/push_seed1 (5000 trajectories; collected
 #                 first when missing, 2.4 min), 2500 steps             -> outputs/dna_finetune_more_data
+#   finetune_open_loop  from finetune, no ground-truth frame fed in training, 1250 steps
+#                                                                      -> outputs/dna_finetune_open_loop
 #   registration  the registration network, 2000 steps (19-29 min)    -> runs/registration/... (push_cpu's tracker)
 # Nothing else should run beside a stage: a 2-thread fit beside another process slows ~5x.
 set -euo pipefail
@@ -20,8 +22,8 @@ stages=("$@")
 [ ${#stages[@]} -eq 0 ] && stages=(collect dna finetune registration)
 for stage in "${stages[@]}"; do  # every name checked before anything runs
     case $stage in
-        collect|dna|finetune|finetune2|finetune_more_data|registration) ;;
-        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data or registration" >&2; exit 2 ;;
+        collect|dna|finetune|finetune2|finetune_more_data|finetune_open_loop|registration) ;;
+        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_open_loop or registration" >&2; exit 2 ;;
     esac
 done
 
@@ -56,6 +58,8 @@ for stage in "${stages[@]}"; do
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune2.yaml ;;
         finetune_more_data) fit finetune_more_data outputs/dna_finetune_more_data/checkpoints/last.ckpt 2500 "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_more_data.yaml ;;
+        finetune_open_loop) fit finetune_open_loop outputs/dna_finetune_open_loop/checkpoints/last.ckpt 1250 "${stack[@]}" \
+            --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_open_loop.yaml ;;
         registration)
             # its logger numbers versions, and push_cpu.yaml reads version_0: never resumed into a new one
             if [ -f runs/registration/tensorboard/version_0/checkpoints/last.ckpt ]; then

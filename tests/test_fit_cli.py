@@ -437,6 +437,38 @@ def test_more_data_finetune_continues_the_first_on_data_push_and_push_seed1():
     assert first == more
 
 
+def test_open_loop_finetune_continues_the_first_with_no_ground_truth_frames():
+    """configs/dna_action_maps_finetune_open_loop.yaml, layered after the first fine-tune, starts
+    from the first fine-tune's last.ckpt, feeds no ground-truth frame at any step (probability
+    0 throughout, where the stack keeps a 0.25 floor), writes into its own folder and otherwise
+    changes only the learning-rate schedule and the step count."""
+    from vf_lightning.models.video_prediction import ground_truth_probability
+
+    stack = [*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"]
+    first = print_config(stack)
+    ol = print_config([*stack, "configs/dna_action_maps_finetune_open_loop.yaml"])
+    model = ol["model"]["init_args"]
+    assert model["init_checkpoint"] == last_checkpoint(first) == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert first["model"]["init_args"]["schedule_sampling_floor"] == 0.25
+    for step in (0, 100, 1249):
+        assert ground_truth_probability(step, model["schedule_sampling_k"], model["schedule_sampling_floor"]) == 0.0
+        assert ground_truth_probability(
+            step, first["model"]["init_args"]["schedule_sampling_k"], first["model"]["init_args"]["schedule_sampling_floor"]
+        ) == 0.25
+    assert model["track_weight"] == first["model"]["init_args"]["track_weight"]
+    assert model["lr"] < first["model"]["init_args"]["lr"] and model["end_lr"] < model["lr"]
+    assert last_checkpoint(ol) == "outputs/dna_finetune_open_loop/checkpoints/last.ckpt"
+    dirs = [cb["init_args"]["dirpath"] for cb in ol["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_finetune_open_loop/") for d in dirs)
+    assert ol["trainer"]["logger"]["init_args"]["save_dir"] == ol["trainer"]["default_root_dir"] == "outputs/dna_finetune_open_loop"
+    for cfg in (first, ol):
+        for key in ("init_checkpoint", "lr", "end_lr", "lr_decay_steps", "schedule_sampling_floor"):
+            cfg["model"]["init_args"].pop(key)
+        for key in ("default_root_dir", "logger", "callbacks", "max_steps", "max_time"):
+            cfg["trainer"].pop(key)
+    assert first == ol
+
+
 def test_second_dna_finetune_starts_from_the_first_and_changes_only_the_track_weight():
     """configs/dna_action_maps_finetune2.yaml, layered after the first fine-tune, starts from
     the weights the first fine-tune saves, writes into its own folder and changes nothing but
