@@ -141,6 +141,34 @@ def test_a_list_of_checkpoints_plans_with_their_ensemble(tmp_path, tiny_checkpoi
     assert not (tmp_path / "bad" / "tasks").exists()
 
 
+def test_predictor_adaptation_from_the_command_line_adapts_each_replan_and_keeps_old_fingerprints(tmp_path, tiny_checkpoint):
+    """``--predictor.adaptation '{steps: 2, lr: 0.01}'`` wraps the checkpoint in an
+    AdaptivePredictor: every replan after the first records its adaptation losses in the task's
+    trace; results written without the option keep their fingerprint; an ensemble is refused."""
+    from vf_lightning.evaluation import benchmark as bm
+    from vf_lightning.evaluation.benchmark import ModelConfig, video_predictor
+    from vf_lightning.planning.adaptation import AdaptivePredictor
+
+    rows = [{"name": "gt", "tracker": "ground_truth", "cost": {"name": "pixel_distance"}}]
+    config = write_config(tmp_path / "tiny.yaml", tmp_path / "out", rows, tiny_checkpoint, max_steps=4)
+    assert main(["--config", str(config), "--tasks", "0", "--num_gifs", "0", "--predictor.adaptation", "{steps: 2, lr: 0.001}"]) == 0
+    task = json.loads((tmp_path / "out" / "tasks" / "gt" / "0000.json").read_text())
+    trace = task["trace"]
+    assert [e["step"] for e in trace] == [0.0, 1.0, 2.0, 3.0]
+    assert "adapt_loss" not in trace[0] and "adapt_loss" not in trace[1]  # fewer than 3 frames: nothing to learn from
+    for entry in trace[2:]:
+        assert entry["adapt_seconds"] > 0 and entry["adapt_loss"] > 0 and entry["adapt_loss_last"] > 0 and entry["adapt_track_px"] >= 0
+    cfg, _ = bm.parse_config(["--config", str(config)])
+    assert "adaptation" not in bm._predictor_fingerprint(cfg.predictor)
+    adapted, _ = bm.parse_config(["--config", str(config), "--predictor.adaptation", "{steps: 2}"])
+    assert bm._fingerprint(cfg, cfg.rows[0], 0) != bm._fingerprint(adapted, adapted.rows[0], 0)
+    assert isinstance(video_predictor(ModelConfig(adaptation={"steps": 1}), str(tiny_checkpoint)), AdaptivePredictor)
+    with pytest.raises(ValueError, match="predictor.adaptation adapts one checkpoint; got an ensemble of 2"):
+        video_predictor(ModelConfig(adaptation={"steps": 1}), [str(tiny_checkpoint), str(config)])
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['stepz'\]"):
+        video_predictor(ModelConfig(adaptation={"stepz": 1}), str(tiny_checkpoint))
+
+
 def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_checkpoint, tiny_registration):
     out = tmp_path / "out"
     rows = [

@@ -318,3 +318,16 @@ def test_planner_seed_overlay_changes_only_the_planner_seed_of_the_ground_truth_
     for row in seeds.rows[1:]:
         assert (row.tracker, row.cost, row.mode, row.model, row.tracker_options) == (gt.tracker, gt.cost, gt.mode, gt.model, gt.tracker_options)
     assert seeds.planner == base.planner and seeds.registration == base.registration
+
+
+def test_adaptation_overlay_sets_only_the_predictors_adaptation():
+    from vf_lightning.evaluation.benchmark import _fingerprint, parse_config
+
+    base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "adaptation.yaml")])
+    assert base.predictor.adaptation is None and cfg.predictor.adaptation == {"steps": 3, "lr": 0.0001}
+    assert cfg.predictor.checkpoint == base.predictor.checkpoint and cfg.planner == base.planner and cfg.rows == base.rows
+    (gt,) = [r for r in cfg.rows if r.name == "ground_truth_registration"]
+    # the same fingerprint as the command-line form the session-34 rows were run with
+    cli, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--predictor.adaptation", "{steps: 3, lr: 0.0001}"])
+    assert _fingerprint(cfg, gt, 0) == _fingerprint(cli, gt, 0) != _fingerprint(base, gt, 0)

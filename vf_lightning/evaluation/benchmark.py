@@ -137,6 +137,12 @@ class ModelConfig:
         conv_backend: CPU convolution kernels of the rollouts: ``"onednn"`` (PyTorch's default),
             ``"native"`` (oneDNN off: 1.2x faster fp32 rollouts on an AVX2 CPU) or ``"auto"``
             (native for fp32 on a CPU with NNPACK; :func:`vf_lightning.precision.resolve_conv_backend`).
+        adaptation: online adaptation during each episode, ``None`` (default) for none: the
+            keyword arguments of :class:`~vf_lightning.planning.adaptation.AdaptivePredictor`
+            (``steps`` gradient steps per replan on the episode's real frames and tracked pixels,
+            ``lr``, ``window``, ``recon_weight``, ``track_weight``, ``max_grad_norm``,
+            ``precision``); the trained weights come back at every task's start. One
+            checkpoint only (not an ensemble).
     """
 
     checkpoint: str | list[str] | None = None
@@ -145,6 +151,7 @@ class ModelConfig:
     chunk_size: int | None = None
     precision: Literal["32", "bf16", "auto"] = "32"
     conv_backend: Literal["auto", "onednn", "native"] = "onednn"
+    adaptation: dict[str, Any] | None = None
 
 
 @dataclass
@@ -307,12 +314,20 @@ def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
     relevant = {
         "task": {"family": asdict(family) | {"num_tasks": None}, "seed": cfg.suite.seed + index, "max_steps": cfg.suite.max_steps},
         "env": cfg.env,
-        "predictor": asdict(cfg.predictor),
+        "predictor": _predictor_fingerprint(cfg.predictor),
         "registration": _registration_fingerprint(cfg.registration),
         "planner": _planner_fingerprint(cfg.planner),
         "row": asdict(row),
     }
     return hashlib.sha256(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _predictor_fingerprint(predictor: ModelConfig) -> dict[str, Any]:
+    """The predictor's fields; ``adaptation`` only when set, so results from before it existed resume."""
+    out = asdict(predictor)
+    if out["adaptation"] is None:
+        del out["adaptation"]
+    return out
 
 
 def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any]:
@@ -794,6 +809,8 @@ def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str
     repeated = sorted({p for p in paths if paths.count(p) > 1})
     if repeated:
         raise ValueError(f"{where}: the ensemble lists {repeated} more than once; each member must be another checkpoint")
+    if len(paths) > 1 and mc.adaptation is not None:
+        raise ValueError(f"{where}: predictor.adaptation adapts one checkpoint; got an ensemble of {len(paths)} (set adaptation: null)")
     missing = [p for p in paths if not Path(p).is_file()]
     if missing:
         raise FileNotFoundError(f"{where}: checkpoint file(s) {missing} not found")
@@ -802,7 +819,11 @@ def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str
                                        precision=mc.precision, conv_backend=mc.conv_backend)
         for p in paths
     ]
-    return members[0] if len(members) == 1 else EnsemblePredictor(members)
+    if len(members) > 1:
+        return EnsemblePredictor(members)
+    from vf_lightning.planning.adaptation import build_adaptive
+
+    return build_adaptive(members[0], mc.adaptation, "predictor.adaptation")
 
 
 def registration_model(cfg: BenchmarkConfig, checkpoint: str | os.PathLike | None = None):
@@ -904,6 +925,7 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
         "median_cost": float(first.get("median_cost", float("nan"))),
         "max_pixel_motion": float(info.max_pixel_motion[0]) if info.max_pixel_motion else float("nan"),
         "tracker_error": error,
+        **{f"adapt_{k}": float(v) for k, v in getattr(info, "adaptation", {}).items()},
     }
 
 

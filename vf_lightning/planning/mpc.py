@@ -26,11 +26,12 @@ import numpy as np
 import torch
 
 from vf_lightning.base import Cost, Goal, OptimizationResult, Optimizer, Rollout, Sampler
+from vf_lightning.planning.adaptation import EpisodeHistory, stack_history
 from vf_lightning.planning.pixels import points_to_distributions
 from vf_lightning.planning.predictor import PlanningContext, Predictor, objective
 from vf_lightning.planning.trackers import Observation, Tracker, TrackEstimate
 
-__all__ = ["PlanInfo", "VisualMPC", "tracked_goal_distance"]
+__all__ = ["PlanInfo", "VisualMPC", "estimate_points", "tracked_goal_distance"]
 
 
 @dataclass
@@ -50,6 +51,9 @@ class PlanInfo:
             :func:`vf_lightning.planning.predictor.objective`); empty without designated pixels.
         held: the controller held still instead of planning, because the tracker put every
             designated pixel within ``hold_within_px`` of its goal (see :class:`VisualMPC`).
+        adaptation: what the predictor's online adaptation did before this replan (losses
+            before and after, seconds; :meth:`~vf_lightning.planning.adaptation.AdaptivePredictor.adapt`),
+            empty if it did not adapt. Its seconds are part of ``planning_seconds``.
     """
 
     replanned: bool
@@ -61,6 +65,26 @@ class PlanInfo:
     history: list[dict[str, float]] = field(default_factory=list)
     max_pixel_motion: list[float] = field(default_factory=list)
     held: bool = False
+    adaptation: dict[str, float] = field(default_factory=dict)
+
+
+def estimate_points(estimate: TrackEstimate, num_pixels: int) -> torch.Tensor:
+    """``[V, P, 2]``: one position per designated pixel from a tracker's ``[V, R * P, 2]`` estimate.
+
+    ``R`` sources (source-major, as the registration tracker returns them) are averaged,
+    weighted by ``estimate.weights`` where given (eq. 4's lambda).
+    """
+    pixels = estimate.pixels.float()
+    v, rp, _ = pixels.shape
+    p = int(num_pixels)
+    if p < 1 or rp % p:
+        raise ValueError(f"estimate pixels {tuple(pixels.shape)} do not hold R * {p} pixels per view")
+    r = rp // p
+    stacked = pixels.reshape(v, r, p, 2)
+    if estimate.weights is None:
+        return stacked.mean(dim=1)
+    w = estimate.weights.float().reshape(v, r, p, 1)
+    return (w * stacked).sum(dim=1) / w.sum(dim=1).clamp_min(1e-12)
 
 
 def tracked_goal_distance(estimate: TrackEstimate, goal_pixels: torch.Tensor) -> float:
@@ -217,8 +241,12 @@ class VisualMPC:
         self.states = [observation.state] if observation.state is not None else []
         self.executed: list[torch.Tensor] = []
         self.estimate = None
+        self.tracked: list[torch.Tensor] = []
         if designated_pixels is not None:
             self.estimate = self.tracker.reset(observation, designated_pixels.float(), self.goal_pixels, goal_images)
+            self.tracked.append(estimate_points(self.estimate, self.goal_pixels.shape[1]))
+        if hasattr(self.predictor, "reset_episode"):  # an adaptive predictor starts from its trained weights
+            self.predictor.reset_episode()
         self.result: OptimizationResult | None = None
         self.plan = None
         self.steps_since_plan = 0
@@ -275,6 +303,7 @@ class VisualMPC:
                 self.states.append(observation.state)
             if self.estimate is not None:
                 self.estimate = self.tracker.update(observation, self.previous_context, self.executed[-1].unsqueeze(0))
+                self.tracked.append(estimate_points(self.estimate, self.goal_pixels.shape[1]))
         context = self._context(sim_state)
         replan = self.result is None or self.steps_since_plan >= self.replan_every
         if replan and self._at_goal():
@@ -282,6 +311,10 @@ class VisualMPC:
         self.holding = False
         seconds = 0.0
         diagnostics: dict[str, list[float]] = {}
+        adaptation: dict[str, float] = {}
+        if replan and hasattr(self.predictor, "adapt"):  # learn from the episode so far, then plan
+            adaptation = self.predictor.adapt(self._history())
+            seconds += adaptation.get("seconds", 0.0)
         if replan:
             initial_mean = initial_std = None
             if self.warm_start and self.result is not None and hasattr(self.optimizer, "warm_start"):
@@ -302,7 +335,7 @@ class VisualMPC:
                 generator=self.generator,
                 **kwargs,
             )
-            seconds = time.perf_counter() - start
+            seconds += time.perf_counter() - start
             self.steps_since_plan = 0
             self.plan = self.result.best_actions
             if self.action_filter is not None:  # execute what the model was shown
@@ -324,8 +357,13 @@ class VisualMPC:
             predicted=predicted,
             history=list(self.result.history) if replan else [],
             max_pixel_motion=list(diagnostics.get("max_pixel_motion", [])),
+            adaptation=adaptation,
         )
         return action.numpy(), info
+
+    def _history(self) -> EpisodeHistory:
+        """The episode so far for :meth:`AdaptivePredictor.adapt` (frames, actions, states, tracked pixels)."""
+        return stack_history(self.frames, self.executed, self.states, self.tracked if self.estimate is not None else None, self.camera_matrices)
 
     def _at_goal(self) -> bool:
         if self.hold_within_px is None or self.estimate is None or self.goal_pixels is None:
