@@ -24,6 +24,11 @@ model's own prediction, so only the image term carries information there.
 
 This is per-episode fine-tuning of the whole network (mbrl-lib's online model training,
 done inside one episode), not meta-learned adaptation: the network was not trained to adapt.
+
+Measured in session 34 it is not an improvement: on replayed episodes it learns what it sees,
+but closed loop the ground-truth row solved 7 of 32 tasks against 15 without it (the adapted
+model predicts bigger pushes and the plans stop short), so ``predictor.adaptation`` is off by
+default.
 """
 
 from __future__ import annotations

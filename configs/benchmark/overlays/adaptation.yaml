@@ -10,7 +10,9 @@
 # real block never makes (a phantom push). On the row's own replayed episodes, 3 steps at
 # 1e-4 cut that phantom motion from 1.07 to 0.69 px (true 0) and leave the oracle's real pushes
 # as predicted as before (benchmarks/bench_adaptation.py; benchmarks/planning_results.md,
-# session 34, with the closed-loop rows). About 1.3-2 s more per replan on this CPU.
+# session 34). But closed loop, ground truth, tasks 0-31: 7 of 32 against the first fine-tune's
+# 15 (paired -25 +- 10 points, p 0.04; 7 of the 10 lost tasks end short); lr 3e-5: 9 of 32.
+# So it is not the default. 1.46 s more per replan on this CPU (one thread).
 # Writes the same {steps, lr} as the session-34 runs' --predictor.adaptation, so their
 # results resume with this file.
 predictor:
