@@ -99,3 +99,36 @@ def test_compare_rows_cli_on_two_output_folders(tmp_path):
     bad = subprocess.run([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "OUTPUT_DIR:ROW" in bad.stderr and "'registration'" in bad.stderr
     assert "Traceback" not in bad.stderr
+
+
+def test_compare_many_counts_per_task_solves_and_the_others_mean_on_common_tasks():
+    rows = {
+        "lucky": {i: _result(i, i < 3, 0.1, 0.02) for i in range(4)},
+        "b": {i: _result(i, i == 0, 0.1, 0.02) for i in range(5)},  # task 4 is not common
+        "c": {i: _result(i, i in (0, 3), 0.1, 0.02) for i in range(4)},
+    }
+    stats = paired.compare_many(rows)
+    assert stats["tasks"] == [0, 1, 2, 3] and stats["successes"] == {"lucky": 3, "b": 1, "c": 2}
+    assert stats["others_mean"] == {"lucky": 1.5, "b": 2.5, "c": 2.0}
+    assert stats["solved_by"] == [3, 1, 1, 1] and stats["solved_by_histogram"] == [0, 3, 0, 1]
+    assert stats["mean_successes"] == pytest.approx(2.0) and stats["mean_successes_se"] == pytest.approx(1 / math.sqrt(3))
+    with pytest.raises(ValueError, match="at least 2 variants"):
+        paired.compare_many({"one": rows["b"]})
+    with pytest.raises(ValueError, match="share no finished task"):
+        paired.compare_many({"a": {0: _result(0, True, 0.1, 0.0)}, "b": {1: _result(1, True, 0.1, 0.0)}})
+
+
+def test_compare_variants_cli(tmp_path):
+    for name, solved in (("x", {0, 1}), ("y", {1}), ("z", set())):
+        _write_row(tmp_path / name / "tasks" / "gt", [_result(i, i in solved, 0.1, 0.02 if i in solved else 0.1) for i in range(3)])
+    out = tmp_path / "variants.json"
+    cmd = [sys.executable, "benchmarks/compare_variants.py", *[a for n in "xyz" for a in ("--row", f"{n}={tmp_path / n}:gt")], "--tasks", "0:2", "--output", str(out)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "| x | 2 (100 %) | 0.5 |" in proc.stdout and "Variants solving each task: 12" in proc.stdout
+    stats = json.loads(out.read_text())
+    assert stats["tasks"] == [0, 1] and stats["successes"] == {"x": 2, "y": 1, "z": 0}
+    twice = subprocess.run([*cmd[:4], *cmd[2:4]], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert twice.returncode == 2 and "given twice" in twice.stderr
+    bad = subprocess.run([*cmd[:2], "--row", f"{tmp_path / 'x'}:gt", "--row", "y=nowhere:gt"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "LABEL=OUTPUT_DIR:ROW" in bad.stderr and "Traceback" not in bad.stderr

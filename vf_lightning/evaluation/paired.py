@@ -23,7 +23,7 @@ from typing import Any
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
-__all__ = ["compare_rows", "load_row", "markdown", "parse_row_spec", "sign_test_p"]
+__all__ = ["compare_many", "compare_rows", "load_row", "markdown", "parse_row_spec", "sign_test_p"]
 
 
 def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
@@ -104,6 +104,41 @@ def compare_rows(
         "improvement_difference": mean_gain,
         "improvement_difference_se": gain_se,
         "transitions": {k: v for k, v in transitions.items() if v},
+    }
+
+
+def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]]) -> dict[str, Any]:
+    """Several variants of one row (label -> task index -> result) on their common tasks.
+
+    Where one variant was chosen because its row was the best, comparing each newcomer with it
+    alone measures the newcomer against a lucky draw. This gives, on the tasks every variant
+    finished: each variant's successes and the mean of the others' (``others_mean``); how many
+    variants solve each task (``solved_by``, in task order) and its histogram
+    (``solved_by_histogram[k]``: tasks solved by exactly ``k`` variants); the mean over all
+    variants with its standard error over variants (``mean_successes``, ``mean_successes_se``).
+
+    Raises:
+        ValueError: fewer than two variants, or no finished task common to all.
+    """
+    if len(rows) < 2:
+        raise ValueError(f"compare_many needs at least 2 variants; got {list(rows)}")
+    common = sorted(set.intersection(*(set(r) for r in rows.values())))
+    if not common:
+        raise ValueError(f"the variants share no finished task ({ {k: len(v) for k, v in rows.items()} } tasks each)")
+    solved = {label: [bool(r[i]["success"]) for i in common] for label, r in rows.items()}
+    counts = {label: sum(s) for label, s in solved.items()}
+    per_task = [sum(solved[label][j] for label in rows) for j in range(len(common))]
+    total = sum(counts.values())
+    mean, se = _mean_se([float(c) for c in counts.values()])
+    return {
+        "tasks": common,
+        "num_tasks": len(common),
+        "successes": counts,
+        "others_mean": {label: (total - c) / (len(rows) - 1) for label, c in counts.items()},
+        "mean_successes": mean,
+        "mean_successes_se": se,
+        "solved_by": per_task,
+        "solved_by_histogram": [per_task.count(k) for k in range(len(rows) + 1)],
     }
 
 
