@@ -51,8 +51,8 @@ class PlanInfo:
             :func:`vf_lightning.planning.predictor.objective`); empty without designated pixels.
         held: the controller held still instead of planning, because the tracker put every
             designated pixel within ``hold_within_px`` of its goal (see :class:`VisualMPC`).
-        adaptation: what the predictor's online adaptation did before this replan (losses
-            before and after, seconds; :meth:`~vf_lightning.planning.adaptation.AdaptivePredictor.adapt`),
+        adaptation: what the predictor's online adaptation did before this replan (losses at
+            its first and last step, seconds; :meth:`~vf_lightning.planning.adaptation.AdaptivePredictor.adapt`),
             empty if it did not adapt. Its seconds are part of ``planning_seconds``.
     """
 
