@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from test_mpc import RecordingCEM, observe, push_setup, tiny_sna
+from test_mpc import RecordingCEM, observe, one_thread, push_setup, tiny_sna  # noqa: F401  (one_thread: autouse, 1 thread)
 
 from vf_lightning.planning.adaptation import (
     AdaptivePredictor,
@@ -16,14 +16,6 @@ from vf_lightning.planning.costs import PixelDistanceCost
 from vf_lightning.planning.mpc import VisualMPC, estimate_points
 from vf_lightning.planning.predictor import EnsemblePredictor, PlanningContext, VideoPredictor
 from vf_lightning.planning.trackers import GroundTruthTracker, TrackEstimate
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def weights(module: torch.nn.Module) -> dict[str, torch.Tensor]:
