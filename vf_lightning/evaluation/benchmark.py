@@ -925,7 +925,7 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
         "median_cost": float(first.get("median_cost", float("nan"))),
         "max_pixel_motion": float(info.max_pixel_motion[0]) if info.max_pixel_motion else float("nan"),
         "tracker_error": error,
-        **{f"adapt_{k}": float(v) for k, v in getattr(info, "adaptation", {}).items()},
+        **{f"adapt_{k}": float(v) for k, v in info.adaptation.items()},
     }
 
 

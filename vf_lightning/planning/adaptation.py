@@ -33,6 +33,7 @@ default.
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -218,10 +219,10 @@ def build_adaptive(base: Predictor, options: dict[str, Any] | None, where: str =
         return base
     if not isinstance(options, dict):
         raise ValueError(f"{where} must be a mapping of AdaptivePredictor options or null; got {options!r}")
-    allowed = ("steps", "lr", "window", "recon_weight", "track_weight", "max_grad_norm", "precision")
+    allowed = [name for name in inspect.signature(AdaptivePredictor).parameters if name != "base"]
     unknown = sorted(set(options) - set(allowed))
     if unknown:
-        raise ValueError(f"{where}: unknown option(s) {unknown}; expected some of {list(allowed)}")
+        raise ValueError(f"{where}: unknown option(s) {unknown}; expected some of {allowed}")
     if not isinstance(base, VideoPredictor):
         raise ValueError(f"{where} adapts one trained predictor; got {type(base).__name__} (an ensemble or the simulator cannot adapt)")
     return AdaptivePredictor(base, **options)
