@@ -11,6 +11,9 @@
 #   finetune2     track weight 0.03, 2500 steps (53 min)              -> outputs/dna_finetune2
 #   finetune_more_data  from finetune, on data/push + data/push_seed1 (5000 trajectories; collected
 #                 first when missing, 2.4 min), 2500 steps             -> outputs/dna_finetune_more_data
+#   finetune_push_data  from finetune, on data/push + data/push_directed (2000 trajectories of the
+#                 object_push sampler; collected first when missing, 1 min), 1500 steps
+#                                                                      -> outputs/dna_finetune_push_data
 #   finetune_open_loop  from finetune, no ground-truth frame fed in training, 1250 steps
 #                                                                      -> outputs/dna_finetune_open_loop
 #   registration  the registration network, 2000 steps (19-29 min)    -> runs/registration/... (push_cpu's tracker)
@@ -22,8 +25,8 @@ stages=("$@")
 [ ${#stages[@]} -eq 0 ] && stages=(collect dna finetune registration)
 for stage in "${stages[@]}"; do  # every name checked before anything runs
     case $stage in
-        collect|dna|finetune|finetune2|finetune_more_data|finetune_open_loop|registration) ;;
-        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_open_loop or registration" >&2; exit 2 ;;
+        collect|dna|finetune|finetune2|finetune_more_data|finetune_push_data|finetune_open_loop|registration) ;;
+        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_push_data, finetune_open_loop or registration" >&2; exit 2 ;;
     esac
 done
 
@@ -58,6 +61,8 @@ for stage in "${stages[@]}"; do
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune2.yaml ;;
         finetune_more_data) fit finetune_more_data outputs/dna_finetune_more_data/checkpoints/last.ckpt 2500 "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_more_data.yaml ;;
+        finetune_push_data) fit finetune_push_data outputs/dna_finetune_push_data/checkpoints/last.ckpt 1500 "${stack[@]}" \
+            --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_push_data.yaml ;;
         finetune_open_loop) fit finetune_open_loop outputs/dna_finetune_open_loop/checkpoints/last.ckpt 1250 "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_open_loop.yaml ;;
         registration)

@@ -50,7 +50,7 @@ def test_plugins_table_lists_builtins():
     assert result.returncode == 0, result.stderr
     header = result.stdout.splitlines()[0].split()
     assert header == ["group", "name", "target", "distribution", "version", "status"]
-    for name in ("pixel_distance", "registration", "image_mse", "gaussian", "grasp_reflex", "cloth", "cem", "icem", "mppi"):
+    for name in ("pixel_distance", "registration", "image_mse", "gaussian", "grasp_reflex", "cloth", "object_push", "cem", "icem", "mppi"):
         assert f" {name} " in result.stdout
 
 

@@ -489,3 +489,43 @@ def test_second_dna_finetune_starts_from_the_first_and_changes_only_the_track_we
         for key in ("default_root_dir", "logger", "callbacks"):
             cfg["trainer"].pop(key)
     assert first == second
+
+
+def test_push_data_finetune_continues_the_first_on_data_push_and_push_directed():
+    """configs/dna_action_maps_finetune_push_data.yaml, layered after the first fine-tune, starts
+    from the first fine-tune's last.ckpt, trains on data/push plus data/push_directed with
+    collection specs equal to configs/collect/push.yaml's and push_directed.yaml's (the second
+    with the object_push sampler), writes into its own folder and otherwise changes only the
+    learning-rate schedule and the step count, which benchmarks/rebuild_push_stack.sh repeats."""
+    import re
+
+    import yaml
+
+    stack = [*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"]
+    first = print_config(stack)
+    pushes = print_config([*stack, "configs/dna_action_maps_finetune_push_data.yaml"])
+    model = pushes["model"]["init_args"]
+    assert model["init_checkpoint"] == last_checkpoint(first) == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert model["lr"] < first["model"]["init_args"]["lr"] and model["end_lr"] < model["lr"]
+    data = pushes["data"]["init_args"]
+    assert data["data_dir"] == ["data/push", "data/push_directed"]
+    for spec, path in zip(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_directed.yaml"), strict=True):
+        standalone = print_collect_config(path)
+        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
+            assert spec[key] == standalone[key], (path, key)
+    assert data["collection"][1]["sampler"]["name"] == "object_push"
+    assert yaml.safe_load((REPO / "configs/collect/push_directed.yaml").read_text())["output_dir"] == "data/push_directed"
+    assert last_checkpoint(pushes) == "outputs/dna_finetune_push_data/checkpoints/last.ckpt"
+    dirs = [cb["init_args"]["dirpath"] for cb in pushes["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d.startswith("outputs/dna_finetune_push_data/") for d in dirs)
+    script = (REPO / "benchmarks/rebuild_push_stack.sh").read_text()
+    stage = re.search(r"finetune_push_data\) fit finetune_push_data (\S+) (\d+) ", script)
+    assert stage and stage.group(1) == last_checkpoint(pushes) and int(stage.group(2)) == pushes["trainer"]["max_steps"]
+    for cfg in (first, pushes):
+        for key in ("init_checkpoint", "lr", "end_lr", "lr_decay_steps"):
+            cfg["model"]["init_args"].pop(key)
+        for key in ("data_dir", "collection"):
+            cfg["data"]["init_args"].pop(key)
+        for key in ("default_root_dir", "logger", "callbacks", "max_steps", "max_time"):
+            cfg["trainer"].pop(key)
+    assert first == pushes

@@ -192,3 +192,115 @@ def test_apply_reflex_closes_below_the_threshold_for_every_candidate_and_lets_th
         s.apply_reflex(actions[..., :4], state)
     with pytest.raises(ValueError, match=r"state must be \[S\] with the wrist height at index 2"):
         s.apply_reflex(actions, state[:2])
+
+
+# ---------------------------------------------------------------------------------- object_push
+def push_sampler(**kwargs):
+    from vf_lightning.sampling.object_push import ObjectPushSampler
+
+    return ObjectPushSampler(**kwargs)
+
+
+SCENE = {"object_positions": np.array([[0.10, 0.0, 0.02], [0.0, -0.2, 0.02]]), "is_distractor": np.array([False, True])}
+
+
+def test_object_push_is_registered_and_needs_the_scene():
+    from vf_lightning.sampling.object_push import ObjectPushSampler
+
+    sampler = registry.build("samplers", {"name": "object_push"})
+    assert isinstance(sampler, ObjectPushSampler) and sampler.action_dim == 2
+    sampler.reset(0)
+    with pytest.raises(ValueError, match=r"observe\(ground_truth\)"):
+        sampler.act(STATE)
+    with pytest.raises(ValueError, match="object_positions.*got keys \\['gripper'\\]"):
+        sampler.observe({"gripper": STATE})
+    sampler.observe(SCENE)
+    assert sampler.act(STATE).shape == (2,)
+    # planning has no object positions: the first CEM iteration draws the wander Gaussian
+    plans = sampler.sample(50, 6, generator=torch.Generator().manual_seed(0))
+    gaussian = GaussianSampler(std=[0.05, 0.05], low=[-0.05, -0.05], high=[0.05, 0.05])
+    assert torch.equal(plans, gaussian.sample(50, 6, generator=torch.Generator().manual_seed(0)))
+
+
+def test_object_push_pokes_straight_through_the_object_then_reaims():
+    sampler = push_sampler(push_probability=1.0, speed=[0.02, 0.02], max_angle=0.0, overshoot=[0.03, 0.03])
+    sampler.reset(1)
+    sampler.observe(SCENE)  # the distractor at (0, -0.2) is never a target
+    gripper = np.array([0.0, 0.0, 0.02, 0.0, 0.0], dtype=np.float32)
+    actions = []
+    for _ in range(9):  # 0.10 m to the block + 0.03 past it at 0.02 m a step: 7 steps -> 3 decisions
+        actions.append(sampler.act(gripper))
+        assert sampler.pushing
+        sampler.observe({"object_positions": SCENE["object_positions"] + 0.05, "is_distractor": SCENE["is_distractor"]})
+    np.testing.assert_allclose(np.stack(actions), np.tile([0.02, 0.0], (9, 1)), atol=1e-7)
+    # the next decision aims again, at where the block is now (moved by +5 cm in x and y)
+    nxt = sampler.act(gripper)
+    assert sampler.pushing and np.arctan2(nxt[1], nxt[0]) == pytest.approx(np.arctan2(0.05, 0.15), abs=1e-6)
+
+
+def test_object_push_angle_spread_bounds_and_mixture():
+    sampler = push_sampler(push_probability=1.0, max_angle=0.5, low=[-0.04, -0.04], high=[0.04, 0.04])
+    offsets, acts = [], []
+    for seed in range(200):
+        sampler.reset(seed)
+        sampler.observe({"object_positions": np.array([[0.0, 0.15, 0.02]])})
+        a = sampler.act(STATE)
+        acts.append(a)
+        offsets.append(np.arctan2(a[1], a[0]) - np.pi / 2)
+    offsets, acts = np.array(offsets), np.stack(acts)
+    assert acts.min() >= -0.04 and acts.max() <= 0.04
+    assert np.abs(offsets).max() <= 0.5 + 1e-6 and np.abs(offsets).max() > 0.4 and offsets.std() > 0.2
+    half = push_sampler(push_probability=0.5)
+    pushing = []
+    for seed in range(300):
+        half.reset(seed)
+        half.observe(SCENE)
+        half.act(STATE)
+        pushing.append(half.pushing)
+    assert 0.4 < np.mean(pushing) < 0.6
+
+
+def test_object_push_with_zero_probability_is_the_gaussian_sampler():
+    kwargs = {"std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]}
+    a, b = GaussianSampler(**kwargs), push_sampler(push_probability=0.0, **kwargs)
+    a.reset(7)
+    b.reset(7)
+    b.observe(SCENE)
+    np.testing.assert_array_equal(np.stack([a.act(STATE) for _ in range(12)]), np.stack([b.act(STATE) for _ in range(12)]))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"push_probability": 1.5}, "push_probability must be a number in \\[0, 1\\], got 1.5"),
+        ({"speed": [0.05, 0.02]}, "speed must be \\[low, high\\].*got \\[0.05, 0.02\\]"),
+        ({"speed": [0.0, 0.0]}, "speed must allow a positive speed"),
+        ({"overshoot": [-0.01, 0.02]}, "overshoot must be \\[low, high\\] with 0.0 <= low"),
+        ({"overshoot": 0.02}, "overshoot must be two numbers"),
+        ({"max_angle": 4.0}, "max_angle must be in \\[0, pi\\] radians, got 4.0"),
+        ({"xy_indices": [0, 0]}, "xy_indices must be two different action dimensions in 0..1, got \\[0, 0\\]"),
+        ({"state_xy_indices": [0]}, "state_xy_indices must be two different state entries"),
+    ],
+)
+def test_object_push_bad_input(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        push_sampler(**kwargs)
+
+
+@pytest.mark.render
+def test_object_push_moves_the_blocks_more_than_gaussian_play_in_the_real_tabletop():
+    """Collection calls observe before every act: in the MuJoCo scene the pokes reach the blocks."""
+    from vf_lightning.data.collect import collect_trajectory, make_env
+    from vf_lightning.envs.config import TabletopConfig
+
+    env = make_env(TabletopConfig(num_objects=2, image_height=24, image_width=32, action_space="xy"))
+    bounds = {"std": [0.05, 0.05], "action_repeat": 3, "low": [-0.05, -0.05], "high": [0.05, 0.05]}
+    moved = {}
+    for name, sampler in {"gaussian": GaussianSampler(**bounds), "object_push": push_sampler(push_probability=1.0, **bounds)}.items():
+        shares = []
+        for index in range(4):
+            trajectory = collect_trajectory(env, sampler, 16, index, seed=0)
+            xy = trajectory.ground_truth["object_positions"][:, :, :2]
+            shares.append((np.linalg.norm(np.diff(xy, axis=0), axis=-1) > 0.002).mean())
+        moved[name] = float(np.mean(shares))
+    assert moved["object_push"] > 2 * moved["gaussian"] and moved["object_push"] > 0.1, moved

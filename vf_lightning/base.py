@@ -15,7 +15,7 @@ Conventions used by all three:
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -91,6 +91,12 @@ class Sampler(ABC):
     @abstractmethod
     def reset(self, seed: int | None = None) -> None:
         """Start a new trajectory (collection) with its own random stream."""
+
+    def observe(self, ground_truth: Mapping[str, np.ndarray]) -> None:  # noqa: B027 (optional hook)
+        """Data collection calls this before every :meth:`act` with the simulator's ground
+        truth of the current state (``GroundTruth.as_dict()``: ``object_positions`` etc.).
+        Samplers that steer toward objects use it; the default ignores it, and planning never
+        calls it."""
 
     @abstractmethod
     def act(self, state: np.ndarray) -> np.ndarray:

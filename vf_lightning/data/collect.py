@@ -1,8 +1,9 @@
 """``python -m vf_lightning collect``: unsupervised play data from a sampler in the tabletop.
 
 The robot executes actions from a registered sampler (``gaussian``, ``grasp_reflex``,
-``cloth`` or a plugin), with no reward and no human (paper §3, "Unsupervised data
-collection"); every trajectory of ``T`` frames is written to an HDF5 shard
+``cloth``, ``object_push`` or a plugin), with no reward and no human (paper §3, "Unsupervised
+data collection"); before every action the sampler is shown the simulator's ground truth
+(``Sampler.observe``; ``object_push`` aims its pokes with it, the others ignore it); every trajectory of ``T`` frames is written to an HDF5 shard
 (:mod:`vf_lightning.data.store`).
 
 Seeds: trajectory ``i`` uses ``numpy.random.SeedSequence(seed, spawn_key=(i,))`` -- the i-th
@@ -180,7 +181,8 @@ def collect_trajectory(env, sampler, length: int, index: int, seed: int) -> Traj
 
     Args:
         env: tabletop environment.
-        sampler: a :class:`vf_lightning.base.Sampler`; ``act(state)`` gives each action.
+        sampler: a :class:`vf_lightning.base.Sampler`; ``observe(ground_truth)`` then
+            ``act(state)`` give each action.
         length: frames ``T``.
         index: global trajectory index (selects the seeds).
         seed: root seed of the collection.
@@ -200,6 +202,7 @@ def collect_trajectory(env, sampler, length: int, index: int, seed: int) -> Traj
         truth.append(_ground_truth(env))
         if t == length - 1:
             break
+        sampler.observe(truth[-1])
         action = np.asarray(sampler.act(state), dtype=np.float32)
         actions.append(action)
         timestep = env.step(action)
