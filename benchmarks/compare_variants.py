@@ -2,7 +2,9 @@
 
 Each ``--row LABEL=OUTPUT_DIR:ROW`` is one variant (another checkpoint, another planner
 setting). Prints each variant's successes next to the mean of the others, how many variants
-solve each task, and the mean over variants: the reference a newcomer should be judged
+solve each task, the mean over variants, and how far each variant's model moved the
+designated pixel in the planner's samples (a cautious model leaves the cost flat, an
+overconfident one promises pushes that do not happen): the reference a newcomer should be judged
 against when the default was itself picked for its row (`vf_lightning.evaluation.paired.compare_many`).
 
     python benchmarks/compare_variants.py \
@@ -25,6 +27,8 @@ def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--row", action="append", default=[], metavar="LABEL=OUTPUT_DIR:ROW", help="one variant; repeat (at least 2)")
     ap.add_argument("--tasks", default=None, help="only these task indices, 'a:b' (default: every common task)")
+    ap.add_argument("--still_px", type=float, default=1.0,
+                    help="a replan whose samples move the designated pixel less than this (px) counts as still (default 1)")
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
     try:
@@ -42,13 +46,17 @@ def main(argv: list[str]) -> int:
                 raise ValueError(f"--tasks {args.tasks!r}: expected 'a:b' with whole numbers a < b")
             keep = range(int(lo), int(hi))
             rows = {k: {i: r for i, r in v.items() if i in keep} for k, v in rows.items()}
-        stats = paired.compare_many(rows)
+        stats = paired.compare_many(rows, still_px=args.still_px)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))
     n = stats["num_tasks"]
-    print(f"| variant ({n} common tasks) | successes | mean of the others |\n|---|---|---|")
+    print(f"| variant ({n} common tasks) | successes | mean of the others | replans with no sample moving the pixel {args.still_px:g} px | largest predicted motion per replan (px) |")
+    print("|---|---|---|---|---|")
     for label, c in stats["successes"].items():
-        print(f"| {label} | {c} ({100 * c / n:.0f} %) | {stats['others_mean'][label]:.1f} |")
+        motion = stats["predicted_motion"][label]
+        still = f"{100 * motion['still_share']:.0f} %" if motion else "–"
+        largest = f"{motion['max_motion_mean']:.1f}" if motion else "–"
+        print(f"| {label} | {c} ({100 * c / n:.0f} %) | {stats['others_mean'][label]:.1f} | {still} | {largest} |")
     print(f"\nMean over {len(rows)} variants: {stats['mean_successes']:.1f} ± {stats['mean_successes_se']:.1f} of {n}.")
     print("Variants solving each task: " + "".join(str(k) if k < 10 else "+" for k in stats["solved_by"]))
     print("Tasks solved by exactly k variants: " + ", ".join(f"{k}: {c}" for k, c in enumerate(stats["solved_by_histogram"])))

@@ -112,22 +112,44 @@ def test_compare_many_counts_per_task_solves_and_the_others_mean_on_common_tasks
     assert stats["others_mean"] == {"lucky": 1.5, "b": 2.5, "c": 2.0}
     assert stats["solved_by"] == [3, 1, 1, 1] and stats["solved_by_histogram"] == [0, 3, 0, 1]
     assert stats["mean_successes"] == pytest.approx(2.0) and stats["mean_successes_se"] == pytest.approx(1 / math.sqrt(3))
+    assert stats["predicted_motion"] == {"lucky": None, "b": None, "c": None}  # no max_pixel_motion in the traces
     with pytest.raises(ValueError, match="at least 2 variants"):
         paired.compare_many({"one": rows["b"]})
     with pytest.raises(ValueError, match="share no finished task"):
         paired.compare_many({"a": {0: _result(0, True, 0.1, 0.0)}, "b": {1: _result(1, True, 0.1, 0.0)}})
 
 
+def test_predicted_motion_counts_still_replans_over_every_trace_step():
+    results = [
+        {"trace": [{"max_pixel_motion": 0.2}, {"max_pixel_motion": 3.0}]},
+        {"trace": [{"max_pixel_motion": 0.99}, {"max_pixel_motion": 1.0}, {"distance": 0.1}]},  # an entry without motion
+        {"success": True},  # no trace: the simulator's rows
+    ]
+    motion = paired.predicted_motion(results)
+    assert motion["replans"] == 4 and motion["still_share"] == pytest.approx(0.5)
+    assert motion["max_motion_mean"] == pytest.approx((0.2 + 3.0 + 0.99 + 1.0) / 4)
+    assert paired.predicted_motion(results, still_px=5.0)["still_share"] == 1.0
+    assert paired.predicted_motion([{"trace": []}, {}]) is None
+    with pytest.raises(ValueError, match="still_px must be a finite number > 0, got 0"):
+        paired.predicted_motion(results, still_px=0)
+
+
 def test_compare_variants_cli(tmp_path):
     for name, solved in (("x", {0, 1}), ("y", {1}), ("z", set())):
-        _write_row(tmp_path / name / "tasks" / "gt", [_result(i, i in solved, 0.1, 0.02 if i in solved else 0.1) for i in range(3)])
+        results = [_result(i, i in solved, 0.1, 0.02 if i in solved else 0.1) for i in range(3)]
+        if name == "y":  # a learned row's trace: tasks 0-1 have one still replan of their two
+            for r in results:
+                r["trace"] = [{"distance": 0.1, "max_pixel_motion": 0.5}, {"distance": 0.1, "max_pixel_motion": 4.5}]
+        _write_row(tmp_path / name / "tasks" / "gt", results)
     out = tmp_path / "variants.json"
     cmd = [sys.executable, "benchmarks/compare_variants.py", *[a for n in "xyz" for a in ("--row", f"{n}={tmp_path / n}:gt")], "--tasks", "0:2", "--output", str(out)]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "| x | 2 (100 %) | 0.5 |" in proc.stdout and "Variants solving each task: 12" in proc.stdout
+    assert "| x | 2 (100 %) | 0.5 | – | – |" in proc.stdout and "Variants solving each task: 12" in proc.stdout
+    assert "| y | 1 (50 %) | 1.0 | 50 % | 2.5 |" in proc.stdout
     stats = json.loads(out.read_text())
     assert stats["tasks"] == [0, 1] and stats["successes"] == {"x": 2, "y": 1, "z": 0}
+    assert stats["predicted_motion"]["y"] == {"replans": 4, "still_share": 0.5, "max_motion_mean": 2.5}
     twice = subprocess.run([*cmd[:4], *cmd[2:4]], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert twice.returncode == 2 and "given twice" in twice.stderr
     bad = subprocess.run([*cmd[:2], "--row", f"{tmp_path / 'x'}:gt", "--row", "y=nowhere:gt"], cwd=REPO, capture_output=True, text=True, timeout=120)

@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
-__all__ = ["compare_many", "compare_rows", "load_row", "markdown", "parse_row_spec", "sign_test_p"]
+__all__ = ["compare_many", "compare_rows", "load_row", "markdown", "parse_row_spec", "predicted_motion", "sign_test_p"]
 
 
 def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
@@ -107,7 +107,33 @@ def compare_rows(
     }
 
 
-def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]]) -> dict[str, Any]:
+def predicted_motion(results: Sequence[Mapping[str, Any]], still_px: float = 1.0) -> dict[str, Any] | None:
+    """How far the model moved the designated pixel in the planner's samples, over a row's replans.
+
+    From each task's per-replan ``trace`` entry ``max_pixel_motion`` (the largest predicted
+    motion of a designated pixel over the replan's samples, px): ``replans``, the share of
+    replans in which no sample moves it ``still_px`` or more (``still_share``: the cost is
+    flat there, and the planner wanders) and the mean largest motion (``max_motion_mean``).
+    ``None`` when no result has such a trace (rows of the simulator or of older runs).
+    """
+    if not (math.isfinite(still_px) and still_px > 0):
+        raise ValueError(f"still_px must be a finite number > 0, got {still_px!r}")
+    motions = [
+        float(step["max_pixel_motion"])
+        for r in results
+        for step in (r.get("trace") or [])
+        if step.get("max_pixel_motion") is not None
+    ]
+    if not motions:
+        return None
+    return {
+        "replans": len(motions),
+        "still_share": sum(m < still_px for m in motions) / len(motions),
+        "max_motion_mean": sum(motions) / len(motions),
+    }
+
+
+def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], still_px: float = 1.0) -> dict[str, Any]:
     """Several variants of one row (label -> task index -> result) on their common tasks.
 
     Where one variant was chosen because its row was the best, comparing each newcomer with it
@@ -115,7 +141,9 @@ def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]]) -> dict[st
     finished: each variant's successes and the mean of the others' (``others_mean``); how many
     variants solve each task (``solved_by``, in task order) and its histogram
     (``solved_by_histogram[k]``: tasks solved by exactly ``k`` variants); the mean over all
-    variants with its standard error over variants (``mean_successes``, ``mean_successes_se``).
+    variants with its standard error over variants (``mean_successes``, ``mean_successes_se``);
+    and each variant's :func:`predicted_motion` over those tasks (``predicted_motion``, ``None``
+    for a variant without traces), which tells a cautious model from an overconfident one.
 
     Raises:
         ValueError: fewer than two variants, or no finished task common to all.
@@ -139,6 +167,7 @@ def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]]) -> dict[st
         "mean_successes_se": se,
         "solved_by": per_task,
         "solved_by_histogram": [per_task.count(k) for k in range(len(rows) + 1)],
+        "predicted_motion": {label: predicted_motion([r[i] for i in common], still_px) for label, r in rows.items()},
     }
 
 
