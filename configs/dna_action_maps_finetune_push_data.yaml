@@ -14,6 +14,11 @@
 # moves in 36 % of the steps (data/push_directed: 48 %), so with this mix about 1.5x as many of the
 # steps a batch trains on are pushes, and they are aimed ones: central, off-centre (the block
 # turns) and near misses. Five times the Gaussian data (session 31) added scenes, not contact.
+# Measured (session 35, 35 min on 2 cores): push_cpu.yaml's ground-truth row, all 50 tasks, 16
+# against the first fine-tune's 21 (paired -10 +- 6.5 points, p 0.23). Wrong-way pushes 8 -> 2,
+# untouched tasks 17 -> 24: in 55 % of the replans no sample is predicted to move the block
+# (first fine-tune 37 %). The replay probe's predicted progress of the oracle's pushes fell
+# (+3.40 -> +2.52 of +5.52 px). push_cpu.yaml keeps the first fine-tune.
 trainer:
   max_steps: 1500
   max_time: "00:01:00:00"
