@@ -2,9 +2,9 @@
 
 The robot executes actions from a registered sampler (``gaussian``, ``grasp_reflex``,
 ``cloth``, ``object_push`` or a plugin), with no reward and no human (paper §3, "Unsupervised
-data collection"); before every action the sampler is shown the simulator's ground truth
-(``Sampler.observe``; ``object_push`` aims its pokes with it, the others ignore it); every trajectory of ``T`` frames is written to an HDF5 shard
-(:mod:`vf_lightning.data.store`).
+data collection"). Before every action the sampler is shown the simulator's ground truth
+(``Sampler.observe``: ``object_push`` aims its pokes with it, the others ignore it). Every
+trajectory of ``T`` frames is written to an HDF5 shard (:mod:`vf_lightning.data.store`).
 
 Seeds: trajectory ``i`` uses ``numpy.random.SeedSequence(seed, spawn_key=(i,))`` -- the i-th
 child of ``SeedSequence(seed).spawn(...)`` -- and draws ``(env_seed, sampler_seed)`` from it.
