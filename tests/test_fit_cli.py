@@ -400,6 +400,14 @@ def print_collect_config(path: str) -> dict:
     return out
 
 
+def assert_collections_match(specs: list, paths: tuple[str, ...]) -> None:
+    """Each data_dir's collection spec collects what its standalone ``collect --config`` file does."""
+    for spec, path in zip(specs, paths, strict=True):
+        standalone = print_collect_config(path)
+        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
+            assert spec[key] == standalone[key], (path, key)
+
+
 def test_more_data_finetune_continues_the_first_on_data_push_and_push_seed1():
     """configs/dna_action_maps_finetune_more_data.yaml, layered after the first fine-tune, starts
     from the first fine-tune's last.ckpt, trains on data/push plus data/push_seed1 with one
@@ -417,10 +425,7 @@ def test_more_data_finetune_continues_the_first_on_data_push_and_push_seed1():
     assert model["lr"] < first["model"]["init_args"]["lr"] and model["end_lr"] < model["lr"]
     data = more["data"]["init_args"]
     assert data["data_dir"] == ["data/push", "data/push_seed1"]
-    for spec, path in zip(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_seed1.yaml"), strict=True):
-        standalone = print_collect_config(path)
-        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
-            assert spec[key] == standalone[key], (path, key)
+    assert_collections_match(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_seed1.yaml"))
     assert [s["seed"] for s in data["collection"]] == [0, 1]
     assert yaml.safe_load((REPO / "configs/collect/push_seed1.yaml").read_text())["output_dir"] == "data/push_seed1"
     assert last_checkpoint(more) == "outputs/dna_finetune_more_data/checkpoints/last.ckpt"
@@ -509,10 +514,7 @@ def test_push_data_finetune_continues_the_first_on_data_push_and_push_directed()
     assert model["lr"] < first["model"]["init_args"]["lr"] and model["end_lr"] < model["lr"]
     data = pushes["data"]["init_args"]
     assert data["data_dir"] == ["data/push", "data/push_directed"]
-    for spec, path in zip(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_directed.yaml"), strict=True):
-        standalone = print_collect_config(path)
-        for key in ("env", "sampler", "num_trajectories", "trajectory_length", "trajectories_per_shard", "seed"):
-            assert spec[key] == standalone[key], (path, key)
+    assert_collections_match(data["collection"], ("configs/collect/push.yaml", "configs/collect/push_directed.yaml"))
     assert data["collection"][1]["sampler"]["name"] == "object_push"
     assert yaml.safe_load((REPO / "configs/collect/push_directed.yaml").read_text())["output_dir"] == "data/push_directed"
     assert last_checkpoint(pushes) == "outputs/dna_finetune_push_data/checkpoints/last.ckpt"
