@@ -6,6 +6,13 @@ same way (`vf_lightning.evaluation.paired`). Reads task JSONs only; no model run
 
     python benchmarks/compare_rows.py --a outputs/benchmark/push_cpu_s17_icem:registration \
         --b outputs/benchmark/push_cpu_s19_tie:registration --output benchmarks/results/paired.json
+
+Several planner streams: repeat ``--a`` and ``--b``, once per stream, in the same order (the
+k-th ``--a`` is paired with the k-th ``--b``); the gap is then the mean over streams, with the
+task as the unit (`paired.compare_streams`):
+
+    python benchmarks/compare_rows.py --a GT_DIR:ground_truth_registration --a GT_DIR1:ground_truth_seed1 \
+        --b REG_DIR:registration --b REG_DIR1:registration --labels ground_truth,registration
 """
 
 from __future__ import annotations
@@ -20,24 +27,34 @@ from vf_lightning.evaluation import paired
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--a", required=True, help="baseline side, OUTPUT_DIR:ROW")
-    ap.add_argument("--b", required=True, help="compared side, OUTPUT_DIR:ROW")
+    ap.add_argument("--a", required=True, action="append", help="baseline side, OUTPUT_DIR:ROW; once per planner stream")
+    ap.add_argument("--b", required=True, action="append", help="compared side, OUTPUT_DIR:ROW; once per planner stream")
     ap.add_argument("--labels", default=None, help="two comma-separated column names for the table (default: the specs)")
     ap.add_argument("--outcome_tolerance", type=float, default=0.01, help="m; as suite.outcome_tolerance")
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
-    try:
-        (dir_a, row_a), (dir_b, row_b) = paired.parse_row_spec(args.a, "--a"), paired.parse_row_spec(args.b, "--b")
-        stats = paired.compare_rows(paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b), args.outcome_tolerance)
-    except (ValueError, FileNotFoundError) as exc:
-        ap.error(str(exc))
-    labels = args.labels.split(",") if args.labels else [args.a, args.b]
+    if len(args.a) != len(args.b):
+        ap.error(f"--a and --b pair stream by stream: got {len(args.a)} --a ({args.a}) and {len(args.b)} --b ({args.b})")
+    labels = args.labels.split(",") if args.labels else [" + ".join(args.a), " + ".join(args.b)]
     if len(labels) != 2:
         ap.error(f"--labels needs two comma-separated names, got {args.labels!r}")
-    print(paired.markdown(stats, *labels))
+    try:
+        rows = []
+        for spec_a, spec_b in zip(args.a, args.b):
+            (dir_a, row_a), (dir_b, row_b) = paired.parse_row_spec(spec_a, "--a"), paired.parse_row_spec(spec_b, "--b")
+            rows.append((paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b)))
+        if len(rows) == 1:
+            stats = paired.compare_rows(*rows[0], args.outcome_tolerance)
+        else:
+            stats = paired.compare_streams(rows, args.outcome_tolerance)
+    except (ValueError, FileNotFoundError) as exc:
+        ap.error(str(exc))
+    single = len(rows) == 1
+    print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels))
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(json.dumps({"a": args.a, "b": args.b, **stats}, indent=1) + "\n")
+        sides = {"a": args.a[0], "b": args.b[0]} if single else {"a": args.a, "b": args.b}
+        Path(args.output).write_text(json.dumps({**sides, **stats}, indent=1) + "\n")
     return 0
 
 

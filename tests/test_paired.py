@@ -101,6 +101,48 @@ def test_compare_rows_cli_on_two_output_folders(tmp_path):
     assert "Traceback" not in bad.stderr
 
 
+def _row(solved: set[int], n: int) -> dict[int, dict]:
+    return {i: _result(i, i in solved, 0.1, 0.02 if i in solved else 0.1) for i in range(n)}
+
+
+def test_compare_streams_takes_the_task_as_the_unit_and_keeps_each_stream():
+    # stream 0: b solves 1 and 2, a solves 0; stream 1: a and b both solve 0, b solves 2 as well.
+    pairs = [(_row({0}, 4), _row({1, 2}, 4)), (_row({0}, 5), _row({0, 2}, 4))]  # task 4: a only in stream 1
+    stats = paired.compare_streams(pairs)
+    assert stats["tasks"] == [0, 1, 2, 3] and stats["num_streams"] == 2 and stats["num_episodes"] == 8
+    assert stats["a_successes"] == 2 and stats["b_successes"] == 4
+    # per task, mean over streams of b - a: task 0 (-1 + 0)/2, task 1 (1 + 0)/2, task 2 1, task 3 0
+    per_task = [-0.5, 0.5, 1.0, 0.0]
+    mean = sum(per_task) / 4
+    se = math.sqrt(sum((x - mean) ** 2 for x in per_task) / 3) / 2
+    assert stats["success_difference"] == pytest.approx(mean) and stats["success_difference_se"] == pytest.approx(se)
+    assert (stats["tasks_b_ahead"], stats["tasks_a_ahead"]) == (2, 1)
+    assert stats["sign_test_p"] == pytest.approx(paired.sign_test_p(2, 1))
+    assert [s["b_only"] for s in stats["streams"]] == [[1, 2], [2]] and stats["streams"][0]["a_only"] == [0]
+    table = paired.markdown_streams(stats, "gt", "reg")
+    assert "| stream 1 | 1 | 2 | +25.0 ± 25.0 |" in table
+    assert "| all 2 streams (8 episodes) | 2 (25.0 %) | 4 (50.0 %) | **+25.0 ± 32.3** |" in table
+    with pytest.raises(ValueError, match="at least one"):
+        paired.compare_streams([])
+    with pytest.raises(ValueError, match=r"common to every row of every stream.*\(2, 2\), \(1, 1\)"):
+        paired.compare_streams([(_row({0}, 2), _row({0}, 2)), ({5: _result(5, True, 0.1, 0.0)}, {5: _result(5, True, 0.1, 0.0)})])
+
+
+def test_compare_rows_cli_pairs_repeated_sides_stream_by_stream(tmp_path):
+    for name, solved in (("a0", {0}), ("a1", {0}), ("b0", {1, 2}), ("b1", {0, 2})):
+        _write_row(tmp_path / name / "tasks" / "row", list(_row(solved, 4).values()))
+    out = tmp_path / "streams.json"
+    cmd = [sys.executable, "benchmarks/compare_rows.py", "--a", f"{tmp_path / 'a0'}:row", "--a", f"{tmp_path / 'a1'}:row",
+           "--b", f"{tmp_path / 'b0'}:row", "--b", f"{tmp_path / 'b1'}:row", "--labels", "gt,reg", "--output", str(out)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "| stream 0 | 1 | 2 | +25.0 ± 47.9 |" in proc.stdout and "all 2 streams (8 episodes)" in proc.stdout
+    stats = json.loads(out.read_text())
+    assert stats["a"] == [f"{tmp_path / 'a0'}:row", f"{tmp_path / 'a1'}:row"] and stats["success_difference"] == pytest.approx(0.25)
+    uneven = subprocess.run(cmd[:-6] + ["--labels", "gt,reg"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert uneven.returncode == 2 and "got 2 --a" in uneven.stderr and "1 --b" in uneven.stderr
+
+
 def test_compare_many_counts_per_task_solves_and_the_others_mean_on_common_tasks():
     rows = {
         "lucky": {i: _result(i, i < 3, 0.1, 0.02) for i in range(4)},

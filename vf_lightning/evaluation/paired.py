@@ -11,6 +11,8 @@ discordant pairs (``a_only``, ``b_only``); the paired success difference ``b - a
 standard error of the mean of the per-task differences (+1, 0, -1; ddof 1); the exact two-sided
 sign-test (McNemar) p-value on the discordant pairs; the mean paired improvement difference
 (m); and the transition counts between :data:`~vf_lightning.evaluation.benchmark.OUTCOMES`.
+:func:`compare_streams` does the same over several planner streams of both rows, with the
+task as the unit, and :func:`compare_many` compares several variants of one row.
 """
 
 from __future__ import annotations
@@ -23,7 +25,17 @@ from typing import Any
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
-__all__ = ["compare_many", "compare_rows", "load_row", "markdown", "parse_row_spec", "predicted_motion", "sign_test_p"]
+__all__ = [
+    "compare_many",
+    "compare_rows",
+    "compare_streams",
+    "load_row",
+    "markdown",
+    "markdown_streams",
+    "parse_row_spec",
+    "predicted_motion",
+    "sign_test_p",
+]
 
 
 def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
@@ -105,6 +117,77 @@ def compare_rows(
         "improvement_difference_se": gain_se,
         "transitions": {k: v for k, v in transitions.items() if v},
     }
+
+
+def compare_streams(
+    pairs: Sequence[tuple[Mapping[int, Mapping[str, Any]], Mapping[int, Mapping[str, Any]]]],
+    outcome_tolerance: float = 0.01,
+) -> dict[str, Any]:
+    """Paired statistics of rows ``a`` and ``b`` over several planner streams.
+
+    ``pairs[s]`` is ``(a, b)`` run with planner stream ``s`` (``planner.seed_offset``): the
+    same tasks and checkpoints, another random stream of the planner. One stream's paired
+    difference carries the planner's sampling noise (on the push suite it moves a quarter of
+    the outcomes), so the gap between two rows is measured here as the mean over streams.
+
+    The unit is the task, not the episode: episodes of one task under two streams share the
+    scene and the goal, so they are not independent. Each task's difference is the mean over
+    streams of ``b - a`` (success 1/0); ``success_difference`` is its mean over the tasks every
+    row of every stream finished, ``success_difference_se`` its standard error over tasks
+    (ddof 1), and ``sign_test_p`` the sign test on the tasks whose mean difference is nonzero.
+    Also: the successes of each side summed over streams (``a_successes``, ``b_successes``, of
+    ``num_episodes``), and each stream's own :func:`compare_rows` statistics (``streams``).
+
+    Raises:
+        ValueError: no pair, or no finished task common to every row of every stream.
+    """
+    if not pairs:
+        raise ValueError("compare_streams needs at least one (a, b) pair of rows")
+    common = sorted(set.intersection(*(set(a) & set(b) for a, b in pairs)))
+    if not common:
+        sizes = [(len(a), len(b)) for a, b in pairs]
+        raise ValueError(f"no finished task is common to every row of every stream (tasks per (a, b) pair: {sizes})")
+    streams = [compare_rows({i: a[i] for i in common}, {i: b[i] for i in common}, outcome_tolerance) for a, b in pairs]
+    per_task = [
+        sum(float(bool(b[i]["success"])) - float(bool(a[i]["success"])) for a, b in pairs) / len(pairs) for i in common
+    ]
+    d, se = _mean_se(per_task)
+    wins, losses = sum(x > 0 for x in per_task), sum(x < 0 for x in per_task)
+    return {
+        "tasks": common,
+        "num_tasks": len(common),
+        "num_streams": len(pairs),
+        "num_episodes": len(common) * len(pairs),
+        "a_successes": sum(s["a_successes"] for s in streams),
+        "b_successes": sum(s["b_successes"] for s in streams),
+        "success_difference": d,
+        "success_difference_se": se,
+        "tasks_b_ahead": wins,
+        "tasks_a_ahead": losses,
+        "sign_test_p": sign_test_p(wins, losses),
+        "streams": streams,
+    }
+
+
+def markdown_streams(stats: Mapping[str, Any], a_label: str, b_label: str) -> str:
+    """:func:`compare_streams` as a Markdown table: one line per stream and the mean over streams."""
+    n = stats["num_tasks"]
+    lines = [f"| {n} tasks | {a_label} | {b_label} | {b_label} - {a_label} (points, paired) |", "|---|---|---|---|"]
+    for k, s in enumerate(stats["streams"]):
+        lines.append(
+            f"| stream {k} | {s['a_successes']} | {s['b_successes']} | "
+            f"{100 * s['success_difference']:+.1f} ± {100 * s['success_difference_se']:.1f} |"
+        )
+    e = stats["num_episodes"]
+    lines += [
+        f"| all {stats['num_streams']} streams ({e} episodes) | {stats['a_successes']} ({100 * stats['a_successes'] / e:.1f} %) | "
+        f"{stats['b_successes']} ({100 * stats['b_successes'] / e:.1f} %) | "
+        f"**{100 * stats['success_difference']:+.1f} ± {100 * stats['success_difference_se']:.1f}** |",
+        "",
+        f"Standard error over tasks of each task's mean difference over streams; {stats['tasks_b_ahead']} tasks favour "
+        f"{b_label}, {stats['tasks_a_ahead']} favour {a_label}, sign test p = {stats['sign_test_p']:.3g}.",
+    ]
+    return "\n".join(lines) + "\n"
 
 
 def predicted_motion(results: Sequence[Mapping[str, Any]], still_px: float = 1.0) -> dict[str, Any] | None:
