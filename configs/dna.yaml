@@ -23,13 +23,13 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: outputs/dna
+      save_dir: ${trainer.default_root_dir}
       name: tensorboard
       default_hp_metric: false
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # the best val/psnr
       init_args:
-        dirpath: outputs/dna/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: best-{step}
         monitor: val/psnr
         mode: max
@@ -38,7 +38,7 @@ trainer:
     # 2.6 refreshes last.ckpt only when its callback saves, so the best one cannot do it).
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        dirpath: outputs/dna/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

@@ -14,34 +14,7 @@ trainer:
   max_steps: 2500
   max_time: "00:01:30:00"
   default_root_dir: outputs/dna_finetune
-  logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
-    init_args:
-      save_dir: outputs/dna_finetune
-      name: tensorboard
-      default_hp_metric: false
-  callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
-      init_args:
-        dirpath: outputs/dna_finetune/checkpoints
-        filename: step-{step}
-        save_top_k: -1
-        every_n_train_steps: 250
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
-      init_args:
-        dirpath: outputs/dna_finetune/checkpoints
-        filename: latest-{step}
-        save_top_k: 1
-        save_last: true
-        every_n_train_steps: 50
-    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
-      init_args:
-        logging_interval: step
-    - class_path: vf_lightning.logging.video.PredictionVideoLogger
-      init_args:
-        every_n_epochs: 2
-        num_sequences: 4
-        fps: 4
+  # logger and callbacks: the earlier configs', all writing under default_root_dir
 model:
   init_args:
     init_checkpoint: outputs/dna_action_maps/checkpoints/last.ckpt

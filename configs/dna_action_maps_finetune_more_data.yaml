@@ -24,22 +24,17 @@ trainer:
   max_steps: 2500
   max_time: "00:01:30:00"
   default_root_dir: outputs/dna_finetune_more_data
-  logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
-    init_args:
-      save_dir: outputs/dna_finetune_more_data
-      name: tensorboard
-      default_hp_metric: false
+  # logger: the earlier configs', writing under default_root_dir
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
       init_args:
-        dirpath: outputs/dna_finetune_more_data/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: step-{step}
         save_top_k: -1
         every_n_train_steps: 500
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
       init_args:
-        dirpath: outputs/dna_finetune_more_data/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

@@ -7,38 +7,11 @@
 # outputs/sna_s16_2600.ckpt, so the two rows of configs/benchmark/multiobj_cpu.yaml differ in
 # the one thing the paper compares: DNA composites the transformed images only, without the
 # untransformed previous frame and the first-frame skip connection (so an occluded object must
-# be carried by the flows). The output folder is outputs/dna_action_maps; the callbacks are
-# restated because a YAML list replaces the earlier one whole.
+# be carried by the flows). The output folder is outputs/dna_action_maps; the logger and the
+# checkpoints follow it (they write under ${trainer.default_root_dir}, docs/DESIGN.md "CLI").
 trainer:
   default_root_dir: outputs/dna_action_maps
-  logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
-    init_args:
-      save_dir: outputs/dna_action_maps
-      name: tensorboard
-      default_hp_metric: false
-  callbacks:
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
-      init_args:
-        dirpath: outputs/dna_action_maps/checkpoints
-        filename: step-{step}
-        save_top_k: -1
-        every_n_train_steps: 250
-    - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
-      init_args:
-        dirpath: outputs/dna_action_maps/checkpoints
-        filename: latest-{step}
-        save_top_k: 1
-        save_last: true
-        every_n_train_steps: 50
-    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
-      init_args:
-        logging_interval: step
-    - class_path: vf_lightning.logging.video.PredictionVideoLogger
-      init_args:
-        every_n_epochs: 2
-        num_sequences: 4
-        fps: 4
+  # logger and callbacks: the earlier configs', all writing under default_root_dir
 model:
   init_args:
     net:

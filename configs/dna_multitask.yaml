@@ -26,19 +26,19 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: outputs/dna_multitask
+      save_dir: ${trainer.default_root_dir}
       name: tensorboard
       default_hp_metric: false
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
       init_args:
-        dirpath: outputs/dna_multitask/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: step-{step}
         save_top_k: -1
         every_n_train_steps: 500
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
       init_args:
-        dirpath: outputs/dna_multitask/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

@@ -95,7 +95,7 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: runs/registration
+      save_dir: ${trainer.default_root_dir}
       name: tensorboard
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint

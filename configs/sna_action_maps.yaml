@@ -38,22 +38,17 @@ trainer:
   max_steps: 2500
   max_time: "00:03:00:00"
   default_root_dir: outputs/sna_action_maps
-  logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
-    init_args:
-      save_dir: outputs/sna_action_maps
-      name: tensorboard
-      default_hp_metric: false
+  # logger: the earlier configs', writing under default_root_dir
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
       init_args:
-        dirpath: outputs/sna_action_maps/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: step-{step}
         save_top_k: -1
         every_n_train_steps: 250
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
       init_args:
-        dirpath: outputs/sna_action_maps/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

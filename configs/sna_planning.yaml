@@ -27,22 +27,17 @@ trainer:
   val_check_interval: 500
   limit_val_batches: 10
   default_root_dir: outputs/sna_planning
-  logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
-    init_args:
-      save_dir: outputs/sna_planning
-      name: tensorboard
-      default_hp_metric: false
+  # logger: the earlier configs', writing under default_root_dir
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
       init_args:
-        dirpath: outputs/sna_planning/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: step-{step}
         save_top_k: -1
         every_n_train_steps: 500
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
       init_args:
-        dirpath: outputs/sna_planning/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

@@ -30,20 +30,20 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: ${oc.env:OUT,outputs/sna_gpu}
+      save_dir: ${trainer.default_root_dir}
       name: tb
       default_hp_metric: false
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # snapshots for picking
       init_args:
-        dirpath: ${oc.env:OUT,outputs/sna_gpu}/snapshots
+        dirpath: ${trainer.default_root_dir}/snapshots
         filename: step-{step}
         save_top_k: -1
         every_n_train_steps: 1000
         save_weights_only: true
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint   # last.ckpt for --ckpt_path last
       init_args:
-        dirpath: ${oc.env:OUT,outputs/sna_gpu}/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         filename: latest-{step}
         save_top_k: 1
         save_last: true

@@ -20,11 +20,11 @@ CONFIG = Path(__file__).parent / "configs" / "sna_tiny.yaml"
 REPO = Path(__file__).resolve().parents[1]
 
 
-def print_config(configs: list[str], env: dict | None = None) -> dict:
-    """The config ``fit --config C1 --config C2 ... --print_config`` resolves, parsed."""
+def print_config(configs: list[str], env: dict | None = None, extra: tuple[str, ...] = ()) -> dict:
+    """The config ``fit --config C1 --config C2 ... [EXTRA] --print_config`` resolves, parsed."""
     import yaml
 
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), "--print_config"]
+    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), *extra, "--print_config"]
     env = dict(os.environ, PYTHONPATH=str(REPO)) if env is None else env
     proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -251,6 +251,31 @@ def test_dna_finetune_starts_from_the_dna_stacks_weights_and_changes_only_its_sc
         for key in ("default_root_dir", "logger", "callbacks", "max_steps", "max_time"):
             cfg["trainer"].pop(key)
     assert dna == tuned
+
+
+def test_one_run_folder_moves_the_logger_and_every_checkpoint(tmp_path):
+    """The shipped configs name a run's folder once (trainer.default_root_dir); the logger and
+    the checkpoints write under ${trainer.default_root_dir}, resolved on the merged config
+    (parser mode omegaconf+). So --trainer.default_root_dir on the command line moves all of
+    them, and no config repeats its folder."""
+    import yaml
+
+    root = str(tmp_path / "mine")
+    cfg = print_config([*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml"],
+                       extra=("--trainer.default_root_dir", root))
+    trainer = cfg["trainer"]
+    assert trainer["default_root_dir"] == trainer["logger"]["init_args"]["save_dir"] == root
+    dirs = [cb["init_args"]["dirpath"] for cb in trainer["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs == [f"{root}/checkpoints"] * 2 and last_checkpoint(cfg) == f"{root}/checkpoints/last.ckpt"
+    for path in sorted((REPO / "configs").glob("*.yaml")):
+        trainer = (yaml.safe_load(path.read_text()) or {}).get("trainer") or {}
+        folder = trainer.get("default_root_dir")
+        if folder is None:
+            continue
+        assert "logger" not in trainer or trainer["logger"]["init_args"]["save_dir"] == "${trainer.default_root_dir}", path
+        for cb in trainer.get("callbacks") or []:
+            dirpath = (cb.get("init_args") or {}).get("dirpath")
+            assert dirpath is None or dirpath.startswith("${trainer.default_root_dir}/"), (path, dirpath)
 
 
 def last_checkpoint(cfg: dict) -> str:

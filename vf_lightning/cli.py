@@ -1,7 +1,11 @@
 """Command line: ``python -m vf_lightning <command> ...`` (also the ``vf-lightning`` script).
 
 ``fit | validate | test | predict`` go to :class:`VFLightningCLI` (a LightningCLI in subclass
-mode, omegaconf parser so ``${...}`` interpolation works). ``collect``, ``evaluate`` and
+mode). Its parser is jsonargparse's ``omegaconf+`` mode with absolute key paths: ``${...}``
+interpolations are resolved once, on the config merged from every ``--config`` and every
+command-line override. So a config names its run folder once (``trainer.default_root_dir``),
+its logger and checkpoints write under ``${trainer.default_root_dir}``, and a later config or
+``--trainer.default_root_dir DIR`` moves all of them together. ``collect``, ``evaluate`` and
 ``plugins`` are jsonargparse commands chosen *before* LightningCLI is built, because
 LightningCLI subcommands always expect a model.
 """
@@ -193,8 +197,12 @@ def run_lightning(argv: list[str] | None):
     ``None`` lets LightningCLI read ``sys.argv`` itself (passing a copy of it as ``args``
     makes Lightning warn that both were given).
     """
+    from jsonargparse import set_parsing_settings
     from lightning.pytorch import LightningDataModule, LightningModule
 
+    # ${trainer.default_root_dir} in a config means the key from the root of the fit
+    # command's config (omegaconf+ would otherwise want it relative to the subcommand).
+    set_parsing_settings(omegaconf_absolute_to_relative_paths=True)
     cli_class = _lightning_cli_class()
     return cli_class(
         LightningModule,
@@ -203,7 +211,7 @@ def run_lightning(argv: list[str] | None):
         subclass_mode_data=True,
         seed_everything_default=0,
         save_config_kwargs={"overwrite": True},
-        parser_kwargs={"parser_mode": "omegaconf"},
+        parser_kwargs={"parser_mode": "omegaconf+"},
         args=argv,
     )
 
