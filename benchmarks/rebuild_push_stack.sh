@@ -16,6 +16,8 @@
 #                                                                      -> outputs/dna_finetune_push_data
 #   finetune_open_loop  from finetune, no ground-truth frame fed in training, 1250 steps
 #                                                                      -> outputs/dna_finetune_open_loop
+#   finetune_floor05  the same continuation with the ground-truth floor at 0.5, 1250 steps
+#                                                                      -> outputs/dna_finetune_tf50
 #   registration  the registration network, 2000 steps (19-29 min)    -> runs/registration/... (push_cpu's tracker)
 # Nothing else should run beside a stage: a 2-thread fit beside another process slows ~5x.
 set -euo pipefail
@@ -25,8 +27,8 @@ stages=("$@")
 [ ${#stages[@]} -eq 0 ] && stages=(collect dna finetune registration)
 for stage in "${stages[@]}"; do  # every name checked before anything runs
     case $stage in
-        collect|dna|finetune|finetune2|finetune_more_data|finetune_push_data|finetune_open_loop|registration) ;;
-        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_push_data, finetune_open_loop or registration" >&2; exit 2 ;;
+        collect|dna|finetune|finetune2|finetune_more_data|finetune_push_data|finetune_open_loop|finetune_floor05|registration) ;;
+        *) echo "unknown stage '$stage'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_push_data, finetune_open_loop, finetune_floor05 or registration" >&2; exit 2 ;;
     esac
 done
 
@@ -65,6 +67,9 @@ for stage in "${stages[@]}"; do
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_push_data.yaml ;;
         finetune_open_loop) fit finetune_open_loop outputs/dna_finetune_open_loop/checkpoints/last.ckpt 1250 "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_open_loop.yaml ;;
+        finetune_floor05) fit finetune_floor05 outputs/dna_finetune_tf50/checkpoints/last.ckpt 1250 "${stack[@]}" \
+            --config configs/dna_action_maps_finetune.yaml --config configs/dna_action_maps_finetune_open_loop.yaml \
+            --config configs/dna_action_maps_finetune_floor05.yaml ;;
         registration)
             # its logger numbers versions, and push_cpu.yaml reads version_0: never resumed into a new one
             if [ -f runs/registration/tensorboard/version_0/checkpoints/last.ckpt ]; then

@@ -19,8 +19,8 @@
 # +3.04 of +5.52 px, tasks 0-11), and the ground-truth row on push_cpu.yaml tasks 0-31 fell
 # from 15 to 9 (paired -18.8 +- 9.5 points, p 0.11; 6 of the lost tasks end short). The same
 # continuation with the floor at 0.5 lost as much probe progress (+3.08 px), so the drop is
-# not clearly the floor's; its ground-truth row solved 13 of the 32. push_cpu.yaml keeps the
-# first fine-tune, trained with the floor.
+# not clearly the floor's (configs/dna_action_maps_finetune_floor05.yaml); its ground-truth row
+# solved 13 of the 32. push_cpu.yaml keeps the first fine-tune, trained with the floor.
 trainer:
   max_steps: 1250
   max_time: "00:01:00:00"

@@ -77,4 +77,4 @@ def test_rebuild_script_names_an_unknown_stage_before_training_anything():
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "rebuild_push_stack.sh"
     run = subprocess.run(["bash", str(script), "collect", "registration_net"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
-    assert "unknown stage 'registration_net'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_push_data, finetune_open_loop or registration" in run.stderr
+    assert "unknown stage 'registration_net'; expected collect, dna, finetune, finetune2, finetune_more_data, finetune_push_data, finetune_open_loop, finetune_floor05 or registration" in run.stderr

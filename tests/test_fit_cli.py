@@ -556,3 +556,27 @@ def test_push_data_finetune_continues_the_first_on_data_push_and_push_directed()
         for key in ("default_root_dir", "logger", "callbacks", "max_steps", "max_time"):
             cfg["trainer"].pop(key)
     assert first == pushes
+
+
+def test_floor05_control_is_the_open_loop_continuation_with_the_floor_at_half():
+    """configs/dna_action_maps_finetune_floor05.yaml, layered after the open-loop config, differs
+    from it only in the ground-truth floor (0 -> 0.5) and the run folder, and its
+    benchmarks/rebuild_push_stack.sh stage names the same checkpoint and step count."""
+    import re
+
+    stack = [*PLANNING_STACK, "configs/dna_action_maps_scratch.yaml", "configs/dna_action_maps_finetune.yaml",
+             "configs/dna_action_maps_finetune_open_loop.yaml"]
+    ol = print_config(stack)
+    half = print_config([*stack, "configs/dna_action_maps_finetune_floor05.yaml"])
+    assert ol["model"]["init_args"]["schedule_sampling_floor"] == 0.0 and half["model"]["init_args"]["schedule_sampling_floor"] == 0.5
+    assert half["model"]["init_args"]["init_checkpoint"] == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert last_checkpoint(half) == "outputs/dna_finetune_tf50/checkpoints/last.ckpt"
+    assert half["trainer"]["logger"]["init_args"]["save_dir"] == "outputs/dna_finetune_tf50"
+    script = (REPO / "benchmarks/rebuild_push_stack.sh").read_text()
+    stage = re.search(r"finetune_floor05\) fit finetune_floor05 (\S+) (\d+) ", script)
+    assert stage and stage.group(1) == last_checkpoint(half) and int(stage.group(2)) == half["trainer"]["max_steps"]
+    for cfg in (ol, half):
+        cfg["model"]["init_args"].pop("schedule_sampling_floor")
+        for key in ("default_root_dir", "logger", "callbacks"):
+            cfg["trainer"].pop(key)
+    assert ol == half
