@@ -38,18 +38,18 @@ def main(argv: list[str]) -> int:
     labels = args.labels.split(",") if args.labels else [" + ".join(args.a), " + ".join(args.b)]
     if len(labels) != 2:
         ap.error(f"--labels needs two comma-separated names, got {args.labels!r}")
+    single = len(args.a) == 1
     try:
         rows = []
         for spec_a, spec_b in zip(args.a, args.b):
             (dir_a, row_a), (dir_b, row_b) = paired.parse_row_spec(spec_a, "--a"), paired.parse_row_spec(spec_b, "--b")
             rows.append((paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b)))
-        if len(rows) == 1:
+        if single:
             stats = paired.compare_rows(*rows[0], args.outcome_tolerance)
         else:
             stats = paired.compare_streams(rows, args.outcome_tolerance)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))
-    single = len(rows) == 1
     print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels))
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
