@@ -2,7 +2,8 @@
 
 Each side is ``OUTPUT_DIR:ROW`` (an ``evaluate`` output folder and a row name in it), so the
 same row under two planner settings (two output folders) or two rows of one run compare the
-same way (`vf_lightning.evaluation.paired`). Reads task JSONs only; no model runs.
+same way (`vf_lightning.evaluation.paired`); or ``FILE.json:LABEL``, a row kept in a committed
+row archive (``benchmarks/archive_rows.py``). Reads task JSONs only; no model runs.
 
     python benchmarks/compare_rows.py --a outputs/benchmark/push_cpu_s17_icem:registration \
         --b outputs/benchmark/push_cpu_s19_tie:registration --output benchmarks/results/paired.json
@@ -27,8 +28,10 @@ from vf_lightning.evaluation import paired
 
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--a", required=True, action="append", help="baseline side, OUTPUT_DIR:ROW; once per planner stream")
-    ap.add_argument("--b", required=True, action="append", help="compared side, OUTPUT_DIR:ROW; once per planner stream")
+    ap.add_argument("--a", required=True, action="append",
+                    help="baseline side, OUTPUT_DIR:ROW or a row archive's FILE.json:LABEL; once per planner stream")
+    ap.add_argument("--b", required=True, action="append",
+                    help="compared side, OUTPUT_DIR:ROW or a row archive's FILE.json:LABEL; once per planner stream")
     ap.add_argument("--labels", default=None, help="two comma-separated column names for the table (default: the specs)")
     ap.add_argument("--outcome_tolerance", type=float, default=0.01, help="m; as suite.outcome_tolerance")
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
@@ -42,8 +45,7 @@ def main(argv: list[str]) -> int:
     try:
         rows = []
         for spec_a, spec_b in zip(args.a, args.b):
-            (dir_a, row_a), (dir_b, row_b) = paired.parse_row_spec(spec_a, "--a"), paired.parse_row_spec(spec_b, "--b")
-            rows.append((paired.load_row(dir_a, row_a), paired.load_row(dir_b, row_b)))
+            rows.append((paired.load_spec(spec_a, "--a"), paired.load_spec(spec_b, "--b")))
         if single:
             stats = paired.compare_rows(*rows[0], args.outcome_tolerance)
         else:

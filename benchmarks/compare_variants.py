@@ -1,11 +1,12 @@
 """Several variants of one benchmark row on the tasks they all finished (no model runs).
 
-Each ``--row LABEL=OUTPUT_DIR:ROW`` is one variant (another checkpoint, another planner
-setting). Prints each variant's successes next to the mean of the others, how many variants
-solve each task, the mean over variants, and how far each variant's model moved the
-designated pixel in the planner's samples (a cautious model leaves the cost flat, an
-overconfident one promises pushes that do not happen): the reference a newcomer should be judged
-against when the default was itself picked for its row (`vf_lightning.evaluation.paired.compare_many`).
+Each ``--row LABEL=OUTPUT_DIR:ROW`` (or ``LABEL=FILE.json:KEY``, a row of a row archive,
+``benchmarks/archive_rows.py``) is one variant (another checkpoint, another planner setting).
+Prints each variant's successes next to the mean of the others, how many variants solve each
+task, the mean over variants, and how far each variant's model moved the designated pixel
+in the planner's samples (a cautious model leaves the cost flat, an overconfident one promises
+pushes that do not happen): the reference a newcomer should be judged against when the default
+was itself picked for its row (`vf_lightning.evaluation.paired.compare_many`).
 
     python benchmarks/compare_variants.py \
         --row ft1=outputs/benchmark/push_cpu_s28_ground_truth_registration:ground_truth_registration \
@@ -39,7 +40,7 @@ def main(argv: list[str]) -> int:
                 raise ValueError(f"--row {item!r}: expected LABEL=OUTPUT_DIR:ROW")
             if label in rows:
                 raise ValueError(f"--row {item!r}: the label {label!r} is given twice")
-            rows[label] = paired.load_row(*paired.parse_row_spec(spec, f"--row {label}"))
+            rows[label] = paired.load_spec(spec, f"--row {label}")
         if args.tasks is not None:
             lo, sep, hi = args.tasks.partition(":")
             if not sep or not lo.isdigit() or not hi.isdigit() or int(lo) >= int(hi):

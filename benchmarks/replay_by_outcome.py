@@ -33,15 +33,7 @@ OUTCOMES = ("success", "untouched", "wrong_way", "short")
 
 def load_outcomes(spec: str, tolerance: float = 0.01) -> dict[int, str]:
     """``OUTPUT_DIR:ROW`` or ``FILE.json:KEY`` -> outcome class per task index."""
-    path, row = paired.parse_row_spec(spec, "--row (or FILE.json:KEY)")
-    if path.suffix == ".json":
-        data = json.loads(path.read_text())
-        rows = data.get("tasks", {}) if isinstance(data, dict) else {}
-        if row not in rows:
-            raise ValueError(f"--row {spec!r}: {path} has no tasks[{row!r}]; it has {sorted(rows)}")
-        results = {int(r["task_index"]): r for r in rows[row]}
-    else:
-        results = paired.load_row(path, row)
+    results = paired.load_spec(spec, "--row (or FILE.json:KEY)")
     return {i: task_outcome(r, tolerance) for i, r in results.items()}
 
 

@@ -196,3 +196,64 @@ def test_compare_variants_cli(tmp_path):
     assert twice.returncode == 2 and "given twice" in twice.stderr
     bad = subprocess.run([*cmd[:2], "--row", f"{tmp_path / 'x'}:gt", "--row", "y=nowhere:gt"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "LABEL=OUTPUT_DIR:ROW" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_archive_rows_cli_keeps_rows_whole_and_pairs_like_the_folders(tmp_path):
+    for name, solved in (("gt", {0, 2}), ("reg", {2, 3})):
+        results = list(_row(solved, 4).values())
+        for r in results:
+            r["actions"] = [[0.01 * r["task_index"], -0.02]] * 3  # what replays read back
+        _write_row(tmp_path / "bench" / "tasks" / name, results)
+    archive = tmp_path / "rows.json"
+    cmd = [sys.executable, "benchmarks/archive_rows.py", "--row", f"gt_seed2={tmp_path / 'bench'}:gt",
+           "--row", f"reg_seed2={tmp_path / 'bench'}:reg", "--command", "evaluate ...", "--output", str(archive)]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "gt_seed2: 4 tasks, 2 solved" in proc.stdout
+    data = json.loads(archive.read_text())
+    assert data["command"] == "evaluate ..." and data["sources"]["reg_seed2"] == f"{tmp_path / 'bench'}:reg"
+    assert paired.load_spec(f"{archive}:reg_seed2", "--b") == paired.load_row(tmp_path / "bench", "reg")
+    assert paired.load_spec(f"{archive}:gt_seed2")[3]["actions"] == [[0.03, -0.02]] * 3
+
+    def compare(a: str, b: str) -> dict:
+        out = tmp_path / "cmp.json"
+        run = subprocess.run([sys.executable, "benchmarks/compare_rows.py", "--a", a, "--b", b, "--output", str(out)],
+                             cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        return {k: v for k, v in json.loads(out.read_text()).items() if k not in ("a", "b")}
+
+    from_folders = compare(f"{tmp_path / 'bench'}:gt", f"{tmp_path / 'bench'}:reg")
+    assert from_folders == compare(f"{archive}:gt_seed2", f"{archive}:reg_seed2")
+    assert from_folders["a_only"] == [0] and from_folders["b_only"] == [3]
+
+    before = archive.read_bytes()
+    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2 and "exists" in again.stderr and "--overwrite" in again.stderr
+    assert archive.read_bytes() == before  # nothing already written is lost
+    replaced = subprocess.run([*cmd[:4], "--output", str(archive), "--overwrite"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert replaced.returncode == 0, replaced.stderr
+    assert list(json.loads(archive.read_text())["tasks"]) == ["gt_seed2"]
+    twice = subprocess.run([*cmd[:4], "--row", f"gt_seed2={tmp_path / 'bench'}:reg", "--output", str(tmp_path / "x.json")],
+                           cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert twice.returncode == 2 and "'gt_seed2' is given twice" in twice.stderr and not (tmp_path / "x.json").exists()
+    suffix = subprocess.run([*cmd[:4], "--output", str(tmp_path / "rows.txt")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert suffix.returncode == 2 and "rows.txt" in suffix.stderr and ".json" in suffix.stderr
+
+
+def test_load_archive_names_the_bad_file_label_and_entry(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no row archive"):
+        paired.load_spec(f"{tmp_path / 'none.json'}:gt")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    with pytest.raises(ValueError, match="bad.json is not a row archive .invalid JSON"):
+        paired.load_archive(bad, "gt")
+    bad.write_text(json.dumps({"rows": {}}))
+    with pytest.raises(ValueError, match="no 'tasks' mapping"):
+        paired.load_archive(bad, "gt")
+    bad.write_text(json.dumps({"tasks": {"gt": [_result(0, True, 0.1, 0.0), {"task_index": 1, "success": False}]}}))
+    with pytest.raises(ValueError, match=r"has no row 'reg'; it has \['gt'\]"):
+        paired.load_archive(bad, "reg")
+    with pytest.raises(ValueError, match=r"tasks\['gt'\]\[1\] is not a task result: it has no 'initial_distance'"):
+        paired.load_archive(bad, "gt")
+    with pytest.raises(ValueError, match="at least one"):
+        paired.archive_rows({})

@@ -13,6 +13,12 @@ sign-test (McNemar) p-value on the discordant pairs; the mean paired improvement
 (m); and the transition counts between :data:`~vf_lightning.evaluation.benchmark.OUTCOMES`.
 :func:`compare_streams` does the same over several planner streams of both rows, with the
 task as the unit, and :func:`compare_many` compares several variants of one row.
+
+A row lives in its ``evaluate`` output folder (``OUTPUT_DIR:ROW``), which is a run output
+and stays out of git, so a fresh machine cannot pair a new row with an old one.
+:func:`archive_rows` copies finished rows into one JSON file that can be committed
+(``benchmarks/results/``; ``benchmarks/archive_rows.py``), and every loader here reads
+``FILE.json:LABEL`` from such a file as it reads ``OUTPUT_DIR:ROW`` (:func:`load_spec`).
 """
 
 from __future__ import annotations
@@ -29,7 +35,10 @@ __all__ = [
     "compare_many",
     "compare_rows",
     "compare_streams",
+    "archive_rows",
+    "load_archive",
     "load_row",
+    "load_spec",
     "markdown",
     "markdown_streams",
     "parse_row_spec",
@@ -62,6 +71,60 @@ def load_row(output_dir: str | Path, row: str) -> dict[int, dict[str, Any]]:
                 raise ValueError(f"{path} is not a task result: it has no {key!r}")
         found[int(result["task_index"])] = result
     return found
+
+
+def load_archive(path: str | Path, label: str) -> dict[int, dict[str, Any]]:
+    """The task results stored under ``tasks[label]`` of a row archive (:func:`archive_rows`;
+    the hand-written ``closed_loop_*.json`` files of earlier sessions have the same layout)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no row archive {path}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not a row archive (invalid JSON: {exc})") from exc
+    rows = data.get("tasks") if isinstance(data, dict) else None
+    if not isinstance(rows, dict):
+        raise ValueError(f"{path} is not a row archive: it has no 'tasks' mapping of label to task results")
+    if label not in rows:
+        raise ValueError(f"{path} has no row {label!r}; it has {sorted(rows)}")
+    found: dict[int, dict[str, Any]] = {}
+    for k, result in enumerate(rows[label]):
+        missing = [key for key in ("task_index", "success", "initial_distance", "final_distance") if key not in result]
+        if missing:
+            raise ValueError(f"{path}: tasks[{label!r}][{k}] is not a task result: it has no {missing[0]!r}")
+        found[int(result["task_index"])] = result
+    return found
+
+
+def load_spec(spec: str, what: str = "a row") -> dict[int, dict[str, Any]]:
+    """A row named by ``OUTPUT_DIR:ROW`` (an ``evaluate`` output folder) or ``FILE.json:LABEL``
+    (a row archive, :func:`archive_rows`) -> its task results by task index."""
+    path, row = parse_row_spec(spec, what)
+    if path.suffix == ".json":
+        return load_archive(path, row)
+    return load_row(path, row)
+
+
+def archive_rows(rows: Mapping[str, str], command: str = "", note: str = "") -> dict[str, Any]:
+    """Finished rows, ``label -> OUTPUT_DIR:ROW`` (or another archive's ``FILE.json:LABEL``), as one
+    JSON-ready row archive: ``{"command", "note", "sources", "tasks": {label: [result, ...]}}``, each
+    row's task results in task order and whole (the executed ``actions`` and the per-replan
+    ``trace`` included, which replays and outcome classes read). :func:`load_archive` reads it.
+
+    Raises:
+        ValueError: no row, an empty label, or a spec that does not name a row.
+        FileNotFoundError: a spec's folder or file does not exist.
+    """
+    if not rows:
+        raise ValueError("archive_rows needs at least one LABEL -> OUTPUT_DIR:ROW")
+    tasks: dict[str, list[dict[str, Any]]] = {}
+    for label, spec in rows.items():
+        if not label:
+            raise ValueError(f"empty label for row {spec!r}")
+        found = load_spec(spec, f"row {label!r}")
+        tasks[label] = [found[i] for i in sorted(found)]
+    return {"command": command, "note": note, "sources": dict(rows), "tasks": tasks}
 
 
 def sign_test_p(wins: int, losses: int) -> float:
