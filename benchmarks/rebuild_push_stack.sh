@@ -4,7 +4,8 @@
 # (`--ckpt_path last`) and is skipped when its checkpoint has already reached its last step, so the
 # script can be rerun after an interruption.
 #   bash benchmarks/rebuild_push_stack.sh [STAGE ...]     # default: collect dna finetune registration
-# Stages (times measured on the 2-core CPU, benchmarks/planning_results.md):
+# Stages (times measured on the 2-core CPU, benchmarks/planning_results.md; session 37's fresh
+# machine, the same AVX512 AMD EPYC with less steal, ran collect dna finetune registration in 91 min):
 #   collect       data/push, 1000 play trajectories (30 s with 2 workers)
 #   dna           the planning DNA from scratch, 2600 steps (63 min)  -> outputs/dna_action_maps
 #   finetune      heavier object-track loss, 2500 steps (56 min)      -> outputs/dna_finetune (push_cpu's predictor)
@@ -77,6 +78,7 @@ for stage in "${stages[@]}"; do
             else
                 echo "[rebuild] registration: $(date -u +%H:%M:%S) fit"
                 python -m vf_lightning fit --config configs/registration.yaml
+                echo "[rebuild] registration: $(date -u +%H:%M:%S) done"
             fi ;;
     esac
 done
