@@ -32,10 +32,10 @@ from typing import Any
 from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
 __all__ = [
+    "archive_rows",
     "compare_many",
     "compare_rows",
     "compare_streams",
-    "archive_rows",
     "load_archive",
     "load_row",
     "load_spec",
@@ -45,6 +45,10 @@ __all__ = [
     "predicted_motion",
     "sign_test_p",
 ]
+
+
+# what every loader checks a task result has: the keys the comparisons read
+_RESULT_KEYS = ("task_index", "success", "initial_distance", "final_distance")
 
 
 def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
@@ -66,7 +70,7 @@ def load_row(output_dir: str | Path, row: str) -> dict[int, dict[str, Any]]:
             result = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise ValueError(f"{path} is not a task result (invalid JSON: {exc})") from exc
-        for key in ("task_index", "success", "initial_distance", "final_distance"):
+        for key in _RESULT_KEYS:
             if key not in result:
                 raise ValueError(f"{path} is not a task result: it has no {key!r}")
         found[int(result["task_index"])] = result
@@ -90,7 +94,7 @@ def load_archive(path: str | Path, label: str) -> dict[int, dict[str, Any]]:
         raise ValueError(f"{path} has no row {label!r}; it has {sorted(rows)}")
     found: dict[int, dict[str, Any]] = {}
     for k, result in enumerate(rows[label]):
-        missing = [key for key in ("task_index", "success", "initial_distance", "final_distance") if key not in result]
+        missing = [key for key in _RESULT_KEYS if key not in result]
         if missing:
             raise ValueError(f"{path}: tasks[{label!r}][{k}] is not a task result: it has no {missing[0]!r}")
         found[int(result["task_index"])] = result
