@@ -40,14 +40,10 @@ def main(argv: list[str]) -> int:
         ap.error(f"--output {args.output!r}: expected a .json file, which the loaders read as FILE.json:LABEL")
     if out.exists() and not args.overwrite:
         ap.error(f"--output {args.output!r} exists; pass --overwrite to replace it")
-    rows: dict[str, str] = {}
-    for item in args.row:
-        label, sep, spec = item.partition("=")
-        if not sep or not label or not spec:
-            ap.error(f"--row {item!r}: expected LABEL=OUTPUT_DIR:ROW")
-        if label in rows:
-            ap.error(f"--row {item!r}: the label {label!r} is given twice")
-        rows[label] = spec
+    try:
+        rows = paired.parse_labelled_specs(args.row)
+    except ValueError as exc:
+        ap.error(str(exc))
     if not rows:
         ap.error("give at least one --row LABEL=OUTPUT_DIR:ROW")
     try:

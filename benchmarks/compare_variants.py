@@ -33,14 +33,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
     try:
-        rows = {}
-        for item in args.row:
-            label, sep, spec = item.partition("=")
-            if not sep or not label:
-                raise ValueError(f"--row {item!r}: expected LABEL=OUTPUT_DIR:ROW")
-            if label in rows:
-                raise ValueError(f"--row {item!r}: the label {label!r} is given twice")
-            rows[label] = paired.load_spec(spec, f"--row {label}")
+        rows = {label: paired.load_spec(spec, f"--row {label}") for label, spec in paired.parse_labelled_specs(args.row).items()}
         if args.tasks is not None:
             lo, sep, hi = args.tasks.partition(":")
             if not sep or not lo.isdigit() or not hi.isdigit() or int(lo) >= int(hi):

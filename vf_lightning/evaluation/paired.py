@@ -41,6 +41,7 @@ __all__ = [
     "load_spec",
     "markdown",
     "markdown_streams",
+    "parse_labelled_specs",
     "parse_row_spec",
     "predicted_motion",
     "sign_test_p",
@@ -57,6 +58,23 @@ def parse_row_spec(spec: str, what: str = "a row") -> tuple[Path, str]:
     if not sep or not folder or not row:
         raise ValueError(f"{what}: expected OUTPUT_DIR:ROW (e.g. outputs/benchmark/push_cpu:registration), got {spec!r}")
     return Path(folder), row
+
+
+def parse_labelled_specs(items: Sequence[str], flag: str = "--row") -> dict[str, str]:
+    """``["LABEL=OUTPUT_DIR:ROW", ...]`` (repeated ``--row`` options) -> ``{label: spec}``, in order.
+
+    Raises:
+        ValueError: an item without a label or a spec, or a label given twice; both named.
+    """
+    out: dict[str, str] = {}
+    for item in items:
+        label, sep, spec = item.partition("=")
+        if not sep or not label or not spec:
+            raise ValueError(f"{flag} {item!r}: expected LABEL=OUTPUT_DIR:ROW")
+        if label in out:
+            raise ValueError(f"{flag} {item!r}: the label {label!r} is given twice")
+        out[label] = spec
+    return out
 
 
 def load_row(output_dir: str | Path, row: str) -> dict[int, dict[str, Any]]:
