@@ -580,3 +580,90 @@ def test_floor05_control_is_the_open_loop_continuation_with_the_floor_at_half():
         for key in ("default_root_dir", "logger", "callbacks"):
             cfg["trainer"].pop(key)
     assert ol == half
+
+
+REBUILD = REPO / "benchmarks" / "rebuild_push_stack.sh"
+
+
+def rebuild_dry_run(*args: str) -> list[list[str]]:
+    """The commands ``rebuild_push_stack.sh --dry_run ARGS`` would run on a checkout with no
+    checkpoints (a copy of the script in an empty folder, so that none is skipped or resumed),
+    each split into its words."""
+    import shutil
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "benchmarks").mkdir()
+        script = shutil.copy(REBUILD, Path(tmp) / "benchmarks")
+        run = subprocess.run(["bash", script, "--dry_run", *args], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    return [line.split()[1:] for line in run.stdout.splitlines() if line.startswith("[dry_run] ")]
+
+
+def test_rebuild_stage_parents_are_the_init_checkpoints_their_configs_name(planning_stacks):
+    """Each fit stage of benchmarks/rebuild_push_stack.sh names the checkpoint it starts from (what
+    ``--seed`` moves into the seed's folder): the init_checkpoint set by the last of its configs
+    that sets one, and ``-`` for the DNA from scratch, whose resolved config starts from none."""
+    import re
+
+    import yaml
+
+    script = REBUILD.read_text().replace("\\\n", " ")
+    stages = re.findall(r"^\s+(\w+)\) fit \1 (\S+) (\d+) (\S+) \"\$\{stack\[@\]\}\"(.*?);;", script, re.M)
+    assert {s[0] for s in stages} == {"dna", "finetune", "finetune2", "finetune_more_data", "finetune_push_data",
+                                      "finetune_open_loop", "finetune_floor05"}
+    for name, _, _, parent, rest in stages:
+        named = [yaml.safe_load((REPO / c).read_text()) for c in re.findall(r"--config (\S+)", rest)]
+        inits = [c["model"]["init_args"]["init_checkpoint"] for c in named
+                 if "init_checkpoint" in c.get("model", {}).get("init_args", {})]
+        if name == "dna":
+            assert parent == "-" and not inits and planning_stacks[1]["model"]["init_args"]["init_checkpoint"] is None
+        else:
+            assert inits and parent == inits[-1], (name, parent, inits)
+
+
+def test_rebuild_seed_moves_a_stack_into_its_own_folders_and_changes_nothing_else():
+    """``rebuild_push_stack.sh --seed 3 finetune2`` fits the second fine-tune with seed_everything 3
+    into outputs/seed3/dna_finetune2 (logger and every checkpoint), starting from seed 3's first
+    fine-tune; the resolved config is otherwise the seed-0 one, whose command is the configs' own.
+    The registration stage moves to runs/seed3/registration."""
+    (seeded,) = rebuild_dry_run("--seed", "3", "finetune2")
+    (plain,) = rebuild_dry_run("finetune2")
+    assert seeded[:4] == plain[:4] == ["python", "-m", "vf_lightning", "fit"]
+    assert "--seed_everything" not in plain and "--trainer.default_root_dir" not in plain
+
+    def resolved(cmd: list[str]) -> dict:
+        configs = [cmd[i + 1] for i, a in enumerate(cmd) if a == "--config"]
+        extra = [a for i, a in enumerate(cmd[4:], 4) if a != "--config" and cmd[i - 1] != "--config"]
+        return print_config(configs, extra=tuple(extra))
+
+    a, b = resolved(plain), resolved(seeded)
+    assert a["seed_everything"] == 0 and b["seed_everything"] == 3
+    assert b["trainer"]["default_root_dir"] == b["trainer"]["logger"]["init_args"]["save_dir"] == "outputs/seed3/dna_finetune2"
+    assert last_checkpoint(b) == "outputs/seed3/dna_finetune2/checkpoints/last.ckpt"
+    dirs = [cb["init_args"]["dirpath"] for cb in b["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
+    assert dirs and all(d == "outputs/seed3/dna_finetune2/checkpoints" for d in dirs)
+    assert a["model"]["init_args"]["init_checkpoint"] == "outputs/dna_finetune/checkpoints/last.ckpt"
+    assert b["model"]["init_args"]["init_checkpoint"] == "outputs/seed3/dna_finetune/checkpoints/last.ckpt"
+    for cfg in (a, b):
+        cfg.pop("seed_everything")
+        cfg["model"]["init_args"].pop("init_checkpoint")
+        for key in ("default_root_dir", "logger", "callbacks"):
+            cfg["trainer"].pop(key)
+    assert a == b
+    (registration,) = rebuild_dry_run("--seed", "3", "registration")
+    assert registration[4:] == ["--config", "configs/registration.yaml", "--seed_everything", "3",
+                                "--trainer.default_root_dir", "runs/seed3/registration"]
+
+
+def test_rebuild_refuses_a_bad_seed_an_unknown_option_and_a_missing_parent():
+    """Bad arguments are named before anything trains, and a fine-tune whose parent checkpoint is
+    missing stops with the path it needs (exit 2, no fit started)."""
+    for args, message in ((["--seed", "x", "dna"], "--seed needs a non-negative integer, got 'x'"),
+                          (["--seed"], "--seed needs a non-negative integer, got ''"),
+                          (["--sed", "1"], "unknown option '--sed'; expected --seed N or --dry_run"),
+                          (["--seed", "987654", "finetune2"],
+                           "finetune2 starts from outputs/seed987654/dna_finetune/checkpoints/last.ckpt, which does not exist")):
+        run = subprocess.run(["bash", str(REBUILD), *args], capture_output=True, text=True, timeout=120)
+        assert run.returncode == 2 and message in run.stderr, (args, run.stderr)
+        assert "fit --config" not in run.stdout
