@@ -1,4 +1,4 @@
-"""Copy finished benchmark rows into one JSON file that can be committed (no model runs).
+r"""Copy finished benchmark rows into one JSON file that can be committed (no model runs).
 
 An ``evaluate`` output folder is a run output and stays out of git, so when the machine goes,
 its rows go with it, and a later row can no longer be paired with them task by task. This

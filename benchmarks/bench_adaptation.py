@@ -1,4 +1,4 @@
-"""Does adapting on an episode's past predict its future better? (online adaptation, issue 7)
+r"""Does adapting on an episode's past predict its future better? (online adaptation, issue 7)
 
 Replays the episodes a benchmark row executed (``DIR:ROW``, each task result's ``actions``)
 in the simulator. At every replanning step the :class:`AdaptivePredictor` takes its gradient

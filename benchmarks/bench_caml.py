@@ -1,4 +1,4 @@
-"""CAML few-shot goal classifier: meta-training speed and few-shot accuracy on held-out tasks.
+r"""CAML few-shot goal classifier: meta-training speed and few-shot accuracy on held-out tasks.
 
 Usage (single-threaded by default, the machine is shared)::
 

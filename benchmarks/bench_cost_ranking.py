@@ -1,4 +1,4 @@
-"""Planning-readiness of a predictor: does it rank CEM's samples as the simulator does?
+r"""Planning-readiness of a predictor: does it rank CEM's samples as the simulator does?
 
 For each task of a benchmark suite, walks the calibrated-camera baseline's scripted push
 (gripper far -> touching -> pushing) and, every ``--probe_every`` steps, scores the same

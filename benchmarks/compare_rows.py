@@ -1,4 +1,4 @@
-"""Paired comparison of two finished benchmark rows on the tasks both have finished.
+r"""Paired comparison of two finished benchmark rows on the tasks both have finished.
 
 Each side is ``OUTPUT_DIR:ROW`` (an ``evaluate`` output folder and a row name in it), so the
 same row under two planner settings (two output folders) or two rows of one run compare the

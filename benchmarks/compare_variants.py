@@ -1,4 +1,4 @@
-"""Several variants of one benchmark row on the tasks they all finished (no model runs).
+r"""Several variants of one benchmark row on the tasks they all finished (no model runs).
 
 Each ``--row LABEL=OUTPUT_DIR:ROW`` (or ``LABEL=FILE.json:KEY``, a row of a row archive,
 ``benchmarks/archive_rows.py``) is one variant (another checkpoint, another planner setting).

@@ -1,4 +1,4 @@
-"""What ``planner.hold_within_px`` would have made of a finished benchmark row, without replanning.
+r"""What ``planner.hold_within_px`` would have made of a finished benchmark row, without replanning.
 
 A controller with ``hold_within_px`` acts exactly as one without it until the first replanning
 step at which its tracker puts the designated pixels within the tolerance of their goals
@@ -18,9 +18,9 @@ recorded trace's distances; the replay's own distances are compared with them
 decimals, which contacts amplify to millimetres over an episode, so a hold decided after the
 replay diverged is approximate (the summary gives the largest divergence where a hold began).
 
-    python benchmarks/hold_counterfactual.py --config configs/benchmark/push_cpu.yaml \\
-        --row outputs/benchmark/push_cpu_s26:registration --tracker registration \\
-        --registration_checkpoint outputs/registration_s26_2000.ckpt --hold_px 1 2 3 4 \\
+    python benchmarks/hold_counterfactual.py --config configs/benchmark/push_cpu.yaml \
+        --row outputs/benchmark/push_cpu_s26:registration --tracker registration \
+        --registration_checkpoint outputs/registration_s26_2000.ckpt --hold_px 1 2 3 4 \
         --output benchmarks/results/hold_counterfactual_registration_s26.json
 
 With ``--tracker predictor`` (predictor propagation, ``--checkpoint`` the row's predictor) the

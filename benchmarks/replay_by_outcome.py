@@ -1,4 +1,4 @@
-"""Split a replay probe (``bench_cost_ranking.py --replay``) by what another row did on each task.
+r"""Split a replay probe (``bench_cost_ranking.py --replay``) by what another row did on each task.
 
 The probe walks e.g. the simulator oracle's successful episodes and ranks the oracle's next
 actions among the samples. This groups its probes by the outcome class

@@ -1,4 +1,4 @@
-"""Registration-tracker variants on the real frames of a finished benchmark row.
+r"""Registration-tracker variants on the real frames of a finished benchmark row.
 
 Replays each recorded episode (the task results' ``actions``) in the simulator and, at every
 replanning step, asks several registration trackers where the designated pixels are, against
@@ -15,9 +15,9 @@ Per variant it reports, over the replans after the first:
 * the share of replans with a fused error above 3 and 6 px, and the tasks whose fused error
   ever exceeds 6 px ("lost").
 
-    python benchmarks/replay_trackers.py --config configs/benchmark/push_cpu.yaml \\
-        --row outputs/benchmark/push_cpu_s26:registration \\
-        --registration_checkpoint outputs/registration_s26_2000.ckpt \\
+    python benchmarks/replay_trackers.py --config configs/benchmark/push_cpu.yaml \
+        --row outputs/benchmark/push_cpu_s26:registration \
+        --registration_checkpoint outputs/registration_s26_2000.ckpt \
         --variants reference tracked both --output benchmarks/results/replay_trackers_s27.json
 """
 

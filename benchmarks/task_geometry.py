@@ -1,4 +1,4 @@
-"""Outcome of each row's tasks against where the gripper starts (push suites).
+r"""Outcome of each row's tasks against where the gripper starts (push suites).
 
 For every task of a suite, rebuilds the start scene and measures the gripper's distance to
 the designated block's outline and which side of the block it is on
