@@ -18,6 +18,7 @@ import torch
 
 CONFIG = Path(__file__).parent / "configs" / "sna_tiny.yaml"
 REPO = Path(__file__).resolve().parents[1]
+REBUILD = REPO / "benchmarks" / "rebuild_push_stack.sh"
 
 
 def print_config(configs: list[str], env: dict | None = None, extra: tuple[str, ...] = ()) -> dict:
@@ -545,7 +546,7 @@ def test_push_data_finetune_continues_the_first_on_data_push_and_push_directed()
     assert last_checkpoint(pushes) == "outputs/dna_finetune_push_data/checkpoints/last.ckpt"
     dirs = [cb["init_args"]["dirpath"] for cb in pushes["trainer"]["callbacks"] if "dirpath" in cb.get("init_args", {})]
     assert dirs and all(d.startswith("outputs/dna_finetune_push_data/") for d in dirs)
-    script = (REPO / "benchmarks/rebuild_push_stack.sh").read_text()
+    script = REBUILD.read_text()
     stage = re.search(r"finetune_push_data\) fit finetune_push_data (\S+) (\d+) ", script)
     assert stage and stage.group(1) == last_checkpoint(pushes) and int(stage.group(2)) == pushes["trainer"]["max_steps"]
     for cfg in (first, pushes):
@@ -572,7 +573,7 @@ def test_floor05_control_is_the_open_loop_continuation_with_the_floor_at_half():
     assert half["model"]["init_args"]["init_checkpoint"] == "outputs/dna_finetune/checkpoints/last.ckpt"
     assert last_checkpoint(half) == "outputs/dna_finetune_tf50/checkpoints/last.ckpt"
     assert half["trainer"]["logger"]["init_args"]["save_dir"] == "outputs/dna_finetune_tf50"
-    script = (REPO / "benchmarks/rebuild_push_stack.sh").read_text()
+    script = REBUILD.read_text()
     stage = re.search(r"finetune_floor05\) fit finetune_floor05 (\S+) (\d+) ", script)
     assert stage and stage.group(1) == last_checkpoint(half) and int(stage.group(2)) == half["trainer"]["max_steps"]
     for cfg in (ol, half):
@@ -581,8 +582,6 @@ def test_floor05_control_is_the_open_loop_continuation_with_the_floor_at_half():
             cfg["trainer"].pop(key)
     assert ol == half
 
-
-REBUILD = REPO / "benchmarks" / "rebuild_push_stack.sh"
 
 
 def rebuild_dry_run(*args: str) -> list[list[str]]:
