@@ -14,6 +14,14 @@ task as the unit (`paired.compare_streams`):
 
     python benchmarks/compare_rows.py --a GT_DIR:ground_truth_registration --a GT_DIR1:ground_truth_seed1 \
         --b REG_DIR:registration --b REG_DIR1:registration --labels ground_truth,registration
+
+Several trainings of one recipe, each with its own rows on the same tasks and planner stream,
+pool the same way (each pair is one checkpoint's two rows); ``--pair_labels`` names each pair's
+line of the table (default ``stream 0``, ``stream 1``, ...):
+
+    python benchmarks/compare_rows.py --a RETRAIN.json:ground_truth_seed2 --a SEED1.json:gt_seed1 \
+        --b RETRAIN.json:registration_seed2 --b SEED1.json:registration_seed1 \
+        --labels ground_truth,registration --pair_labels retrain,seed1
 """
 
 from __future__ import annotations
@@ -33,6 +41,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--b", required=True, action="append",
                     help="compared side, OUTPUT_DIR:ROW or a row archive's FILE.json:LABEL; once per planner stream")
     ap.add_argument("--labels", default=None, help="two comma-separated column names for the table (default: the specs)")
+    ap.add_argument("--pair_labels", default=None,
+                    help="comma-separated names of the --a/--b pairs, one per pair, for the table's lines "
+                         "(default: stream 0, stream 1, ...), e.g. the planner offsets or the trainings pooled")
     ap.add_argument("--outcome_tolerance", type=float, default=0.01, help="m; as suite.outcome_tolerance")
     ap.add_argument("--output", default=None, help="write the statistics as JSON here")
     args = ap.parse_args(argv)
@@ -42,6 +53,10 @@ def main(argv: list[str]) -> int:
     if len(labels) != 2:
         ap.error(f"--labels needs two comma-separated names, got {args.labels!r}")
     single = len(args.a) == 1
+    pair_labels = args.pair_labels.split(",") if args.pair_labels else None
+    if pair_labels is not None and len(pair_labels) != len(args.a):
+        ap.error(f"--pair_labels needs one name per --a/--b pair: got {len(pair_labels)} ({args.pair_labels!r}) "
+                 f"for {len(args.a)} pairs")
     try:
         rows = []
         for spec_a, spec_b in zip(args.a, args.b):
@@ -52,10 +67,10 @@ def main(argv: list[str]) -> int:
             stats = paired.compare_streams(rows, args.outcome_tolerance)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))
-    print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels))
+    print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels, pair_labels))
     if args.output:
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        sides = {"a": args.a[0], "b": args.b[0]} if single else {"a": args.a, "b": args.b}
+        sides = {"a": args.a[0], "b": args.b[0]} if single else {"a": args.a, "b": args.b, "pair_labels": pair_labels}
         Path(args.output).write_text(json.dumps({**sides, **stats}, indent=1) + "\n")
     return 0
 

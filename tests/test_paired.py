@@ -122,6 +122,11 @@ def test_compare_streams_takes_the_task_as_the_unit_and_keeps_each_stream():
     table = paired.markdown_streams(stats, "gt", "reg")
     assert "| stream 1 | 1 | 2 | +25.0 ± 25.0 |" in table
     assert "| all 2 streams (8 episodes) | 2 (25.0 %) | 4 (50.0 %) | **+25.0 ± 32.3** |" in table
+    named = paired.markdown_streams(stats, "gt", "reg", ["retrain", "seed1"])
+    assert "| seed1 | 1 | 2 | +25.0 ± 25.0 |" in named and "| stream 1 |" not in named
+    assert "| all 2 pairs (8 episodes) |" in named and "mean difference over pairs" in named
+    with pytest.raises(ValueError, match=r"one name per \(a, b\) pair: got 1 \(\['seed1'\]\) for 2 pairs"):
+        paired.markdown_streams(stats, "gt", "reg", ["seed1"])
     with pytest.raises(ValueError, match="at least one"):
         paired.compare_streams([])
     with pytest.raises(ValueError, match=r"common to every row of every stream.*\(2, 2\), \(1, 1\)"):
@@ -141,6 +146,13 @@ def test_compare_rows_cli_pairs_repeated_sides_stream_by_stream(tmp_path):
     assert stats["a"] == [f"{tmp_path / 'a0'}:row", f"{tmp_path / 'a1'}:row"] and stats["success_difference"] == pytest.approx(0.25)
     uneven = subprocess.run(cmd[:-6] + ["--labels", "gt,reg"], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert uneven.returncode == 2 and "got 2 --a" in uneven.stderr and "1 --b" in uneven.stderr
+    named = subprocess.run(cmd + ["--pair_labels", "retrain,seed1"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert named.returncode == 0, named.stderr
+    assert "| retrain | 1 | 2 | +25.0 ± 47.9 |" in named.stdout and "| seed1 | 1 | 2 | +25.0 ± 25.0 |" in named.stdout
+    assert "| stream 0 |" not in named.stdout
+    assert json.loads(out.read_text())["pair_labels"] == ["retrain", "seed1"]
+    bad = subprocess.run(cmd + ["--pair_labels", "seed1"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--pair_labels needs one name per --a/--b pair: got 1 ('seed1') for 2 pairs" in bad.stderr
 
 
 def test_compare_many_counts_per_task_solves_and_the_others_mean_on_common_tasks():

@@ -254,22 +254,35 @@ def compare_streams(
     }
 
 
-def markdown_streams(stats: Mapping[str, Any], a_label: str, b_label: str) -> str:
-    """:func:`compare_streams` as a Markdown table: one line per stream and the mean over streams."""
+def markdown_streams(
+    stats: Mapping[str, Any], a_label: str, b_label: str, pair_labels: Sequence[str] | None = None
+) -> str:
+    """:func:`compare_streams` as a Markdown table: one line per stream and the mean over streams.
+
+    ``pair_labels`` names each ``(a, b)`` pair's line (default ``stream k``, k from 0), e.g. the
+    planner streams' real offsets, or the trainings when the pairs pool several checkpoints.
+
+    Raises:
+        ValueError: ``pair_labels`` does not have one name per pair.
+    """
     n = stats["num_tasks"]
+    names = [f"stream {k}" for k in range(len(stats["streams"]))] if pair_labels is None else list(pair_labels)
+    group = "streams" if pair_labels is None else "pairs"
+    if len(names) != len(stats["streams"]):
+        raise ValueError(f"pair_labels needs one name per (a, b) pair: got {len(names)} ({names}) for {len(stats['streams'])} pairs")
     lines = [f"| {n} tasks | {a_label} | {b_label} | {b_label} - {a_label} (points, paired) |", "|---|---|---|---|"]
-    for k, s in enumerate(stats["streams"]):
+    for name, s in zip(names, stats["streams"]):
         lines.append(
-            f"| stream {k} | {s['a_successes']} | {s['b_successes']} | "
+            f"| {name} | {s['a_successes']} | {s['b_successes']} | "
             f"{100 * s['success_difference']:+.1f} ± {100 * s['success_difference_se']:.1f} |"
         )
     e = stats["num_episodes"]
     lines += [
-        f"| all {stats['num_streams']} streams ({e} episodes) | {stats['a_successes']} ({100 * stats['a_successes'] / e:.1f} %) | "
+        f"| all {stats['num_streams']} {group} ({e} episodes) | {stats['a_successes']} ({100 * stats['a_successes'] / e:.1f} %) | "
         f"{stats['b_successes']} ({100 * stats['b_successes'] / e:.1f} %) | "
         f"**{100 * stats['success_difference']:+.1f} ± {100 * stats['success_difference_se']:.1f}** |",
         "",
-        f"Standard error over tasks of each task's mean difference over streams; {stats['tasks_b_ahead']} tasks favour "
+        f"Standard error over tasks of each task's mean difference over {group}; {stats['tasks_b_ahead']} tasks favour "
         f"{b_label}, {stats['tasks_a_ahead']} favour {a_label}, sign test p = {stats['sign_test_p']:.3g}.",
     ]
     return "\n".join(lines) + "\n"
