@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
                    help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row to replay (an evaluate output folder and a row name)")
+    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row to replay: an evaluate output folder and a row name, or a row archive (FILE.json:LABEL)")
     p.add_argument("--tracker", choices=TRACKERS, required=True, help="the tracker whose estimate decides the hold (the row's own)")
     p.add_argument("--registration_checkpoint", default=None, help="registration .ckpt (--tracker registration)")
     p.add_argument("--checkpoint", default=None, help="the row's predictor .ckpt (--tracker predictor; default: the config's predictor.checkpoint)")

@@ -13,7 +13,15 @@ Per variant it reports, over the replans after the first:
   effectively sees (it weighs each source's distance to the goal by lambda);
 * ``mean``: the unweighted mean over sources (the ``tracker_error`` that rows record);
 * the share of replans with a fused error above 3 and 6 px, and the tasks whose fused error
-  ever exceeds 6 px ("lost").
+  ever exceeds 6 px ("lost");
+* the same fused error split by the row's outcome class (``evaluation.benchmark.task_outcome``),
+  and, for each wrong-way task, the largest fused error *before the turn*: over the replans
+  before the first one at which the object was ``--outcome_tolerance`` further from the goal
+  than at the start. A small number there says the track was right when the push went wrong
+  (the model's or the planner's failure); a large one, that the tracker misled the planner.
+
+The row may be an ``evaluate`` output folder (``DIR:ROW``) or a row archive of
+``benchmarks/archive_rows.py`` (``FILE.json:LABEL``), so archived rows replay on a fresh machine.
 
     python benchmarks/replay_trackers.py --config configs/benchmark/push_cpu.yaml \
         --row outputs/benchmark/push_cpu_s26:registration \
@@ -57,8 +65,16 @@ def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     }
 
 
-def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str]) -> dict:
-    """One task: each variant's errors at every replanning step of the recorded episode."""
+def first_turn(points: list[dict], tolerance: float) -> int | None:
+    """Index of the first replan at which the distance to the goal exceeds the start's by more
+    than ``tolerance`` (m), or ``None``."""
+    start = points[0]["distance"]
+    return next((k for k, q in enumerate(points) if q["distance"] > start + tolerance), None)
+
+
+def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str], tolerance: float = 0.01) -> dict:
+    """One task: each variant's errors at every replanning step of the recorded episode, the
+    row's outcome class and, for a wrong-way task, the replan of the turn (:func:`first_turn`)."""
     from vf_lightning.planning.trackers import GroundTruthTracker, RegistrationTracker
 
     env, task, obs = bm.replay_start(cfg, result)
@@ -84,7 +100,9 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
         estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
         true_pixels = truth.update(obs, None, None).pixels
     env.close()
-    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "points": points}
+    outcome = bm.task_outcome(result, tolerance)
+    turn = first_turn(points, tolerance) if outcome == "wrong_way" else None
+    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "outcome": outcome, "turn": turn, "points": points}
 
 
 def summarize(tasks: list[dict], variants: list[str]) -> dict:
@@ -99,7 +117,18 @@ def summarize(tasks: list[dict], variants: list[str]) -> dict:
             for kind, v in ((k, np.array([r[k] for r in rows])) for k in ("fused", "weighted", "mean"))
         }
         lost = [t["task_index"] for t in tasks if max(q[name]["fused"] for q in t["points"][1:]) > 6.0]
-        out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)), "lost_tasks": lost}
+        by_outcome = {}
+        for outcome in bm.OUTCOMES:
+            f = np.array([q[name]["fused"] for t in tasks if t["outcome"] == outcome for q in t["points"][1:]])
+            if f.size:
+                by_outcome[outcome] = {"tasks": sum(t["outcome"] == outcome for t in tasks), "replans": int(f.size),
+                                       "mean": float(f.mean()), "p90": float(np.percentile(f, 90)), "above_3px": float(np.mean(f > 3.0))}
+        before_turn = {  # the replans before the turn (the first, at step 0, is exact by definition)
+            t["task_index"]: max((q[name]["fused"] for q in t["points"][1:t["turn"]]), default=0.0)
+            for t in tasks if t["outcome"] == "wrong_way" and t["turn"] is not None
+        }
+        out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)),
+                     "lost_tasks": lost, "by_outcome": by_outcome, "wrong_way_max_before_turn": before_turn}
     return out
 
 
@@ -114,6 +143,15 @@ def markdown(summary: dict) -> str:
             f"| {name} | {f['median']:.2f} / {f['mean']:.2f} / {f['p90']:.2f} | {w['median']:.2f} / {w['mean']:.2f} | {m['mean']:.2f} "
             f"| {100 * s['above_3px']:.1f} % | {100 * s['above_6px']:.1f} % | {len(s['lost_tasks'])} {s['lost_tasks']} |"
         )
+    lines += ["", "| search_centre | outcome | tasks | fused error mean / p90 (px) | replans > 3 px |", "|---|---|---|---|---|"]
+    for name, s in summary.items():
+        for outcome, o in s["by_outcome"].items():
+            lines.append(f"| {name} | {outcome} | {o['tasks']} | {o['mean']:.2f} / {o['p90']:.2f} | {100 * o['above_3px']:.1f} % |")
+    for name, s in summary.items():
+        turns = s["wrong_way_max_before_turn"]
+        if turns:
+            lines.append(f"\n{name}, wrong-way tasks, largest fused error before the turn (px): "
+                         + ", ".join(f"task {i}: {e:.2f}" for i, e in turns.items()))
     return "\n".join(lines)
 
 
@@ -121,11 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
                    help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed")
+    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
     p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES),
                    help=f"search_centre values, of {SEARCH_CENTRES}, each optionally with /STEP for its centre_step (e.g. both/1)")
     p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
+    p.add_argument("--outcome_tolerance", type=float, default=0.01,
+                   help="m: the outcome classes' tolerance (evaluation.benchmark.task_outcome), also the turn's")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
     args = p.parse_args(argv)
@@ -134,11 +174,13 @@ def main(argv: list[str] | None = None) -> int:
         for v in args.variants:
             parse_variant(v)
         cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
+        if not (np.isfinite(args.outcome_tolerance) and args.outcome_tolerance > 0):
+            raise ValueError(f"--outcome_tolerance must be a positive distance (m), got {args.outcome_tolerance}")
         results = bm.recorded_episodes(cfg, args.row, args.tasks)
         registration = bm.registration_model(cfg, args.registration_checkpoint)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
-    tasks = [replay_task(cfg, results[i], registration, args.variants) for i in sorted(results)]
+    tasks = [replay_task(cfg, results[i], registration, args.variants, args.outcome_tolerance) for i in sorted(results)]
     summary = summarize(tasks, args.variants)
     print(markdown(summary))
     if args.output:

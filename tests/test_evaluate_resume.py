@@ -7,7 +7,7 @@ import json
 import pytest
 from evaluate_helpers import FAST_ROWS, write_config
 
-from vf_lightning.evaluation.benchmark import main
+from vf_lightning.evaluation.benchmark import OUTCOMES, main
 
 
 def test_resume_skips_finished_tasks_and_redoes_torn_ones(tmp_path, capsys):
@@ -231,6 +231,8 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
     assert run.returncode == 0, run.stderr
     assert "| reference |" in run.stdout and "| tracked/1 |" in run.stdout
     (task,) = json.loads(out.read_text())["tasks"]
+    summary = json.loads(out.read_text())["summary"]
+    assert task["outcome"] in OUTCOMES and summary["reference"]["by_outcome"][task["outcome"]]["tasks"] == 1
     recorded = json.loads((tmp_path / "out" / "tasks" / "registration" / "0000.json").read_text())["trace"]
     assert [q["step"] for q in task["points"]] == [e["step"] for e in recorded] == [0, 1, 2, 3]
     for q, e in zip(task["points"][1:], recorded[1:]):  # the trace records 0 at step 0 by definition
@@ -238,6 +240,42 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         assert q["tracked/1"]["fused"] >= 0.0 and q["reference"]["fused"] <= q["reference"]["mean"] + 1e-6
     bad = subprocess.run([*cmd[:-5], "--variants", "previous"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--variants 'previous': expected one of ('reference', 'tracked', 'both')" in bad.stderr
+    # a fresh machine has only the row archives: the replay reads one and gives the same errors
+    archive = tmp_path / "rows.json"
+    made = subprocess.run([sys.executable, "benchmarks/archive_rows.py", "--row", f"reg={tmp_path / 'out'}:registration",
+                           "--output", str(archive)], capture_output=True, text=True, timeout=120)
+    assert made.returncode == 0, made.stderr
+    from_archive = tmp_path / "trackers_archive.json"
+    run = subprocess.run([*cmd[:5], f"{archive}:reg", *cmd[6:-1], str(from_archive)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert json.loads(from_archive.read_text())["tasks"] == json.loads(out.read_text())["tasks"]
+    wrong = subprocess.run([*cmd[:5], f"{archive}:registration", *cmd[6:]], capture_output=True, text=True, timeout=120)
+    assert wrong.returncode == 2 and "has no row 'registration'; it has ['reg']" in wrong.stderr
+
+
+def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
+    """The wrong-way diagnostic: the largest fused error before the replan at which the object
+    first ended up a tolerance further from the goal than at the start (that replan excluded)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "replay_trackers.py"
+    spec = importlib.util.spec_from_file_location("replay_trackers", path)
+    rt = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(rt)
+
+    def point(distance, fused):
+        return {"distance": distance, "v": {"fused": fused, "weighted": fused, "mean": fused}}
+
+    wrong = [point(0.100, 0.0), point(0.105, 0.5), point(0.108, 4.0), point(0.125, 9.0), point(0.15, 2.0)]
+    assert rt.first_turn(wrong, 0.01) == 3 and rt.first_turn(wrong, 0.1) is None
+    tasks = [{"task_index": 3, "outcome": "wrong_way", "turn": 3, "points": wrong},
+             {"task_index": 4, "outcome": "success", "turn": None, "points": [point(0.1, 0.0), point(0.05, 1.0)]}]
+    s = rt.summarize(tasks, ["v"])["v"]
+    assert s["wrong_way_max_before_turn"] == {3: 4.0}  # 9 px is at the turn, after the push went wrong
+    assert s["by_outcome"]["wrong_way"] == {"tasks": 1, "replans": 4, "mean": 3.875, "p90": s["by_outcome"]["wrong_way"]["p90"], "above_3px": 0.5}
+    assert s["by_outcome"]["success"]["mean"] == 1.0 and set(s["by_outcome"]) == {"wrong_way", "success"}
+    assert s["lost_tasks"] == [3] and "task 3: 4.00" in rt.markdown({"v": s})
 
 
 def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):

@@ -842,12 +842,12 @@ def write_replay(path: str | os.PathLike, argv: Sequence[str], summary: Any, tas
 
 
 def recorded_episodes(cfg: BenchmarkConfig, spec: str, tasks: str | None = None) -> dict[int, dict[str, Any]]:
-    """A finished row's task results (``spec`` = ``DIR:ROW``) with their recorded actions, by
-    task index, for replaying (``tasks``: a subset such as ``"0:25"``)."""
+    """A finished row's task results (``spec`` = ``DIR:ROW``, an ``evaluate`` output folder, or
+    ``FILE.json:LABEL``, a row archive of ``benchmarks/archive_rows.py``) with their recorded
+    actions, by task index, for replaying (``tasks``: a subset such as ``"0:25"``)."""
     from vf_lightning.evaluation import paired
 
-    directory, row = paired.parse_row_spec(spec, "--row")
-    results = paired.load_row(directory, row)
+    results = paired.load_spec(spec, "--row")
     if tasks is not None:
         keep = set(parse_task_range(tasks, num_tasks(cfg.suite)))
         results = {i: r for i, r in results.items() if i in keep}
