@@ -14,6 +14,8 @@ Per variant it reports, over the replans after the first:
 * ``mean``: the unweighted mean over sources (the ``tracker_error`` that rows record);
 * the share of replans with a fused error above 3 and 6 px, and the tasks whose fused error
   ever exceeds 6 px ("lost");
+* the fused error split by the designated object's rotation since the start (the search is
+  over translations; both references show the start yaw);
 * the same fused error split by the row's outcome class (``evaluation.benchmark.task_outcome``),
   and, for each wrong-way task, the largest fused error *before the turn*: over the replans
   before the first one at which the object was ``--outcome_tolerance`` further from the goal
@@ -65,6 +67,18 @@ def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     }
 
 
+#: upper edges (degrees) of the rotation bins of the summary's error-by-rotation split
+ROTATION_BINS = (5.0, 15.0, 30.0, 180.0)
+
+
+def rotation_deg(yaws, objects: list[int], yaw0: np.ndarray) -> float:
+    """The largest rotation (degrees, 0-180) about the vertical of the designated objects since
+    the start: the registration search is over translations only, and both references show
+    the object at its start yaw (the push goal images keep it)."""
+    d = np.asarray(yaws, dtype=np.float64)[objects] - yaw0
+    return float(np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d)))).max())
+
+
 def first_turn(points: list[dict], tolerance: float) -> int | None:
     """Index of the first replan at which the distance to the goal exceeds the start's by more
     than ``tolerance`` (m), or ``None``."""
@@ -92,9 +106,11 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
     points = []
     actions = np.asarray(result["actions"], dtype=np.float64)
+    yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]
     for step, action in enumerate(actions):
         if step % cfg.planner.replan_every == 0:
             points.append({"step": step, "distance": float(task.evaluate(env)["distance"]),
+                           "rotation_deg": rotation_deg(obs.ground_truth.object_yaws, objects, yaw0),
                            **{name: errors_of(e, true_pixels) for name, e in estimates.items()}})
         obs = bm.observation_of(env, env.step(action))
         estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
@@ -127,8 +143,15 @@ def summarize(tasks: list[dict], variants: list[str]) -> dict:
             t["task_index"]: max((q[name]["fused"] for q in t["points"][1:t["turn"]]), default=0.0)
             for t in tasks if t["outcome"] == "wrong_way" and t["turn"] is not None
         }
+        by_rotation, low = {}, 0.0
+        for high in ROTATION_BINS:
+            f = np.array([q[name]["fused"] for t in tasks for q in t["points"][1:] if "rotation_deg" in q and low <= q["rotation_deg"] < high])
+            if f.size:
+                by_rotation[f"{low:g}-{high:g}"] = {"replans": int(f.size), "mean": float(f.mean()), "median": float(np.median(f)),
+                                                    "above_3px": float(np.mean(f > 3.0))}
+            low = high
         out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)),
-                     "lost_tasks": lost, "by_outcome": by_outcome, "wrong_way_max_before_turn": before_turn}
+                     "lost_tasks": lost, "by_outcome": by_outcome, "wrong_way_max_before_turn": before_turn, "by_rotation_deg": by_rotation}
     return out
 
 
@@ -147,6 +170,10 @@ def markdown(summary: dict) -> str:
     for name, s in summary.items():
         for outcome, o in s["by_outcome"].items():
             lines.append(f"| {name} | {outcome} | {o['tasks']} | {o['mean']:.2f} / {o['p90']:.2f} | {100 * o['above_3px']:.1f} % |")
+    lines += ["", "| search_centre | object's rotation since the start (deg) | replans | fused error median / mean (px) | replans > 3 px |", "|---|---|---|---|---|"]
+    for name, s in summary.items():
+        for span, o in s.get("by_rotation_deg", {}).items():
+            lines.append(f"| {name} | {span} | {o['replans']} | {o['median']:.2f} / {o['mean']:.2f} | {100 * o['above_3px']:.1f} % |")
     for name, s in summary.items():
         turns = s["wrong_way_max_before_turn"]
         if turns:

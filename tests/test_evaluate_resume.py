@@ -259,15 +259,17 @@ def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
     import importlib.util
     from pathlib import Path
 
+    import numpy as np
+
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "replay_trackers.py"
     spec = importlib.util.spec_from_file_location("replay_trackers", path)
     rt = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(rt)
 
-    def point(distance, fused):
-        return {"distance": distance, "v": {"fused": fused, "weighted": fused, "mean": fused}}
+    def point(distance, fused, rotation=0.0):
+        return {"distance": distance, "rotation_deg": rotation, "v": {"fused": fused, "weighted": fused, "mean": fused}}
 
-    wrong = [point(0.100, 0.0), point(0.105, 0.5), point(0.108, 4.0), point(0.125, 9.0), point(0.15, 2.0)]
+    wrong = [point(0.100, 0.0), point(0.105, 0.5), point(0.108, 4.0, 20.0), point(0.125, 9.0, 40.0), point(0.15, 2.0, 40.0)]
     assert rt.first_turn(wrong, 0.01) == 3 and rt.first_turn(wrong, 0.1) is None
     tasks = [{"task_index": 3, "outcome": "wrong_way", "turn": 3, "points": wrong},
              {"task_index": 4, "outcome": "success", "turn": None, "points": [point(0.1, 0.0), point(0.05, 1.0)]}]
@@ -276,6 +278,11 @@ def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
     assert s["by_outcome"]["wrong_way"] == {"tasks": 1, "replans": 4, "mean": 3.875, "p90": s["by_outcome"]["wrong_way"]["p90"], "above_3px": 0.5}
     assert s["by_outcome"]["success"]["mean"] == 1.0 and set(s["by_outcome"]) == {"wrong_way", "success"}
     assert s["lost_tasks"] == [3] and "task 3: 4.00" in rt.markdown({"v": s})
+    # the error by the object's rotation since the start (replans after the first; bins of ROTATION_BINS)
+    assert {k: v["replans"] for k, v in s["by_rotation_deg"].items()} == {"0-5": 2, "15-30": 1, "30-180": 2}
+    assert s["by_rotation_deg"]["30-180"]["mean"] == 5.5 and s["by_rotation_deg"]["15-30"]["above_3px"] == 1.0
+    assert "| v | 30-180 | 2 | 5.50 / 5.50 | 50.0 % |" in rt.markdown({"v": s})
+    assert rt.rotation_deg([3.0, -3.0], [0, 1], np.array([-3.0, 3.0])) == pytest.approx(np.degrees(2 * np.pi - 6.0))
 
 
 def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
@@ -324,3 +331,51 @@ def test_planner_seed_offset_reseeds_only_the_planner_and_its_own_results(tmp_pa
     bad = write_config(tmp_path / "bad.yaml", tmp_path / "bad", [{**FAST_ROWS[1], "planner": {"seed_offset": 1.5}}])
     assert main(["--config", str(bad)]) == 2
     assert "row 'oracle': planner.seed_offset must be a whole number, got 1.5" in capsys.readouterr().err
+
+
+def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
+    """benchmarks/rotated_reference_probe.py replays a real episode and registers to the rotated start image."""
+    import importlib.util
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import numpy as np
+    import torch
+    import yaml
+    from evaluate_helpers import tiny_registration_checkpoint
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "rotated_reference_probe.py"
+    spec = importlib.util.spec_from_file_location("rotated_reference_probe", script)
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    # the rotation itself: 0 degrees is the identity; 90 degrees about (2, 2) takes (2, 4) to (0, 2)
+    img = torch.zeros(1, 1, 5, 7)
+    img[0, 0, 2, 4] = 1.0
+    assert torch.allclose(probe.rotate_about(img, torch.tensor([[2.0, 2.0]]), 0.0), img)
+    turned = probe.rotate_about(img, torch.tensor([[2.0, 2.0]]), 90.0)[0, 0]
+    assert torch.nonzero(turned > 0.5).tolist() in ([[0, 2]], [[4, 2]]) and float(turned.sum()) == pytest.approx(1.0, abs=1e-5)
+
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", [FAST_ROWS[0]], num_tasks=1, max_steps=4)
+    data = yaml.safe_load(config.read_text())
+    data["env"]["cameras"] = ["front", "side"]
+    config.write_text(yaml.safe_dump(data))
+    assert main(["--config", str(config)]) == 0
+    reg = tiny_registration_checkpoint(tmp_path)
+    out = tmp_path / "probe.json"
+    cmd = [sys.executable, str(script), "--config", str(config), "--row", f"{tmp_path / 'out'}:random", "--registration_checkpoint", str(reg),
+           "--task", "0", "--steps", "0", "3", "--angles", "-20", "0", "20", "--output", str(out)]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    steps = json.loads(out.read_text())["steps"]
+    assert [s["step"] for s in steps] == [0, 3] and steps[0]["rotation_deg"] == 0.0
+    for s in steps:
+        by_angle = np.array(s["error_by_angle"])  # [V, A]
+        assert by_angle.shape == (2, 3)
+        assert s["unrotated"] == pytest.approx(by_angle[:, 1].tolist()) and s["best"] == pytest.approx(by_angle.min(axis=1).tolist())
+        assert all(a in (-20.0, 0.0, 20.0) for a in s["photometric_pick"] + s["two_view_pick"]) and s["two_view_gap_m"] >= 0.0
+    assert "view 1: error by angle -20:" in run.stdout
+    no_zero = subprocess.run([*cmd[:cmd.index("--angles")], "--angles", "10", "20"], capture_output=True, text=True, timeout=120)
+    assert no_zero.returncode == 2 and "--angles must include 0" in no_zero.stderr
+    late = subprocess.run([*cmd[:cmd.index("--steps")], "--steps", "9"], capture_output=True, text=True, timeout=120)
+    assert late.returncode == 2 and "--steps [9]: the episode has steps 0..3" in late.stderr

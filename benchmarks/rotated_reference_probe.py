@@ -1,0 +1,145 @@
+r"""Does the block's rotation explain the registration tracker's error? Rotate the reference.
+
+The registration network searches over translations, and both of its references (the start
+image and the push goal image) show the designated object at its start yaw. When a push turns
+the block, the tracked point drifts (``replay_trackers.py`` splits the error by the rotation).
+This probe replays one recorded episode of a row (``OUTPUT_DIR:ROW`` or a row archive's
+``FILE.json:LABEL``) and, at the chosen steps, registers the current frame to the *start*
+image rotated in the image plane about its designated pixel by each of ``--angles`` degrees.
+Per view it prints the error (px) against the simulator's pixel at each angle, and two
+candidate ways of choosing an angle without the simulator:
+
+* ``photometric``: the angle with the smallest photometric error (what eq. 4's lambda weighs);
+* ``two-view``: the pair of angles (one per view) whose estimates, deprojected with the
+  calibrated cameras onto the horizontal plane of the designated point (its height
+  triangulated from the two designated pixels at the start), lie closest together.
+
+    python benchmarks/rotated_reference_probe.py --row benchmarks/results/rows_push_seed1_s39.json:registration_seed1 \
+        --registration_checkpoint runs/registration/tensorboard/version_0/checkpoints/last.ckpt \
+        --task 5 --steps 0 12 18 24 30 36 --output benchmarks/results/rotated_reference_seed1_task5_s41.json
+
+It is a diagnostic of one episode, not a tracker: no angle is chosen for the controller.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from vf_lightning.evaluation import benchmark as bm
+
+
+def rotate_about(images: torch.Tensor, centres: torch.Tensor, degrees: float) -> torch.Tensor:
+    """``images [V, C, H, W]`` rotated in the image plane by ``degrees`` about ``centres [V, 2]``
+    (row, col): the output at ``x`` samples the input at ``c + R(degrees) (x - c)`` (bilinear;
+    outside the frame the border repeats)."""
+    v, _, h, w = images.shape
+    th = math.radians(degrees)
+    rows = torch.arange(h, dtype=torch.float32).view(1, h, 1).expand(v, h, w)
+    cols = torch.arange(w, dtype=torch.float32).view(1, 1, w).expand(v, h, w)
+    cr, cc = centres[:, 0].float().view(v, 1, 1), centres[:, 1].float().view(v, 1, 1)
+    src_r = cr + math.cos(th) * (rows - cr) - math.sin(th) * (cols - cc)
+    src_c = cc + math.sin(th) * (rows - cr) + math.cos(th) * (cols - cc)
+    grid = torch.stack((2 * src_c / max(w - 1, 1) - 1, 2 * src_r / max(h - 1, 1) - 1), dim=-1)
+    return torch.nn.functional.grid_sample(images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
+def two_view_pick(points: np.ndarray, matrices: np.ndarray, z: float) -> tuple[int, int, float]:
+    """``points [A, 2, 2]`` (angle, view, row/col) -> the angle indices ``(a0, a1)`` whose two
+    views' estimates deproject closest together on the plane at height ``z``, and that gap (m)."""
+    from vf_lightning.envs.cameras import deproject_to_plane
+
+    xy = np.array([[deproject_to_plane(points[a, v], matrices[v], z)[:2] for v in range(2)] for a in range(points.shape[0])])
+    gaps = np.linalg.norm(xy[:, None, 0] - xy[None, :, 1], axis=-1)
+    a0, a1 = np.unravel_index(int(gaps.argmin()), gaps.shape)
+    return int(a0), int(a1), float(gaps.min())
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml", "configs/benchmark/overlays/search_both.yaml"],
+                   help="the benchmark YAML(s) the row ran with, layered in order")
+    p.add_argument("--row", required=True, metavar="SPEC", help="OUTPUT_DIR:ROW or FILE.json:LABEL")
+    p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
+    p.add_argument("--task", type=int, required=True, help="the task index to replay")
+    p.add_argument("--steps", type=int, nargs="+", required=True, help="environment steps at which to probe (0 = the start)")
+    p.add_argument("--angles", type=float, nargs="+", default=[-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0],
+                   help="image-plane rotations of the start image (degrees); must include 0")
+    p.add_argument("--output", default=None, help="write the per-step errors as JSON here")
+    args = p.parse_args(argv)
+    try:
+        if 0.0 not in args.angles:
+            raise ValueError(f"--angles must include 0 (the paper's unrotated reference), got {args.angles}")
+        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
+        results = bm.recorded_episodes(cfg, args.row, f"{args.task}:{args.task + 1}")
+        result = results[args.task]
+        last = len(result["actions"])
+        bad = [s for s in args.steps if not 0 <= s < last]
+        if bad:
+            raise ValueError(f"--steps {bad}: the episode has steps 0..{last - 1}")
+        registration = bm.registration_model(cfg, args.registration_checkpoint)
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        p.error(str(exc))
+    from vf_lightning.envs.cameras import triangulate
+    from vf_lightning.models.registration import track
+    from vf_lightning.planning.trackers import GroundTruthTracker
+
+    env, task, obs = bm.replay_start(cfg, result)
+    objects = list(task.designated_objects)
+    designated = torch.as_tensor(task.designated_pixels, dtype=torch.float32)  # [V, P, 2]
+    if designated.shape[0] != 2:
+        p.error(f"the two-view pick needs 2 views; task {args.task} has {designated.shape[0]}")
+    start = obs.images.float()
+    truth = GroundTruthTracker(objects)
+    true_pixels = truth.reset(obs, designated, designated).pixels
+    matrices = np.asarray(obs.ground_truth.camera_matrices)
+    height = float(triangulate(designated[:, 0].numpy(), matrices)[2])
+    yaw0 = float(obs.ground_truth.object_yaws[objects[0]])
+    zero = args.angles.index(0.0)
+    references = torch.stack([rotate_about(start, designated[:, 0], a) for a in args.angles])  # [A, V, C, H, W]
+    reference_points = designated.unsqueeze(0).expand(len(args.angles), -1, -1, -1)  # [A, V, P, 2]
+    records = []
+    for step, action in enumerate(np.asarray(result["actions"], dtype=np.float64)):
+        if step in args.steps:
+            reg = track(registration.network, obs.images.float().unsqueeze(0), references.unsqueeze(0), reference_points.unsqueeze(0),
+                        window=registration.window, error_window=registration.error_window)
+            points = reg.points[0, :, :, 0]  # [A, V, 2]
+            errors = (points - true_pixels[:, 0].unsqueeze(0)).norm(dim=-1)  # [A, V]
+            photometric = reg.errors[0, :, :, 0].argmin(dim=0)  # [V]
+            a0, a1, gap = two_view_pick(points.numpy(), matrices, height)
+            d = float(obs.ground_truth.object_yaws[objects[0]]) - yaw0
+            record = {
+                "step": step, "rotation_deg": math.degrees(math.atan2(math.sin(d), math.cos(d))),
+                "error_by_angle": errors.T.tolist(),  # [V][A]
+                "unrotated": errors[zero].tolist(), "best": errors.min(dim=0).values.tolist(),
+                "best_angle": [args.angles[int(i)] for i in errors.argmin(dim=0)],
+                "photometric_pick": [args.angles[int(i)] for i in photometric],
+                "photometric_pick_error": [float(errors[int(photometric[v]), v]) for v in range(errors.shape[1])],
+                "two_view_pick": [args.angles[a0], args.angles[a1]],
+                "two_view_pick_error": [float(errors[a0, 0]), float(errors[a1, 1])], "two_view_gap_m": gap,
+            }
+            records.append(record)
+            print(f"step {step} (object turned {record['rotation_deg']:+.1f} deg)")
+            for v in range(errors.shape[1]):
+                print(f"  view {v}: error by angle " + " ".join(f"{a:+g}:{e:.1f}" for a, e in zip(args.angles, errors[:, v].tolist()))
+                      + f" | unrotated {record['unrotated'][v]:.2f}, best {record['best'][v]:.2f} at {record['best_angle'][v]:+g}, "
+                      + f"photometric pick {record['photometric_pick'][v]:+g} ({record['photometric_pick_error'][v]:.2f}), "
+                      + f"two-view pick {record['two_view_pick'][v]:+g} ({record['two_view_pick_error'][v]:.2f})")
+        obs = bm.observation_of(env, env.step(action))
+        true_pixels = truth.update(obs, None, None).pixels
+    env.close()
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "angles": args.angles,
+                                                 "task": args.task, "steps": records}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
