@@ -3,9 +3,10 @@ r"""Does the block's rotation explain the registration tracker's error? Rotate t
 The registration network searches over translations, and both of its references (the start
 image and the push goal image) show the designated object at its start yaw. When a push turns
 the block, the tracked point drifts (``replay_trackers.py`` splits the error by the rotation).
-This probe replays one recorded episode of a row (``OUTPUT_DIR:ROW`` or a row archive's
-``FILE.json:LABEL``) and, at the chosen steps, registers the current frame to the *start*
-image rotated in the image plane about its designated pixel by each of ``--angles`` degrees.
+This probe replays recorded episodes of a row (``OUTPUT_DIR:ROW`` or a row archive's
+``FILE.json:LABEL``) and, at the chosen steps (default: every replanning step), registers the
+current frame to the *start* image rotated in the image plane about its designated pixel by
+each of ``--angles`` degrees.
 Per view it prints the error (px) against the simulator's pixel at each angle, and two
 candidate ways of choosing an angle without the simulator:
 
@@ -16,9 +17,12 @@ candidate ways of choosing an angle without the simulator:
 
     python benchmarks/rotated_reference_probe.py --row benchmarks/results/rows_push_seed1_s39.json:registration_seed1 \
         --registration_checkpoint runs/registration/tensorboard/version_0/checkpoints/last.ckpt \
-        --task 5 --steps 0 12 18 24 30 36 --output benchmarks/results/rotated_reference_seed1_task5_s41.json
+        --tasks 5:6 --steps 0 12 18 24 30 36 --output benchmarks/results/rotated_reference_seed1_task5_s41.json
 
-It is a diagnostic of one episode, not a tracker: no angle is chosen for the controller.
+Over many episodes (``--tasks 0:50``, every replan) it prints, per bin of the object's rotation
+since the start, the mean error of the unrotated reference, of the best angle (what a perfect
+selector would reach) and of the two selectors. It is a diagnostic, not a tracker: no angle is
+chosen for the controller.
 """
 
 from __future__ import annotations
@@ -67,8 +71,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="the benchmark YAML(s) the row ran with, layered in order")
     p.add_argument("--row", required=True, metavar="SPEC", help="OUTPUT_DIR:ROW or FILE.json:LABEL")
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
-    p.add_argument("--task", type=int, required=True, help="the task index to replay")
-    p.add_argument("--steps", type=int, nargs="+", required=True, help="environment steps at which to probe (0 = the start)")
+    p.add_argument("--tasks", default=None, help="task subset, e.g. '5:6' or '0:50' (default: every finished task)")
+    p.add_argument("--steps", type=int, nargs="+", default=None,
+                   help="environment steps at which to probe (0 = the start; default: every replanning step)")
+    p.add_argument("--quiet", action="store_true", help="print only the summary, not every probed step")
     p.add_argument("--angles", type=float, nargs="+", default=[-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0],
                    help="image-plane rotations of the start image (degrees); must include 0")
     p.add_argument("--output", default=None, help="write the per-step errors as JSON here")
@@ -77,15 +83,61 @@ def main(argv: list[str] | None = None) -> int:
         if 0.0 not in args.angles:
             raise ValueError(f"--angles must include 0 (the paper's unrotated reference), got {args.angles}")
         cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
-        results = bm.recorded_episodes(cfg, args.row, f"{args.task}:{args.task + 1}")
-        result = results[args.task]
-        last = len(result["actions"])
-        bad = [s for s in args.steps if not 0 <= s < last]
-        if bad:
-            raise ValueError(f"--steps {bad}: the episode has steps 0..{last - 1}")
+        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        if args.steps is not None:
+            last = min(len(r["actions"]) for r in results.values())
+            bad = [s for s in args.steps if not 0 <= s < last]
+            if bad:
+                raise ValueError(f"--steps {bad}: the episodes have steps 0..{last - 1}")
         registration = bm.registration_model(cfg, args.registration_checkpoint)
     except (ValueError, FileNotFoundError, KeyError) as exc:
         p.error(str(exc))
+    steps = set(args.steps) if args.steps is not None else None
+    tasks = []
+    for index in sorted(results):
+        try:
+            records = probe_task(cfg, results[index], registration, args.angles, steps, quiet=args.quiet)
+        except ValueError as exc:
+            p.error(str(exc))
+        tasks.append({"task_index": index, "success": bool(results[index]["success"]), "steps": records})
+    summary = summarize(tasks)
+    print(markdown(summary))
+    if args.output:
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "angles": args.angles,
+                                                 "summary": summary, "tasks": tasks}, indent=1) + "\n")
+    return 0
+
+
+#: upper edges (degrees) of the summary's rotation bins
+ROTATION_BINS = (5.0, 15.0, 30.0, 180.0)
+#: the per-view errors the summary compares
+KINDS = ("unrotated", "best", "photometric_pick_error", "two_view_pick_error")
+
+
+def summarize(tasks: list[dict]) -> dict:
+    """Per rotation bin (|rotation| since the start, over the probed steps after step 0): the
+    number of probes and the mean of each of :data:`KINDS` over the probes and views."""
+    probes = [r for t in tasks for r in t["steps"] if r["step"] > 0]
+    out, low = {}, 0.0
+    for high in ROTATION_BINS:
+        group = [r for r in probes if low <= abs(r["rotation_deg"]) < high]
+        if group:
+            out[f"{low:g}-{high:g}"] = {"probes": len(group), **{k: float(np.mean([r[k] for r in group])) for k in KINDS}}
+        low = high
+    return out
+
+
+def markdown(summary: dict) -> str:
+    lines = ["| object's rotation since the start (deg) | probes | error (px, mean over views): unrotated | best angle | photometric pick | two-view pick |",
+             "|---|---|---|---|---|---|"]
+    for span, s in summary.items():
+        lines.append(f"| {span} | {s['probes']} | {s['unrotated']:.2f} | {s['best']:.2f} | {s['photometric_pick_error']:.2f} | {s['two_view_pick_error']:.2f} |")
+    return "\n".join(lines)
+
+
+def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[int] | None, quiet: bool = False) -> list[dict]:
+    """The probes of one recorded episode at ``steps`` (``None``: every replanning step)."""
     from vf_lightning.envs.cameras import triangulate
     from vf_lightning.models.registration import track
     from vf_lightning.planning.trackers import GroundTruthTracker
@@ -94,19 +146,20 @@ def main(argv: list[str] | None = None) -> int:
     objects = list(task.designated_objects)
     designated = torch.as_tensor(task.designated_pixels, dtype=torch.float32)  # [V, P, 2]
     if designated.shape[0] != 2:
-        p.error(f"the two-view pick needs 2 views; task {args.task} has {designated.shape[0]}")
+        env.close()
+        raise ValueError(f"the two-view pick needs 2 views; task {result['task_index']} has {designated.shape[0]}")
     start = obs.images.float()
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, designated).pixels
     matrices = np.asarray(obs.ground_truth.camera_matrices)
     height = float(triangulate(designated[:, 0].numpy(), matrices)[2])
     yaw0 = float(obs.ground_truth.object_yaws[objects[0]])
-    zero = args.angles.index(0.0)
-    references = torch.stack([rotate_about(start, designated[:, 0], a) for a in args.angles])  # [A, V, C, H, W]
-    reference_points = designated.unsqueeze(0).expand(len(args.angles), -1, -1, -1)  # [A, V, P, 2]
+    zero = angles.index(0.0)
+    references = torch.stack([rotate_about(start, designated[:, 0], a) for a in angles])  # [A, V, C, H, W]
+    reference_points = designated.unsqueeze(0).expand(len(angles), -1, -1, -1)  # [A, V, P, 2]
     records = []
     for step, action in enumerate(np.asarray(result["actions"], dtype=np.float64)):
-        if step in args.steps:
+        if (step in steps) if steps is not None else step % cfg.planner.replan_every == 0:
             reg = track(registration.network, obs.images.float().unsqueeze(0), references.unsqueeze(0), reference_points.unsqueeze(0),
                         window=registration.window, error_window=registration.error_window)
             points = reg.points[0, :, :, 0]  # [A, V, 2]
@@ -117,28 +170,33 @@ def main(argv: list[str] | None = None) -> int:
             record = {
                 "step": step, "rotation_deg": math.degrees(math.atan2(math.sin(d), math.cos(d))),
                 "error_by_angle": errors.T.tolist(),  # [V][A]
-                "unrotated": errors[zero].tolist(), "best": errors.min(dim=0).values.tolist(),
-                "best_angle": [args.angles[int(i)] for i in errors.argmin(dim=0)],
-                "photometric_pick": [args.angles[int(i)] for i in photometric],
-                "photometric_pick_error": [float(errors[int(photometric[v]), v]) for v in range(errors.shape[1])],
-                "two_view_pick": [args.angles[a0], args.angles[a1]],
-                "two_view_pick_error": [float(errors[a0, 0]), float(errors[a1, 1])], "two_view_gap_m": gap,
+                "unrotated": float(errors[zero].mean()), "best": float(errors.min(dim=0).values.mean()),
+                "best_angle": [angles[int(i)] for i in errors.argmin(dim=0)],
+                "photometric_pick": [angles[int(i)] for i in photometric],
+                "photometric_pick_error": float(np.mean([float(errors[int(photometric[v]), v]) for v in range(errors.shape[1])])),
+                "two_view_pick": [angles[a0], angles[a1]],
+                "two_view_pick_error": float((errors[a0, 0] + errors[a1, 1]) / 2), "two_view_gap_m": gap,
+                "unrotated_two_view_gap_m": two_view_gap(points[zero].numpy(), matrices, height),
             }
             records.append(record)
-            print(f"step {step} (object turned {record['rotation_deg']:+.1f} deg)")
-            for v in range(errors.shape[1]):
-                print(f"  view {v}: error by angle " + " ".join(f"{a:+g}:{e:.1f}" for a, e in zip(args.angles, errors[:, v].tolist()))
-                      + f" | unrotated {record['unrotated'][v]:.2f}, best {record['best'][v]:.2f} at {record['best_angle'][v]:+g}, "
-                      + f"photometric pick {record['photometric_pick'][v]:+g} ({record['photometric_pick_error'][v]:.2f}), "
-                      + f"two-view pick {record['two_view_pick'][v]:+g} ({record['two_view_pick_error'][v]:.2f})")
+            if not quiet:
+                print(f"task {result['task_index']} step {step} (object turned {record['rotation_deg']:+.1f} deg)")
+                for v in range(errors.shape[1]):
+                    print(f"  view {v}: error by angle " + " ".join(f"{a:+g}:{e:.1f}" for a, e in zip(angles, errors[:, v].tolist()))
+                          + f" | best at {record['best_angle'][v]:+g}, photometric pick {record['photometric_pick'][v]:+g}, "
+                          + f"two-view pick {record['two_view_pick'][v]:+g}")
         obs = bm.observation_of(env, env.step(action))
         true_pixels = truth.update(obs, None, None).pixels
     env.close()
-    if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "angles": args.angles,
-                                                 "task": args.task, "steps": records}, indent=1) + "\n")
-    return 0
+    return records
+
+
+def two_view_gap(points: np.ndarray, matrices: np.ndarray, z: float) -> float:
+    """Distance (m) on the plane at height ``z`` between two views' deprojected ``points [2, 2]``."""
+    from vf_lightning.envs.cameras import deproject_to_plane
+
+    a, b = (deproject_to_plane(points[v], matrices[v], z)[:2] for v in range(2))
+    return float(np.linalg.norm(a - b))
 
 
 if __name__ == "__main__":

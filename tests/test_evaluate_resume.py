@@ -364,18 +364,26 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     reg = tiny_registration_checkpoint(tmp_path)
     out = tmp_path / "probe.json"
     cmd = [sys.executable, str(script), "--config", str(config), "--row", f"{tmp_path / 'out'}:random", "--registration_checkpoint", str(reg),
-           "--task", "0", "--steps", "0", "3", "--angles", "-20", "0", "20", "--output", str(out)]
+           "--tasks", "0:1", "--steps", "0", "3", "--angles", "-20", "0", "20", "--output", str(out)]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
-    steps = json.loads(out.read_text())["steps"]
+    data = json.loads(out.read_text())
+    (task,) = data["tasks"]
+    steps = task["steps"]
     assert [s["step"] for s in steps] == [0, 3] and steps[0]["rotation_deg"] == 0.0
     for s in steps:
         by_angle = np.array(s["error_by_angle"])  # [V, A]
         assert by_angle.shape == (2, 3)
-        assert s["unrotated"] == pytest.approx(by_angle[:, 1].tolist()) and s["best"] == pytest.approx(by_angle.min(axis=1).tolist())
-        assert all(a in (-20.0, 0.0, 20.0) for a in s["photometric_pick"] + s["two_view_pick"]) and s["two_view_gap_m"] >= 0.0
-    assert "view 1: error by angle -20:" in run.stdout
+        assert s["unrotated"] == pytest.approx(by_angle[:, 1].mean()) and s["best"] == pytest.approx(by_angle.min(axis=1).mean())
+        assert s["best"] <= min(s["unrotated"], s["photometric_pick_error"], s["two_view_pick_error"]) + 1e-6
+        assert all(a in (-20.0, 0.0, 20.0) for a in s["photometric_pick"] + s["two_view_pick"]) and s["two_view_gap_m"] <= s["unrotated_two_view_gap_m"] + 1e-9
+    (span,) = data["summary"]  # the probes after step 0, in the bin of their rotation
+    assert data["summary"][span]["probes"] == 1 and data["summary"][span]["unrotated"] == pytest.approx(steps[1]["unrotated"])
+    assert "view 1: error by angle -20:" in run.stdout and "| probes |" in run.stdout
+    every = subprocess.run([*cmd[:cmd.index("--steps")], "--angles", "0", "10", "--quiet", "--output", str(out)], capture_output=True, text=True, timeout=300)
+    assert every.returncode == 0, every.stderr
+    assert [s["step"] for s in json.loads(out.read_text())["tasks"][0]["steps"]] == [0, 1, 2, 3] and "error by angle" not in every.stdout
     no_zero = subprocess.run([*cmd[:cmd.index("--angles")], "--angles", "10", "20"], capture_output=True, text=True, timeout=120)
     assert no_zero.returncode == 2 and "--angles must include 0" in no_zero.stderr
     late = subprocess.run([*cmd[:cmd.index("--steps")], "--steps", "9"], capture_output=True, text=True, timeout=120)
-    assert late.returncode == 2 and "--steps [9]: the episode has steps 0..3" in late.stderr
+    assert late.returncode == 2 and "--steps [9]: the episodes have steps 0..3" in late.stderr
