@@ -67,18 +67,6 @@ def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     }
 
 
-#: upper edges (degrees) of the rotation bins of the summary's error-by-rotation split
-ROTATION_BINS = (5.0, 15.0, 30.0, 180.0)
-
-
-def rotation_deg(yaws, objects: list[int], yaw0: np.ndarray) -> float:
-    """The largest rotation (degrees, 0-180) about the vertical of the designated objects since
-    the start: the registration search is over translations only, and both references show
-    the object at its start yaw (the push goal images keep it)."""
-    d = np.asarray(yaws, dtype=np.float64)[objects] - yaw0
-    return float(np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d)))).max())
-
-
 def first_turn(points: list[dict], tolerance: float) -> int | None:
     """Index of the first replan at which the distance to the goal exceeds the start's by more
     than ``tolerance`` (m), or ``None``."""
@@ -106,11 +94,11 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
     points = []
     actions = np.asarray(result["actions"], dtype=np.float64)
-    yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]
+    yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]  # the references show these yaws
     for step, action in enumerate(actions):
         if step % cfg.planner.replan_every == 0:
             points.append({"step": step, "distance": float(task.evaluate(env)["distance"]),
-                           "rotation_deg": rotation_deg(obs.ground_truth.object_yaws, objects, yaw0),
+                           "rotation_deg": bm.rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
                            **{name: errors_of(e, true_pixels) for name, e in estimates.items()}})
         obs = bm.observation_of(env, env.step(action))
         estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
@@ -143,13 +131,14 @@ def summarize(tasks: list[dict], variants: list[str]) -> dict:
             t["task_index"]: max((q[name]["fused"] for q in t["points"][1:t["turn"]]), default=0.0)
             for t in tasks if t["outcome"] == "wrong_way" and t["turn"] is not None
         }
-        by_rotation, low = {}, 0.0
-        for high in ROTATION_BINS:
-            f = np.array([q[name]["fused"] for t in tasks for q in t["points"][1:] if "rotation_deg" in q and low <= q["rotation_deg"] < high])
-            if f.size:
-                by_rotation[f"{low:g}-{high:g}"] = {"replans": int(f.size), "mean": float(f.mean()), "median": float(np.median(f)),
-                                                    "above_3px": float(np.mean(f > 3.0))}
-            low = high
+        binned: dict[str, list[float]] = {}
+        for q in (q for t in tasks for q in t["points"][1:] if "rotation_deg" in q):
+            binned.setdefault(bm.rotation_bin(q["rotation_deg"]), []).append(q[name]["fused"])
+        by_rotation = {}
+        for span in (bm.rotation_bin(b - 1e-9) for b in bm.ROTATION_BINS):  # in bin order
+            if span in binned:
+                f = np.array(binned[span])
+                by_rotation[span] = {"replans": int(f.size), "mean": float(f.mean()), "median": float(np.median(f)), "above_3px": float(np.mean(f > 3.0))}
         out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)),
                      "lost_tasks": lost, "by_outcome": by_outcome, "wrong_way_max_before_turn": before_turn, "by_rotation_deg": by_rotation}
     return out

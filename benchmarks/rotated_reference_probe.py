@@ -109,23 +109,19 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-#: upper edges (degrees) of the summary's rotation bins
-ROTATION_BINS = (5.0, 15.0, 30.0, 180.0)
 #: the per-view errors the summary compares
 KINDS = ("unrotated", "best", "photometric_pick_error", "two_view_pick_error")
 
 
 def summarize(tasks: list[dict]) -> dict:
-    """Per rotation bin (|rotation| since the start, over the probed steps after step 0): the
-    number of probes and the mean of each of :data:`KINDS` over the probes and views."""
-    probes = [r for t in tasks for r in t["steps"] if r["step"] > 0]
-    out, low = {}, 0.0
-    for high in ROTATION_BINS:
-        group = [r for r in probes if low <= abs(r["rotation_deg"]) < high]
-        if group:
-            out[f"{low:g}-{high:g}"] = {"probes": len(group), **{k: float(np.mean([r[k] for r in group])) for k in KINDS}}
-        low = high
-    return out
+    """Per bin of ``benchmark.ROTATION_BINS`` (the rotation since the start, over the probed steps
+    after step 0): the number of probes and the mean of each of :data:`KINDS` over them."""
+    binned: dict[str, list[dict]] = {}
+    for r in (r for t in tasks for r in t["steps"] if r["step"] > 0):
+        binned.setdefault(bm.rotation_bin(r["rotation_deg"]), []).append(r)
+    spans = [bm.rotation_bin(b - 1e-9) for b in bm.ROTATION_BINS]  # in bin order
+    return {span: {"probes": len(binned[span]), **{k: float(np.mean([r[k] for r in binned[span]])) for k in KINDS}}
+            for span in spans if span in binned}
 
 
 def markdown(summary: dict) -> str:
@@ -153,7 +149,7 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
     true_pixels = truth.reset(obs, designated, designated).pixels
     matrices = np.asarray(obs.ground_truth.camera_matrices)
     height = float(triangulate(designated[:, 0].numpy(), matrices)[2])
-    yaw0 = float(obs.ground_truth.object_yaws[objects[0]])
+    yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]
     zero = angles.index(0.0)
     references = torch.stack([rotate_about(start, designated[:, 0], a) for a in angles])  # [A, V, C, H, W]
     reference_points = designated.unsqueeze(0).expand(len(angles), -1, -1, -1)  # [A, V, P, 2]
@@ -166,9 +162,8 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
             errors = (points - true_pixels[:, 0].unsqueeze(0)).norm(dim=-1)  # [A, V]
             photometric = reg.errors[0, :, :, 0].argmin(dim=0)  # [V]
             a0, a1, gap = two_view_pick(points.numpy(), matrices, height)
-            d = float(obs.ground_truth.object_yaws[objects[0]]) - yaw0
             record = {
-                "step": step, "rotation_deg": math.degrees(math.atan2(math.sin(d), math.cos(d))),
+                "step": step, "rotation_deg": bm.rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
                 "error_by_angle": errors.T.tolist(),  # [V][A]
                 "unrotated": float(errors[zero].mean()), "best": float(errors.min(dim=0).values.mean()),
                 "best_angle": [angles[int(i)] for i in errors.argmin(dim=0)],
@@ -180,7 +175,7 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
             }
             records.append(record)
             if not quiet:
-                print(f"task {result['task_index']} step {step} (object turned {record['rotation_deg']:+.1f} deg)")
+                print(f"task {result['task_index']} step {step} (object turned {record['rotation_deg']:.1f} deg)")
                 for v in range(errors.shape[1]):
                     print(f"  view {v}: error by angle " + " ".join(f"{a:+g}:{e:.1f}" for a, e in zip(angles, errors[:, v].tolist()))
                           + f" | best at {record['best_angle'][v]:+g}, photometric pick {record['photometric_pick'][v]:+g}, "

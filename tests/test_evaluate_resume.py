@@ -282,7 +282,11 @@ def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
     assert {k: v["replans"] for k, v in s["by_rotation_deg"].items()} == {"0-5": 2, "15-30": 1, "30-180": 2}
     assert s["by_rotation_deg"]["30-180"]["mean"] == 5.5 and s["by_rotation_deg"]["15-30"]["above_3px"] == 1.0
     assert "| v | 30-180 | 2 | 5.50 / 5.50 | 50.0 % |" in rt.markdown({"v": s})
-    assert rt.rotation_deg([3.0, -3.0], [0, 1], np.array([-3.0, 3.0])) == pytest.approx(np.degrees(2 * np.pi - 6.0))
+    from vf_lightning.evaluation import benchmark as bm
+
+    assert bm.rotation_since([3.0, -3.0], [0, 1], [-3.0, 3.0]) == pytest.approx(np.degrees(2 * np.pi - 6.0))
+    assert bm.rotation_since([0.1, 2.0], [0], [0.0]) == pytest.approx(np.degrees(0.1))  # only the named objects
+    assert [bm.rotation_bin(d) for d in (0.0, 4.9, 5.0, 29.9, 30.0, 180.0)] == ["0-5", "0-5", "5-15", "15-30", "30-180", "30-180"]
 
 
 def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):

@@ -859,6 +859,28 @@ def recorded_episodes(cfg: BenchmarkConfig, spec: str, tasks: str | None = None)
     return results
 
 
+#: upper edges (degrees) of the bins in which the replay scripts split errors by an object's rotation
+ROTATION_BINS: tuple[float, ...] = (5.0, 15.0, 30.0, 180.0)
+
+
+def rotation_since(yaws: Sequence[float], objects: Sequence[int], yaws0: Sequence[float]) -> float:
+    """The largest rotation about the vertical (degrees, 0-180) of the ``objects`` between the
+    yaws ``yaws0`` (rad, one per object, e.g. at the start) and ``yaws`` (rad, all objects, a
+    :class:`~vf_lightning.envs.tabletop.GroundTruth`'s ``object_yaws``)."""
+    d = np.asarray(yaws, dtype=np.float64)[list(objects)] - np.asarray(yaws0, dtype=np.float64)
+    return float(np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d)))).max())
+
+
+def rotation_bin(degrees: float) -> str:
+    """The :data:`ROTATION_BINS` label (``"5-15"``) of a rotation in degrees (0-180)."""
+    low = 0.0
+    for high in ROTATION_BINS:
+        if degrees < high:
+            return f"{low:g}-{high:g}"
+        low = high
+    return f"{ROTATION_BINS[-2]:g}-{ROTATION_BINS[-1]:g}"  # exactly 180
+
+
 def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
     """The environment, task and first observation of a recorded task result, rebuilt from its
     seed as ``evaluate`` built them (``(env, task, observation)``; close the env when done)."""
