@@ -135,7 +135,7 @@ def summarize(tasks: list[dict], variants: list[str]) -> dict:
         for q in (q for t in tasks for q in t["points"][1:] if "rotation_deg" in q):
             binned.setdefault(bm.rotation_bin(q["rotation_deg"]), []).append(q[name]["fused"])
         by_rotation = {}
-        for span in (bm.rotation_bin(b - 1e-9) for b in bm.ROTATION_BINS):  # in bin order
+        for span in bm.ROTATION_BIN_LABELS:
             if span in binned:
                 f = np.array(binned[span])
                 by_rotation[span] = {"replans": int(f.size), "mean": float(f.mean()), "median": float(np.median(f)), "above_3px": float(np.mean(f > 3.0))}

@@ -54,15 +54,14 @@ def rotate_about(images: torch.Tensor, centres: torch.Tensor, degrees: float) ->
     return torch.nn.functional.grid_sample(images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
-def two_view_pick(points: np.ndarray, matrices: np.ndarray, z: float) -> tuple[int, int, float]:
-    """``points [A, 2, 2]`` (angle, view, row/col) -> the angle indices ``(a0, a1)`` whose two
-    views' estimates deproject closest together on the plane at height ``z``, and that gap (m)."""
+def two_view_gaps(points: np.ndarray, matrices: np.ndarray, z: float) -> np.ndarray:
+    """``points [A, 2, 2]`` (angle, view, row/col) -> ``[A, A]``: the distance (m) on the plane
+    at height ``z`` between view 0's estimate at angle ``i`` and view 1's at angle ``j``, both
+    deprojected with the calibrated cameras. The two-view pick is its argmin."""
     from vf_lightning.envs.cameras import deproject_to_plane
 
     xy = np.array([[deproject_to_plane(points[a, v], matrices[v], z)[:2] for v in range(2)] for a in range(points.shape[0])])
-    gaps = np.linalg.norm(xy[:, None, 0] - xy[None, :, 1], axis=-1)
-    a0, a1 = np.unravel_index(int(gaps.argmin()), gaps.shape)
-    return int(a0), int(a1), float(gaps.min())
+    return np.linalg.norm(xy[:, None, 0] - xy[None, :, 1], axis=-1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,9 +118,8 @@ def summarize(tasks: list[dict]) -> dict:
     binned: dict[str, list[dict]] = {}
     for r in (r for t in tasks for r in t["steps"] if r["step"] > 0):
         binned.setdefault(bm.rotation_bin(r["rotation_deg"]), []).append(r)
-    spans = [bm.rotation_bin(b - 1e-9) for b in bm.ROTATION_BINS]  # in bin order
     return {span: {"probes": len(binned[span]), **{k: float(np.mean([r[k] for r in binned[span]])) for k in KINDS}}
-            for span in spans if span in binned}
+            for span in bm.ROTATION_BIN_LABELS if span in binned}
 
 
 def markdown(summary: dict) -> str:
@@ -135,7 +133,6 @@ def markdown(summary: dict) -> str:
 def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[int] | None, quiet: bool = False) -> list[dict]:
     """The probes of one recorded episode at ``steps`` (``None``: every replanning step)."""
     from vf_lightning.envs.cameras import triangulate
-    from vf_lightning.models.registration import track
     from vf_lightning.planning.trackers import GroundTruthTracker
 
     env, task, obs = bm.replay_start(cfg, result)
@@ -156,12 +153,12 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
     records = []
     for step, action in enumerate(np.asarray(result["actions"], dtype=np.float64)):
         if (step in steps) if steps is not None else step % cfg.planner.replan_every == 0:
-            reg = track(registration.network, obs.images.float().unsqueeze(0), references.unsqueeze(0), reference_points.unsqueeze(0),
-                        window=registration.window, error_window=registration.error_window)
-            points = reg.points[0, :, :, 0]  # [A, V, 2]
+            located, photometric_errors = registration.track(obs.images.float(), references, reference_points)
+            points = located[:, :, 0]  # [A, V, 2]
             errors = (points - true_pixels[:, 0].unsqueeze(0)).norm(dim=-1)  # [A, V]
-            photometric = reg.errors[0, :, :, 0].argmin(dim=0)  # [V]
-            a0, a1, gap = two_view_pick(points.numpy(), matrices, height)
+            photometric = photometric_errors[:, :, 0].argmin(dim=0)  # [V]
+            gaps = two_view_gaps(points.numpy(), matrices, height)
+            a0, a1 = (int(i) for i in np.unravel_index(int(gaps.argmin()), gaps.shape))
             record = {
                 "step": step, "rotation_deg": bm.rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
                 "error_by_angle": errors.T.tolist(),  # [V][A]
@@ -170,8 +167,8 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
                 "photometric_pick": [angles[int(i)] for i in photometric],
                 "photometric_pick_error": float(np.mean([float(errors[int(photometric[v]), v]) for v in range(errors.shape[1])])),
                 "two_view_pick": [angles[a0], angles[a1]],
-                "two_view_pick_error": float((errors[a0, 0] + errors[a1, 1]) / 2), "two_view_gap_m": gap,
-                "unrotated_two_view_gap_m": two_view_gap(points[zero].numpy(), matrices, height),
+                "two_view_pick_error": float((errors[a0, 0] + errors[a1, 1]) / 2), "two_view_gap_m": float(gaps[a0, a1]),
+                "unrotated_two_view_gap_m": float(gaps[zero, zero]),
             }
             records.append(record)
             if not quiet:
@@ -184,14 +181,6 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
         true_pixels = truth.update(obs, None, None).pixels
     env.close()
     return records
-
-
-def two_view_gap(points: np.ndarray, matrices: np.ndarray, z: float) -> float:
-    """Distance (m) on the plane at height ``z`` between two views' deprojected ``points [2, 2]``."""
-    from vf_lightning.envs.cameras import deproject_to_plane
-
-    a, b = (deproject_to_plane(points[v], matrices[v], z)[:2] for v in range(2))
-    return float(np.linalg.norm(a - b))
 
 
 if __name__ == "__main__":

@@ -871,14 +871,14 @@ def rotation_since(yaws: Sequence[float], objects: Sequence[int], yaws0: Sequenc
     return float(np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d)))).max())
 
 
+#: the bins' labels, in order (``"0-5"``, ``"5-15"``, ...)
+ROTATION_BIN_LABELS: tuple[str, ...] = tuple(f"{low:g}-{high:g}" for low, high in zip((0.0, *ROTATION_BINS[:-1]), ROTATION_BINS))
+
+
 def rotation_bin(degrees: float) -> str:
-    """The :data:`ROTATION_BINS` label (``"5-15"``) of a rotation in degrees (0-180)."""
-    low = 0.0
-    for high in ROTATION_BINS:
-        if degrees < high:
-            return f"{low:g}-{high:g}"
-        low = high
-    return f"{ROTATION_BINS[-2]:g}-{ROTATION_BINS[-1]:g}"  # exactly 180
+    """The :data:`ROTATION_BIN_LABELS` entry of a rotation in degrees (0-180; 180 is in the last bin)."""
+    index = next((k for k, high in enumerate(ROTATION_BINS) if degrees < high), len(ROTATION_BINS) - 1)
+    return ROTATION_BIN_LABELS[index]
 
 
 def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
