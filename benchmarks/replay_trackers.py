@@ -43,12 +43,16 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.planning.trackers import SEARCH_CENTRES, fused_pixels
 
 
-def parse_variant(spec: str) -> tuple[str, int | None]:
-    """``"both/1"`` -> ``("both", 1)``; ``"tracked"`` -> ``("tracked", None)`` (the config's step)."""
-    centre, sep, step = spec.partition("/")
-    if centre not in SEARCH_CENTRES or (sep and not (step.isdigit() and int(step) >= 1)):
-        raise ValueError(f"--variants {spec!r}: expected one of {SEARCH_CENTRES}, optionally with /STEP (a whole number of pixels >= 1)")
-    return centre, int(step) if sep else None
+def parse_variant(spec: str) -> tuple[str, int | None, bool]:
+    """``"both/1"`` -> ``("both", 1, False)``; ``"tracked"`` -> ``("tracked", None, False)`` (the
+    config's step); a ``+yaw`` suffix (``"both+yaw"``) turns the start reference by the
+    ``--yaw_hypotheses`` (``RegistrationTracker(yaw_hypotheses=...)``): ``("both", None, True)``."""
+    base, plus, suffix = spec.partition("+")
+    centre, sep, step = base.partition("/")
+    if centre not in SEARCH_CENTRES or (sep and not (step.isdigit() and int(step) >= 1)) or (plus and suffix != "yaw"):
+        raise ValueError(f"--variants {spec!r}: expected one of {SEARCH_CENTRES}, optionally with /STEP (a whole number of "
+                         "pixels >= 1), optionally with +yaw")
+    return centre, int(step) if sep else None, bool(plus)
 
 
 def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
@@ -67,6 +71,12 @@ def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
     }
 
 
+def picked_yaw(tracker) -> dict[str, float]:
+    """``{"yaw_deg": ...}``: the turn a yaw-hypothesis tracker picked for the first designated
+    pixel at its last estimate (nothing for the other trackers)."""
+    return {"yaw_deg": float(tracker.yaw[0])} if tracker.yaw is not None else {}
+
+
 def first_turn(points: list[dict], tolerance: float) -> int | None:
     """Index of the first replan at which the distance to the goal exceeds the start's by more
     than ``tolerance`` (m), or ``None``."""
@@ -74,7 +84,8 @@ def first_turn(points: list[dict], tolerance: float) -> int | None:
     return next((k for k, q in enumerate(points) if q["distance"] > start + tolerance), None)
 
 
-def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str], tolerance: float = 0.01) -> dict:
+def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str], tolerance: float = 0.01,
+                yaw_hypotheses: list[float] | None = None, yaw_prior_px: float = 0.2) -> dict:
     """One task: each variant's errors at every replanning step of the recorded episode, the
     row's outcome class and, for a wrong-way task, the replan of the turn (:func:`first_turn`)."""
     from vf_lightning.planning.trackers import GroundTruthTracker, RegistrationTracker
@@ -87,8 +98,9 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     reg = cfg.registration
     trackers = {}
     for name in variants:
-        centre, step = parse_variant(name)
-        trackers[name] = RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=centre, centre_step=step or reg.centre_step)
+        centre, step, turned = parse_variant(name)
+        trackers[name] = RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=centre, centre_step=step or reg.centre_step,
+                                             yaw_hypotheses=yaw_hypotheses if turned else None, yaw_prior_px=yaw_prior_px)
     estimates = {name: t.reset(obs, designated, goal_pixels, goal_images) for name, t in trackers.items()}
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
@@ -99,7 +111,8 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
         if step % cfg.planner.replan_every == 0:
             points.append({"step": step, "distance": float(task.evaluate(env)["distance"]),
                            "rotation_deg": bm.rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
-                           **{name: errors_of(e, true_pixels) for name, e in estimates.items()}})
+                           "signed_rotation_deg": bm.signed_rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
+                           **{name: {**errors_of(e, true_pixels), **picked_yaw(trackers[name])} for name, e in estimates.items()}})
         obs = bm.observation_of(env, env.step(action))
         estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
         true_pixels = truth.update(obs, None, None).pixels
@@ -182,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
     p.add_argument("--outcome_tolerance", type=float, default=0.01,
                    help="m: the outcome classes' tolerance (evaluation.benchmark.task_outcome), also the turn's")
+    p.add_argument("--yaw_hypotheses", type=float, nargs="+", default=[float(a) for a in range(-60, 61, 10)],
+                   help="degrees: the turns of the start reference that the +yaw variants try")
+    p.add_argument("--yaw_prior_px", type=float, default=0.2, help="px per 10 degrees: the +yaw variants' prior on a change of pick")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
     args = p.parse_args(argv)
@@ -196,7 +212,11 @@ def main(argv: list[str] | None = None) -> int:
         registration = bm.registration_model(cfg, args.registration_checkpoint)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
-    tasks = [replay_task(cfg, results[i], registration, args.variants, args.outcome_tolerance) for i in sorted(results)]
+    try:
+        tasks = [replay_task(cfg, results[i], registration, args.variants, args.outcome_tolerance, args.yaw_hypotheses, args.yaw_prior_px)
+                 for i in sorted(results)]
+    except ValueError as exc:
+        p.error(str(exc))
     summary = summarize(tasks, args.variants)
     print(markdown(summary))
     if args.output:

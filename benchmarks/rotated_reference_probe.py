@@ -76,6 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="print only the summary, not every probed step")
     p.add_argument("--angles", type=float, nargs="+", default=[-40.0, -30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0, 40.0],
                    help="image-plane rotations of the start image (degrees); must include 0")
+    p.add_argument("--turn", choices=("image", "yaw"), default="image",
+                   help="image: turn the start image in the image plane about the designated pixel, by the same "
+                        "angle in every view; yaw: turn the table plane through the designated point about the "
+                        "vertical, mapped into each view by its calibrated camera (a homography)")
     p.add_argument("--output", default=None, help="write the per-step errors as JSON here")
     args = p.parse_args(argv)
     try:
@@ -95,10 +99,10 @@ def main(argv: list[str] | None = None) -> int:
     tasks = []
     for index in sorted(results):
         try:
-            records = probe_task(cfg, results[index], registration, args.angles, steps, quiet=args.quiet)
+            records = probe_task(cfg, results[index], registration, args.angles, steps, quiet=args.quiet, turn=args.turn)
         except ValueError as exc:
             p.error(str(exc))
-        tasks.append({"task_index": index, "success": bool(results[index]["success"]), "steps": records})
+        tasks.append({"task_index": index, "success": bool(results[index]["success"]), **records})
     summary = summarize(tasks)
     print(markdown(summary))
     if args.output:
@@ -130,8 +134,28 @@ def markdown(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[int] | None, quiet: bool = False) -> list[dict]:
-    """The probes of one recorded episode at ``steps`` (``None``: every replanning step)."""
+def yaw_references(start: torch.Tensor, designated: torch.Tensor, matrices: np.ndarray, angles: list[float]):
+    """The start images ``[V, C, H, W]`` with the table plane through the designated point
+    (triangulated from ``designated [V, P, 2]``) turned by each of ``angles`` (degrees, yaw),
+    and the designated pixels moved with it: ``[A, V, C, H, W]``, ``[A, V, P, 2]``."""
+    from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
+    from vf_lightning.planning.trackers import warp_by_homography
+
+    centre = triangulate(designated[:, 0].numpy(), matrices)
+    images, points = [], []
+    for a in angles:
+        hs = torch.as_tensor(np.stack([plane_rotation_homography(m, centre, a) for m in matrices]))  # [V, 3, 3]
+        images.append(warp_by_homography(start, hs.float()))
+        homog = torch.cat((designated.double(), torch.ones_like(designated[..., :1]).double()), dim=-1)  # [V, P, 3]
+        moved = torch.einsum("vij,vpj->vpi", hs, homog)
+        points.append((moved[..., :2] / moved[..., 2:]).float())
+    return torch.stack(images), torch.stack(points)
+
+
+def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[int] | None, quiet: bool = False,
+               turn: str = "image") -> dict:
+    """The probes of one recorded episode at ``steps`` (``None``: every replanning step):
+    ``{"camera_matrices", "designated_point" (triangulated at the start), "steps": [...]}``."""
     from vf_lightning.envs.cameras import triangulate
     from vf_lightning.planning.trackers import GroundTruthTracker
 
@@ -145,11 +169,15 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, designated).pixels
     matrices = np.asarray(obs.ground_truth.camera_matrices)
-    height = float(triangulate(designated[:, 0].numpy(), matrices)[2])
+    centre = triangulate(designated[:, 0].numpy(), matrices)
+    height = float(centre[2])
     yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]
     zero = angles.index(0.0)
-    references = torch.stack([rotate_about(start, designated[:, 0], a) for a in angles])  # [A, V, C, H, W]
-    reference_points = designated.unsqueeze(0).expand(len(angles), -1, -1, -1)  # [A, V, P, 2]
+    if turn == "image":
+        references = torch.stack([rotate_about(start, designated[:, 0], a) for a in angles])  # [A, V, C, H, W]
+        reference_points = designated.unsqueeze(0).expand(len(angles), -1, -1, -1)  # [A, V, P, 2]
+    else:  # the table plane turned about the designated point, seen by each calibrated camera
+        references, reference_points = yaw_references(start, designated, matrices, angles)
     records = []
     for step, action in enumerate(np.asarray(result["actions"], dtype=np.float64)):
         if (step in steps) if steps is not None else step % cfg.planner.replan_every == 0:
@@ -159,6 +187,7 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
             photometric = photometric_errors[:, :, 0].argmin(dim=0)  # [V]
             gaps = two_view_gaps(points.numpy(), matrices, height)
             a0, a1 = (int(i) for i in np.unravel_index(int(gaps.argmin()), gaps.shape))
+            same = int(np.diag(gaps).argmin())  # one angle for both views
             record = {
                 "step": step, "rotation_deg": bm.rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
                 "error_by_angle": errors.T.tolist(),  # [V][A]
@@ -169,6 +198,11 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
                 "two_view_pick": [angles[a0], angles[a1]],
                 "two_view_pick_error": float((errors[a0, 0] + errors[a1, 1]) / 2), "two_view_gap_m": float(gaps[a0, a1]),
                 "unrotated_two_view_gap_m": float(gaps[zero, zero]),
+                "same_angle_pick": angles[same], "same_angle_pick_error": float(errors[same].mean()),
+                "same_angle_gaps_m": np.diag(gaps).tolist(),  # [A]
+                "points": points.tolist(), "true_pixel": true_pixels[:, 0].tolist(),  # [A][V][2], [V][2]
+                "photometric_errors": photometric_errors[:, :, 0].tolist(),  # [A][V]
+                "signed_rotation_deg": bm.signed_rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
             }
             records.append(record)
             if not quiet:
@@ -180,7 +214,7 @@ def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[
         obs = bm.observation_of(env, env.step(action))
         true_pixels = truth.update(obs, None, None).pixels
     env.close()
-    return records
+    return {"camera_matrices": matrices.tolist(), "designated_point": centre.tolist(), "steps": records}
 
 
 if __name__ == "__main__":

@@ -240,6 +240,10 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         assert q["tracked/1"]["fused"] >= 0.0 and q["reference"]["fused"] <= q["reference"]["mean"] + 1e-6
     bad = subprocess.run([*cmd[:-5], "--variants", "previous"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--variants 'previous': expected one of ('reference', 'tracked', 'both')" in bad.stderr
+    bad = subprocess.run([*cmd[:-5], "--variants", "both+roll"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--variants 'both+roll'" in bad.stderr and "optionally with +yaw" in bad.stderr
+    one_view = subprocess.run([*cmd[:-5], "--variants", "reference+yaw"], capture_output=True, text=True, timeout=120)
+    assert one_view.returncode == 2 and "need the calibrated cameras of two or more views; the observation has 1 view(s)" in one_view.stderr
     # a fresh machine has only the row archives: the replay reads one and gives the same errors
     archive = tmp_path / "rows.json"
     made = subprocess.run([sys.executable, "benchmarks/archive_rows.py", "--row", f"reg={tmp_path / 'out'}:registration",
@@ -297,11 +301,15 @@ def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
     config = write_config(tmp_path / "c.yaml", tmp_path / "out", rows)
     cfg, _ = bm.parse_config(["--config", str(config), "--registration.use_goal", "false", "--registration.search_centre", "tracked"])
     reg, cv = cfg.rows
-    assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False, "search_centre": "tracked", "centre_step": 8}
-    # results written before search_centre existed keep their fingerprints; another centre changes them
-    assert {"search_centre", "centre_step"}.isdisjoint(bm._registration_fingerprint(bm.RegistrationConfig()))
+    assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False, "search_centre": "tracked", "centre_step": 8,
+                                            "yaw_hypotheses": None, "yaw_prior_px": 0.2}
+    # results written before search_centre or the yaw hypotheses existed keep their fingerprints; other values change them
+    assert {"search_centre", "centre_step", "yaw_hypotheses", "yaw_prior_px"}.isdisjoint(bm._registration_fingerprint(bm.RegistrationConfig()))
     paper, _ = bm.parse_config(["--config", str(config)])
     assert bm._fingerprint(paper, reg, 0) != bm._fingerprint(cfg, reg, 0) != bm._fingerprint(cfg, reg, 1)
+    turned, _ = bm.parse_config(["--config", str(config), "--registration.yaw_hypotheses", "[-20, 0, 20]", "--registration.yaw_prior_px", "0.5"])
+    assert bm.tracker_options(turned, reg)["yaw_hypotheses"] == [-20.0, 0.0, 20.0] and bm.tracker_options(turned, reg)["yaw_prior_px"] == 0.5
+    assert bm._fingerprint(turned, reg, 0) != bm._fingerprint(paper, reg, 0)
     assert bm.tracker_options(cfg, cv) == {"box_size": 8}  # other trackers get only their own options
 
 
@@ -391,3 +399,20 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     assert no_zero.returncode == 2 and "--angles must include 0" in no_zero.stderr
     late = subprocess.run([*cmd[:cmd.index("--steps")], "--steps", "9"], capture_output=True, text=True, timeout=120)
     assert late.returncode == 2 and "--steps [9]: the episodes have steps 0..3" in late.stderr
+    # --turn yaw: one turn of the table plane for both views; at 0 it is the unrotated reference
+    yaw = subprocess.run([*cmd, "--turn", "yaw", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert yaw.returncode == 0, yaw.stderr
+    turned = json.loads(out.read_text())
+    for s, plain in zip(turned["tasks"][0]["steps"], steps):
+        assert s["error_by_angle"][0][1] == pytest.approx(plain["error_by_angle"][0][1], abs=1e-4)  # 0 degrees: no warp
+        assert s["same_angle_pick"] in (-20.0, 0.0, 20.0) and len(s["same_angle_gaps_m"]) == 3
+    assert len(turned["tasks"][0]["camera_matrices"]) == 2 and turned["tasks"][0]["steps"][0]["signed_rotation_deg"] == 0.0
+    # the replay of trackers with yaw hypotheses on the same two-view episode records each pick
+    replay = tmp_path / "replay.json"
+    run = subprocess.run([sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:random",
+                          "--registration_checkpoint", str(reg), "--variants", "both", "both+yaw", "--yaw_hypotheses", "-10", "0", "10",
+                          "--output", str(replay)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    points = json.loads(replay.read_text())["tasks"][0]["points"]
+    assert all(q["both+yaw"]["yaw_deg"] in (-10.0, 0.0, 10.0) and "yaw_deg" not in q["both"] for q in points)
+    assert "| both+yaw |" in run.stdout

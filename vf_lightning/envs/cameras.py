@@ -37,6 +37,8 @@ __all__ = [
     "camera_matrix",
     "camera_xml",
     "deproject_to_plane",
+    "plane_point_fit",
+    "plane_rotation_homography",
     "in_image",
     "prepare_gl",
     "project",
@@ -121,6 +123,43 @@ def deproject_to_plane(pixel: np.ndarray, matrix: np.ndarray, z: float) -> np.nd
     rhs = -(a[:, 2] * z + a[:, 3])
     xy = np.linalg.solve(lhs, rhs)
     return np.array([xy[0], xy[1], z])
+
+
+def plane_point_fit(pixels: np.ndarray, matrices: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+    """The world point on the horizontal plane at height ``z`` that best explains ``pixels [V, 2]``
+    seen by ``matrices [V, 3, 4]`` (linear least squares on the projection equations, as
+    :func:`deproject_to_plane` for one view), and each view's reprojection error (px, ``[V]``).
+
+    With two or more views the errors say how well the views agree on one point of the plane:
+    near zero when every pixel shows the same point at that height.
+    """
+    rows, rhs = [], []
+    for (row, col), p in zip(np.asarray(pixels, dtype=np.float64), matrices):
+        for a in (p[0] - col * p[2], p[1] - row * p[2]):
+            rows.append(a[:2])
+            rhs.append(-(a[2] * z + a[3]))
+    xy, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(rhs), rcond=None)
+    point = np.array([xy[0], xy[1], z])
+    seen = np.array([project(point, m)[0] for m in matrices])  # [V, 2] (row, col)
+    return point, np.linalg.norm(seen - np.asarray(pixels, dtype=np.float64), axis=-1)
+
+
+def plane_rotation_homography(matrix: np.ndarray, centre: np.ndarray, degrees: float) -> np.ndarray:
+    """``[3, 3]`` image homography, acting on ``(row, col, 1)``, of turning the horizontal plane
+    through ``centre`` (world ``[3]``) by ``degrees`` about the vertical axis through ``centre``
+    (counter-clockwise seen from above, the sign of an object's yaw), seen by the camera
+    ``matrix [3, 4]``.
+
+    Exact for points on that plane (a block's top face when ``centre`` is on it), approximate
+    off it. ``H @ (row, col, 1)`` of a pixel before the turn is, up to scale, the pixel after.
+    """
+    z = float(centre[2])
+    # plane (x, y, 1) -> (row w, col w, w): the projection's first two rows swapped
+    plane = np.stack([matrix[:, 0], matrix[:, 1], matrix[:, 2] * z + matrix[:, 3]], axis=1)[[1, 0, 2]]
+    c, s = np.cos(np.deg2rad(degrees)), np.sin(np.deg2rad(degrees))
+    cx, cy = float(centre[0]), float(centre[1])
+    turn = np.array([[c, -s, cx - c * cx + s * cy], [s, c, cy - s * cx - c * cy], [0.0, 0.0, 1.0]])
+    return plane @ turn @ np.linalg.inv(plane)
 
 
 def triangulate(pixels: np.ndarray, matrices: np.ndarray) -> np.ndarray:

@@ -169,6 +169,11 @@ class RegistrationConfig:
             reference's designated pixel), ``tracked`` (around the previous estimate) or
             ``both`` (see :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
         centre_step: the centred searches move in whole multiples of this many pixels.
+        yaw_hypotheses: turns of the designated object (degrees about the vertical) to try
+            against the start image, picked by the two views' agreement; ``None`` (the paper)
+            registers to the start image as it is (see
+            :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
+        yaw_prior_px: the pick's penalty (px) per 10 degrees of change from the previous pick.
         device: where it runs.
     """
 
@@ -180,6 +185,8 @@ class RegistrationConfig:
     use_goal: bool = True
     search_centre: str = "reference"
     centre_step: int = 8
+    yaw_hypotheses: list[float] | None = None
+    yaw_prior_px: float = 0.2
     device: str = "cpu"
 
 
@@ -332,10 +339,13 @@ def _predictor_fingerprint(predictor: ModelConfig) -> dict[str, Any]:
 
 def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any]:
     """The registration fields; ``search_centre`` and ``centre_step`` only when the search is
-    not the paper's, so results from before they existed resume."""
+    not the paper's, the yaw fields only with hypotheses, so results from before they existed
+    resume."""
     out = asdict(registration)
     if out["search_centre"] == "reference":
         del out["search_centre"], out["centre_step"]
+    if out["yaw_hypotheses"] is None:
+        del out["yaw_hypotheses"], out["yaw_prior_px"]
     return out
 
 
@@ -871,6 +881,14 @@ def rotation_since(yaws: Sequence[float], objects: Sequence[int], yaws0: Sequenc
     return float(np.degrees(np.abs(np.arctan2(np.sin(d), np.cos(d)))).max())
 
 
+def signed_rotation_since(yaws: Sequence[float], objects: Sequence[int], yaws0: Sequence[float]) -> float:
+    """The first of ``objects``' yaw change since ``yaws0`` (degrees, -180..180, counter-clockwise
+    seen from above positive: the sign of ``RegistrationTracker``'s ``yaw_hypotheses``);
+    arguments as in :func:`rotation_since`."""
+    d = float(np.asarray(yaws, dtype=np.float64)[objects[0]] - np.asarray(yaws0, dtype=np.float64)[0])
+    return float(np.degrees(np.arctan2(np.sin(d), np.cos(d))))
+
+
 #: the bins' labels, in order (``"0-5"``, ``"5-15"``, ...)
 ROTATION_BIN_LABELS: tuple[str, ...] = tuple(f"{low:g}-{high:g}" for low, high in zip((0.0, *ROTATION_BINS[:-1]), ROTATION_BINS))
 
@@ -899,10 +917,12 @@ def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
 
 def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
     """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal``/
-    ``search_centre``/``centre_step`` for the registration tracker, then the row's ``tracker_options``."""
+    ``search_centre``/``centre_step``/``yaw_hypotheses``/``yaw_prior_px`` for the registration
+    tracker, then the row's ``tracker_options``."""
     reg = cfg.registration
     base = (
-        {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre, "centre_step": reg.centre_step}
+        {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre, "centre_step": reg.centre_step,
+         "yaw_hypotheses": reg.yaw_hypotheses, "yaw_prior_px": reg.yaw_prior_px}
         if row.tracker == "registration"
         else {}
     )

@@ -153,6 +153,21 @@ def translate_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor
     return torch.nn.functional.grid_sample(images, grid.to(images.dtype), mode="nearest", padding_mode="border", align_corners=True)
 
 
+def warp_by_homography(images: torch.Tensor, homographies: torch.Tensor) -> torch.Tensor:
+    """``images [N, C, H, W]`` warped by ``homographies [N, 3, 3]`` acting on ``(row, col, 1)``
+    (e.g. :func:`~vf_lightning.envs.cameras.plane_rotation_homography`): the output at pixel
+    ``x`` is the input at ``H^-1 x`` (bilinear; outside the frame the border repeats)."""
+    n, _, h, w = images.shape
+    rows = torch.arange(h, dtype=torch.float64).view(h, 1).expand(h, w)
+    cols = torch.arange(w, dtype=torch.float64).view(1, w).expand(h, w)
+    pixels = torch.stack((rows, cols, torch.ones_like(rows)), dim=-1).reshape(-1, 3)  # [HW, 3]
+    source = torch.einsum("nij,kj->nki", torch.linalg.inv(homographies.double()), pixels)  # [N, HW, 3]
+    source = source[..., :2] / source[..., 2:].clamp_min(1e-9)
+    grid = torch.stack((2 * source[..., 1] / max(w - 1, 1) - 1, 2 * source[..., 0] / max(h - 1, 1) - 1), dim=-1)
+    grid = grid.view(n, h, w, 2).to(images.dtype)
+    return torch.nn.functional.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
 class RegistrationTracker(Tracker):
     """Registration to the start image and (if given) the goal image, weighted by eq. (4).
 
@@ -183,6 +198,20 @@ class RegistrationTracker(Tracker):
         fuse: return one estimate per designated pixel, the lambda-weighted mean over the
             sources (:func:`fused_pixels`), without weights, for the ``pixel_distance`` cost
             (a diagnostic: paper §4.2 plans from every source and weighs their costs).
+        yaw_hypotheses: turns (degrees about the vertical, counter-clockwise seen from above)
+            of the designated object to try against the start image; ``None`` (the paper's
+            tracker) registers to the start image as it is. Both references show the object
+            at its start yaw and the network searches translations, so a push that turns the
+            block makes the start registration drift. With hypotheses, the start image is
+            warped for each turn by the homography of the table plane turned about the
+            designated point (triangulated from the designated pixels with the calibrated
+            cameras, ``Observation.camera_matrices``; needs two or more views), every
+            hypothesis is registered, and the one whose views agree best on one point of that
+            plane (:func:`~vf_lightning.envs.cameras.plane_point_fit`, reprojection error in
+            px, plus ``yaw_prior_px`` per 10 degrees away from the previous pick) supplies the
+            start sources. The goal reference is registered as it is.
+        yaw_prior_px: the selection's penalty (px of reprojection error) per 10 degrees of
+            change from the previous pick: the block turns gradually between replans.
     """
 
     def __init__(
@@ -193,7 +222,22 @@ class RegistrationTracker(Tracker):
         search_centre: str = "reference",
         centre_step: int = 8,
         fuse: bool = False,
+        yaw_hypotheses: list[float] | None = None,
+        yaw_prior_px: float = 0.2,
     ) -> None:
+        if yaw_hypotheses is not None:
+            hyps = list(yaw_hypotheses) if isinstance(yaw_hypotheses, (list, tuple)) else None
+            if not hyps or any(isinstance(a, bool) or not isinstance(a, (int, float)) or not np.isfinite(a) for a in hyps) \
+                    or len(set(hyps)) != len(hyps):
+                raise ValueError(f"yaw_hypotheses must be a non-empty list of distinct finite angles (degrees), got {yaw_hypotheses!r}")
+            if not use_start:
+                raise ValueError("yaw_hypotheses turn the start reference; they need use_start=True")
+            yaw_hypotheses = [float(a) for a in hyps]
+        if isinstance(yaw_prior_px, bool) or not isinstance(yaw_prior_px, (int, float)) or not (np.isfinite(yaw_prior_px) and yaw_prior_px >= 0):
+            raise ValueError(f"yaw_prior_px must be a finite number of pixels >= 0, got {yaw_prior_px!r}")
+        self.yaw_hypotheses = yaw_hypotheses
+        self.yaw_prior_px = float(yaw_prior_px)
+        self.yaw: torch.Tensor | None = None  # [P] the picked turn per designated pixel (degrees)
         if not (use_start or use_goal):
             raise ValueError("RegistrationTracker needs use_start or use_goal (or both)")
         if search_centre not in SEARCH_CENTRES:
@@ -233,7 +277,66 @@ class RegistrationTracker(Tracker):
         pts = torch.stack(pts)  # [R, V, P, 2]; a goal may project just outside the frame
         self.reference_points = clamp_to_image(pts, h, w)
         self.centre = clamp_to_image(designated_pixels.float(), h, w)
+        if self.yaw_hypotheses is not None:
+            self._turn_start(observation, designated_pixels.float())
         return self._estimate(observation)
+
+    def _turn_start(self, observation: Observation, designated: torch.Tensor) -> None:
+        """The start image warped for every yaw hypothesis and designated pixel:
+        ``turned [A, P, V, C, H, W]`` and the pixel moved with it, ``turned_points [A, P, V, 2]``."""
+        from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
+
+        v, p, _ = designated.shape
+        if observation.camera_matrices is None or v < 2:
+            raise ValueError(f"yaw_hypotheses need the calibrated cameras of two or more views; the observation has "
+                             f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
+        h, w = observation.images.shape[-2:]
+        self.matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
+        self.points_3d = np.stack([triangulate(designated[:, k].numpy(), self.matrices) for k in range(p)])  # [P, 3]
+        images, points = [], []
+        for angle in self.yaw_hypotheses:
+            hs = torch.as_tensor(np.stack([[plane_rotation_homography(m, x, angle) for m in self.matrices] for x in self.points_3d]))  # [P, V, 3, 3]
+            start = observation.images.float().unsqueeze(0).expand(p, -1, -1, -1, -1)
+            images.append(warp_by_homography(start.reshape(p * v, *start.shape[2:]), hs.reshape(p * v, 3, 3).float()).view(p, v, *start.shape[2:]))
+            homog = torch.cat((designated.double(), torch.ones(v, p, 1, dtype=torch.float64)), dim=-1).permute(1, 0, 2)  # [P, V, 3]
+            moved = torch.einsum("pvij,pvj->pvi", hs, homog)
+            points.append(clamp_to_image((moved[..., :2] / moved[..., 2:]).float(), h, w))
+        self.turned = torch.stack(images)
+        self.turned_points = torch.stack(points)
+        self.yaw = torch.zeros(p)
+
+    def _turned_start(self, observation: Observation) -> tuple[torch.Tensor, torch.Tensor]:
+        """The start sources from the picked yaw hypothesis per designated pixel: ``points
+        [K, V, P, 2]`` and ``errors [K, V, P]``, one per search of ``search_centre`` (the
+        reference's own pixel first, then the tracked one), as :meth:`_estimate` orders them."""
+        from vf_lightning.envs.cameras import plane_point_fit
+
+        a, p, v, c, h, w = self.turned.shape
+        refs = self.turned.reshape(a * p, v, c, h, w)
+        pts = self.turned_points.reshape(a * p, v, 1, 2)
+        sets = []
+        if self.search_centre in ("reference", "both"):
+            sets.append(self.model.track(observation.images.float(), refs, pts))
+        if self.search_centre in ("tracked", "both"):
+            centre = self.centre.permute(1, 0, 2).unsqueeze(0).expand(a, p, v, 2).reshape(a * p, v, 1, 2)
+            shifts = torch.round((centre - pts) / self.centre_step) * self.centre_step
+            moved = translate_images(refs.reshape(-1, c, h, w), shifts.reshape(-1, 2)).view(a * p, v, c, h, w)
+            sets.append(self.model.track(observation.images.float(), moved, clamp_to_image(pts + shifts, h, w)))
+        points = torch.stack([clamp_to_image(q, h, w) for q, _ in sets]).view(len(sets), a, p, v, 2)
+        errors = torch.stack([e for _, e in sets]).view(len(sets), a, p, v)
+        inverse = errors.clamp_min(1e-6).reciprocal()
+        fused = (inverse.unsqueeze(-1) * points).sum(0) / inverse.sum(0).unsqueeze(-1)  # [A, P, V, 2] per hypothesis
+        angles = torch.tensor(self.yaw_hypotheses)
+        picks = []
+        for k in range(p):
+            residual = torch.tensor([float(plane_point_fit(fused[i, k].numpy(), self.matrices, self.points_3d[k, 2])[1].mean()) for i in range(a)])
+            cost = residual + self.yaw_prior_px * (angles - self.yaw[k]).abs() / 10.0
+            picks.append(int(cost.argmin()))
+        self.yaw = angles[picks]
+        index = torch.tensor(picks)
+        chosen_points = points[:, index, torch.arange(p)]  # [K, P, V, 2]
+        chosen_errors = errors[:, index, torch.arange(p)]  # [K, P, V]
+        return chosen_points.permute(0, 2, 1, 3), chosen_errors.permute(0, 2, 1)
 
     def _centred(self) -> tuple[torch.Tensor, torch.Tensor]:
         """References translated so that each designated pixel sits at the previous estimate:
@@ -257,6 +360,10 @@ class RegistrationTracker(Tracker):
             refs, pts = self._centred()
             points, errors = self.model.track(observation.images.float(), refs, pts)  # [R * P, V, 1, ...]
             sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
+        if self.yaw_hypotheses is not None:  # the start sources (index 0 of each set) from the picked turn
+            turned_points, turned_errors = self._turned_start(observation)
+            sets = [(torch.cat((tp.unsqueeze(0), q[1:])), torch.cat((te.unsqueeze(0), e[1:])))
+                    for (q, e), tp, te in zip(sets, turned_points, turned_errors)]
         points = clamp_to_image(torch.cat([s[0] for s in sets]), h, w)  # [R', V, P, 2]
         errors = torch.cat([s[1] for s in sets])  # [R', V, P]
         n = points.shape[0]

@@ -1,0 +1,157 @@
+"""The registration tracker's yaw hypotheses: the start image turned by the homography of the
+table plane, picked by the two views' agreement (``RegistrationTracker(yaw_hypotheses=...)``).
+
+Real MuJoCo renders of the tabletop (front and side cameras) with the block teleported to a
+turned pose; the registration model is classic block matching (``tests/test_mpc.BlockMatcher``),
+so the hypothesis logic, not a trained network, is under test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from test_envs import needs_gl, render
+from test_mpc import BlockMatcher
+
+import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from vf_lightning.envs import cameras as cams
+from vf_lightning.envs import make_env
+from vf_lightning.planning.trackers import (
+    Observation,
+    RegistrationTracker,
+    translate_images,
+    warp_by_homography,
+)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    env = make_env(num_objects=1, cameras=("front", "side"), seed=4)
+    env.reset()
+    yield env
+    env.close()
+
+
+def observe(env) -> tuple[Observation, object]:
+    env.physics.forward()
+    images = torch.as_tensor(np.asarray(env.render())).permute(0, 3, 1, 2).float() / 255.0
+    gt = env.ground_truth()
+    return Observation(images, None, gt, torch.as_tensor(gt.camera_matrices)), gt
+
+
+def test_plane_rotation_homography_maps_each_projected_plane_point_to_the_turned_points_projection(scene):
+    scene.physics.forward()
+    matrices = scene.ground_truth().camera_matrices
+    centre = np.array([0.03, 0.08, 0.02])
+    points = centre + np.array([[0.05, 0.0, 0.0], [0.0, -0.04, 0.0], [-0.03, 0.02, 0.0]])
+    for degrees in (30.0, -55.0):
+        t = np.radians(degrees)
+        turn = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])  # counter-clockwise from above
+        turned = centre + (points - centre) @ turn.T
+        for m in matrices:
+            h = cams.plane_rotation_homography(m, centre, degrees)
+            before, after = cams.project(points, m)[0], cams.project(turned, m)[0]
+            mapped = np.c_[before, np.ones(len(before))] @ h.T
+            np.testing.assert_allclose(mapped[:, :2] / mapped[:, 2:], after, atol=1e-9)
+        np.testing.assert_allclose(cams.plane_rotation_homography(matrices[0], centre, 0.0), np.eye(3), atol=1e-9)
+
+
+def test_plane_point_fit_recovers_a_plane_point_and_reports_the_views_disagreement(scene):
+    scene.physics.forward()
+    matrices = scene.ground_truth().camera_matrices
+    point = np.array([-0.04, 0.06, 0.02])
+    pixels = np.stack([cams.project(point, m)[0] for m in matrices])
+    fitted, residual = cams.plane_point_fit(pixels, matrices, 0.02)
+    np.testing.assert_allclose(fitted, point, atol=1e-9)
+    assert residual.shape == (2,) and residual.max() < 1e-6
+    off = pixels + np.array([[2.0, 0.0], [0.0, 0.0]])  # the front view 2 px off: no plane point explains both
+    assert cams.plane_point_fit(off, matrices, 0.02)[1].mean() > 0.3
+
+
+def test_warp_by_homography_is_the_identity_and_a_whole_pixel_translation():
+    images = torch.rand(2, 3, 12, 16)
+    assert torch.allclose(warp_by_homography(images, torch.eye(3).expand(2, 3, 3)), images, atol=1e-5)
+    shift = torch.tensor([[2.0, -3.0], [0.0, 1.0]])
+    hs = torch.eye(3).repeat(2, 1, 1)
+    hs[:, :2, 2] = shift  # (row, col) + shift
+    moved = warp_by_homography(images, hs)
+    assert torch.allclose(moved, translate_images(images, shift), atol=1e-5)
+
+
+@render
+@needs_gl
+def test_the_turned_start_image_matches_a_render_of_the_turned_block_with_the_sign_of_its_yaw(scene):
+    """Warping the start render by the homography of the block's yaw change brings it closer,
+    around the block, to a render of the turned block than the unwarped image; turning the
+    other way makes it worse. The front camera looks down on the block's top face; the side
+    camera's shallow view of its sides fits the plane model less well, so there only the sign
+    is checked."""
+    start, gt0 = observe(scene)
+    position, yaw = gt0.object_positions[0].copy(), float(gt0.object_yaws[0])
+    matrices = np.asarray(gt0.camera_matrices)
+    try:
+        for turn in (30.0, -25.0):
+            scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw + np.radians(turn))
+            turned, _ = observe(scene)
+
+            def difference(degrees: float, turned: Observation = turned) -> list[float]:
+                hs = torch.as_tensor(np.stack([cams.plane_rotation_homography(m, position, degrees) for m in matrices])).float()
+                warped = warp_by_homography(start.images, hs)
+                out = []
+                for v in range(2):
+                    r, c = (int(round(x)) for x in gt0.object_pixels[0][v])
+                    window = (slice(None), slice(r - 5, r + 6), slice(c - 5, c + 6))
+                    out.append(float((warped[v][window] - turned.images[v][window]).abs().mean()))
+                return out
+
+            right, none, wrong = difference(turn), difference(0.0), difference(-turn)
+            assert right[0] < 0.7 * none[0] < 0.7 * wrong[0], (turn, right, none, wrong)
+            assert right[1] < wrong[1], (turn, right, wrong)
+    finally:
+        scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
+
+
+@render
+@needs_gl
+@pytest.mark.parametrize("turn", [30.0, -25.0])
+def test_yaw_hypotheses_pick_the_turns_sign_and_track_a_turned_block_closer(scene, turn):
+    """The block is moved 2.5 cm and turned: a translation-only search of the start image misses
+    its pixel by 2-3 px in the front view; with yaw hypotheses the tracker picks a turn of the
+    block's sign (the views agree best there) and lands closer."""
+    start, gt0 = observe(scene)
+    position, yaw = gt0.object_positions[0].copy(), float(gt0.object_yaws[0])
+    designated = torch.as_tensor(gt0.object_pixels[0], dtype=torch.float32).unsqueeze(1)  # [V, 1, 2]
+    try:
+        scene.task.set_object_pose(scene.physics, 0, position + [0.02, 0.015, 0.0], yaw=yaw + np.radians(turn))
+        now, gt1 = observe(scene)
+        true = torch.as_tensor(gt1.object_pixels[0], dtype=torch.float32)
+        errors = {}
+        for name, hypotheses in (("plain", None), ("turned", [float(a) for a in range(-40, 41, 10)])):
+            tracker = RegistrationTracker(BlockMatcher(radius=6), use_goal=False, yaw_hypotheses=hypotheses)
+            tracker.reset(start, designated, designated)
+            estimate = tracker.update(now, None, None)
+            errors[name] = (estimate.pixels[:, 0] - true).norm(dim=-1)
+            if hypotheses is not None:
+                assert tracker.yaw.shape == (1,) and float(tracker.yaw[0]) * turn > 0, (tracker.yaw, turn)
+        assert errors["plain"][0] > 2.0 and errors["turned"][0] < 0.5 * errors["plain"][0], errors
+        assert errors["turned"].mean() < errors["plain"].mean(), errors
+    finally:
+        scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
+
+
+def test_yaw_hypotheses_name_bad_values_and_what_they_need():
+    with pytest.raises(ValueError, match=r"yaw_hypotheses must be a non-empty list of distinct finite angles \(degrees\), got \[0.0, 0.0\]"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 0.0])
+    with pytest.raises(ValueError, match=r"got \[\]"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[])
+    with pytest.raises(ValueError, match="got 'wide'"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses="wide")
+    with pytest.raises(ValueError, match="they need use_start=True"):
+        RegistrationTracker(BlockMatcher(), use_start=False, yaw_hypotheses=[0.0, 10.0])
+    with pytest.raises(ValueError, match="yaw_prior_px must be a finite number of pixels >= 0, got -1"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 10.0], yaw_prior_px=-1)
+    one_view = Observation(torch.zeros(1, 3, 32, 48), camera_matrices=torch.zeros(1, 3, 4))
+    tracker = RegistrationTracker(BlockMatcher(), use_goal=False, yaw_hypotheses=[0.0, 10.0])
+    with pytest.raises(ValueError, match=r"need the calibrated cameras of two or more views; the observation has 1 view\(s\)"):
+        tracker.reset(one_view, torch.tensor([[[10.0, 8.0]]]), torch.tensor([[[10.0, 8.0]]]))
