@@ -13,7 +13,12 @@ candidate ways of choosing an angle without the simulator:
 * ``photometric``: the angle with the smallest photometric error (what eq. 4's lambda weighs);
 * ``two-view``: the pair of angles (one per view) whose estimates, deprojected with the
   calibrated cameras onto the horizontal plane of the designated point (its height
-  triangulated from the two designated pixels at the start), lie closest together.
+  triangulated from the two designated pixels at the start), lie closest together; and the
+  same with one angle for both views (what ``--turn yaw`` is for).
+
+``--turn yaw`` turns the table plane instead, about the vertical through the designated point,
+and maps the turn into each view with its calibrated camera (a homography, as
+``RegistrationTracker(yaw_hypotheses=...)`` does): one hypothesis is then one yaw for both views.
 
     python benchmarks/rotated_reference_probe.py --row benchmarks/results/rows_push_seed1_s39.json:registration_seed1 \
         --registration_checkpoint runs/registration/tensorboard/version_0/checkpoints/last.ckpt \
@@ -113,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 #: the per-view errors the summary compares
-KINDS = ("unrotated", "best", "photometric_pick_error", "two_view_pick_error")
+KINDS = ("unrotated", "best", "photometric_pick_error", "two_view_pick_error", "same_angle_pick_error")
 
 
 def summarize(tasks: list[dict]) -> dict:
@@ -127,10 +132,12 @@ def summarize(tasks: list[dict]) -> dict:
 
 
 def markdown(summary: dict) -> str:
-    lines = ["| object's rotation since the start (deg) | probes | error (px, mean over views): unrotated | best angle | photometric pick | two-view pick |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| object's rotation since the start (deg) | probes | error (px, mean over views): unrotated | best angle | photometric pick "
+             "| two-view pick | two-view pick, one angle for both views |",
+             "|---|---|---|---|---|---|---|"]
     for span, s in summary.items():
-        lines.append(f"| {span} | {s['probes']} | {s['unrotated']:.2f} | {s['best']:.2f} | {s['photometric_pick_error']:.2f} | {s['two_view_pick_error']:.2f} |")
+        lines.append(f"| {span} | {s['probes']} | {s['unrotated']:.2f} | {s['best']:.2f} | {s['photometric_pick_error']:.2f} "
+                     f"| {s['two_view_pick_error']:.2f} | {s['same_angle_pick_error']:.2f} |")
     return "\n".join(lines)
 
 

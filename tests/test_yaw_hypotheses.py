@@ -140,6 +140,32 @@ def test_yaw_hypotheses_pick_the_turns_sign_and_track_a_turned_block_closer(scen
         scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
 
 
+@render
+@needs_gl
+def test_a_single_zero_yaw_hypothesis_is_the_plain_tracker_with_every_source_in_place(scene):
+    """Start and goal references, both searches: with ``yaw_hypotheses=[0.0]`` every source
+    (reference-major, searches in the plain tracker's order) and weight is the plain tracker's."""
+    start, gt0 = observe(scene)
+    position, yaw = gt0.object_positions[0].copy(), float(gt0.object_yaws[0])
+    designated = torch.as_tensor(gt0.object_pixels[0], dtype=torch.float32).unsqueeze(1)
+    try:
+        scene.task.set_object_pose(scene.physics, 0, position + [0.05, 0.0, 0.0], yaw=yaw + 0.3)
+        goal_images, gt_goal = observe(scene)
+        goal = torch.as_tensor(gt_goal.object_pixels[0], dtype=torch.float32).unsqueeze(1)
+        scene.task.set_object_pose(scene.physics, 0, position + [0.02, 0.01, 0.0], yaw=yaw + 0.2)
+        now, _ = observe(scene)
+        estimates = []
+        for hypotheses in (None, [0.0]):
+            tracker = RegistrationTracker(BlockMatcher(radius=6), search_centre="both", centre_step=4, yaw_hypotheses=hypotheses)
+            tracker.reset(start, designated, goal, goal_images.images)
+            estimates.append(tracker.update(now, None, None))
+        plain, turned = estimates
+        assert turned.pixels.shape == plain.pixels.shape == (2, 4, 2)
+        assert torch.allclose(turned.pixels, plain.pixels, atol=1e-4) and torch.allclose(turned.weights, plain.weights, atol=1e-6)
+    finally:
+        scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
+
+
 def test_yaw_hypotheses_name_bad_values_and_what_they_need():
     with pytest.raises(ValueError, match=r"yaw_hypotheses must be a non-empty list of distinct finite angles \(degrees\), got \[0.0, 0.0\]"):
         RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 0.0])

@@ -199,17 +199,18 @@ class RegistrationTracker(Tracker):
             sources (:func:`fused_pixels`), without weights, for the ``pixel_distance`` cost
             (a diagnostic: paper §4.2 plans from every source and weighs their costs).
         yaw_hypotheses: turns (degrees about the vertical, counter-clockwise seen from above)
-            of the designated object to try against the start image; ``None`` (the paper's
-            tracker) registers to the start image as it is. Both references show the object
-            at its start yaw and the network searches translations, so a push that turns the
-            block makes the start registration drift. With hypotheses, the start image is
-            warped for each turn by the homography of the table plane turned about the
-            designated point (triangulated from the designated pixels with the calibrated
+            of the designated object since the start to try; ``None`` (the paper's tracker)
+            registers to the references as they are. Both references show the object at its
+            start yaw and the network searches translations, so a push that turns the block
+            makes the registration drift. With hypotheses, each reference image is warped for
+            each turn by the homography of the table plane turned about the reference's
+            designated point (triangulated from its designated pixels with the calibrated
             cameras, ``Observation.camera_matrices``; needs two or more views), every
-            hypothesis is registered, and the one whose views agree best on one point of that
-            plane (:func:`~vf_lightning.envs.cameras.plane_point_fit`, reprojection error in
-            px, plus ``yaw_prior_px`` per 10 degrees away from the previous pick) supplies the
-            start sources. The goal reference is registered as it is.
+            hypothesis is registered (all searches), and the one whose lambda-fused pixels the
+            views agree best on, as one point of that plane
+            (:func:`~vf_lightning.envs.cameras.plane_point_fit`, reprojection error in px, plus
+            ``yaw_prior_px`` per 10 degrees away from the previous pick), supplies the sources.
+            Costs ``len(yaw_hypotheses)`` times the registrations.
         yaw_prior_px: the selection's penalty (px of reprojection error) per 10 degrees of
             change from the previous pick: the block turns gradually between replans.
     """
@@ -278,65 +279,71 @@ class RegistrationTracker(Tracker):
         self.reference_points = clamp_to_image(pts, h, w)
         self.centre = clamp_to_image(designated_pixels.float(), h, w)
         if self.yaw_hypotheses is not None:
-            self._turn_start(observation, designated_pixels.float())
+            self._turn_references(observation)
         return self._estimate(observation)
 
-    def _turn_start(self, observation: Observation, designated: torch.Tensor) -> None:
-        """The start image warped for every yaw hypothesis and designated pixel:
-        ``turned [A, P, V, C, H, W]`` and the pixel moved with it, ``turned_points [A, P, V, 2]``."""
+    def _turn_references(self, observation: Observation) -> None:
+        """Every reference image (start, goal) warped for every yaw hypothesis about each of its
+        designated points: ``turned [A, R, P, V, C, H, W]`` and the points moved with it,
+        ``turned_points [A, R, P, V, 2]``. Both references show the object at its start yaw."""
         from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
 
-        v, p, _ = designated.shape
+        r, v, p, _ = self.reference_points.shape
         if observation.camera_matrices is None or v < 2:
             raise ValueError(f"yaw_hypotheses need the calibrated cameras of two or more views; the observation has "
                              f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
-        h, w = observation.images.shape[-2:]
+        c, h, w = self.references.shape[-3:]
         self.matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
-        self.points_3d = np.stack([triangulate(designated[:, k].numpy(), self.matrices) for k in range(p)])  # [P, 3]
+        # each reference's designated points in the world [R, P, 3]: the turns' centres
+        self.points_3d = np.array([[triangulate(self.reference_points[i, :, k].numpy(), self.matrices) for k in range(p)] for i in range(r)])
+        homog = torch.cat((self.reference_points.double(), torch.ones(r, v, p, 1, dtype=torch.float64)), dim=-1).permute(0, 2, 1, 3)  # [R, P, V, 3]
         images, points = [], []
         for angle in self.yaw_hypotheses:
-            hs = torch.as_tensor(np.stack([[plane_rotation_homography(m, x, angle) for m in self.matrices] for x in self.points_3d]))  # [P, V, 3, 3]
-            start = observation.images.float().unsqueeze(0).expand(p, -1, -1, -1, -1)
-            images.append(warp_by_homography(start.reshape(p * v, *start.shape[2:]), hs.reshape(p * v, 3, 3).float()).view(p, v, *start.shape[2:]))
-            homog = torch.cat((designated.double(), torch.ones(v, p, 1, dtype=torch.float64)), dim=-1).permute(1, 0, 2)  # [P, V, 3]
-            moved = torch.einsum("pvij,pvj->pvi", hs, homog)
+            hs = torch.as_tensor(np.array([[[plane_rotation_homography(m, x, angle) for m in self.matrices] for x in xs] for xs in self.points_3d]))  # [R, P, V, 3, 3]
+            refs = self.references.unsqueeze(1).expand(r, p, v, c, h, w)
+            images.append(warp_by_homography(refs.reshape(-1, c, h, w), hs.reshape(-1, 3, 3).float()).view(r, p, v, c, h, w))
+            moved = torch.einsum("rpvij,rpvj->rpvi", hs, homog)
             points.append(clamp_to_image((moved[..., :2] / moved[..., 2:]).float(), h, w))
         self.turned = torch.stack(images)
         self.turned_points = torch.stack(points)
         self.yaw = torch.zeros(p)
 
-    def _turned_start(self, observation: Observation) -> tuple[torch.Tensor, torch.Tensor]:
-        """The start sources from the picked yaw hypothesis per designated pixel: ``points
-        [K, V, P, 2]`` and ``errors [K, V, P]``, one per search of ``search_centre`` (the
-        reference's own pixel first, then the tracked one), as :meth:`_estimate` orders them."""
+    def _turned_sources(self, observation: Observation) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """The sources from the picked yaw hypothesis per designated pixel, one ``(points
+        [R, V, P, 2], errors [R, V, P])`` per search of ``search_centre`` (the reference's own
+        pixel first, then the tracked one), as :meth:`_estimate` orders them. The pick: the
+        hypothesis whose lambda-fused pixels (over its sources, per view) one point of the
+        designated point's horizontal plane explains best (mean reprojection error, px), plus
+        ``yaw_prior_px`` per 10 degrees from the previous pick."""
         from vf_lightning.envs.cameras import plane_point_fit
 
-        a, p, v, c, h, w = self.turned.shape
-        refs = self.turned.reshape(a * p, v, c, h, w)
-        pts = self.turned_points.reshape(a * p, v, 1, 2)
+        a, r, p, v, c, h, w = self.turned.shape
+        refs = self.turned.reshape(a * r * p, v, c, h, w)
+        pts = self.turned_points.reshape(a * r * p, v, 1, 2)
         sets = []
         if self.search_centre in ("reference", "both"):
             sets.append(self.model.track(observation.images.float(), refs, pts))
         if self.search_centre in ("tracked", "both"):
-            centre = self.centre.permute(1, 0, 2).unsqueeze(0).expand(a, p, v, 2).reshape(a * p, v, 1, 2)
+            centre = self.centre.permute(1, 0, 2).view(1, 1, p, v, 2).expand(a, r, p, v, 2).reshape(a * r * p, v, 1, 2)
             shifts = torch.round((centre - pts) / self.centre_step) * self.centre_step
-            moved = translate_images(refs.reshape(-1, c, h, w), shifts.reshape(-1, 2)).view(a * p, v, c, h, w)
+            moved = translate_images(refs.reshape(-1, c, h, w), shifts.reshape(-1, 2)).view(a * r * p, v, c, h, w)
             sets.append(self.model.track(observation.images.float(), moved, clamp_to_image(pts + shifts, h, w)))
-        points = torch.stack([clamp_to_image(q, h, w) for q, _ in sets]).view(len(sets), a, p, v, 2)
-        errors = torch.stack([e for _, e in sets]).view(len(sets), a, p, v)
+        k = len(sets)
+        points = torch.stack([clamp_to_image(q, h, w) for q, _ in sets]).view(k, a, r, p, v, 2)
+        errors = torch.stack([e for _, e in sets]).view(k, a, r, p, v)
         inverse = errors.clamp_min(1e-6).reciprocal()
-        fused = (inverse.unsqueeze(-1) * points).sum(0) / inverse.sum(0).unsqueeze(-1)  # [A, P, V, 2] per hypothesis
+        fused = (inverse.unsqueeze(-1) * points).sum((0, 2)) / inverse.sum((0, 2)).unsqueeze(-1)  # [A, P, V, 2]
         angles = torch.tensor(self.yaw_hypotheses)
         picks = []
-        for k in range(p):
-            residual = torch.tensor([float(plane_point_fit(fused[i, k].numpy(), self.matrices, self.points_3d[k, 2])[1].mean()) for i in range(a)])
-            cost = residual + self.yaw_prior_px * (angles - self.yaw[k]).abs() / 10.0
-            picks.append(int(cost.argmin()))
+        for j in range(p):
+            z = self.points_3d[0, j, 2]
+            residual = torch.tensor([float(plane_point_fit(fused[i, j].numpy(), self.matrices, z)[1].mean()) for i in range(a)])
+            picks.append(int((residual + self.yaw_prior_px * (angles - self.yaw[j]).abs() / 10.0).argmin()))
         self.yaw = angles[picks]
-        index = torch.tensor(picks)
-        chosen_points = points[:, index, torch.arange(p)]  # [K, P, V, 2]
-        chosen_errors = errors[:, index, torch.arange(p)]  # [K, P, V]
-        return chosen_points.permute(0, 2, 1, 3), chosen_errors.permute(0, 2, 1)
+        index, pixel = torch.tensor(picks), torch.arange(p)
+        chosen_points = points[:, index, :, pixel]  # [P, K, R, V, 2] (advanced indices first)
+        chosen_errors = errors[:, index, :, pixel]  # [P, K, R, V]
+        return [(chosen_points[:, i].permute(1, 2, 0, 3), chosen_errors[:, i].permute(1, 2, 0)) for i in range(k)]
 
     def _centred(self) -> tuple[torch.Tensor, torch.Tensor]:
         """References translated so that each designated pixel sits at the previous estimate:
@@ -354,16 +361,14 @@ class RegistrationTracker(Tracker):
         h, w = observation.images.shape[-2:]
         r, v, p, _ = self.reference_points.shape
         sets = []
-        if self.search_centre in ("reference", "both"):
+        if self.yaw_hypotheses is not None:
+            sets = self._turned_sources(observation)
+        elif self.search_centre in ("reference", "both"):
             sets.append(self.model.track(observation.images.float(), self.references, self.reference_points))
-        if self.search_centre in ("tracked", "both"):
+        if self.yaw_hypotheses is None and self.search_centre in ("tracked", "both"):
             refs, pts = self._centred()
             points, errors = self.model.track(observation.images.float(), refs, pts)  # [R * P, V, 1, ...]
             sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
-        if self.yaw_hypotheses is not None:  # the start sources (index 0 of each set) from the picked turn
-            turned_points, turned_errors = self._turned_start(observation)
-            sets = [(torch.cat((tp.unsqueeze(0), q[1:])), torch.cat((te.unsqueeze(0), e[1:])))
-                    for (q, e), tp, te in zip(sets, turned_points, turned_errors)]
         points = clamp_to_image(torch.cat([s[0] for s in sets]), h, w)  # [R', V, P, 2]
         errors = torch.cat([s[1] for s in sets])  # [R', V, P]
         n = points.shape[0]
