@@ -154,6 +154,27 @@ def test_cem_overlay_restores_the_papers_optimizer_on_push_cpu():
     assert cem.warm_start_std_factor == icem.warm_start_std_factor and cem.action_repeat == icem.action_repeat
 
 
+def test_yaw_overlay_gives_the_registration_tracker_its_hypotheses_on_top_of_search_both():
+    """overlays/search_both_yaw.yaml, layered after search_both.yaml: the registration tracker
+    built for a push_cpu row gets the yaw hypotheses and the prior; everything else is search_both's."""
+    from vf_lightning.evaluation.benchmark import parse_config, tracker_options
+    from vf_lightning.models.registration import RegistrationNetwork
+    from vf_lightning.planning.predictor import RegistrationModel
+    from vf_lightning.planning.trackers import build_tracker
+
+    overlays = BENCHMARK_CONFIGS / "overlays"
+    both, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(overlays / "search_both.yaml")])
+    cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(overlays / "search_both.yaml"),
+                           "--config", str(overlays / "search_both_yaw.yaml")])
+    (row,) = [r for r in cfg.rows if r.name == "registration"]
+    options = tracker_options(cfg, row)
+    assert options["yaw_hypotheses"] == [float(a) for a in range(-60, 61, 10)] and options["yaw_prior_px"] == 0.2
+    assert {k: v for k, v in options.items() if not k.startswith("yaw")} == {k: v for k, v in tracker_options(both, row).items() if not k.startswith("yaw")}
+    assert tracker_options(both, row)["yaw_hypotheses"] is None
+    tracker = build_tracker("registration", registration=RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))), **options)
+    assert tracker.yaw_hypotheses == options["yaw_hypotheses"] and tracker.search_centre == "both" and tracker.num_sources == 4
+
+
 def test_uniform_step_weight_overlay_changes_only_the_registration_cost_weight():
     """overlays/uniform_step_weights.yaml: the push_cpu registration row with final_step_weight 1,
     its tracker and cost otherwise as in push_cpu.yaml, and a cost that weights every step alike."""
