@@ -5,10 +5,11 @@
 #       --config configs/benchmark/overlays/search_both_yaw.yaml --only '[registration]' ...
 # Why: both references show the block at its start yaw and the network searches translations,
 # so a push that turns the block makes the start registration drift (benchmarks/planning_results.md,
-# sessions 41-42). The start image is warped, per hypothesis, by the homography of the table plane
-# turned about the designated point; the hypothesis whose two views agree best on one point of
+# sessions 41-42). Each reference (start, goal) is warped, per hypothesis, by the homography of the table plane
+# turned about its designated point; the hypothesis whose two views agree best on one point of
 # that plane (reprojection error, px) wins, with yaw_prior_px per 10 degrees of change from the
-# previous pick. Costs 13 x 2 more registrations per replan (2 views).
+# previous pick. Costs 13 times the registrations (104 per step with 2 views, 2 references, both searches).
+# Closed loop with the simulator as the model (session 42): 80 % against 86-94 % for search_both alone.
 # Not the default: the paper registers to the start image as it is.
 registration:
   yaw_hypotheses: [-60, -50, -40, -30, -20, -10, 0, 10, 20, 30, 40, 50, 60]
