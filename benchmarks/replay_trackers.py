@@ -45,7 +45,7 @@ from vf_lightning.planning.trackers import SEARCH_CENTRES, fused_pixels
 
 def parse_variant(spec: str) -> tuple[str, int | None, bool]:
     """``"both/1"`` -> ``("both", 1, False)``; ``"tracked"`` -> ``("tracked", None, False)`` (the
-    config's step); a ``+yaw`` suffix (``"both+yaw"``) turns the start reference by the
+    config's step); a ``+yaw`` suffix (``"both+yaw"``) turns the references by the
     ``--yaw_hypotheses`` (``RegistrationTracker(yaw_hypotheses=...)``): ``("both", None, True)``."""
     base, plus, suffix = spec.partition("+")
     centre, sep, step = base.partition("/")
@@ -196,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--outcome_tolerance", type=float, default=0.01,
                    help="m: the outcome classes' tolerance (evaluation.benchmark.task_outcome), also the turn's")
     p.add_argument("--yaw_hypotheses", type=float, nargs="+", default=[float(a) for a in range(-60, 61, 10)],
-                   help="degrees: the turns of the start reference that the +yaw variants try")
+                   help="degrees: the turns of the references (start and goal) that the +yaw variants try")
     p.add_argument("--yaw_prior_px", type=float, default=0.2, help="px per 10 degrees: the +yaw variants' prior on a change of pick")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")

@@ -142,21 +142,13 @@ def markdown(summary: dict) -> str:
 
 
 def yaw_references(start: torch.Tensor, designated: torch.Tensor, matrices: np.ndarray, angles: list[float]):
-    """The start images ``[V, C, H, W]`` with the table plane through the designated point
-    (triangulated from ``designated [V, P, 2]``) turned by each of ``angles`` (degrees, yaw),
-    and the designated pixels moved with it: ``[A, V, C, H, W]``, ``[A, V, P, 2]``."""
-    from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
-    from vf_lightning.planning.trackers import warp_by_homography
+    """The start images ``[V, C, H, W]`` with the table plane through the (first) designated
+    point turned by each of ``angles`` (degrees, yaw), and that pixel moved with it:
+    ``[A, V, C, H, W]``, ``[A, V, 1, 2]`` (``planning.trackers.turn_about_points``)."""
+    from vf_lightning.planning.trackers import turn_about_points
 
-    centre = triangulate(designated[:, 0].numpy(), matrices)
-    images, points = [], []
-    for a in angles:
-        hs = torch.as_tensor(np.stack([plane_rotation_homography(m, centre, a) for m in matrices]))  # [V, 3, 3]
-        images.append(warp_by_homography(start, hs.float()))
-        homog = torch.cat((designated.double(), torch.ones_like(designated[..., :1]).double()), dim=-1)  # [V, P, 3]
-        moved = torch.einsum("vij,vpj->vpi", hs, homog)
-        points.append((moved[..., :2] / moved[..., 2:]).float())
-    return torch.stack(images), torch.stack(points)
+    turned = [turn_about_points(start, designated[:, :1], matrices, a) for a in angles]
+    return torch.stack([t[0][0] for t in turned]), torch.stack([t[1][0].unsqueeze(1) for t in turned])
 
 
 def probe_task(cfg, result: dict, registration, angles: list[float], steps: set[int] | None, quiet: bool = False,

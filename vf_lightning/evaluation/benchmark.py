@@ -169,9 +169,9 @@ class RegistrationConfig:
             reference's designated pixel), ``tracked`` (around the previous estimate) or
             ``both`` (see :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
         centre_step: the centred searches move in whole multiples of this many pixels.
-        yaw_hypotheses: turns of the designated object (degrees about the vertical) to try
-            against the start image, picked by the two views' agreement; ``None`` (the paper)
-            registers to the start image as it is (see
+        yaw_hypotheses: turns of the designated object (degrees about the vertical) to try,
+            each reference image turned by it, picked by the two views' agreement; ``None`` (the
+            paper) registers to the references as they are (see
             :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
         yaw_prior_px: the pick's penalty (px) per 10 degrees of change from the previous pick.
         device: where it runs.

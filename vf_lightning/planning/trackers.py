@@ -42,6 +42,8 @@ __all__ = [
     "Tracker",
     "build_tracker",
     "fused_pixels",
+    "turn_about_points",
+    "warp_by_homography",
 ]
 
 
@@ -168,6 +170,22 @@ def warp_by_homography(images: torch.Tensor, homographies: torch.Tensor) -> torc
     return torch.nn.functional.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
+def turn_about_points(images: torch.Tensor, points: torch.Tensor, matrices: np.ndarray, degrees: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """One reference ``images [V, C, H, W]`` with its designated ``points [V, P, 2]``, turned by
+    ``degrees`` (yaw) about each designated point in the world (triangulated from its pixels with
+    the cameras ``matrices [V, 3, 4]``) by :func:`~vf_lightning.envs.cameras.plane_rotation_homography`:
+    ``[P, V, C, H, W]`` images, one per point, and ``[P, V, 2]`` the points moved with them."""
+    from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
+
+    v, p, _ = points.shape
+    centres = [triangulate(points[:, k].numpy(), matrices) for k in range(p)]
+    hs = torch.as_tensor(np.array([[plane_rotation_homography(m, x, degrees) for m in matrices] for x in centres]))  # [P, V, 3, 3]
+    turned = warp_by_homography(images.float().unsqueeze(0).expand(p, *images.shape).reshape(p * v, *images.shape[1:]), hs.reshape(-1, 3, 3).float())
+    homog = torch.cat((points.double(), torch.ones(v, p, 1, dtype=torch.float64)), dim=-1).permute(1, 0, 2)  # [P, V, 3]
+    moved = torch.einsum("pvij,pvj->pvi", hs, homog)
+    return turned.view(p, *images.shape), (moved[..., :2] / moved[..., 2:]).float()
+
+
 class RegistrationTracker(Tracker):
     """Registration to the start image and (if given) the goal image, weighted by eq. (4).
 
@@ -284,26 +302,24 @@ class RegistrationTracker(Tracker):
 
     def _turn_references(self, observation: Observation) -> None:
         """Every reference image (start, goal) warped for every yaw hypothesis about each of its
-        designated points: ``turned [A, R, P, V, C, H, W]`` and the points moved with it,
-        ``turned_points [A, R, P, V, 2]``. Both references show the object at its start yaw."""
-        from vf_lightning.envs.cameras import plane_rotation_homography, triangulate
+        designated points (:func:`turn_about_points`): ``turned [A, R, P, V, C, H, W]`` and the
+        points moved with it, ``turned_points [A, R, P, V, 2]``. Both references show the object
+        at its start yaw."""
+        from vf_lightning.envs.cameras import triangulate
 
         r, v, p, _ = self.reference_points.shape
         if observation.camera_matrices is None or v < 2:
             raise ValueError(f"yaw_hypotheses need the calibrated cameras of two or more views; the observation has "
                              f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
-        c, h, w = self.references.shape[-3:]
+        h, w = self.references.shape[-2:]
         self.matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
-        # each reference's designated points in the world [R, P, 3]: the turns' centres
-        self.points_3d = np.array([[triangulate(self.reference_points[i, :, k].numpy(), self.matrices) for k in range(p)] for i in range(r)])
-        homog = torch.cat((self.reference_points.double(), torch.ones(r, v, p, 1, dtype=torch.float64)), dim=-1).permute(0, 2, 1, 3)  # [R, P, V, 3]
+        # the start's designated points in the world [P, 3]: their heights are the planes of the pick
+        self.points_3d = np.array([triangulate(self.reference_points[0, :, k].numpy(), self.matrices) for k in range(p)])
         images, points = [], []
         for angle in self.yaw_hypotheses:
-            hs = torch.as_tensor(np.array([[[plane_rotation_homography(m, x, angle) for m in self.matrices] for x in xs] for xs in self.points_3d]))  # [R, P, V, 3, 3]
-            refs = self.references.unsqueeze(1).expand(r, p, v, c, h, w)
-            images.append(warp_by_homography(refs.reshape(-1, c, h, w), hs.reshape(-1, 3, 3).float()).view(r, p, v, c, h, w))
-            moved = torch.einsum("rpvij,rpvj->rpvi", hs, homog)
-            points.append(clamp_to_image((moved[..., :2] / moved[..., 2:]).float(), h, w))
+            turned = [turn_about_points(self.references[i], self.reference_points[i], self.matrices, angle) for i in range(r)]
+            images.append(torch.stack([t[0] for t in turned]))
+            points.append(clamp_to_image(torch.stack([t[1] for t in turned]), h, w))
         self.turned = torch.stack(images)
         self.turned_points = torch.stack(points)
         self.yaw = torch.zeros(p)
@@ -336,7 +352,7 @@ class RegistrationTracker(Tracker):
         angles = torch.tensor(self.yaw_hypotheses)
         picks = []
         for j in range(p):
-            z = self.points_3d[0, j, 2]
+            z = self.points_3d[j, 2]
             residual = torch.tensor([float(plane_point_fit(fused[i, j].numpy(), self.matrices, z)[1].mean()) for i in range(a)])
             picks.append(int((residual + self.yaw_prior_px * (angles - self.yaw[j]).abs() / 10.0).argmin()))
         self.yaw = angles[picks]
