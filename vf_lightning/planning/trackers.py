@@ -376,15 +376,16 @@ class RegistrationTracker(Tracker):
     def _estimate(self, observation: Observation) -> TrackEstimate:
         h, w = observation.images.shape[-2:]
         r, v, p, _ = self.reference_points.shape
-        sets = []
         if self.yaw_hypotheses is not None:
             sets = self._turned_sources(observation)
-        elif self.search_centre in ("reference", "both"):
-            sets.append(self.model.track(observation.images.float(), self.references, self.reference_points))
-        if self.yaw_hypotheses is None and self.search_centre in ("tracked", "both"):
-            refs, pts = self._centred()
-            points, errors = self.model.track(observation.images.float(), refs, pts)  # [R * P, V, 1, ...]
-            sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
+        else:
+            sets = []
+            if self.search_centre in ("reference", "both"):
+                sets.append(self.model.track(observation.images.float(), self.references, self.reference_points))
+            if self.search_centre in ("tracked", "both"):
+                refs, pts = self._centred()
+                points, errors = self.model.track(observation.images.float(), refs, pts)  # [R * P, V, 1, ...]
+                sets.append((points.view(r, p, v, 2).permute(0, 2, 1, 3), errors.view(r, p, v).permute(0, 2, 1)))
         points = clamp_to_image(torch.cat([s[0] for s in sets]), h, w)  # [R', V, P, 2]
         errors = torch.cat([s[1] for s in sets])  # [R', V, P]
         n = points.shape[0]
