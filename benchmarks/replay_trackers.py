@@ -85,7 +85,7 @@ def first_turn(points: list[dict], tolerance: float) -> int | None:
 
 
 def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: list[str], tolerance: float = 0.01,
-                yaw_hypotheses: list[float] | None = None, yaw_prior_px: float = 0.2) -> dict:
+                yaw_hypotheses: list[float] | None = None, yaw_prior_px: float = 0.2, yaw_window_deg: float | None = None) -> dict:
     """One task: each variant's errors at every replanning step of the recorded episode, the
     row's outcome class and, for a wrong-way task, the replan of the turn (:func:`first_turn`)."""
     from vf_lightning.planning.trackers import GroundTruthTracker, RegistrationTracker
@@ -100,7 +100,8 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     for name in variants:
         centre, step, turned = parse_variant(name)
         trackers[name] = RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=centre, centre_step=step or reg.centre_step,
-                                             yaw_hypotheses=yaw_hypotheses if turned else None, yaw_prior_px=yaw_prior_px)
+                                             yaw_hypotheses=yaw_hypotheses if turned else None, yaw_prior_px=yaw_prior_px,
+                                             yaw_window_deg=yaw_window_deg if turned else None)
     estimates = {name: t.reset(obs, designated, goal_pixels, goal_images) for name, t in trackers.items()}
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
@@ -198,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--yaw_hypotheses", type=float, nargs="+", default=[float(a) for a in range(-60, 61, 10)],
                    help="degrees: the turns of the references (start and goal) that the +yaw variants try")
     p.add_argument("--yaw_prior_px", type=float, default=0.2, help="px per 10 degrees: the +yaw variants' prior on a change of pick")
+    p.add_argument("--yaw_window_deg", type=float, default=None,
+                   help="degrees: the +yaw variants register only the hypotheses this close to their previous pick (default: all)")
     p.add_argument("--num_threads", type=int, default=1)
     p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
     args = p.parse_args(argv)
@@ -213,7 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     try:
-        tasks = [replay_task(cfg, results[i], registration, args.variants, args.outcome_tolerance, args.yaw_hypotheses, args.yaw_prior_px)
+        tasks = [replay_task(cfg, results[i], registration, args.variants, args.outcome_tolerance, args.yaw_hypotheses, args.yaw_prior_px,
+                              args.yaw_window_deg)
                  for i in sorted(results)]
     except ValueError as exc:
         p.error(str(exc))

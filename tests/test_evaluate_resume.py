@@ -302,14 +302,19 @@ def test_registration_use_start_and_use_goal_reach_the_tracker(tmp_path):
     cfg, _ = bm.parse_config(["--config", str(config), "--registration.use_goal", "false", "--registration.search_centre", "tracked"])
     reg, cv = cfg.rows
     assert bm.tracker_options(cfg, reg) == {"use_start": True, "use_goal": False, "search_centre": "tracked", "centre_step": 8,
-                                            "yaw_hypotheses": None, "yaw_prior_px": 0.2}
+                                            "yaw_hypotheses": None, "yaw_prior_px": 0.2, "yaw_window_deg": None}
     # results written before search_centre or the yaw hypotheses existed keep their fingerprints; other values change them
-    assert {"search_centre", "centre_step", "yaw_hypotheses", "yaw_prior_px"}.isdisjoint(bm._registration_fingerprint(bm.RegistrationConfig()))
+    assert {"search_centre", "centre_step", "yaw_hypotheses", "yaw_prior_px", "yaw_window_deg"}.isdisjoint(bm._registration_fingerprint(bm.RegistrationConfig()))
     paper, _ = bm.parse_config(["--config", str(config)])
     assert bm._fingerprint(paper, reg, 0) != bm._fingerprint(cfg, reg, 0) != bm._fingerprint(cfg, reg, 1)
     turned, _ = bm.parse_config(["--config", str(config), "--registration.yaw_hypotheses", "[-20, 0, 20]", "--registration.yaw_prior_px", "0.5"])
     assert bm.tracker_options(turned, reg)["yaw_hypotheses"] == [-20.0, 0.0, 20.0] and bm.tracker_options(turned, reg)["yaw_prior_px"] == 0.5
     assert bm._fingerprint(turned, reg, 0) != bm._fingerprint(paper, reg, 0)
+    # a yaw row written before yaw_window_deg existed resumes; a window is another fingerprint
+    assert "yaw_window_deg" not in bm._registration_fingerprint(turned.registration)
+    windowed, _ = bm.parse_config(["--config", str(config), "--registration.yaw_hypotheses", "[-20, 0, 20]", "--registration.yaw_prior_px", "0.5",
+                                   "--registration.yaw_window_deg", "20"])
+    assert bm.tracker_options(windowed, reg)["yaw_window_deg"] == 20.0 and bm._fingerprint(windowed, reg, 0) != bm._fingerprint(turned, reg, 0)
     assert bm.tracker_options(cfg, cv) == {"box_size": 8}  # other trackers get only their own options
 
 
@@ -410,9 +415,11 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     # the replay of trackers with yaw hypotheses on the same two-view episode records each pick
     replay = tmp_path / "replay.json"
     run = subprocess.run([sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:random",
-                          "--registration_checkpoint", str(reg), "--variants", "both", "both+yaw", "--yaw_hypotheses", "-10", "0", "10",
-                          "--output", str(replay)], capture_output=True, text=True, timeout=300)
+                          "--registration_checkpoint", str(reg), "--variants", "both", "both+yaw", "--yaw_hypotheses", "-20", "-10", "0", "10", "20",
+                          "--yaw_window_deg", "10", "--output", str(replay)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     points = json.loads(replay.read_text())["tasks"][0]["points"]
-    assert all(q["both+yaw"]["yaw_deg"] in (-10.0, 0.0, 10.0) and "yaw_deg" not in q["both"] for q in points)
+    assert all(q["both+yaw"]["yaw_deg"] in (-20.0, -10.0, 0.0, 10.0, 20.0) and "yaw_deg" not in q["both"] for q in points)
+    picks = [0.0] + [q["both+yaw"]["yaw_deg"] for q in points]  # the window: at most 10 degrees from the last pick
+    assert all(abs(b - a) <= 10.0 for a, b in zip(picks, picks[1:])), picks
     assert "| both+yaw |" in run.stdout

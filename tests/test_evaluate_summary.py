@@ -173,6 +173,10 @@ def test_yaw_overlay_gives_the_registration_tracker_its_hypotheses_on_top_of_sea
     assert tracker_options(both, row)["yaw_hypotheses"] is None
     tracker = build_tracker("registration", registration=RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))), **options)
     assert tracker.yaw_hypotheses == options["yaw_hypotheses"] and tracker.search_centre == "both" and tracker.num_sources == 4
+    assert options["yaw_window_deg"] is None
+    windowed, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(overlays / "search_both.yaml"),
+                                "--config", str(overlays / "search_both_yaw.yaml"), "--config", str(overlays / "search_both_yaw_window.yaml")])
+    assert tracker_options(windowed, row) == {**options, "yaw_window_deg": 20.0}
 
 
 def test_uniform_step_weight_overlay_changes_only_the_registration_cost_weight():

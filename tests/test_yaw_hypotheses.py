@@ -166,6 +166,60 @@ def test_a_single_zero_yaw_hypothesis_is_the_plain_tracker_with_every_source_in_
         scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
 
 
+class CountingMatcher(BlockMatcher):
+    """Block matching that records how many references each call registers."""
+
+    def __init__(self, radius: int = 4):
+        super().__init__(radius)
+        self.calls: list[int] = []
+
+    def track(self, current, references, reference_points):
+        self.calls.append(int(references.shape[0]))
+        return super().track(current, references, reference_points)
+
+
+@render
+@needs_gl
+def test_a_yaw_window_registers_only_the_hypotheses_near_the_last_pick(scene):
+    """The block turned 40 degrees, where the full tracker picks 40: with ``yaw_window_deg=10``
+    each update registers only the hypotheses within 10 degrees of the previous pick, picks as
+    the full tracker would over those hypotheses alone, and so moves at most 10 degrees per
+    update. A window wider than the hypotheses' span is the full tracker."""
+    start, gt0 = observe(scene)
+    position, yaw = gt0.object_positions[0].copy(), float(gt0.object_yaws[0])
+    designated = torch.as_tensor(gt0.object_pixels[0], dtype=torch.float32).unsqueeze(1)
+    hypotheses = [float(a) for a in range(-40, 41, 10)]
+
+    def tracker(hyps, window=None, model=None):
+        t = RegistrationTracker(model or BlockMatcher(radius=6), use_goal=False, yaw_hypotheses=hyps, yaw_prior_px=0.0, yaw_window_deg=window)
+        t.reset(start, designated, designated)
+        return t
+
+    try:
+        scene.task.set_object_pose(scene.physics, 0, position + [0.02, 0.015, 0.0], yaw=yaw + np.radians(40.0))
+        now, _ = observe(scene)
+        full = tracker(hypotheses)
+        full_estimate = full.update(now, None, None)
+        assert float(full.yaw[0]) == 40.0, full.yaw
+        matcher = CountingMatcher(radius=6)
+        windowed = tracker(hypotheses, 10, matcher)
+        assert matcher.calls == [3]  # -10, 0, 10 around the start's 0 (one reference, one pixel)
+        picks = [0.0, float(windowed.yaw[0])]  # the start's pick, from those three
+        near = tracker([a for a in hypotheses if abs(a - picks[1]) <= 10.0])
+        first = windowed.update(now, None, None)
+        assert torch.equal(first.pixels, near.update(now, None, None).pixels) and torch.equal(windowed.yaw, near.yaw)
+        picks.append(float(windowed.yaw[0]))
+        for _ in range(3):
+            windowed.update(now, None, None)
+            picks.append(float(windowed.yaw[0]))
+        assert all(abs(b - a) <= 10.0 for a, b in zip(picks, picks[1:])), picks
+        assert matcher.calls == [sum(abs(a - q) <= 10.0 for a in hypotheses) for q in picks[:-1]], (matcher.calls, picks)
+        wide = tracker(hypotheses, 80)
+        assert torch.equal(wide.update(now, None, None).pixels, full_estimate.pixels) and torch.equal(wide.yaw, full.yaw)
+    finally:
+        scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
+
+
 def test_yaw_hypotheses_name_bad_values_and_what_they_need():
     with pytest.raises(ValueError, match=r"yaw_hypotheses must be a non-empty list of distinct finite angles \(degrees\), got \[0.0, 0.0\]"):
         RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 0.0])
@@ -177,6 +231,14 @@ def test_yaw_hypotheses_name_bad_values_and_what_they_need():
         RegistrationTracker(BlockMatcher(), use_start=False, yaw_hypotheses=[0.0, 10.0])
     with pytest.raises(ValueError, match="yaw_prior_px must be a finite number of pixels >= 0, got -1"):
         RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 10.0], yaw_prior_px=-1)
+    with pytest.raises(ValueError, match=r"yaw_window_deg must be a finite number of degrees > 0 \(or None: every hypothesis\), got 0"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 10.0], yaw_window_deg=0)
+    with pytest.raises(ValueError, match="got 'near'"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[0.0, 10.0], yaw_window_deg="near")
+    with pytest.raises(ValueError, match="it needs yaw_hypotheses"):
+        RegistrationTracker(BlockMatcher(), yaw_window_deg=20)
+    with pytest.raises(ValueError, match=r"yaw_window_deg=5 leaves no hypothesis at the start: the nearest to 0 of \[-20.0, 20.0\] is -20.0"):
+        RegistrationTracker(BlockMatcher(), yaw_hypotheses=[-20.0, 20.0], yaw_window_deg=5)
     one_view = Observation(torch.zeros(1, 3, 32, 48), camera_matrices=torch.zeros(1, 3, 4))
     tracker = RegistrationTracker(BlockMatcher(), use_goal=False, yaw_hypotheses=[0.0, 10.0])
     with pytest.raises(ValueError, match=r"need the calibrated cameras of two or more views; the observation has 1 view\(s\)"):

@@ -174,6 +174,8 @@ class RegistrationConfig:
             paper) registers to the references as they are (see
             :class:`~vf_lightning.planning.trackers.RegistrationTracker`).
         yaw_prior_px: the pick's penalty (px) per 10 degrees of change from the previous pick.
+        yaw_window_deg: register only the hypotheses within this many degrees of the previous
+            pick; ``None`` registers all of them at every step.
         device: where it runs.
     """
 
@@ -187,6 +189,7 @@ class RegistrationConfig:
     centre_step: int = 8
     yaw_hypotheses: list[float] | None = None
     yaw_prior_px: float = 0.2
+    yaw_window_deg: float | None = None
     device: str = "cpu"
 
 
@@ -339,13 +342,15 @@ def _predictor_fingerprint(predictor: ModelConfig) -> dict[str, Any]:
 
 def _registration_fingerprint(registration: RegistrationConfig) -> dict[str, Any]:
     """The registration fields; ``search_centre`` and ``centre_step`` only when the search is
-    not the paper's, the yaw fields only with hypotheses, so results from before they existed
-    resume."""
+    not the paper's, the yaw fields only with hypotheses and ``yaw_window_deg`` only when set,
+    so results from before they existed resume."""
     out = asdict(registration)
     if out["search_centre"] == "reference":
         del out["search_centre"], out["centre_step"]
     if out["yaw_hypotheses"] is None:
         del out["yaw_hypotheses"], out["yaw_prior_px"]
+    if out["yaw_window_deg"] is None:
+        del out["yaw_window_deg"]
     return out
 
 
@@ -917,12 +922,12 @@ def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
 
 def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
     """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal``/
-    ``search_centre``/``centre_step``/``yaw_hypotheses``/``yaw_prior_px`` for the registration
+    ``search_centre``/``centre_step``/``yaw_hypotheses``/``yaw_prior_px``/``yaw_window_deg`` for the registration
     tracker, then the row's ``tracker_options``."""
     reg = cfg.registration
     base = (
         {"use_start": reg.use_start, "use_goal": reg.use_goal, "search_centre": reg.search_centre, "centre_step": reg.centre_step,
-         "yaw_hypotheses": reg.yaw_hypotheses, "yaw_prior_px": reg.yaw_prior_px}
+         "yaw_hypotheses": reg.yaw_hypotheses, "yaw_prior_px": reg.yaw_prior_px, "yaw_window_deg": reg.yaw_window_deg}
         if row.tracker == "registration"
         else {}
     )

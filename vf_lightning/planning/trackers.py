@@ -231,6 +231,11 @@ class RegistrationTracker(Tracker):
             Costs ``len(yaw_hypotheses)`` times the registrations.
         yaw_prior_px: the selection's penalty (px of reprojection error) per 10 degrees of
             change from the previous pick: the block turns gradually between replans.
+        yaw_window_deg: register only the hypotheses within this many degrees of the previous
+            pick (at the start, of 0: some hypothesis must lie that close to 0); ``None``
+            registers all of them at every step. A window of 20 over hypotheses 10 degrees
+            apart registers at most 5 instead of 13; a block that turns farther than the
+            window between two updates is followed one window per update.
     """
 
     def __init__(
@@ -243,6 +248,7 @@ class RegistrationTracker(Tracker):
         fuse: bool = False,
         yaw_hypotheses: list[float] | None = None,
         yaw_prior_px: float = 0.2,
+        yaw_window_deg: float | None = None,
     ) -> None:
         if yaw_hypotheses is not None:
             hyps = list(yaw_hypotheses) if isinstance(yaw_hypotheses, (list, tuple)) else None
@@ -254,6 +260,17 @@ class RegistrationTracker(Tracker):
             yaw_hypotheses = [float(a) for a in hyps]
         if isinstance(yaw_prior_px, bool) or not isinstance(yaw_prior_px, (int, float)) or not (np.isfinite(yaw_prior_px) and yaw_prior_px >= 0):
             raise ValueError(f"yaw_prior_px must be a finite number of pixels >= 0, got {yaw_prior_px!r}")
+        if yaw_window_deg is not None:
+            if isinstance(yaw_window_deg, bool) or not isinstance(yaw_window_deg, (int, float)) \
+                    or not (np.isfinite(yaw_window_deg) and yaw_window_deg > 0):
+                raise ValueError(f"yaw_window_deg must be a finite number of degrees > 0 (or None: every hypothesis), got {yaw_window_deg!r}")
+            if yaw_hypotheses is None:
+                raise ValueError("yaw_window_deg limits the yaw hypotheses; it needs yaw_hypotheses")
+            if min(abs(a) for a in yaw_hypotheses) > yaw_window_deg:
+                raise ValueError(f"yaw_window_deg={yaw_window_deg!r} leaves no hypothesis at the start: the nearest to 0 of "
+                                 f"{yaw_hypotheses} is {min(yaw_hypotheses, key=abs)!r} degrees away")
+            yaw_window_deg = float(yaw_window_deg)
+        self.yaw_window_deg = yaw_window_deg
         self.yaw_hypotheses = yaw_hypotheses
         self.yaw_prior_px = float(yaw_prior_px)
         self.yaw: torch.Tensor | None = None  # [P] the picked turn per designated pixel (degrees)
@@ -333,27 +350,31 @@ class RegistrationTracker(Tracker):
         ``yaw_prior_px`` per 10 degrees from the previous pick."""
         from vf_lightning.envs.cameras import plane_point_fit
 
-        a, r, p, v, c, h, w = self.turned.shape
-        refs = self.turned.reshape(a * r * p, v, c, h, w)
-        pts = self.turned_points.reshape(a * r * p, v, 1, 2)
+        angles = torch.tensor(self.yaw_hypotheses)
+        near = torch.ones(len(angles), self.yaw.shape[0], dtype=torch.bool)  # [A, P] the hypotheses each pixel may pick
+        if self.yaw_window_deg is not None:
+            near = (angles.unsqueeze(1) - self.yaw.unsqueeze(0)).abs() <= self.yaw_window_deg + 1e-6
+        active = near.any(1).nonzero().squeeze(1)  # registered for some designated pixel
+        angles, near = angles[active], near[active]
+        _, r, p, v, c, h, w = self.turned.shape
+        a = len(active)
+        refs = self.turned[active].reshape(a * r * p, v, c, h, w)
+        pts = self.turned_points[active].reshape(a * r * p, v, 1, 2)
         sets = []
         if self.search_centre in ("reference", "both"):
             sets.append(self.model.track(observation.images.float(), refs, pts))
         if self.search_centre in ("tracked", "both"):
-            centre = self.centre.permute(1, 0, 2).view(1, 1, p, v, 2).expand(a, r, p, v, 2).reshape(a * r * p, v, 1, 2)
-            shifts = torch.round((centre - pts) / self.centre_step) * self.centre_step
-            moved = translate_images(refs.reshape(-1, c, h, w), shifts.reshape(-1, 2)).view(a * r * p, v, c, h, w)
-            sets.append(self.model.track(observation.images.float(), moved, clamp_to_image(pts + shifts, h, w)))
+            sets.append(self.model.track(observation.images.float(), *self._moved_to_estimate(refs, pts)))
         k = len(sets)
         points = torch.stack([clamp_to_image(q, h, w) for q, _ in sets]).view(k, a, r, p, v, 2)
         errors = torch.stack([e for _, e in sets]).view(k, a, r, p, v)
         inverse = errors.clamp_min(1e-6).reciprocal()
         fused = (inverse.unsqueeze(-1) * points).sum((0, 2)) / inverse.sum((0, 2)).unsqueeze(-1)  # [A, P, V, 2]
-        angles = torch.tensor(self.yaw_hypotheses)
         picks = []
         for j in range(p):
             z = self.points_3d[j, 2]
-            residual = torch.tensor([float(plane_point_fit(fused[i, j].numpy(), self.matrices, z)[1].mean()) for i in range(a)])
+            residual = torch.tensor([float(plane_point_fit(fused[i, j].numpy(), self.matrices, z)[1].mean()) if near[i, j] else float("inf")
+                                     for i in range(a)])
             picks.append(int((residual + self.yaw_prior_px * (angles - self.yaw[j]).abs() / 10.0).argmin()))
         self.yaw = angles[picks]
         index, pixel = torch.tensor(picks), torch.arange(p)
@@ -361,17 +382,26 @@ class RegistrationTracker(Tracker):
         chosen_errors = errors[:, index, :, pixel]  # [P, K, R, V]
         return [(chosen_points[:, i].permute(1, 2, 0, 3), chosen_errors[:, i].permute(1, 2, 0)) for i in range(k)]
 
+    def _moved_to_estimate(self, refs: torch.Tensor, pts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``refs [N, V, C, H, W]``, each with one designated pixel ``pts [N, V, 1, 2]``, translated
+        so that the pixel sits at the previous estimate of its designated pixel (a whole multiple
+        of ``centre_step``); ``N`` runs over the designated pixels fastest. Returns the moved
+        images and their points (clamped to the image)."""
+        n, v, c, h, w = refs.shape
+        p = self.centre.shape[1]
+        centre = self.centre.permute(1, 0, 2).unsqueeze(0).expand(n // p, p, v, 2).reshape(n, v, 1, 2)
+        shifts = torch.round((centre - pts) / self.centre_step) * self.centre_step
+        moved = translate_images(refs.reshape(-1, c, h, w), shifts.reshape(-1, 2)).view(n, v, c, h, w)
+        return moved, clamp_to_image(pts + shifts, h, w)
+
     def _centred(self) -> tuple[torch.Tensor, torch.Tensor]:
         """References translated so that each designated pixel sits at the previous estimate:
         ``[R * P, V, C, H, W]`` images and ``[R * P, V, 1, 2]`` points (one pixel each)."""
         refs, pts = self.references, self.reference_points
         r, v, c, h, w = refs.shape
         p = pts.shape[2]
-        shifts = torch.round((self.centre.unsqueeze(0) - pts) / self.centre_step) * self.centre_step  # [R, V, P, 2]
-        images = refs.unsqueeze(2).expand(r, v, p, c, h, w).permute(0, 2, 1, 3, 4, 5).reshape(-1, c, h, w)
-        moved = translate_images(images, shifts.permute(0, 2, 1, 3).reshape(-1, 2))
-        points = clamp_to_image(pts + shifts, h, w)
-        return moved.view(r * p, v, c, h, w), points.permute(0, 2, 1, 3).reshape(r * p, v, 1, 2)
+        images = refs.unsqueeze(1).expand(r, p, v, c, h, w).reshape(r * p, v, c, h, w)
+        return self._moved_to_estimate(images, pts.permute(0, 2, 1, 3).reshape(r * p, v, 1, 2))
 
     def _estimate(self, observation: Observation) -> TrackEstimate:
         h, w = observation.images.shape[-2:]

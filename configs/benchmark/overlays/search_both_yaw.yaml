@@ -1,4 +1,4 @@
-# The registration tracker of search_both.yaml, plus yaw hypotheses for the start reference
+# The registration tracker of search_both.yaml, plus yaw hypotheses for its references
 # (RegistrationTracker(yaw_hypotheses=...), docs/DESIGN.md "Planning"). Layer it after that file:
 #   python -m vf_lightning evaluate --config configs/benchmark/push_cpu.yaml \
 #       --config configs/benchmark/overlays/search_both.yaml \
@@ -8,7 +8,8 @@
 # sessions 41-42). Each reference (start, goal) is warped, per hypothesis, by the homography of the table plane
 # turned about its designated point; the hypothesis whose two views agree best on one point of
 # that plane (reprojection error, px) wins, with yaw_prior_px per 10 degrees of change from the
-# previous pick. Costs 13 times the registrations (104 per step with 2 views, 2 references, both searches).
+# previous pick. Costs 13 times the registrations (104 per step with 2 views, 2 references, both searches);
+# search_both_yaw_window.yaml, layered after this file, registers only the hypotheses near the last pick.
 # Closed loop with the simulator as the model (session 42): 80 % against 86-94 % for search_both alone.
 # Not the default: the paper registers to the start image as it is.
 registration:
