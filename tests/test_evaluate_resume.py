@@ -423,3 +423,23 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     picks = [0.0] + [q["both+yaw"]["yaw_deg"] for q in points]  # the window: at most 10 degrees from the last pick
     assert all(abs(b - a) <= 10.0 for a, b in zip(picks, picks[1:])), picks
     assert "| both+yaw |" in run.stdout
+    # compare_replays.py pairs the two variants replan by replan on these frames
+    paired_out = tmp_path / "paired.json"
+    cmp = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:both+yaw",
+                          "--output", str(paired_out)], capture_output=True, text=True, timeout=120)
+    assert cmp.returncode == 0, cmp.stderr
+    paired = json.loads(paired_out.read_text())
+    diffs = [q["both+yaw"]["fused"] - q["both"]["fused"] for q in points[1:]]
+    assert paired["replans"]["all"]["replans"] == len(points) - 1 and paired["episodes"]["all"]["episodes"] == 1
+    assert paired["episodes"]["all"]["mean_difference"] == pytest.approx(float(np.mean(diffs)))
+    assert paired["replans"]["all"]["b_mean"] == pytest.approx(float(np.mean([q["both+yaw"]["fused"] for q in points[1:]])))
+    assert "| all | " in cmp.stdout and "Wilcoxon p" in cmp.stdout
+    wrong = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:tracked"],
+                           capture_output=True, text=True, timeout=120)
+    assert wrong.returncode == 2 and "has variants ['both', 'both+yaw'], not 'tracked'" in wrong.stderr
+    other = json.loads(replay.read_text())
+    other["tasks"][0]["task_index"] += 1
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    mismatch = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{tmp_path / 'other.json'}:both"],
+                              capture_output=True, text=True, timeout=120)
+    assert mismatch.returncode == 2 and "replay different tasks" in mismatch.stderr
