@@ -7,5 +7,8 @@
 #       --config configs/benchmark/overlays/search_both_yaw_window.yaml --only '[registration]' ...
 # The prior (yaw_prior_px per 10 degrees) already makes a jump of more than 20 degrees between two
 # updates rare; a block that turns faster is followed 20 degrees per update.
+# Replayed on the frames of 100 archived episodes (session 43, benchmarks/planning_results.md) it
+# matches all 13 hypotheses (-0.02 +- 0.02 px per episode) and keeps their gain over search_both
+# (-0.125 +- 0.029 px per episode). No closed-loop row yet.
 registration:
   yaw_window_deg: 20
