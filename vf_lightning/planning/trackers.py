@@ -347,7 +347,9 @@ class RegistrationTracker(Tracker):
         pixel first, then the tracked one), as :meth:`_estimate` orders them. The pick: the
         hypothesis whose lambda-fused pixels (over its sources, per view) one point of the
         designated point's horizontal plane explains best (mean reprojection error, px), plus
-        ``yaw_prior_px`` per 10 degrees from the previous pick."""
+        ``yaw_prior_px`` per 10 degrees from the previous pick. With ``yaw_window_deg`` only the
+        hypotheses within the window of some pixel's previous pick are registered, and each
+        pixel picks among those within its own window."""
         from vf_lightning.envs.cameras import plane_point_fit
 
         angles = torch.tensor(self.yaw_hypotheses)
