@@ -412,6 +412,29 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
         assert s["error_by_angle"][0][1] == pytest.approx(plain["error_by_angle"][0][1], abs=1e-4)  # 0 degrees: no warp
         assert s["same_angle_pick"] in (-20.0, 0.0, 20.0) and len(s["same_angle_gaps_m"]) == 3
     assert len(turned["tasks"][0]["camera_matrices"]) == 2 and turned["tasks"][0]["steps"][0]["signed_rotation_deg"] == 0.0
+    # yaw_pick_offline.py scores pick rules on that --turn yaw probe (the replan after the first)
+    picks_out = tmp_path / "picks.json"
+    offline = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--output", str(picks_out)],
+                             capture_output=True, text=True, timeout=120)
+    assert offline.returncode == 0, offline.stderr
+    rules = json.loads(picks_out.read_text())["rules"]
+    later = turned["tasks"][0]["steps"][1]
+    by_angle = np.array(later["error_by_angle"])  # [V, A]
+    assert rules["unrotated"]["replans"] == 1 and rules["unrotated"]["mean"] == pytest.approx(by_angle[:, 1].mean(), abs=1e-4)
+    assert rules["oracle"]["mean"] == pytest.approx(by_angle.mean(axis=0).min(), abs=1e-4)
+    photometric_pick = int(np.argmin(np.array(later["photometric_errors"]).mean(axis=1)))
+    assert rules["photometric"]["mean"] == pytest.approx(by_angle[:, photometric_pick].mean(), abs=1e-4)
+    for name, s in rules.items():  # every rule that returns one angle's pixels is at or above the oracle
+        if not name.startswith("soft"):
+            assert s["mean"] >= rules["oracle"]["mean"] - 1e-6, name
+    assert "| greedy prior 0.2 window 20 | 1 |" in offline.stdout
+    unprobed = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--angles", "0", "5"],
+                              capture_output=True, text=True, timeout=120)
+    assert unprobed.returncode == 2 and "--angles [0.0, 5.0]" in unprobed.stderr and "probed [-20.0, 0.0, 20.0]" in unprobed.stderr
+    plain = tmp_path / "plain_probe.json"
+    plain.write_text(json.dumps({**turned, "argv": [a for a in turned["argv"] if a not in ("--turn", "yaw")]}))
+    not_yaw = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(plain)], capture_output=True, text=True, timeout=120)
+    assert not_yaw.returncode == 2 and "not a rotated_reference_probe.py --turn yaw output" in not_yaw.stderr
     # the replay of trackers with yaw hypotheses on the same two-view episode records each pick
     replay = tmp_path / "replay.json"
     run = subprocess.run([sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:random",
