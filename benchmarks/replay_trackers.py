@@ -29,12 +29,17 @@ The row may be an ``evaluate`` output folder (``DIR:ROW``) or a row archive of
         --row outputs/benchmark/push_cpu_s26:registration \
         --registration_checkpoint outputs/registration_s26_2000.ckpt \
         --variants reference tracked both --output benchmarks/results/replay_trackers_s27.json
+
+Each variant also records its own update time (``update_seconds`` per task,
+``seconds_per_update`` in the summary: the tracker alone, without the simulator step or its
+render), the tracking cost a closed-loop row pays at every step.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 import numpy as np
 import torch
@@ -106,6 +111,7 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
     points = []
+    seconds = dict.fromkeys(trackers, 0.0)  # each tracker's own update time (not the simulator's step or render)
     actions = np.asarray(result["actions"], dtype=np.float64)
     yaw0 = np.asarray(obs.ground_truth.object_yaws, dtype=np.float64)[objects]  # the references show these yaws
     for step, action in enumerate(actions):
@@ -115,12 +121,16 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
                            "signed_rotation_deg": bm.signed_rotation_since(obs.ground_truth.object_yaws, objects, yaw0),
                            **{name: {**errors_of(e, true_pixels), **picked_yaw(trackers[name])} for name, e in estimates.items()}})
         obs = bm.observation_of(env, env.step(action))
-        estimates = {name: t.update(obs, None, None) for name, t in trackers.items()}
+        for name, t in trackers.items():
+            began = time.perf_counter()
+            estimates[name] = t.update(obs, None, None)
+            seconds[name] += time.perf_counter() - began
         true_pixels = truth.update(obs, None, None).pixels
     env.close()
     outcome = bm.task_outcome(result, tolerance)
     turn = first_turn(points, tolerance) if outcome == "wrong_way" else None
-    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "outcome": outcome, "turn": turn, "points": points}
+    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "outcome": outcome, "turn": turn, "points": points,
+            "updates": len(actions), "update_seconds": seconds}
 
 
 def summarize(tasks: list[dict], variants: list[str]) -> dict:
@@ -153,21 +163,26 @@ def summarize(tasks: list[dict], variants: list[str]) -> dict:
             if span in binned:
                 f = np.array(binned[span])
                 by_rotation[span] = {"replans": int(f.size), "mean": float(f.mean()), "median": float(np.median(f)), "above_3px": float(np.mean(f > 3.0))}
-        out[name] = {**stats, "replans": len(rows), "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)),
+        timed = [t for t in tasks if "update_seconds" in t]  # files written before session 44 hold no times
+        updates = sum(t["updates"] for t in timed)
+        per_update = sum(t["update_seconds"][name] for t in timed) / updates if updates else None
+        out[name] = {**stats, "replans": len(rows), "seconds_per_update": per_update, "above_3px": float(np.mean(fused > 3.0)), "above_6px": float(np.mean(fused > 6.0)),
                      "lost_tasks": lost, "by_outcome": by_outcome, "wrong_way_max_before_turn": before_turn, "by_rotation_deg": by_rotation}
     return out
 
 
 def markdown(summary: dict) -> str:
     lines = [
-        "| search_centre | fused error (px) median / mean / p90 | lambda-weighted error median / mean | unweighted mean | replans > 3 px | > 6 px | tasks ever > 6 px |",
-        "|---|---|---|---|---|---|---|",
+        "| search_centre | fused error (px) median / mean / p90 | lambda-weighted error median / mean | unweighted mean | replans > 3 px | > 6 px | tasks ever > 6 px "
+        "| tracker s / update |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for name, s in summary.items():
         f, w, m = s["fused"], s["weighted"], s["mean"]
+        t = s.get("seconds_per_update")
         lines.append(
             f"| {name} | {f['median']:.2f} / {f['mean']:.2f} / {f['p90']:.2f} | {w['median']:.2f} / {w['mean']:.2f} | {m['mean']:.2f} "
-            f"| {100 * s['above_3px']:.1f} % | {100 * s['above_6px']:.1f} % | {len(s['lost_tasks'])} {s['lost_tasks']} |"
+            f"| {100 * s['above_3px']:.1f} % | {100 * s['above_6px']:.1f} % | {len(s['lost_tasks'])} {s['lost_tasks']} | {'-' if t is None else f'{t:.3f}'} |"
         )
     lines += ["", "| search_centre | outcome | tasks | fused error mean / p90 (px) | replans > 3 px |", "|---|---|---|---|---|"]
     for name, s in summary.items():

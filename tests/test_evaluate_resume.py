@@ -286,6 +286,10 @@ def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
     assert {k: v["replans"] for k, v in s["by_rotation_deg"].items()} == {"0-5": 2, "15-30": 1, "30-180": 2}
     assert s["by_rotation_deg"]["30-180"]["mean"] == 5.5 and s["by_rotation_deg"]["15-30"]["above_3px"] == 1.0
     assert "| v | 30-180 | 2 | 5.50 / 5.50 | 50.0 % |" in rt.markdown({"v": s})
+    # each tracker's own update time per update; a replay file without times gives none
+    assert s["seconds_per_update"] is None and "| 0 [] | - |" in rt.markdown({"v": {**s, "lost_tasks": []}})
+    timed = [{**t, "updates": 4, "update_seconds": {"v": seconds}} for t, seconds in zip(tasks, (1.0, 3.0))]
+    assert rt.summarize(timed, ["v"])["v"]["seconds_per_update"] == 0.5 and "| 0.500 |" in rt.markdown(rt.summarize(timed, ["v"]))
     from vf_lightning.evaluation import benchmark as bm
 
     assert bm.rotation_since([3.0, -3.0], [0, 1], [-3.0, 3.0]) == pytest.approx(np.degrees(2 * np.pi - 6.0))
@@ -446,6 +450,10 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     picks = [0.0] + [q["both+yaw"]["yaw_deg"] for q in points]  # the window: at most 10 degrees from the last pick
     assert all(abs(b - a) <= 10.0 for a, b in zip(picks, picks[1:])), picks
     assert "| both+yaw |" in run.stdout
+    (replayed,) = json.loads(replay.read_text())["tasks"]
+    assert replayed["updates"] == 4 and all(replayed["update_seconds"][v] > 0 for v in ("both", "both+yaw"))
+    timing = json.loads(replay.read_text())["summary"]
+    assert timing["both+yaw"]["seconds_per_update"] > timing["both"]["seconds_per_update"] > 0  # 3 hypotheses' registrations, not 1
     # compare_replays.py pairs the two variants replan by replan on these frames
     paired_out = tmp_path / "paired.json"
     cmp = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:both+yaw",
