@@ -55,6 +55,9 @@ model:
     gap_sampling: uniform
     panel_every_n_steps: 300
     panel_examples: 4
+    rotation_deg: 0.0                  # turned pairs: the largest in-plane turn of a pair's second frame
+    rotation_probability: 0.0          # share of training pairs turned (0: the paper's training;
+                                       # configs/registration_turned.yaml turns half of them)
 data:
   class_path: vf_lightning.data.datamodule.PlayDataModule
   init_args:

@@ -51,3 +51,24 @@ def test_fit_registration_config_collects_data_and_trains(tmp_path):
     assert flow.shape == (1, 2, 32, 32) and torch.isfinite(flow).all()
     events = list(run_dir.rglob("events.out.tfevents.*"))
     assert events, "no TensorBoard events written"
+
+
+def test_turned_registration_config_layers_on_the_default():
+    """configs/registration_turned.yaml on top of configs/registration.yaml: the same network and
+    loss, half of the pairs turned by up to 30 degrees, its own run folder (the default's
+    runs/registration, which the benchmarks read, is not overwritten)."""
+    import yaml
+
+    def resolved(*configs):
+        cmd = [sys.executable, "-m", "vf_lightning", "fit", *[a for c in configs for a in ("--config", str(ROOT / "configs" / c))], "--print_config"]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=dict(os.environ, WANDB_MODE="disabled"))
+        assert proc.returncode == 0, proc.stderr[-4000:]
+        return yaml.safe_load(proc.stdout)
+
+    plain, turned = resolved("registration.yaml"), resolved("registration.yaml", "registration_turned.yaml")
+    assert (plain["model"]["init_args"]["rotation_deg"], plain["model"]["init_args"]["rotation_probability"]) == (0.0, 0.0)
+    assert (turned["model"]["init_args"]["rotation_deg"], turned["model"]["init_args"]["rotation_probability"]) == (30.0, 0.5)
+    assert turned["trainer"]["default_root_dir"] == turned["trainer"]["logger"]["init_args"]["save_dir"] == "runs/registration_turned"
+    assert plain["trainer"]["default_root_dir"] == "runs/registration"
+    for key in ("network", "loss"):
+        assert turned["model"]["init_args"][key] == plain["model"]["init_args"][key]

@@ -13,6 +13,7 @@ from vf_lightning.models.registration_module import (
     curriculum_gap,
     flow_to_rgb,
     load_registration_network,
+    rotate_about_centres,
 )
 
 SMALL = {"down_channels": (4, 8, 8), "up_channels": (8, 4, 4)}
@@ -188,6 +189,39 @@ def test_pair_sampling_respects_gap_and_window():
         module._sample_pairs(t, 9)
 
 
+def test_rotate_about_centres_turns_counter_clockwise_on_screen():
+    img = torch.zeros(2, 1, 5, 7)
+    img[:, 0, 2, 4] = 1.0  # two pixels right of the centre (2, 2)
+    centres = torch.tensor([[2.0, 2.0], [2.0, 2.0]])
+    assert torch.allclose(rotate_about_centres(img, torch.zeros(2), centres), img)
+    turned = rotate_about_centres(img, torch.tensor([90.0, -90.0]), centres)[:, 0]
+    assert torch.nonzero(turned[0] > 0.5).tolist() == [[0, 2]]  # up: counter-clockwise with rows pointing down
+    assert torch.nonzero(turned[1] > 0.5).tolist() == [[4, 2]]
+    assert float(turned[0].sum()) == pytest.approx(1.0, abs=1e-5)
+    with pytest.raises(ValueError, match=r"degrees \[N\].*\(2, 1, 5, 7\), \(3,\)"):
+        rotate_about_centres(img, torch.zeros(3), centres)
+
+
+def test_turned_pairs_turn_the_chosen_share_of_second_frames(tmp_path):
+    torch.manual_seed(0)
+    module = RegistrationModule(network=RegistrationNetwork(**SMALL), rotation_deg=30.0, rotation_probability=0.5)
+    second = torch.rand(400, 3, 8, 8)
+    out, degrees = module._turn_pairs(second)
+    turned = degrees != 0
+    assert 0.4 < float(turned.float().mean()) < 0.6 and float(degrees.abs().max()) <= 30.0 and float(degrees.abs().max()) > 25.0
+    assert torch.equal(out[~turned], second[~turned])  # the others as they were
+    assert all(not torch.allclose(a, b) for a, b in zip(out[turned], second[turned]))
+    module.rotation_probability = 0.0
+    assert torch.equal(module._turn_pairs(second)[0], second)
+    # training turns pairs and says how many; validation never does
+    module = RegistrationModule(network=RegistrationNetwork(**SMALL), h_max=2, rotation_deg=45.0, rotation_probability=1.0)
+    logger = ImageLogger()
+    trainer = small_trainer(tmp_path, logger, max_steps=2)
+    loader = DataLoader(MovingSquares(), batch_size=2)
+    trainer.fit(module, loader, loader)
+    assert [m["train/turned_share"] for m in logger.metrics if "train/turned_share" in m] == [1.0, 1.0]
+
+
 def test_module_bad_args_name_value():
     with pytest.raises(ValueError, match="gap_sampling.*'random'"):
         RegistrationModule(network=RegistrationNetwork(**SMALL), gap_sampling="random")
@@ -195,6 +229,12 @@ def test_module_bad_args_name_value():
         RegistrationModule(network=RegistrationNetwork(**SMALL), curriculum_fraction=2.0)
     with pytest.raises(ValueError, match=r"\[B, T, V, C, H, W\]"):
         RegistrationModule._images({"images": torch.rand(2, 3, 8, 8)})
+    for kwargs, message in (({"rotation_deg": -5.0}, r"rotation_deg must be a number in \[0, 180\], got -5.0"),
+                            ({"rotation_deg": 30.0, "rotation_probability": 1.5}, r"rotation_probability must be .*\[0, 1\], got 1.5"),
+                            ({"rotation_deg": float("nan")}, "rotation_deg .* got nan"),
+                            ({"rotation_probability": 0.5}, "rotation_probability=0.5 turns pairs by at most rotation_deg=0")):
+        with pytest.raises(ValueError, match=message):
+            RegistrationModule(network=RegistrationNetwork(**SMALL), **kwargs)
 
 
 def test_flow_to_rgb():

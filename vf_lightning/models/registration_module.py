@@ -12,6 +12,13 @@ Data: any DataModule whose batches hold ``images [B, T, V, C, H, W]`` float in [
 with ``context_frames=1, horizon=h_max``. Each item contributes one pair per view: a gap
 ``h <= current curriculum h`` and a start ``t`` drawn uniformly inside the window, so random
 windows cover every ``(t, h)`` of the trajectories.
+
+Turned pairs (``rotation_deg``, ``rotation_probability``): at test time the tracker registers a
+frame in which a push has turned the block to a reference that shows it at its start yaw, while
+play pairs ``h <= 8`` steps apart hardly turn anything. A chosen share of the training pairs
+therefore has its second frame turned in the image plane about a random pixel by a random angle
+(:func:`rotate_about_centres`), so the correlation features must match turned content. A turn
+is a flow with no second derivative, which the smoothness term does not penalise.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ from lightning.pytorch import LightningModule
 from vf_lightning.models.layers import warp
 from vf_lightning.models.registration import RegistrationNetwork, UnFlowLoss
 
-__all__ = ["RegistrationModule", "curriculum_gap", "flow_to_rgb", "load_registration_network"]
+__all__ = ["RegistrationModule", "curriculum_gap", "flow_to_rgb", "load_registration_network", "rotate_about_centres"]
 
 _GAP_SAMPLING = ("uniform", "fixed")
 
@@ -83,6 +90,27 @@ def flow_to_rgb(flow: torch.Tensor, max_magnitude: float | None = None) -> torch
     return rgb * value.unsqueeze(1)
 
 
+def rotate_about_centres(images: torch.Tensor, degrees: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+    """``images [N, C, H, W]`` each turned in the image plane by ``degrees [N]`` (counter-clockwise
+    on screen, rows pointing down) about ``centres [N, 2]`` (row, col): the output at pixel ``x``
+    samples the input at ``c + R(-degrees) (x - c)``, bilinearly; outside the frame the border
+    repeats. 0 degrees returns the images unchanged."""
+    if images.dim() != 4 or degrees.shape != images.shape[:1] or centres.shape != (images.shape[0], 2):
+        raise ValueError(f"need images [N, C, H, W], degrees [N] and centres [N, 2]; got {tuple(images.shape)}, "
+                         f"{tuple(degrees.shape)}, {tuple(centres.shape)}")
+    n, _, h, w = images.shape
+    th = torch.deg2rad(degrees.to(images.dtype)).view(n, 1, 1)
+    rows = torch.arange(h, dtype=images.dtype, device=images.device).view(1, h, 1)
+    cols = torch.arange(w, dtype=images.dtype, device=images.device).view(1, 1, w)
+    cr, cc = centres[:, 0].to(images.dtype).view(n, 1, 1), centres[:, 1].to(images.dtype).view(n, 1, 1)
+    dr, dc = rows - cr, cols - cc
+    # a counter-clockwise turn on screen (rows down): (dr, dc) -> (cos dr - sin dc, sin dr + cos dc)^-1
+    src_r = cr + torch.cos(th) * dr + torch.sin(th) * dc
+    src_c = cc - torch.sin(th) * dr + torch.cos(th) * dc
+    grid = torch.stack((2 * src_c / max(w - 1, 1) - 1, 2 * src_r / max(h - 1, 1) - 1), dim=-1)
+    return torch.nn.functional.grid_sample(images, grid, mode="bilinear", padding_mode="border", align_corners=True)
+
+
 def load_registration_network(checkpoint_path: str | Path, map_location: str | torch.device = "cpu") -> RegistrationNetwork:
     """Rebuild the trained :class:`RegistrationNetwork` from a :class:`RegistrationModule` checkpoint.
 
@@ -129,6 +157,9 @@ class RegistrationModule(LightningModule):
         panel_every_n_steps: log a warped-image panel to the loggers every this many training
             steps (0 = never); one is always logged in the first validation batch.
         panel_examples: pairs shown in a panel.
+        rotation_deg: the largest turn (degrees, either way) of a turned training pair's second
+            frame (see the module docstring); validation pairs are never turned.
+        rotation_probability: the share of training pairs turned (0: none, the paper's training).
     """
 
     def __init__(
@@ -144,8 +175,16 @@ class RegistrationModule(LightningModule):
         val_gaps: list[int] | None = None,
         panel_every_n_steps: int = 500,
         panel_examples: int = 4,
+        rotation_deg: float = 0.0,
+        rotation_probability: float = 0.0,
     ) -> None:
         super().__init__()
+        for name, value, top in (("rotation_deg", rotation_deg, 180.0), ("rotation_probability", rotation_probability, 1.0)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and 0.0 <= value <= top):
+                raise ValueError(f"{name} must be a number in [0, {top:g}], got {value!r}")
+        if rotation_probability > 0 and rotation_deg == 0:
+            raise ValueError(f"rotation_probability={rotation_probability!r} turns pairs by at most rotation_deg=0 degrees; "
+                             "set rotation_deg > 0 or rotation_probability 0")
         if learning_rate <= 0:
             raise ValueError(f"learning_rate must be > 0, got {learning_rate}")
         if not 1 <= h_min <= h_max:
@@ -179,6 +218,8 @@ class RegistrationModule(LightningModule):
         self.gap_sampling = gap_sampling
         self.panel_every_n_steps = panel_every_n_steps
         self.panel_examples = panel_examples
+        self.rotation_deg = float(rotation_deg)
+        self.rotation_probability = float(rotation_probability)
 
     # ------------------------------------------------------------------ test time
     def forward(self, current: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
@@ -236,6 +277,19 @@ class RegistrationModule(LightningModule):
         second = images[index, starts + gaps].reshape(b * v, c, h, w)
         return first, second, gaps
 
+    def _turn_pairs(self, second: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``second [N, C, H, W]`` with a ``rotation_probability`` share turned by uniform angles in
+        ``[-rotation_deg, rotation_deg]`` about uniform pixels; returns it and the angles ``[N]``
+        (0 for the pairs left as they are)."""
+        n, _, h, w = second.shape
+        device = second.device
+        turned = torch.rand(n, device=device) < self.rotation_probability
+        degrees = (torch.rand(n, device=device) * 2 - 1) * self.rotation_deg * turned
+        if not turned.any():
+            return second, degrees
+        centres = torch.rand(n, 2, device=device) * torch.tensor([h - 1, w - 1], dtype=torch.float32, device=device)
+        return torch.where(turned.view(n, 1, 1, 1), rotate_about_centres(second, degrees, centres), second), degrees
+
     def _pair_loss(self, first: torch.Tensor, second: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         # Both directions: F_{t<-t+h} = R(I_{t+h}, I_t) and F_{t+h<-t} = R(I_t, I_{t+h}).
         if self.network.head == "correlation":  # each image's features once, correlated both ways
@@ -256,8 +310,12 @@ class RegistrationModule(LightningModule):
         gap = self.current_gap()
         max_gap = int(math.floor(gap + 1e-9))
         first, second, gaps = self._sample_pairs(images, max_gap)
+        if self.rotation_probability > 0:
+            second, degrees = self._turn_pairs(second)
         terms, flow_ab = self._pair_loss(first, second)
         bs = images.shape[0]
+        if self.rotation_probability > 0:
+            self.log("train/turned_share", (degrees != 0).float().mean(), on_step=True, batch_size=bs)
         self.log("curriculum/h", gap, on_step=True, batch_size=bs)
         self.log("curriculum/mean_gap", gaps.float().mean(), on_step=True, batch_size=bs)
         self.log("train/loss", terms["loss"], prog_bar=True, on_step=True, batch_size=bs)
