@@ -21,8 +21,12 @@ error of the pixels it returns, so a rule can be judged before it goes into the 
 Per rule: the mean and median error (px, the mean over views) over the replans after the
 first, and the median where the object had turned 15 degrees or more and more than 30.
 
-    python benchmarks/yaw_pick_offline.py --probe logs/yaw_seed2_s42.json logs/yaw_seed1_s42.json logs/yaw_retrain_s42.json \
-        --angles -60 -50 -40 -30 -20 -10 0 10 20 30 40 50 60
+    python benchmarks/yaw_pick_offline.py --probe Y_SEED2.json Y_SEED1.json Y_RETRAIN.json \
+        --output benchmarks/results/yaw_pick_offline_s44.json
+
+where each ``Y_*.json`` is ``rotated_reference_probe.py --turn yaw --angles -60 -50 ... 60`` on one
+registration row (session 44: ``benchmarks/planning_results.md``; the probes, 4 MB each, are
+not archived). ``--angles`` restricts the rules to a subset of the probed angles.
 """
 
 from __future__ import annotations

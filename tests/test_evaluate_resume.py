@@ -252,7 +252,12 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
     from_archive = tmp_path / "trackers_archive.json"
     run = subprocess.run([*cmd[:5], f"{archive}:reg", *cmd[6:-1], str(from_archive)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
-    assert json.loads(from_archive.read_text())["tasks"] == json.loads(out.read_text())["tasks"]
+    def untimed(path):  # the replay itself, without the wall-clock update times (which differ run to run)
+        tasks = json.loads(path.read_text())["tasks"]
+        assert all(set(t["update_seconds"]) == {"reference", "tracked/1"} for t in tasks)
+        return [{k: v for k, v in t.items() if k != "update_seconds"} for t in tasks]
+
+    assert untimed(from_archive) == untimed(out)
     wrong = subprocess.run([*cmd[:5], f"{archive}:registration", *cmd[6:]], capture_output=True, text=True, timeout=120)
     assert wrong.returncode == 2 and "has no row 'registration'; it has ['reg']" in wrong.stderr
 
