@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -47,16 +46,12 @@ from vf_lightning.evaluation import benchmark as bm
 def rotate_about(images: torch.Tensor, centres: torch.Tensor, degrees: float) -> torch.Tensor:
     """``images [V, C, H, W]`` rotated in the image plane by ``degrees`` about ``centres [V, 2]``
     (row, col): the output at ``x`` samples the input at ``c + R(degrees) (x - c)`` (bilinear;
-    outside the frame the border repeats)."""
-    v, _, h, w = images.shape
-    th = math.radians(degrees)
-    rows = torch.arange(h, dtype=torch.float32).view(1, h, 1).expand(v, h, w)
-    cols = torch.arange(w, dtype=torch.float32).view(1, 1, w).expand(v, h, w)
-    cr, cc = centres[:, 0].float().view(v, 1, 1), centres[:, 1].float().view(v, 1, 1)
-    src_r = cr + math.cos(th) * (rows - cr) - math.sin(th) * (cols - cc)
-    src_c = cc + math.sin(th) * (rows - cr) + math.cos(th) * (cols - cc)
-    grid = torch.stack((2 * src_c / max(w - 1, 1) - 1, 2 * src_r / max(h - 1, 1) - 1), dim=-1)
-    return torch.nn.functional.grid_sample(images.float(), grid, mode="bilinear", padding_mode="border", align_corners=True)
+    outside the frame the border repeats), i.e. a clockwise turn on screen
+    (:func:`~vf_lightning.models.registration_module.rotate_about_centres` by ``-degrees``)."""
+    from vf_lightning.models.registration_module import rotate_about_centres
+
+    v = images.shape[0]
+    return rotate_about_centres(images.float(), torch.full((v,), -float(degrees)), centres.float())
 
 
 def two_view_gaps(points: np.ndarray, matrices: np.ndarray, z: float) -> np.ndarray:

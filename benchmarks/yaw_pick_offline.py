@@ -75,10 +75,16 @@ def error(pixels: np.ndarray, true: np.ndarray) -> float:
     return float(np.linalg.norm(pixels - true, axis=-1).mean())
 
 
+def greedy_score(angles: np.ndarray, step: dict, last: float | None, prior: float) -> np.ndarray:
+    """The tracker's score per angle: the two-view residual plus ``prior`` px per 10 degrees
+    from the last pick (0 at the start)."""
+    return step["residual"] + prior * np.abs(angles - (0.0 if last is None else last)) / 10.0
+
+
 def greedy(prior: float, window: float | None = None):
     def pick(angles, step, last):
         last = 0.0 if last is None else last
-        score = step["residual"] + prior * np.abs(angles - last) / 10.0
+        score = greedy_score(angles, step, last, prior)
         if window is not None:
             score = np.where(np.abs(angles - last) <= window + 1e-6, score, np.inf)
         j = int(score.argmin())
@@ -99,8 +105,7 @@ def forward_filter(sigma: float, tau: float):
 
 def soft(tau: float, prior: float):
     def pick(angles, step, last):
-        last = 0.0 if last is None else last
-        score = step["residual"] + prior * np.abs(angles - last) / 10.0
+        score = greedy_score(angles, step, last, prior)
         w = np.exp(-(score - score.min()) / tau)
         w /= w.sum()
         return (w[:, None, None] * step["points"]).sum(0), float((w * angles).sum())
@@ -109,8 +114,7 @@ def soft(tau: float, prior: float):
 
 def photometric(prior: float, times_residual: bool):
     def pick(angles, step, last):
-        last = 0.0 if last is None else last
-        score = step["photometric"] * ((step["residual"] + prior * np.abs(angles - last) / 10.0) if times_residual else 1.0)
+        score = step["photometric"] * (greedy_score(angles, step, last, prior) if times_residual else 1.0)
         j = int(score.argmin())
         return step["points"][j], float(angles[j])
     return pick
