@@ -63,3 +63,13 @@ def test_latent_cost_bad_input_is_named():
         LatentDistanceCost(model=dsae)(Rollout(actions=torch.zeros(1, 1, 2), images=torch.rand(1, 1, 1, 3, 8, 8)), Goal())
     with pytest.raises(ValueError, match="kernel_sizes"):
         DeepSpatialAutoencoder(conv_channels=(4, 4), kernel_sizes=(3, 3, 3))
+
+
+def test_latent_cost_checks_the_goal_examples_shape_and_view():
+    dsae = DeepSpatialAutoencoder(conv_channels=(4, 4, 2), kernel_sizes=(3, 3, 3))
+    rollout = Rollout(actions=torch.zeros(1, 1, 2), images=torch.rand(1, 1, 2, 3, 8, 8))
+    with pytest.raises(ValueError, match=r"goal.goal_examples must be \[K, V, C, Hh, Ww\], got shape \(2, 3, 8, 8\)"):
+        LatentDistanceCost(model=dsae)(rollout, Goal(goal_examples=torch.rand(2, 3, 8, 8)))
+    with pytest.raises(ValueError, match=r"view=1 is out of range for goal.goal_examples with V=1"):
+        LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 1, 3, 8, 8)))
+    assert LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 2, 3, 8, 8))).shape == (1,)

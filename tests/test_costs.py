@@ -192,3 +192,33 @@ def test_costs_load_through_the_registry():
     assert isinstance(registry.build("costs", {"name": "pixel_distance", "final_step_weight": 5.0}), PixelDistanceCost)
     assert isinstance(registry.build("costs", "registration"), RegistrationCost)
     assert isinstance(registry.build("costs", {"class_path": "vf_lightning.planning.costs.ImageMSECost"}), ImageMSECost)
+
+
+def test_image_mse_rejects_a_quantile_it_would_ignore():
+    with pytest.raises(ValueError, match=r"ImageMSECost: quantile=0.5 is not supported .*expected null"):
+        ImageMSECost(quantile=0.5)
+    with pytest.raises(ValueError, match=r"quantile=0.5"):
+        registry.build("costs", {"name": "image_mse", "quantile": 0.5})
+    assert ImageMSECost(quantile=None).reference == "goal_image"
+
+
+def test_costs_say_whether_they_read_designated_pixels():
+    from vf_lightning.planning.classifier_cost import ClassifierCost
+    from vf_lightning.planning.costs import uses_designated_pixels
+    from vf_lightning.planning.latent_cost import LatentDistanceCost
+
+    assert ImageMSECost.uses_designated_pixels is False
+    assert ClassifierCost.uses_designated_pixels is False
+    assert LatentDistanceCost.uses_designated_pixels is False
+    assert PixelDistanceCost.uses_designated_pixels is True and RegistrationCost.uses_designated_pixels is True
+    assert not uses_designated_pixels(ImageMSECost()) and uses_designated_pixels(PixelDistanceCost())
+    assert uses_designated_pixels(lambda rollout, goal: None)  # a cost that does not say: pixels assumed
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_registration_cost_rejects_non_finite_lambdas(bad):
+    goal = torch.tensor([[[30.0, 50.0]]])
+    pd = trajectories([(30.0, 50.0)] * 2).repeat(1, 1, 1, 2, 1, 1)  # [M=1, T=2, V=1, S*P=2, H, W]
+    lam = torch.tensor([[1.0, bad]])
+    with pytest.raises(ValueError, match=rf"RegistrationCost: registration weights must be finite; got \[\[1.0, {bad}\]\]"):
+        RegistrationCost()(Rollout(torch.zeros(1, 2, 2), pixel_distributions=pd), Goal(goal_pixels=goal, pixel_weights=lam))

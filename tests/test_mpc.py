@@ -13,7 +13,12 @@ from vf_lightning.models.sna import SNAPredictor
 from vf_lightning.planning.costs import PixelDistanceCost, RegistrationCost
 from vf_lightning.planning.mpc import VisualMPC
 from vf_lightning.planning.optimizers import CEM
-from vf_lightning.planning.predictor import RegistrationModel, SimulatorPredictor, VideoPredictor
+from vf_lightning.planning.predictor import (
+    Predictor,
+    RegistrationModel,
+    SimulatorPredictor,
+    VideoPredictor,
+)
 from vf_lightning.planning.trackers import (
     GroundTruthTracker,
     Observation,
@@ -558,3 +563,155 @@ def test_fused_registration_tracker_gives_one_lambda_weighted_pixel_per_designat
             assert torch.allclose(b.pixels[0, k], expected, atol=1e-5), (k, b.pixels, a.pixels, a.weights)
     with pytest.raises(ValueError, match="fuse must be true or false, got 'yes'"):
         RegistrationTracker(BlockMatcher(), fuse="yes")
+
+
+class Sliding(Predictor):
+    """A fast, deterministic stand-in for a video predictor: each designated pixel's expected
+    position moves by ``10 * cumsum(actions)`` px (rows, cols); the frames are the context's."""
+
+    context_frames = 1
+
+    def rollout(self, context, actions, pixel_distributions):
+        from vf_lightning.base import Rollout
+        from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
+
+        m, h, _ = actions.shape
+        images = context.images[-1].expand(m, h, *context.images.shape[1:])
+        if pixel_distributions is None:
+            return Rollout(actions=actions, images=images)
+        hh, ww = pixel_distributions.shape[-2:]
+        start = distribution_mean(pixel_distributions.float())  # [V, P, 2]
+        path = start + 10.0 * actions.float().cumsum(1)[:, :, None, None, :]  # [M, H, V, P, 2]
+        return Rollout(actions=actions, images=images, pixel_distributions=points_to_distributions(path, hh, ww))
+
+
+def sliding_episode(optimizer, warm_start=True, pixel_sigma=0.0, tracker_sigma=None):
+    predictor = Sliding()
+    images = torch.rand(1, 3, 24, 32, generator=torch.Generator().manual_seed(0))
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor, pixel_sigma=tracker_sigma),
+                    action_dim=2, horizon=3, warm_start=warm_start, pixel_sigma=pixel_sigma)
+    designated, goal = torch.tensor([[[8.0, 8.0]]]), torch.tensor([[[12.0, 20.0]]])
+    return mpc, Observation(images, torch.zeros(2)), designated, goal
+
+
+def test_warm_start_false_gives_the_optimizer_no_initial_mean():
+    optimizer = RecordingCEM(num_samples=8, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.1)
+    mpc, obs, designated, goal = sliding_episode(optimizer, warm_start=False)
+    mpc.reset(obs, designated, goal, seed=0)
+    for _ in range(3):
+        mpc.act(obs)
+    assert optimizer.initial_means == [None, None, None]
+    warm = RecordingCEM(num_samples=8, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.1)
+    mpc, obs, designated, goal = sliding_episode(warm)
+    mpc.reset(obs, designated, goal, seed=0)
+    for _ in range(3):
+        mpc.act(obs)
+    assert warm.initial_means[0] is None and all(m is not None for m in warm.initial_means[1:])
+
+
+def test_two_episodes_through_one_controller_repeat_under_the_same_seed():
+    """reset, act x3, reset, act x3 with one seed: the second episode's actions are the first's
+    (nothing carries over: warm start, tracker, random stream)."""
+    mpc, obs, designated, goal = sliding_episode(CEM(num_samples=8, num_iterations=2, num_elites=2, action_repeat=1, initial_std=0.1))
+    episodes = []
+    for _ in range(2):
+        mpc.reset(obs, designated, goal, seed=5)
+        episodes.append(np.stack([mpc.act(obs)[0] for _ in range(3)]))
+    np.testing.assert_array_equal(episodes[0], episodes[1])
+    assert not np.array_equal(episodes[0][0], episodes[0][1])  # the actions are not all one value
+    mpc.reset(obs, designated, goal, seed=6)
+    assert not np.array_equal(mpc.act(obs)[0], episodes[0][0])  # another seed, another plan
+
+
+def spread(distributions: torch.Tensor) -> float:
+    """Per-axis std (px) of ``[..., Hh, Ww]`` maps, averaged."""
+    from vf_lightning.planning.pixels import distribution_mean
+
+    h, w = distributions.shape[-2:]
+    mean = distribution_mean(distributions)
+    rows = torch.arange(h, dtype=torch.float32).view(h, 1) - mean[..., 0, None, None]
+    cols = torch.arange(w, dtype=torch.float32).view(1, w) - mean[..., 1, None, None]
+    var_r = (distributions * rows.pow(2)).sum((-2, -1))
+    var_c = (distributions * cols.pow(2)).sum((-2, -1))
+    return float(((var_r.sqrt() + var_c.sqrt()) / 2).mean())
+
+
+def test_predictor_tracker_honours_the_planners_pixel_sigma():
+    """planner.pixel_sigma widens the predictor tracker's distributions as it widens the point
+    masses of the other trackers; 0 (default) is the bilinear point mass, bit for bit."""
+    from vf_lightning.planning.pixels import points_to_distributions
+
+    optimizer = CEM(num_samples=4, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.1)
+    mpc, obs, designated, goal = sliding_episode(optimizer, pixel_sigma=2.0)
+    mpc.reset(obs, designated, goal, seed=0)
+    assert abs(spread(mpc.tracker.distributions) - 2.0) < 0.1
+    assert abs(spread(mpc._distributions(mpc.estimate)) - 2.0) < 0.1  # what the planner predicts from
+    assert torch.equal(mpc.estimate.pixels, designated)
+    # the tracker's own setting wins over the controller's; without either it is 0
+    mpc, obs, designated, goal = sliding_episode(optimizer, pixel_sigma=2.0, tracker_sigma=1.0)
+    mpc.reset(obs, designated, goal, seed=0)
+    assert abs(spread(mpc.tracker.distributions) - 1.0) < 0.1
+    mpc, obs, designated, goal = sliding_episode(optimizer)
+    mpc.reset(obs, designated, goal, seed=0)
+    assert torch.equal(mpc.tracker.distributions, points_to_distributions(designated, 24, 32))
+    tracker = PredictorTracker(Sliding(), pixel_sigma=2.0)
+    assert abs(spread(tracker.reset(obs, designated, goal).distributions) - 2.0) < 0.1
+    with pytest.raises(ValueError, match=r"pixel_sigma must be a finite number of pixels >= 0 or None; got -1.0"):
+        PredictorTracker(Sliding(), pixel_sigma=-1.0)
+
+
+class FakeTabletop:
+    """The parts of a TabletopEnv that SimulatorPredictor uses: object 0 moves 10 px per unit
+    of action (rows, cols), object 1 stays; one view."""
+
+    def __init__(self):
+        from types import SimpleNamespace
+
+        self.base = np.array([[[10.0, 10.0]], [[20.0, 30.0]]])  # [N=2, V=1, 2]
+        self.shift = np.zeros(2)
+        self.config = SimpleNamespace(substeps=1)
+        self.physics = SimpleNamespace(step=lambda substeps: None)
+        self.task = SimpleNamespace(before_step=self._move, after_step=lambda physics: None)
+
+    def _move(self, action, physics):
+        self.shift = self.shift + 10.0 * np.asarray(action[:2])
+
+    def get_sim_state(self):
+        return self.shift.copy()
+
+    def set_sim_state(self, state):
+        self.shift = np.array(state, dtype=float)
+
+    def ground_truth(self):
+        from types import SimpleNamespace
+
+        pixels = self.base.copy()
+        pixels[0] += self.shift
+        return SimpleNamespace(object_pixels=pixels)
+
+
+def test_simulator_predictor_keeps_each_registration_sources_offset_with_several_pixels():
+    """Registration tracker, 2 designated pixels, R=2 sources (source-major): each of the R*P
+    estimates moves with its object and keeps its own offset from the object's reference pixel
+    (it used to fail subtracting [V, R*P, 2] from [V, P, 2])."""
+    from vf_lightning.planning.pixels import distribution_mean, points_to_distributions
+    from vf_lightning.planning.predictor import PlanningContext
+
+    env = FakeTabletop()
+    predictor = SimulatorPredictor(env)
+    designated = torch.tensor([[[12.0, 13.0], [20.0, 30.0]]])  # object 0's pixel is +(2, 3) off its reference
+    sources = torch.cat([designated, designated + torch.tensor([1.0, -1.0])], dim=1)  # [V=1, R*P=4, 2]
+    ctx = PlanningContext(images=torch.zeros(1, 1, 3, 48, 64), sim_state=env.get_sim_state(), designated_objects=[0, 1])
+    actions = torch.tensor([[[0.0, 0.0], [0.0, 0.0]], [[0.1, 0.2], [0.1, 0.2]]])  # [M=2, H=2, A=2]
+    out = predictor.rollout(ctx, actions, points_to_distributions(sources, 48, 64))
+    assert out.pixel_distributions.shape == (2, 2, 1, 4, 48, 64)
+    got = distribution_mean(out.pixel_distributions)  # [M, H, V, 4, 2]
+    moves = torch.tensor([[1.0, 0.0, 1.0, 0.0]]).view(1, 4, 1)  # object 0's estimates move, object 1's do not
+    for t, step in enumerate((1.0, 2.0)):
+        torch.testing.assert_close(got[0, t], sources, atol=1e-4, rtol=0)
+        torch.testing.assert_close(got[1, t], sources + moves * torch.tensor([1.0, 2.0]) * step, atol=1e-4, rtol=0)
+    # one distribution per pixel (fused or a point tracker) as before
+    one = predictor.rollout(ctx, actions, points_to_distributions(designated, 48, 64))
+    torch.testing.assert_close(distribution_mean(one.pixel_distributions)[1, 1], designated + moves[:, :2] * torch.tensor([2.0, 4.0]), atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match=r"3 pixel distributions per view is not a multiple of the 2 designated objects \[0, 1\]"):
+        predictor.rollout(ctx, actions, points_to_distributions(sources[:, :3], 48, 64))

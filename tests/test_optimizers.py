@@ -210,21 +210,28 @@ def test_history_reports_the_median_cost_beside_the_best():
 
 
 @pytest.mark.parametrize(
-    "kwargs, message",
+    "cls, kwargs, message",
     [
-        ({"num_elites": 0}, "num_elites must be in"),
-        ({"num_samples": 0}, "num_samples must be >= 1; got 0"),
-        ({"inadmissible": "wrap"}, "got 'wrap'"),
-        ({"action_low": 1.0, "action_high": 0.0}, "action_low must be < action_high"),
-        ({"warm_start_std_factor": 0.0}, r"warm_start_std_factor must be in \(0, 1\]; got 0.0"),
-        ({"initial_std": -1.0}, "initial_std must be > 0"),
-        ({"tie_tolerance": -0.1}, "tie_tolerance must be a finite number >= 0; got -0.1"),
-        ({"tie_tolerance": float("nan")}, "tie_tolerance must be a finite number >= 0; got nan"),
+        (CEM, {"num_elites": 0}, "num_elites must be in"),
+        (CEM, {"num_samples": 0}, "num_samples must be >= 1; got 0"),
+        (CEM, {"inadmissible": "wrap"}, "got 'wrap'"),
+        (CEM, {"action_low": 1.0, "action_high": 0.0}, "action_low must be < action_high"),
+        (CEM, {"warm_start_std_factor": 0.0}, r"warm_start_std_factor must be in \(0, 1\]; got 0.0"),
+        (CEM, {"initial_std": -1.0}, "initial_std must be > 0"),
+        (CEM, {"tie_tolerance": -0.1}, "tie_tolerance must be a finite number >= 0; got -0.1"),
+        (CEM, {"tie_tolerance": float("nan")}, "tie_tolerance must be a finite number >= 0; got nan"),
+        (ICEM, {"noise_beta": -1.0}, r"noise_beta must be >= 0; got -1.0"),
+        (ICEM, {"population_decay": 0.5}, r"population_decay must be >= 1; got 0.5"),
+        (ICEM, {"elite_fraction_kept": 1.5}, r"elite_fraction_kept must be in \[0, 1\]; got 1.5"),
+        (ICEM, {"momentum": 1.0}, r"momentum must be in \[0, 1\); got 1.0"),
+        (ICEM, {"momentum": -0.1}, r"momentum must be in \[0, 1\); got -0.1"),
+        (MPPI, {"temperature": 0.0}, r"temperature must be > 0; got 0.0"),
+        (MPPI, {"temperature": -1.0}, r"temperature must be > 0; got -1.0"),
     ],
 )
-def test_bad_config_names_the_value(kwargs, message):
+def test_bad_config_names_the_value(cls, kwargs, message):
     with pytest.raises(ValueError, match=message):
-        CEM(**kwargs)
+        cls(**kwargs)
 
 
 def test_colored_noise_statistics():
@@ -298,3 +305,103 @@ def test_a_mean_on_the_bound_with_a_tiny_std_still_gives_admissible_samples(name
     assert calls and all(c.shape[0] > 0 and (c.abs() <= 0.05).all() for c in calls)
     assert not any((c.abs() == 0.05).any() for c in calls)  # nothing clipped onto the bound
     assert (res.best_actions - 0.05).abs().max() < 1e-3
+
+
+def all_nan(actions: torch.Tensor) -> torch.Tensor:
+    return torch.full((actions.shape[0],), float("nan"))
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: CEM(num_samples=10, num_elites=2, action_repeat=1),
+        lambda: ICEM(num_samples=10, num_elites=2, action_repeat=1),
+        lambda: MPPI(num_samples=10, num_iterations=2),
+        lambda: MPPI(num_samples=10, num_iterations=2, action_low=-1.0, action_high=1.0),
+    ],
+    ids=["cem", "icem", "mppi", "mppi_bounded"],
+)
+def test_an_objective_with_no_finite_cost_is_named_not_a_crash_or_a_nan_plan(make):
+    """All NaN (a broken predictor): CEM/iCEM used to fail on a missing best sample, MPPI to
+    return an all-NaN plan, or with bounds to blame the admissible range."""
+    with pytest.raises(RuntimeError, match=r"objective returned no finite cost for any of 10 sequences \(10 evaluated: 10 NaN, 0 \+inf, 0 -inf; 0 rejected"):
+        make().optimize(all_nan, 3, 1, generator=torch.Generator().manual_seed(0))
+    # one finite cost among NaN and inf is enough: it is the plan (MPPI's final mean, scored
+    # alone and NaN here, falls back to the best sample instead of raising)
+    def one_finite(actions):
+        out = torch.full((actions.shape[0],), float("nan"))
+        if actions.shape[0] > 1:
+            out[1::2] = float("inf")
+            out[4] = 3.0
+        return out
+
+    res = make().optimize(one_finite, 3, 1, generator=torch.Generator().manual_seed(0))
+    assert res.best_cost == 3.0 and torch.isfinite(res.best_actions).all()
+
+
+def test_no_finite_cost_counts_the_rejected_sequences_apart():
+    cem = CEM(num_samples=50, num_elites=2, action_repeat=1, initial_std=0.5, action_low=-0.5, action_high=0.5, inadmissible="reject")
+    with pytest.raises(RuntimeError, match=r"no finite cost for any of 50 sequences \((\d+) evaluated: \1 NaN, 0 \+inf, 0 -inf; [1-9]\d* rejected as inadmissible\)"):
+        cem.optimize(all_nan, 1, 1, generator=torch.Generator().manual_seed(0))
+
+
+def test_all_rejected_without_resampling_says_so():
+    cem = CEM(num_samples=10, num_elites=2, action_repeat=1, initial_std=1.0, action_low=5.0, action_high=5.1, inadmissible="reject")
+    with pytest.raises(RuntimeError, match=r"all 10 sampled action sequences are outside the admissible range \(action_low=\[5\], action_high=\[5.1\]\)") as info:
+        cem.optimize(quadratic(torch.zeros(3, 1)), 3, 1)
+    assert "inadmissible='reject'" in str(info.value) and "resampling rounds" not in str(info.value)
+    resample = CEM(num_samples=10, num_elites=2, action_repeat=1, initial_std=1.0, action_low=5.0, action_high=5.1, max_resample_rounds=3)
+    with pytest.raises(RuntimeError, match="after 3 resampling rounds"):
+        resample.optimize(quadratic(torch.zeros(3, 1)), 3, 1)
+
+
+@pytest.mark.parametrize("policy", ["resample", "reject", "clip"])
+def test_mppi_keeps_to_the_admissible_range(policy):
+    calls: list[torch.Tensor] = []
+    mppi = MPPI(num_samples=100, num_iterations=2, temperature=0.5, action_repeat=1, initial_std=0.3,
+                action_low=[-0.5, -1.0], action_high=[0.5, 1.0], inadmissible=policy)
+    res = mppi.optimize(quadratic(torch.full((3, 2), 2.0), calls), 3, 2, generator=torch.Generator().manual_seed(0))
+    for c in calls:
+        assert (c[..., 0].abs() <= 0.5).all() and (c[..., 1].abs() <= 1.0).all()
+    assert (res.best_actions[..., 0].abs() <= 0.5).all() and (res.best_actions[..., 1].abs() <= 1.0).all()
+    on_bound = any((c[..., 0].abs() == 0.5).any() for c in calls[:-1])  # the last call scores the mean
+    if policy == "clip":
+        assert calls[0].shape[0] == 100 and on_bound
+    elif policy == "reject":
+        assert calls[0].shape[0] < 100 and res.history[0]["num_rejected"] == 100 - calls[0].shape[0] and not on_bound
+    else:
+        assert calls[0].shape[0] == 100 and res.history[0]["num_rejected"] == 0 and not on_bound
+
+
+def test_mppi_warm_start_std_is_for_the_first_iteration_only():
+    """Without update_std the reduced warm-start std is iteration 0's; iteration 1 explores
+    with the configured initial_std again (as CEM/iCEM refit after iteration 0)."""
+    calls: list[torch.Tensor] = []
+    mppi = MPPI(num_samples=4000, num_iterations=2, action_repeat=1, initial_std=0.4, warm_start_std_factor=0.25)
+    previous = OptimizationResult(best_actions=torch.zeros(4, 1), best_cost=0.0, mean=torch.zeros(4, 1), std=torch.ones(4, 1))
+    mean, std = mppi.warm_start(previous, shift=1)
+
+    def recording(actions):
+        calls.append(actions.clone())
+        return torch.zeros(actions.shape[0])
+
+    res = mppi.optimize(recording, 4, 1, initial_mean=mean, initial_std=std, generator=torch.Generator().manual_seed(0))
+    assert len(calls) == 3  # two iterations, then the final mean
+    assert torch.allclose(calls[0].std(0)[:3, 0], torch.full((3,), 0.1), rtol=0.1)
+    assert torch.allclose(calls[1].std(0)[:, 0], torch.full((4,), 0.4), rtol=0.1)
+    assert torch.allclose(res.std, torch.full((4, 1), 0.4))
+    # update_std refits instead (the weighted spread), as before
+    refit = MPPI(num_samples=4000, num_iterations=2, action_repeat=1, initial_std=0.4, warm_start_std_factor=0.25, update_std=True)
+    assert not torch.allclose(refit.optimize(recording, 4, 1, initial_mean=mean, initial_std=std, generator=torch.Generator().manual_seed(0)).std, res.std)
+
+
+def test_icem_momentum_slows_the_mean():
+    """momentum alpha: mean_1 = alpha * mean_0 + (1 - alpha) * elite mean; from a zero mean and
+    the same draws, 0.9 moves it exactly a tenth as far as 0."""
+    target = torch.full((4, 2), 1.0)
+    kw = dict(num_samples=50, num_elites=5, num_iterations=1, action_repeat=1, initial_std=0.5, add_mean_last_iteration=False)
+    plain = ICEM(momentum=0.0, **kw).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(0))
+    slow = ICEM(momentum=0.9, **kw).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(0))
+    assert float(plain.mean.abs().mean()) > 0.1
+    assert torch.allclose(slow.mean, 0.1 * plain.mean, atol=1e-6)
+    assert float(slow.mean.abs().mean()) < 0.2 * float(plain.mean.abs().mean())

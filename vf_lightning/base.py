@@ -17,6 +17,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -71,6 +72,11 @@ class Goal:
 
 class Cost(ABC):
     """Scores predicted futures; lower is better. A pure function of a rollout and a goal."""
+
+    #: Whether the cost reads the designated pixels' predicted distributions (and so needs a
+    #: tracker to say where they are now). Costs that score images only (goal-image MSE, a goal
+    #: classifier, a latent distance) set it False; evaluation then builds no tracker for them.
+    uses_designated_pixels: ClassVar[bool] = True
 
     @abstractmethod
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:

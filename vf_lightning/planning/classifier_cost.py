@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import torch
@@ -77,6 +77,9 @@ class ClassifierCost(Cost):
         inner_lr: adaptation step size; ``None`` = the model's ``inner_lr``.
         device: where the classifier runs (``None``: where the model's parameters are).
     """
+
+    #: image-only: classifies the predicted frames, reads no designated pixels (no tracker needed)
+    uses_designated_pixels: ClassVar[bool] = False
 
     def __init__(
         self,

@@ -11,12 +11,19 @@
 * :class:`ImageMSECost` — the naive goal-image l2 distance; the paper's failure case (the arm
   dominates the error), kept as a baseline.
 
-The classifier cost (CAML, paper §4.3) is not here: it has no issue yet.
+Every cost says with the class attribute ``uses_designated_pixels`` whether it reads the
+designated pixels (the rollout's pixel distributions, goal pixels, registration weights): the
+image-only costs (:class:`ImageMSECost`, the classifier and latent-distance costs) do not, so a
+controller running them needs no tracker. :func:`uses_designated_pixels` reads it, ``True``
+for a cost that does not say.
+
+The classifier cost (CAML, paper §4.3) is in :mod:`vf_lightning.planning.classifier_cost`, the
+DSAE latent-distance baseline in :mod:`vf_lightning.planning.latent_cost`.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import torch
 
@@ -29,7 +36,14 @@ __all__ = [
     "distance_quantile",
     "expected_distance",
     "step_weights",
+    "uses_designated_pixels",
 ]
+
+
+def uses_designated_pixels(cost: Any) -> bool:
+    """Whether ``cost`` reads the designated pixels (its ``uses_designated_pixels`` class
+    attribute); ``True`` for a cost without the attribute (a plugin's: the safe assumption)."""
+    return bool(getattr(cost, "uses_designated_pixels", True))
 
 
 def step_weights(horizon: int, final_step_weight: float, device=None, dtype=torch.float32) -> torch.Tensor:
@@ -131,6 +145,9 @@ class PixelDistanceCost(Cost):
             object's mass toward the goal cannot lower.
     """
 
+    #: reads ``rollout.pixel_distributions`` and ``goal.goal_pixels``
+    uses_designated_pixels: ClassVar[bool] = True
+
     def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
@@ -168,6 +185,9 @@ class RegistrationCost(Cost):
         quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
     """
 
+    #: reads the pixel distributions, goal pixels and registration weights
+    uses_designated_pixels: ClassVar[bool] = True
+
     def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
@@ -192,6 +212,8 @@ class RegistrationCost(Cost):
         if goal.pixel_weights.shape != (v, sp):
             raise ValueError(f"{name}: goal.pixel_weights must be [V={v}, S*P={sp}]; got {tuple(goal.pixel_weights.shape)}")
         lam = goal.pixel_weights.to(pd)
+        if not bool(torch.isfinite(lam).all()):
+            raise ValueError(f"{name}: registration weights must be finite; got {lam.tolist()}")
         if (lam < 0).any() or float(lam.sum()) <= 0:
             raise ValueError(f"{name}: registration weights must be >= 0 with a positive sum; got {lam.tolist()}")
         lam = lam / lam.sum()
@@ -211,10 +233,15 @@ class ImageMSECost(Cost):
 
     Args:
         final_step_weight: weight of the last predicted step.
-        quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
+        quantile: must be ``None``: the cost is a mean over pixels, not a distance
+            distribution, so there is no quantile to take (accepted so that a config may
+            spell it out as null; any number is refused rather than ignored).
         reference: ``"goal_image"`` (``Goal.goal_images``) or ``"nearest_example"``
             (``Goal.goal_examples`` ``[K, V, C, Hh, Ww]``).
     """
+
+    #: image-only: reads the predicted frames, not the designated pixels (no tracker needed)
+    uses_designated_pixels: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -226,8 +253,13 @@ class ImageMSECost(Cost):
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         if reference not in ("goal_image", "nearest_example"):
             raise ValueError(f"reference must be 'goal_image' or 'nearest_example', got {reference!r}")
+        if quantile is not None:
+            raise ValueError(
+                f"{type(self).__name__}: quantile={quantile!r} is not supported (the image MSE has no distance "
+                f"distribution to take a quantile of); expected null"
+            )
         self.final_step_weight = final_step_weight
-        self.quantile = _check_quantile(type(self).__name__, quantile)
+        self.quantile = None
         self.reference = reference
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:

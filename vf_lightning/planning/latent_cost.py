@@ -10,6 +10,7 @@ point (setup.cfg's entry-point section is fixed); select it in YAML with
 from __future__ import annotations
 
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
@@ -32,6 +33,9 @@ class LatentDistanceCost(Cost):
         view: camera index into ``rollout.images`` / ``Goal.goal_examples``.
         reduction: ``"min"`` (nearest example) or ``"mean"`` distance over the examples.
     """
+
+    #: image-only: compares predicted frames with goal examples, reads no designated pixels
+    uses_designated_pixels: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -69,7 +73,12 @@ class LatentDistanceCost(Cost):
         if not self.view < images.shape[2]:
             raise ValueError(f"view={self.view} is out of range for rollout.images with V={images.shape[2]}")
         if goal.goal_examples is not None:
-            examples = goal.goal_examples[:, self.view]
+            ex = goal.goal_examples
+            if ex.ndim != 5:
+                raise ValueError(f"goal.goal_examples must be [K, V, C, Hh, Ww], got shape {tuple(ex.shape)}")
+            if not self.view < ex.shape[1]:
+                raise ValueError(f"view={self.view} is out of range for goal.goal_examples with V={ex.shape[1]}")
+            examples = ex[:, self.view]
         elif self.support_images is not None:
             examples = self.support_images
         else:

@@ -127,7 +127,9 @@ class VisualMPC:
             steps (paper appendix); otherwise the first iteration comes from the sampler.
         sampler: first-iteration proposal (the data-collection distribution), or ``None``.
         pixel_sigma: std in pixels of the distributions built from tracked points (0 =
-            bilinear point mass).
+            bilinear point mass); a tracker that builds its own distributions and takes a
+            ``pixel_sigma`` at reset (:class:`~vf_lightning.planning.trackers.PredictorTracker`)
+            is given it, so every tracker starts from distributions of this width.
         record_predictions: after each replan, also predict the chosen plan (for GIFs).
         action_filter: ``(actions [M, H, A], state [S]) -> actions``, applied to every
             candidate before the model sees it and to the plan that is executed, e.g. the
@@ -243,7 +245,9 @@ class VisualMPC:
         self.estimate = None
         self.tracked: list[torch.Tensor] = []
         if designated_pixels is not None:
-            self.estimate = self.tracker.reset(observation, designated_pixels.float(), self.goal_pixels, goal_images)
+            takes_sigma = "pixel_sigma" in inspect.signature(self.tracker.reset).parameters
+            kwargs = {"pixel_sigma": self.pixel_sigma} if takes_sigma else {}
+            self.estimate = self.tracker.reset(observation, designated_pixels.float(), self.goal_pixels, goal_images, **kwargs)
             self.tracked.append(estimate_points(self.estimate, self.goal_pixels.shape[1]))
         if hasattr(self.predictor, "reset_episode"):  # an adaptive predictor starts from its trained weights
             self.predictor.reset_episode()

@@ -145,6 +145,10 @@ def _as_vector(value: float | Sequence[float] | None, name: str) -> torch.Tensor
     return t
 
 
+def _format_bound(bound: torch.Tensor | None) -> str:
+    return "None" if bound is None else "[" + ", ".join(f"{v:g}" for v in bound.reshape(-1).tolist()) + "]"
+
+
 def _median_finite(costs: torch.Tensor) -> float:
     """Median of the evaluated (finite) costs: ``median - best`` says how much the objective
     separated the samples (0 = the best sample is no better than the median one)."""
@@ -317,14 +321,29 @@ class SamplingOptimizer(Optimizer):
                     ok = self._admissible(x, low, high)
         return x, ok
 
-    def _evaluate(self, objective: Objective, x: torch.Tensor, ok: torch.Tensor, horizon: int) -> torch.Tensor:
-        """Costs ``[n]`` of decision sequences ``x``; rejected ones cost ``+inf`` unevaluated."""
+    def _evaluate(
+        self, objective: Objective, x: torch.Tensor, ok: torch.Tensor, horizon: int, require_finite: bool = True
+    ) -> torch.Tensor:
+        """Costs ``[n]`` of decision sequences ``x``; rejected ones cost ``+inf`` unevaluated.
+
+        NaN costs count as ``+inf`` (never elites). ``require_finite``: raise when no evaluated
+        sequence got a finite cost, since there is then nothing to rank or average (CEM would
+        have no best sample, MPPI's weights would be NaN); MPPI scores its final mean without it.
+        """
         costs = torch.full((x.shape[0],), math.inf, dtype=torch.float32, device=x.device)
         if not ok.any():
+            where = (
+                f"{x.shape[0]} sampled action sequences are outside the admissible range "
+                f"(action_low={_format_bound(self.action_low)}, action_high={_format_bound(self.action_high)})"
+            )
+            if self.inadmissible == "reject":
+                raise RuntimeError(
+                    f"all {where} and inadmissible='reject' rejects them without resampling; widen the range, "
+                    f"lower the std, or set inadmissible='resample' or 'clip'"
+                )
             raise RuntimeError(
-                f"all {x.shape[0]} sampled action sequences are outside the admissible range "
-                f"[{self.action_low}, {self.action_high}] after {self.max_resample_rounds} resampling "
-                f"rounds; widen the range, lower the std, or set inadmissible='clip'"
+                f"all {where} after {self.max_resample_rounds} resampling rounds; widen the range, lower the std, "
+                f"or set inadmissible='clip'"
             )
         actions = self.expand(x[ok], horizon)
         values = objective(actions)
@@ -332,6 +351,13 @@ class SamplingOptimizer(Optimizer):
             got = tuple(values.shape) if isinstance(values, torch.Tensor) else type(values).__name__
             raise ValueError(f"objective must return a tensor of shape [{actions.shape[0]}]; got {got}")
         values = values.detach().to(costs)
+        if require_finite and not bool(torch.isfinite(values).any()):
+            raise RuntimeError(
+                f"objective returned no finite cost for any of {x.shape[0]} sequences ({values.numel()} evaluated: "
+                f"{int(values.isnan().sum())} NaN, {int((values == math.inf).sum())} +inf, "
+                f"{int((values == -math.inf).sum())} -inf; {int((~ok).sum())} rejected as inadmissible); "
+                f"the predictor or the cost produced non-finite values"
+            )
         costs[ok] = torch.nan_to_num(values, nan=math.inf)
         return costs
 
@@ -597,6 +623,10 @@ class MPPI(SamplingOptimizer):
     mean to the weighted average. The returned plan is the final mean (scored with one extra
     objective call), or the best sample if that scored lower.
 
+    As for CEM, ``optimize(initial_std=...)`` (a warm start's reduced std) is the std of the
+    first iteration only: later iterations perturb with the configured ``initial_std``
+    (``update_std=False``) or with the refitted spread (``update_std=True``).
+
     Args:
         temperature: ``lambda`` in cost units; smaller = greedier.
         update_std: also refit the std to the weighted spread of the samples.
@@ -647,6 +677,8 @@ class MPPI(SamplingOptimizer):
             if self.update_std:
                 spread = torch.einsum("m,mda->da", weights, (x - mean).pow(2).nan_to_num())
                 std = spread.sqrt().clamp_min(self.min_std)
+            elif it == 0 and initial_std is not None:
+                std = full_std.expand(d, -1).clone()  # a warm start's reduced std was iteration 0's
             history.append(
                 {
                     "iteration": float(it),
@@ -661,7 +693,8 @@ class MPPI(SamplingOptimizer):
         low, high = self._bounds(action_dim, mean)
         if low is not None or high is not None:
             mean = mean.clamp(min=low, max=high)  # a convex combination of admissible samples is admissible
-        mean_cost = float(self._evaluate(objective, mean.unsqueeze(0), torch.ones(1, dtype=torch.bool), horizon)[0])
+        # the mean may score NaN where the samples did not: then the best sample is the plan
+        mean_cost = float(self._evaluate(objective, mean.unsqueeze(0), torch.ones(1, dtype=torch.bool), horizon, require_finite=False)[0])
         plan, plan_cost = (mean, mean_cost) if mean_cost <= best_cost else (best_x, best_cost)
         return OptimizationResult(
             best_actions=self.expand(plan, horizon),

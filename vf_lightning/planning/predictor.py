@@ -351,7 +351,10 @@ class SimulatorPredictor(Predictor):
     """The simulator as the model (oracle upper bound of the benchmark).
 
     Restores ``context.sim_state`` and executes each of the ``M`` sequences in MuJoCo, then
-    reads the designated objects' ground-truth pixels after every step.
+    reads the designated objects' ground-truth pixels after every step. Each given pixel
+    distribution moves with its object and keeps its start offset from the object's reference
+    pixel; with ``R * P`` distributions per view (``R`` registration sources, source-major)
+    each source keeps its own offset and the rollout has ``R * P`` too.
 
     Args:
         env: a :class:`~vf_lightning.envs.tabletop.TabletopEnv` used only for these rollouts
@@ -378,13 +381,29 @@ class SimulatorPredictor(Predictor):
         acts = actions.detach().cpu().numpy().astype(np.float64)
         m, h, _ = acts.shape
         _, v, c, hh, ww = context.images.shape
-        pixels = np.zeros((m, h, v, len(objects), 2))
+        # R estimates per designated pixel (the registration tracker's sources, source-major:
+        # entry s * P + p is source s of pixel p), each following its pixel's object
+        num_sources = 1
+        if pixel_distributions is not None:
+            n = pixel_distributions.shape[-3]
+            if n % len(objects):
+                raise ValueError(
+                    f"SimulatorPredictor: {n} pixel distributions per view is not a multiple of the "
+                    f"{len(objects)} designated objects {objects} (expected R * P, source-major)"
+                )
+            num_sources = n // len(objects)
+        pixels = np.zeros((m, h, v, num_sources * len(objects), 2))
         frames = np.zeros((m, h, v, hh, ww, 3), np.uint8) if self.render_images else None
-        # designated pixels need not sit on the object's reference point: keep their offset
+
+        def tracked(ground_truth: Any) -> np.ndarray:
+            """``[V, R * P, 2]`` the designated objects' reference pixels, once per source."""
+            return np.tile(_points(ground_truth)[objects].transpose(1, 0, 2), (1, num_sources, 1))
+
+        # designated pixels need not sit on the object's reference point: each estimate keeps its offset
         self.env.set_sim_state(context.sim_state)
         offset = 0.0
         if pixel_distributions is not None:
-            offset = distribution_mean(pixel_distributions).numpy() - _points(self.env.ground_truth())[objects].transpose(1, 0, 2)
+            offset = distribution_mean(pixel_distributions).numpy() - tracked(self.env.ground_truth())
         env, physics = self.env, self.env.physics
         for i in range(m):
             env.set_sim_state(context.sim_state)
@@ -394,7 +413,7 @@ class SimulatorPredictor(Predictor):
                 physics.step(env.config.substeps)
                 env.task.after_step(physics)
                 gt = self.env.ground_truth()
-                pixels[i, t] = _points(gt)[objects].transpose(1, 0, 2)  # [V, P, 2]
+                pixels[i, t] = tracked(gt)  # [V, R * P, 2]
                 if frames is not None:
                     frames[i, t] = self.env.render()
         self.env.set_sim_state(context.sim_state)

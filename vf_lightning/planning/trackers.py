@@ -105,17 +105,30 @@ class Tracker(ABC):
 class PredictorTracker(Tracker):
     """Predictor propagation: advect the pixel distributions with the model itself.
 
+    The episode starts from distributions built at the designated pixels with std
+    ``pixel_sigma`` (0: the bilinear point mass), as the controller builds them from the other
+    trackers' points; after that the model's own predictions are the distributions.
+
     Args:
         predictor: the planning model (the same one the planner uses).
+        pixel_sigma: std in pixels of the initial distributions; ``None`` (default): the
+            ``pixel_sigma`` that :meth:`reset` is given (:class:`~vf_lightning.planning.mpc.VisualMPC`
+            passes its own), 0 without one.
     """
 
-    def __init__(self, predictor: Predictor) -> None:
+    def __init__(self, predictor: Predictor, pixel_sigma: float | None = None) -> None:
+        if pixel_sigma is not None and not (np.isfinite(pixel_sigma) and pixel_sigma >= 0):
+            raise ValueError(f"pixel_sigma must be a finite number of pixels >= 0 or None; got {pixel_sigma!r}")
         self.predictor = predictor
+        self.pixel_sigma = pixel_sigma
         self.distributions: torch.Tensor | None = None
 
-    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None) -> TrackEstimate:
+    def reset(self, observation, designated_pixels, goal_pixels, goal_images=None, pixel_sigma: float | None = None) -> TrackEstimate:
+        """As :meth:`Tracker.reset`; ``pixel_sigma``: the controller's, used unless the
+        tracker was built with its own."""
         h, w = observation.images.shape[-2:]
-        self.distributions = points_to_distributions(designated_pixels, h, w)
+        sigma = self.pixel_sigma if self.pixel_sigma is not None else (0.0 if pixel_sigma is None else float(pixel_sigma))
+        self.distributions = points_to_distributions(designated_pixels, h, w, sigma)
         return TrackEstimate(designated_pixels.clone().float(), self.distributions.clone())
 
     def update(self, observation, context, executed_actions) -> TrackEstimate:
