@@ -73,3 +73,26 @@ def test_latent_cost_checks_the_goal_examples_shape_and_view():
     with pytest.raises(ValueError, match=r"view=1 is out of range for goal.goal_examples with V=1"):
         LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 1, 3, 8, 8)))
     assert LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 2, 3, 8, 8))).shape == (1,)
+
+
+def test_dsae_module_checkpoint_round_trip(tmp_path):
+    """A trained DSAEModule's checkpoint rebuilds the same autoencoder (the latent cost loads it so)."""
+    import lightning as L
+    from torch.utils.data import DataLoader
+
+    torch.manual_seed(0)
+    kwargs = dict(conv_channels=(8, 8, 4), kernel_sizes=(5, 3, 3), reconstruction_size=(8, 8), temperature=0.2)
+    module = DSAEModule(**kwargs, learning_rate=1e-2)
+    trainer = L.Trainer(max_steps=2, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False, accelerator="cpu", default_root_dir=tmp_path)
+    trainer.fit(module, DataLoader(list(_dots(8)), batch_size=4))
+    path = tmp_path / "dsae.ckpt"
+    trainer.save_checkpoint(path)
+    loaded = DSAEModule.load_from_checkpoint(path, map_location="cpu", weights_only=True)
+    assert loaded.dsae.reconstruction_size == (8, 8) and loaded.learning_rate == 1e-2
+    for key, value in module.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value), key
+    images = _dots(3, seed=5)
+    with torch.no_grad():
+        for a, b in zip(module.dsae.eval()(images), loaded.dsae.eval()(images)):
+            assert torch.equal(a, b)

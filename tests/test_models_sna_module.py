@@ -340,3 +340,124 @@ def test_track_loss_needs_object_tracks_in_the_batch():
         make_module(track_moving_px=-1)
     with pytest.raises(ValueError, match=r"track_still_weight must be >= 0; got -0.5"):
         make_module(track_still_weight=-0.5)
+
+
+def _windows(b: int = 4, t: int = 5, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "images": torch.rand(b, t, 1, 3, 16, 16, generator=g),
+        "actions": torch.randn(b, t - 1, 4, generator=g) * 0.1,
+        "states": torch.rand(b, t, 5, generator=g),
+    }
+
+
+def _fit(tmp_path, module, max_steps, ckpt_path=None) -> L.Trainer:
+    t = trainer(tmp_path, False, max_steps=max_steps)
+    t.fit(module, SyntheticPushDataModule(), ckpt_path=ckpt_path)
+    return t
+
+
+def test_a_fine_tune_loads_and_resumes_where_its_init_checkpoint_is_gone(tmp_path):
+    """init_checkpoint is a saved hyper-parameter and __init__ runs in load_from_checkpoint: a
+    fine-tune's checkpoint must load, and `fit --ckpt_path` resume, once its parent is gone."""
+    parent = tmp_path / "parent" / "last.ckpt"
+    parent.parent.mkdir()
+    torch.save({"state_dict": {f"net.{k}": v for k, v in make_module().net.state_dict().items()}}, parent)
+    module = make_module(init_checkpoint=str(parent))
+    t = _fit(tmp_path, module, max_steps=2)
+    child = tmp_path / "fine_tune.ckpt"
+    t.save_checkpoint(child)
+    parent.unlink()
+    loaded = VideoPredictionModule.load_from_checkpoint(child, map_location="cpu", weights_only=True)
+    assert loaded.init_checkpoint == str(parent)
+    for key, value in module.net.state_dict().items():
+        assert torch.equal(loaded.net.state_dict()[key], value), key
+    batch = _windows()
+    with torch.no_grad():
+        a = module.net.eval()(batch["images"], batch["actions"], batch["states"]).images
+        b = loaded.net.eval()(batch["images"], batch["actions"], batch["states"]).images
+    assert torch.equal(a, b)
+    resumed = make_module(init_checkpoint=str(parent))
+    t2 = _fit(tmp_path, resumed, max_steps=3, ckpt_path=child)
+    assert t2.global_step == 3
+
+
+def test_a_new_fit_with_a_missing_init_checkpoint_fails_before_training(tmp_path):
+    missing = tmp_path / "gone" / "parent.ckpt"
+    module = make_module(init_checkpoint=str(missing))  # constructing does not read it
+    t = trainer(tmp_path, False, max_steps=2)
+    with pytest.raises(FileNotFoundError, match=r"init_checkpoint '.*gone/parent\.ckpt' is not a file"):
+        t.fit(module, SyntheticPushDataModule())
+    assert t.global_step == 0
+
+
+def test_a_missing_comparison_checkpoint_fails_in_setup(tmp_path):
+    missing = str(tmp_path / "dna" / "last.ckpt")
+    module = make_module(comparison_checkpoint=missing)
+    t = trainer(tmp_path, False, max_steps=4)
+    with pytest.raises(FileNotFoundError, match=r"comparison_checkpoint '.*dna/last\.ckpt' is not a file"):
+        t.fit(module, SyntheticPushDataModule())
+    assert t.global_step == 0  # not at the first validation, after an epoch of training
+    with pytest.raises(FileNotFoundError, match=r"comparison_checkpoint '.*dna/last\.ckpt' is not a file"):
+        trainer(tmp_path, False).validate(make_module(comparison_checkpoint=missing), SyntheticPushDataModule())
+
+
+def test_learning_rates_are_checked_at_construction():
+    with pytest.raises(ValueError, match="lr must be a finite number > 0; got lr=0.0"):
+        make_module(lr=0.0, lr_decay_steps=(2, 4))
+    with pytest.raises(ValueError, match=r"end_lr must be a finite number >= 0 .*got end_lr=-1e-05"):
+        make_module(end_lr=-1e-5)
+    make_module(lr=1e-3, end_lr=0.0, lr_decay_steps=(2, 4)).configure_optimizers()
+
+
+def test_scheduled_sampling_feeds_round_b_p_real_frames_at_every_step(monkeypatch):
+    """training_step gives exactly round(B p) sequences the real frame at each predicted step."""
+    masks = []
+
+    def capture(module):
+        forward = module.net.forward
+
+        def recording(*args, **kwargs):
+            masks.append(kwargs["ground_truth_mask"])
+            return forward(*args, **kwargs)
+
+        monkeypatch.setattr(module.net, "forward", recording)
+        return module
+
+    batch = _windows(b=4, t=5)
+    capture(make_module(schedule_sampling_k=0, schedule_sampling_floor=0.5)).training_step(batch, 0)
+    half = masks.pop()
+    assert half.shape == (4, 4) and half.dtype == torch.bool
+    assert half.sum(0).tolist() == [2, 2, 2, 2]
+    capture(make_module(schedule_sampling_k=0, schedule_sampling_floor=0.0)).training_step(batch, 0)
+    assert not masks.pop().any()
+    capture(make_module(schedule_sampling_k=900.0)).training_step(batch, 0)  # step 0: p = 900/901
+    assert masks.pop().all()
+
+
+def test_l2_reconstruction_loss_is_the_mean_squared_error():
+    batch = _windows()
+    module = make_module(loss="l2", tv_weight=0.0)
+    with torch.no_grad():
+        out, losses = module._predict_and_score(batch["images"], batch["actions"], batch["states"], None)
+    expected = torch.nn.functional.mse_loss(out.images.float(), batch["images"][:, 1:])
+    torch.testing.assert_close(losses["recon"], expected)
+    torch.testing.assert_close(losses["loss"], expected)
+    assert float(expected) != pytest.approx(float(torch.nn.functional.l1_loss(out.images, batch["images"][:, 1:])))
+
+
+def test_state_loss_is_logged_and_weighted_into_the_total():
+    batch = _windows()
+    torch.manual_seed(0)
+    module = VideoPredictionModule(
+        SNAPredictor(action_dim=4, ngf=4, state_dim=5, use_state=True), tv_weight=0.0, state_weight=0.5
+    )
+    with torch.no_grad():
+        out, losses = module._predict_and_score(batch["images"], batch["actions"], batch["states"], None)
+    assert out.states.shape == (4, 4, 5)
+    state = torch.nn.functional.mse_loss(out.states, batch["states"][:, 1:])
+    torch.testing.assert_close(losses["state"], state)
+    torch.testing.assert_close(losses["loss"], losses["recon"] + 0.5 * state)
+    # states for the context frames only would broadcast [B, 1, S] against [B, T-1, S]
+    with pytest.raises(ValueError, match=r"T=5 frames .*got states \(4, 2, 5\).*\(4, 1, 5\).*\(4, 4, 5\)"):
+        module._predict_and_score(batch["images"], batch["actions"], batch["states"][:, :2], None)

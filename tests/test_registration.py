@@ -174,6 +174,53 @@ def test_match_cost_is_lowest_at_the_true_displacement(stride):
         loss.match_cost(a, b, torch.zeros(1, 3, h, w), grid, stride=stride)
 
 
+def test_match_cost_over_all_pixels_is_the_change_weighted_mean():
+    """match_pixels 0 (every pixel) takes the weighted mean of the expected cost, by hand here,
+    which the sampled branch (pixels drawn by the weights, plain mean) estimates."""
+    g = torch.Generator().manual_seed(0)
+    b, h, w, r = 2, 4, 5, 1
+    target, source = torch.rand(b, 3, h, w, generator=g), torch.rand(b, 3, h, w, generator=g)
+    grid = displacement_grid(r)
+    probs = torch.softmax(3 * torch.randn(b, len(grid), h, w, generator=g), dim=1)
+    weights = torch.ones(b, 1, h, w)
+    weights[0, :, 1:3, 2:] = 11.0  # change_weight 10 on a changed patch
+    weights[1, :, 0, :2] = 4.0
+    loss = UnFlowLoss(census_weight=0.0, match_weight=1.0, match_pixels=0)
+    padded = F.pad(source, (r,) * 4)  # candidates outside the image compare with zeros
+    expected = torch.zeros(b, h, w)
+    for k, (dy, dx) in enumerate(grid.long().tolist()):
+        shifted = padded[:, :, r + dy : r + dy + h, r + dx : r + dx + w]
+        expected += probs[:, k] * charbonnier(target - shifted, loss.alpha, loss.epsilon).mean(1)
+    by_hand = ((expected * weights[:, 0]).sum((1, 2)) / weights[:, 0].sum((1, 2))).mean()
+    got = loss.match_cost(target, source, probs, grid, weights)
+    torch.testing.assert_close(got, by_hand)
+    assert float(got) != pytest.approx(float(expected.mean()), rel=1e-3)  # not the unweighted mean
+    torch.testing.assert_close(loss.match_cost(target, source, probs, grid), expected.mean())
+    torch.manual_seed(0)
+    sampled = UnFlowLoss(census_weight=0.0, match_weight=1.0, match_pixels=h * w - 1)
+    estimate = torch.stack([sampled.match_cost(target, source, probs, grid, weights) for _ in range(400)]).mean()
+    assert float(estimate) == pytest.approx(float(by_hand), rel=0.02)
+
+
+def test_correlation_features_are_pooled_unit_vectors():
+    """At stride > 1 the features are normalised before the pooling (trained checkpoints depend
+    on it): norm <= 1, not unit; the logits are scale times their dot products."""
+    torch.manual_seed(0)
+    net = RegistrationNetwork(**CORR, max_displacement=2, correlation_stride=2)
+    a, b = torch.rand(1, 3, 16, 16), torch.rand(1, 3, 16, 16)
+    features = net.features(torch.cat((a, b)))
+    norms = features.norm(dim=1)
+    assert features.shape[-2:] == (8, 8) and (norms <= 1 + 1e-5).all() and norms.min() < 0.999
+    stride1 = RegistrationNetwork(**CORR, max_displacement=2, correlation_stride=1)
+    torch.testing.assert_close(stride1.features(a).norm(dim=1), torch.ones(1, 16, 16))
+    _, probs = net.match_features(features[:1], features[1:], (16, 16))
+    logits = correlation(features[:1], features[1:], net.search_radius) * net.log_scale.exp()
+    centre = len(net.displacements) // 2  # d = 0, always inside
+    ratio = probs[:, centre] / probs[:, 0].clamp_min(1e-30)
+    inside = probs[:, 0] > 0
+    torch.testing.assert_close(ratio[inside].log(), (logits[:, centre] - logits[:, 0])[inside], atol=1e-4, rtol=1e-4)
+
+
 def test_correlation_head_registers_a_flat_square_moved_its_own_width(one_thread):
     """A flat 6x6 square moved up to 6 px: free flows optimised on the warped-image loss from
     zero miss a 6 px shift by 4.4-5.0 px (benchmarks/registration_results.md, session 5). The

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import torch
 
-from vf_lightning.models.registration_module import load_registration_network
+from vf_lightning.models.registration_module import RegistrationModule, load_registration_network
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,6 +47,8 @@ def test_fit_registration_config_collects_data_and_trains(tmp_path):
     assert last, f"no last.ckpt under {run_dir}: {sorted(p.name for p in run_dir.rglob('*'))}"
     network = load_registration_network(last[0])
     assert network.config["down_channels"] == [4, 8, 8]
+    module = RegistrationModule.load_from_checkpoint(last[0], map_location="cpu", weights_only=True)
+    assert module.network.config == network.config and module.loss.config["match_pixels"] == 128
     flow = network.register(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32))
     assert flow.shape == (1, 2, 32, 32) and torch.isfinite(flow).all()
     events = list(run_dir.rglob("events.out.tfevents.*"))

@@ -169,6 +169,49 @@ def test_correlation_head_trains_logs_match_and_roundtrips(tmp_path):
     assert torch.allclose(net.register(x, y), module.register(x, y))
 
 
+def test_load_from_checkpoint_rebuilds_a_non_default_network_and_loss(tmp_path):
+    """The network and loss configs are in the hyper-parameters: load_from_checkpoint rebuilds
+    them (it built the default network, whose weights do not fit, and the default loss), for a
+    plain Trainer's checkpoint and for LightningCLI's (``_class_path``); a checkpoint without
+    them (written before) still loads through load_registration_network."""
+    torch.manual_seed(0)
+    network = RegistrationNetwork(**SMALL, head="correlation", max_displacement=4, feature_channels=4)
+    loss = UnFlowLoss(census_radius=2, scales=[1.0, 0.5], change_weight=5.0, match_weight=1.0, match_pixels=32)
+    module = RegistrationModule(network=network, loss=loss, h_max=2, panel_every_n_steps=0)
+    trainer = small_trainer(tmp_path, False, max_steps=1)
+    loader = DataLoader(MovingSquares(frames=3), batch_size=2)
+    trainer.fit(module, loader, loader)
+    ckpt = tmp_path / "reg.ckpt"
+    trainer.save_checkpoint(ckpt)
+    blob = torch.load(ckpt, map_location="cpu", weights_only=True)
+    assert blob["hyper_parameters"]["network"] == {
+        "class_path": "vf_lightning.models.registration.RegistrationNetwork", "init_args": network.config
+    }
+    assert blob["hyper_parameters"]["loss"]["init_args"] == loss.config
+    cli_ckpt = tmp_path / "cli.ckpt"  # as `python -m vf_lightning fit` writes it
+    blob["hyper_parameters"]["_class_path"] = "vf_lightning.models.registration_module.RegistrationModule"
+    torch.save(blob, cli_ckpt)
+    x, y = torch.rand(2, 3, 32, 32), torch.rand(2, 3, 32, 32)
+    module.eval()
+    torch.manual_seed(1)
+    expected = module._pair_loss(x, y)[0]["loss"]
+    for path in (ckpt, cli_ckpt):
+        loaded = RegistrationModule.load_from_checkpoint(path, map_location="cpu", weights_only=True).eval()
+        assert loaded.network.config == network.config and loaded.loss.config == loss.config
+        assert loaded.h_max == 2
+        for key, value in module.state_dict().items():
+            assert torch.equal(loaded.state_dict()[key], value), key
+        assert torch.equal(loaded.register(x, y), module.register(x, y))
+        torch.manual_seed(1)  # the matching term draws its pixels
+        assert torch.equal(loaded._pair_loss(x, y)[0]["loss"], expected)
+    old = tmp_path / "old.ckpt"
+    for key in ("network", "loss"):
+        del blob["hyper_parameters"][key]
+    torch.save(blob, old)
+    net = load_registration_network(old)
+    assert net.config == network.config and torch.equal(net.register(x, y), module.register(x, y))
+
+
 def test_match_weight_needs_the_correlation_head():
     with pytest.raises(ValueError, match="match_weight=1.0 needs network.head='correlation'.*'flow'"):
         RegistrationModule(network=RegistrationNetwork(**SMALL), loss=UnFlowLoss(match_weight=1.0))

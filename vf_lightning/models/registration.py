@@ -116,10 +116,13 @@ class RegistrationNetwork(nn.Module):
         head: ``"flow"``: the paper's network. Both images are stacked on the input, and the
             final convolution regresses the 2-channel flow. ``"correlation"``: the same
             encoder-decoder runs on each image alone (shared weights) and its final
-            convolution gives ``feature_channels`` features per pixel. Every integer
-            displacement ``d`` with ``|d_y|, |d_x| <= max_displacement`` gets the logit
-            ``scale * cos(phi_ref(x), phi_cur(x + d))``. The flow is the expectation of ``d``
-            under their softmax. This makes registration a search over displacements.
+            convolution gives ``feature_channels`` features per pixel, each normalised to unit
+            length and then average-pooled by ``correlation_stride`` into ``phi`` (pooled unit
+            vectors: norm <= 1, exactly 1 only at stride 1 or where the pooled vectors agree).
+            Every displacement ``d`` of the correlation grid with ``|d_y|, |d_x| <=
+            max_displacement`` gets the logit ``scale * <phi_ref(x), phi_cur(x + d)>``, a dot
+            product (the cosine only at stride 1). The flow is the expectation of ``d`` under
+            their softmax. This makes registration a search over displacements.
             Trained with :class:`UnFlowLoss`'s ``match_weight`` term, it escapes the narrow
             basin of the photometric loss; see ``docs/DESIGN.md`` ("Models") and
             ``benchmarks/registration_results.md``.
@@ -264,10 +267,14 @@ class RegistrationNetwork(nn.Module):
         return self.match_features(features[:b], features[b:], current.shape[-2:])
 
     def features(self, images: torch.Tensor) -> torch.Tensor:
-        """Correlation head: unit-length features ``[B, F, H/s, W/s]`` of each image on its own.
+        """Correlation head: features ``[B, F, H/s, W/s]`` of each image on its own.
 
-        :meth:`match` is ``match_features(features(reference), features(current))``; computing
-        the features of a pair once serves both directions (training registers both ways).
+        Each full-resolution feature vector is normalised to unit length *before* the average
+        pooling by ``s = correlation_stride``, so the returned vectors are means of ``s x s``
+        unit vectors: norm <= 1 (1 at stride 1), not unit length. Trained checkpoints depend on
+        this order. :meth:`match` is ``match_features(features(reference), features(current))``;
+        computing the features of a pair once serves both directions (training registers both
+        ways).
         """
         if self.head != "correlation":
             raise ValueError(f"match() and features() need head='correlation', this network has head={self.head!r}")
@@ -277,7 +284,11 @@ class RegistrationNetwork(nn.Module):
     def match_features(
         self, reference: torch.Tensor, current: torch.Tensor, size: Sequence[int]
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """:meth:`match` from :meth:`features` of both images; ``size`` is the full ``(H, W)``."""
+        """:meth:`match` from :meth:`features` of both images; ``size`` is the full ``(H, W)``.
+
+        The logits are ``exp(log_scale)`` times the dot products of the (pooled, norm <= 1)
+        features, see :meth:`features`.
+        """
         r = self.search_radius
         logits = correlation(reference, current, r) * self.log_scale.exp()
         inside = displacement_inside(*reference.shape[-2:], r, reference.device)
@@ -761,7 +772,8 @@ class UnFlowLoss(nn.Module):
             ``0`` turns it off.
         match_pixels: pixels per image pair on which the matching term is evaluated. They are
             drawn in proportion to the change weights (uniformly if ``change_weight`` is 0), so
-            the plain mean over them estimates the weighted mean. ``0`` evaluates all pixels.
+            the plain mean over them estimates the weighted mean. ``0`` (or at least the pixels
+            of the correlation grid) evaluates all pixels and takes the weighted mean exactly.
         warp_weight: factor on UnFlow's data terms, the photometric and census terms of the
             image warped by the flow. ``1`` is UnFlow. With a correlation head and the matching
             term, ``0`` trains on the matching term and smoothness alone.
@@ -834,6 +846,27 @@ class UnFlowLoss(nn.Module):
         self.match_weight = match_weight
         self.match_pixels = match_pixels
         self.warp_weight = warp_weight
+        #: the init args, stored in RegistrationModule checkpoints to rebuild the loss.
+        self.config = {
+            "photometric_weight": photometric_weight,
+            "census_weight": census_weight,
+            "smoothness_weight": smoothness_weight,
+            "alpha": alpha,
+            "epsilon": epsilon,
+            "census_radius": census_radius,
+            "occlusion_masking": occlusion_masking,
+            "occlusion_alpha1": occlusion_alpha1,
+            "occlusion_alpha2": occlusion_alpha2,
+            "fb_weight": fb_weight,
+            "mask_out_of_bounds": mask_out_of_bounds,
+            "scales": list(scales),
+            "change_weight": change_weight,
+            "change_threshold": change_threshold,
+            "change_radius": change_radius,
+            "match_weight": match_weight,
+            "match_pixels": match_pixels,
+            "warp_weight": warp_weight,
+        }
 
     def change_weights(self, image_a: torch.Tensor, image_b: torch.Tensor) -> torch.Tensor | None:
         """``[B, 1, H, W]`` data-term weights ``1 + change_weight * changed`` (``None`` if uniform)."""
@@ -887,7 +920,10 @@ class UnFlowLoss(nn.Module):
                 displacements count in its cells (:attr:`RegistrationNetwork.correlation_stride`).
 
         Returns:
-            Scalar: the mean over sampled pixels of the expected cost.
+            Scalar: the expected cost's mean over pixels weighted by ``weights`` (uniform if
+            ``None``), per image and then over the batch. With ``match_pixels`` below the
+            pixels of the grid, the plain mean over pixels drawn in proportion to the weights
+            estimates it; otherwise every pixel enters with its weight.
         """
         if stride < 1:
             raise ValueError(f"stride must be >= 1, got {stride}")
@@ -921,7 +957,11 @@ class UnFlowLoss(nn.Module):
             src = src.view(b, dims, n, k).permute(0, 2, 3, 1)  # [B, n, K, D]
             cost = self._pixel_cost(tgt[:, :, None], src, c)  # [B, n, K]
         p = probs.flatten(2).gather(2, pixels[:, None].expand(-1, k, -1)).transpose(1, 2)  # [B, n, K]
-        return (p * cost).sum(-1).mean()
+        expected = (p * cost).sum(-1)  # [B, n]
+        if n == h * w and weights is not None:  # every pixel (in order): the weighted mean itself
+            pixel_weights = weights.flatten(1)  # [B, HW], >= 1
+            return ((expected * pixel_weights).sum(1) / pixel_weights.sum(1)).mean()
+        return expected.mean()
 
     def _direction(
         self, target: torch.Tensor, source: torch.Tensor, flow: torch.Tensor, mask: torch.Tensor | None

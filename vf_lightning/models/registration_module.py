@@ -114,8 +114,11 @@ def rotate_about_centres(images: torch.Tensor, degrees: torch.Tensor, centres: t
 def load_registration_network(checkpoint_path: str | Path, map_location: str | torch.device = "cpu") -> RegistrationNetwork:
     """Rebuild the trained :class:`RegistrationNetwork` from a :class:`RegistrationModule` checkpoint.
 
-    The module stores the network's init args in the checkpoint, so this works without the
-    training config (e.g. in the planner).
+    The module stores the network's init args in the checkpoint (``registration_network_config``,
+    written by every RegistrationModule checkpoint, old ones included), so this works without
+    the training config (e.g. in the planner). ``RegistrationModule.load_from_checkpoint``
+    rebuilds the whole module (network and loss) from checkpoints that also hold them in their
+    hyper-parameters; older ones lack those and only load here.
 
     Args:
         checkpoint_path: a ``.ckpt`` written by Lightning while training a RegistrationModule.
@@ -205,6 +208,15 @@ class RegistrationModule(LightningModule):
         self.save_hyperparameters(ignore=["network", "loss"])
         self.network = network if network is not None else RegistrationNetwork()
         self.loss = loss if loss is not None else UnFlowLoss()
+        # The network and the loss are saved as their YAML configs (class_path + init_args),
+        # never pickled, as VideoPredictionModule's net: load_from_checkpoint (weights_only)
+        # rebuilds them through LightningCLI's instantiator instead of the defaults.
+        for key, part in (("network", self.network), ("loss", self.loss)):
+            self.hparams[key] = {
+                "class_path": f"{type(part).__module__}.{type(part).__qualname__}",
+                "init_args": dict(getattr(part, "config", {})),
+            }
+        self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
         if self.loss.match_weight > 0 and self.network.head != "correlation":
             raise ValueError(
                 f"loss.match_weight={self.loss.match_weight} needs network.head='correlation' (the "

@@ -266,7 +266,11 @@ class VideoPredictionModule(LightningModule):
             checkpoint without action maps) start at zero, so the network computes what the
             checkpoint did until training uses them (:func:`load_network_weights`). Loaded in
             ``setup("fit")``, so ``fit --ckpt_path`` resumes over it and loading this module
-            from its own checkpoint never reads it. ``None``: random initialisation.
+            from its own checkpoint never reads it: a fine-tune's checkpoint loads, and resumes,
+            where its parent file is gone. A new fit whose file is missing fails when fitting
+            starts, before the first step (Lightning restores a resumed checkpoint only after
+            ``setup``, so only then is it known that none replaces the network). ``None``:
+            random initialisation.
     """
 
     def __init__(
@@ -310,6 +314,10 @@ class VideoPredictionModule(LightningModule):
                 f"track_weight={track_weight}, gripper_track_weight={gripper_track_weight}"
             )
         ground_truth_probability(0, schedule_sampling_k, schedule_sampling_floor)  # validates both
+        if not (math.isfinite(lr) and lr > 0):
+            raise ValueError(f"lr must be a finite number > 0; got lr={lr}")
+        if not (math.isfinite(end_lr) and end_lr >= 0):
+            raise ValueError(f"end_lr must be a finite number >= 0 (the learning rate after lr_decay_steps); got end_lr={end_lr}")
         # The network is saved as its YAML config (class_path + init_args), never pickled, and
         # rebuilt by LightningCLI's instantiator: checkpoints load with weights_only=True,
         # whether they were written by ``python -m vf_lightning fit`` or a plain Trainer.
@@ -320,9 +328,10 @@ class VideoPredictionModule(LightningModule):
         }
         self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
         self.net = net
+        # Not checked here: __init__ also runs in load_from_checkpoint, where the parent of a
+        # fine-tune need not exist (its weights are in the checkpoint); see setup().
         self.init_checkpoint = init_checkpoint
-        if init_checkpoint and not os.path.isfile(init_checkpoint):
-            raise FileNotFoundError(f"init_checkpoint {init_checkpoint!r} is not a file")
+        self._missing_init_checkpoint: str | None = None
         self.loss_name = loss
         self.tv_weight = tv_weight
         self.state_weight = state_weight
@@ -346,9 +355,48 @@ class VideoPredictionModule(LightningModule):
         self._comparison: list[SNAPredictor] = []  # a list: not a submodule, not in checkpoints
 
     def setup(self, stage: str) -> None:
+        """Check the files a fit or validation reads and start a fit from ``init_checkpoint``."""
+        if stage in ("fit", "validate") and self.comparison_checkpoint:
+            if not os.path.isfile(os.fspath(self.comparison_checkpoint)):
+                raise FileNotFoundError(
+                    f"comparison_checkpoint {self.comparison_checkpoint!r} is not a file (expected a trained "
+                    f"predictor's .ckpt, evaluated in every validation as val/{self.comparison_name})"
+                )
+        self._missing_init_checkpoint = None
         if stage == "fit" and self.init_checkpoint:
-            widened = load_network_weights(self.net, self.init_checkpoint)
-            rank_zero_info(f"init_checkpoint: network from {self.init_checkpoint}; zero-initialised new inputs of {widened}")
+            if os.path.isfile(os.fspath(self.init_checkpoint)):
+                widened = load_network_weights(self.net, self.init_checkpoint)
+                rank_zero_info(f"init_checkpoint: network from {self.init_checkpoint}; zero-initialised new inputs of {widened}")
+            else:
+                # A resumed fit (``--ckpt_path``) replaces the network by its checkpoint's, which
+                # Lightning restores after setup (trainer.ckpt_path is not set yet here): the
+                # parent is not needed then. on_load_checkpoint clears this, _check_init_checkpoint raises.
+                self._missing_init_checkpoint = os.fspath(self.init_checkpoint)
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self._missing_init_checkpoint is not None:
+            rank_zero_info(
+                f"init_checkpoint {self._missing_init_checkpoint!r} is missing and not needed: "
+                "resuming, the network comes from the resumed checkpoint"
+            )
+        self._missing_init_checkpoint = None
+
+    def on_fit_start(self) -> None:
+        # strategies that restore after setup (DeepSpeed, FSDP) do so after this hook
+        if not self.trainer.strategy.restore_checkpoint_after_setup:
+            self._check_init_checkpoint()
+
+    def on_train_start(self) -> None:
+        self._check_init_checkpoint()
+
+    def _check_init_checkpoint(self) -> None:
+        """Raise if a fit that does not resume found no ``init_checkpoint`` file in setup."""
+        if self._missing_init_checkpoint is not None:
+            raise FileNotFoundError(
+                f"init_checkpoint {self._missing_init_checkpoint!r} is not a file: a new fit starts its network "
+                "from it (expected a VideoPredictionModule .ckpt or a state dict of the network; only "
+                "`fit --ckpt_path` resuming this fit's own checkpoint runs without it)"
+            )
 
     # ------------------------------------------------------------------ helpers
     def _unpack(
@@ -481,6 +529,13 @@ class VideoPredictionModule(LightningModule):
             losses["tv"] = tv
             total = total + self.tv_weight * tv
         if self.state_weight and out.states is not None and states is not None:
+            if states.shape[1] != images.shape[1]:
+                raise ValueError(
+                    f"the state loss (state_weight={self.state_weight}) needs states [B, T, S] for all "
+                    f"T={images.shape[1]} frames of images {tuple(images.shape)}; got states {tuple(states.shape)}, "
+                    f"whose states[:, 1:] {tuple(states[:, 1:].shape)} do not match the predicted states "
+                    f"{tuple(out.states.shape)}"
+                )
             state_loss = F.mse_loss(out.states.float(), states[:, 1:].float())
             losses["state"] = state_loss
             total = total + self.state_weight * state_loss
