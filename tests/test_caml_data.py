@@ -184,3 +184,50 @@ def test_a_file_written_before_far_images_existed_still_loads(rendered, tmp_path
         del spec["far_per_pair"], spec["far_distance_range"]
         f.attrs["spec"] = json.dumps(spec)
     assert load_relative_dataset(old, SPEC).images.shape[0] == SPEC.num_pairs * 8 * SPEC.images_per_direction
+
+
+def test_a_file_whose_spec_lacks_object_scale_is_refused_naming_it(rendered, tmp_path):
+    """Files rendered before object_scale / object_two_tone / min_gap were recorded read as the
+    scene of then (1.0, flat colours, no footprint check) and are refused against today's spec."""
+    old = tmp_path / "old.h5"
+    old.write_bytes(rendered.read_bytes())
+    with h5py.File(old, "a") as f:
+        spec = json.loads(f.attrs["spec"])
+        del spec["object_scale"], spec["object_two_tone"], spec["min_gap"]
+        f.attrs["spec"] = json.dumps(spec)
+    with pytest.raises(ValueError, match=r"min_gap: stored=0.0 wanted=0.01; object_scale: stored=1.0 wanted=1.5; object_two_tone: stored=False wanted=True"):
+        load_relative_dataset(old, SPEC)
+    assert SPEC.object_scale == 1.5 and SPEC.object_two_tone is True  # the env's defaults
+    with pytest.raises(ValueError, match=r"object_scale must be in \[0.25, 3.0\], got 5.0"):
+        RelativeSpec(object_scale=5.0).validate()
+
+
+def test_the_rendering_env_has_the_specs_block_scale_and_colours():
+    from dataclasses import replace
+
+    from vf_lightning.data.relative import _env_for
+
+    env = _env_for(replace(SPEC, object_scale=1.0, object_two_tone=False))
+    try:
+        assert env.config.object_scale == 1.0 and env.config.object_two_tone is False
+    finally:
+        env.close()
+    dm = RelativeTasksDataModule(data_dir="unused", object_scale=2.0, object_two_tone=False)
+    assert dm.specs["train"].object_scale == 2.0 and dm.specs["val"].object_two_tone is False
+
+
+def test_rendered_pairs_never_intersect(rendered):
+    from vf_lightning.data.relative import _env_for
+    from vf_lightning.envs.objects import lblock_footprint_gap
+
+    with h5py.File(rendered) as f:
+        xy, yaw, pair = f["object_xy"][()], f["object_yaw"][()], f["pair"][()]
+    env = _env_for(SPEC)
+    try:
+        for p in range(SPEC.num_pairs):
+            env.reset(seed=SPEC.seed * 100_003 + p)  # the pair's blocks
+            a, b = env.task.scene.blocks
+            for i in np.flatnonzero(pair == p):
+                assert lblock_footprint_gap(a, xy[i, 0], float(yaw[i, 0]), b, xy[i, 1], float(yaw[i, 1])) >= SPEC.min_gap - 1e-6
+    finally:
+        env.close()

@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from vf_lightning.data import store
-from vf_lightning.data.collect import CollectionConfig, collect, main, trajectory_seeds
+from vf_lightning.data.collect import (
+    DEFAULT_SAMPLER,
+    CollectionConfig,
+    collect,
+    main,
+    trajectory_seeds,
+)
 from vf_lightning.data.datamodule import PlayDataModule
 from vf_lightning.data.store import ManifestMismatchError
 from vf_lightning.envs.config import TabletopConfig
@@ -178,3 +184,81 @@ def test_datamodule_collects_when_path_is_missing(tmp_path, caplog):
     assert batch["images"].shape == (2, 5, 2, 3, 32, 32)
     assert batch["actions"].shape == (2, 4, 5) and batch["states"].shape == (2, 5, 5)
     dm.teardown()
+
+
+def test_a_time_limit_shorter_than_a_trajectory_is_refused(tmp_path):
+    """dm_control ends the episode at time_limit and resets the scene on the next step,
+    ignoring its action: validate refuses such a collection, and collect_trajectory stops."""
+    from vf_lightning.data.collect import collect_trajectory, make_env
+    from vf_lightning.registry import build
+
+    short = TabletopConfig(image_height=16, image_width=16, num_objects=1, cameras=("front",), time_limit=0.1)
+    config = CollectionConfig(env=short, trajectory_length=6, num_trajectories=1, trajectories_per_shard=1)
+    with pytest.raises(ValueError, match=r"env.time_limit=0.1 s is shorter than a trajectory: trajectory_length=6 frames .* = 0.25 s; set env.time_limit >= 0.25 or inf"):
+        config.validate()
+    with pytest.raises(ValueError, match="env.time_limit=0.1"):
+        collect(config, tmp_path / "short", progress=False)
+    assert not (tmp_path / "short" / "manifest.json").exists()
+    CollectionConfig(env=TabletopConfig(time_limit=0.25), trajectory_length=6).validate()  # exactly long enough
+    env = make_env(short)
+    try:
+        with pytest.raises(RuntimeError, match=r"ended the episode at frame 2 of trajectory 0, before its last frame 5 .*time_limit=0.1"):
+            collect_trajectory(env, build("samplers", dict(DEFAULT_SAMPLER)), 6, 0, 0)
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        ({"compression_level": 42}, r"compression_level must be in 0..9 for compression='gzip' .*got 42"),
+        ({"compression_level": -1}, r"compression_level must be in 0..9 for compression='gzip' .*got -1"),
+        ({"seed": -3}, r"seed must be an integer >= 0 .*got -3"),
+    ],
+)
+def test_bad_compression_level_and_seed_are_refused_before_the_manifest_is_written(tmp_path, overrides, message):
+    with pytest.raises(ValueError, match=message):
+        collect(tiny_config(**overrides), tmp_path, progress=False)
+    assert not (tmp_path / "manifest.json").exists()
+    CollectionConfig(compression="lzf", compression_level=42).validate()  # lzf has no level (the writer ignores it)
+
+
+def test_a_manifest_without_shards_or_shard_files_is_replaced_by_a_new_spec(tmp_path):
+    """A run that failed before writing data leaves a manifest listing no shards: a rerun with
+    another spec replaces it. One with a shard (or a shard's temporary file) is still refused."""
+    failed = tiny_config(compression_level=5, num_trajectories=2)
+    store.update_manifest(tmp_path, failed.spec())  # what a run that failed after this step left
+    manifest = collect(tiny_config(num_trajectories=2), tmp_path, progress=False)
+    assert manifest["spec"]["compression_level"] == 4 and manifest["counts"]["complete"]
+    store.verify_dataset(tmp_path)
+    with pytest.raises(ManifestMismatchError, match="compression_level: 4 != 5"):
+        collect(failed, tmp_path, progress=False)  # this one holds data
+    busy = tmp_path / "busy"
+    store.update_manifest(busy, failed.spec())
+    (busy / ".shard-00000.h5.tmp-4242").write_bytes(b"another run's shard in progress")
+    with pytest.raises(ManifestMismatchError, match="compression_level: 5 != 4"):
+        collect(tiny_config(num_trajectories=2), busy, progress=False)
+
+
+def test_stored_actions_are_the_executed_ones_when_the_sampler_is_wider_than_the_env(tmp_path):
+    """A Gaussian sampler with std 0.2 and bounds +-0.3 in an env taking |dx|, |dy| <= 0.05:
+    the stored actions are the clipped ones the env executed, so replaying them reproduces
+    the stored states."""
+    from vf_lightning.data.collect import make_env
+
+    env_config = TabletopConfig(image_height=16, image_width=16, num_objects=1, cameras=("front",))
+    wide = {"name": "gaussian", "std": [0.2, 0.2], "action_repeat": 1, "low": [-0.3, -0.3], "high": [0.3, 0.3]}
+    config = CollectionConfig(env=env_config, sampler=wide, num_trajectories=2, trajectory_length=8, trajectories_per_shard=2)
+    collect(config, tmp_path, progress=False)
+    data = read_all(tmp_path)
+    actions = np.concatenate([t["actions"] for t in data.values()])
+    assert np.abs(actions).max() <= np.float32(0.05)
+    assert (np.abs(actions) == np.float32(0.05)).mean() > 0.5  # most draws were clipped
+    env = make_env(env_config)
+    try:
+        for index, traj in enumerate(data.values()):
+            env.reset(seed=trajectory_seeds(0, index)[0])
+            states = [env.step(a).observation["state"] for a in traj["actions"]]
+            np.testing.assert_array_equal(np.stack(states), traj["states"][1:])
+    finally:
+        env.close()

@@ -2,6 +2,8 @@
 
 import json
 import os
+import subprocess
+import sys
 
 import h5py
 import numpy as np
@@ -200,9 +202,50 @@ def test_subset_refuses_bad_requests_and_keeps_what_is_there(tmp_path):
         store.subset_dataset(src, dst, 2)
     assert (dst / "manifest.json").read_bytes() == before
     assert [p.name for p in store.list_shards(dst)] == ["shard-00000.h5"]
-    # a damaged source shard is caught by its checksum, and its copy is not published
+    # a damaged source shard is caught by its checksum, and nothing of the subset is published:
+    # no shard 0 without a manifest, no staging directory, so the same call can be repeated
     with open(src / "shard-00001.h5", "ab") as fh:
         fh.write(b"garbage")
+    leftovers = set(tmp_path.iterdir())
     with pytest.raises(CorruptShardError, match="shard-00001.h5: the copy has sha256"):
         store.subset_dataset(src, tmp_path / "sub2", 2)
-    assert [p.name for p in (tmp_path / "sub2").iterdir()] == ["shard-00000.h5"]
+    assert not (tmp_path / "sub2").exists() and set(tmp_path.iterdir()) == leftovers
+    (tmp_path / "sub3").mkdir()  # an empty destination that exists
+    with pytest.raises(CorruptShardError):
+        store.subset_dataset(src, tmp_path / "sub3", 2)
+    assert list((tmp_path / "sub3").iterdir()) == []
+    for name in ("sub2", "sub3"):  # the undamaged first shard alone still subsets
+        assert store.subset_dataset(src, tmp_path / name, 1)["counts"]["complete"]
+        store.verify_dataset(tmp_path / name)
+
+
+def test_subset_into_a_directory_holding_other_files(tmp_path):
+    src, dst = tmp_path / "full", tmp_path / "sub"
+    write_dataset(src, num_trajectories=4, per_shard=2)
+    dst.mkdir()
+    (dst / "README").write_text("not a data set")
+    store.subset_dataset(src, dst, 2)
+    assert sorted(p.name for p in store.list_shards(dst)) == ["shard-00000.h5", "shard-00001.h5"]
+    assert (dst / "README").read_text() == "not a data set"
+    store.verify_dataset(dst)
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_an_empty_manifest_is_replaced_only_where_no_shard_data_exists(tmp_path):
+    store.update_manifest(tmp_path, SPEC)
+    other = dict(SPEC, seed=1)
+    with pytest.raises(ManifestMismatchError, match="seed: 0 != 1"):
+        store.update_manifest(tmp_path, other)  # the default: refuse
+    assert store.update_manifest(tmp_path, other, replace_unused=True)["spec"]["seed"] == 1
+    # another process holds a shard's lock (it is writing that shard): not replaced
+    with store.lock_shards(tmp_path, ["shard-00000.h5"]):
+        code = (
+            "import sys; from vf_lightning.data import store\n"
+            f"try: store.update_manifest({str(tmp_path)!r}, {SPEC!r}, replace_unused=True)\n"
+            "except store.ManifestMismatchError as e: print('refused', e)"
+        )
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert "refused" in out.stdout and "seed: 1 != 0" in out.stdout, out.stderr
+    write_dataset(tmp_path / "full", num_trajectories=2, per_shard=2)
+    with pytest.raises(ManifestMismatchError, match="seed: 0 != 1"):
+        store.update_manifest(tmp_path / "full", other, replace_unused=True)

@@ -554,6 +554,121 @@ def test_near_object_start_puts_the_gripper_in_the_gap_band():
     assert np.median(nearest_far) > gap[1], nearest_far
 
 
+@pytest.mark.parametrize(
+    "field, value, expected",
+    [
+        ("object_density", 0.0, "object_density=0.0 must be a positive finite number"),
+        ("object_density", -400.0, "object_density=-400.0 must be a positive finite number"),
+        ("cloth_spacing", 0.0, "cloth_spacing=0.0 must be a positive finite number"),
+        ("yaw_range", 0.0, "yaw_range=0.0 must be a positive finite number"),
+        ("yaw_range", float("nan"), "yaw_range=nan must be a positive finite number"),
+        ("object_margin", -0.01, "object_margin=-0.01 must be >= 0"),
+        ("arena_width", 0.0, "arena_width=0.0 must be a positive finite number"),
+        ("time_limit", 0.0, r"time_limit=0.0 must be > 0 seconds \(inf: no limit\)"),
+        ("time_limit", -1.0, r"time_limit=-1.0 must be > 0 seconds"),
+    ],
+)
+def test_config_rejects_non_positive_physical_values(field, value, expected):
+    with pytest.raises(ValueError, match=expected):
+        TabletopConfig(**{field: value}).validate()
+
+
+def test_config_accepts_the_limits_of_those_values():
+    TabletopConfig(object_margin=0.0, arena_width=0.3, time_limit=float("inf")).validate()
+    TabletopConfig(time_limit=1.45).validate()
+
+
+@render
+@needs_gl
+def test_sim_state_restores_the_episode_step_count():
+    """With a finite time_limit, a restored snapshot has its own remaining episode time."""
+    env = make_env(num_objects=1, cameras=("front",), image_height=16, image_width=16, time_limit=0.15, seed=0)
+    env.reset()  # 0.15 s = 3 control steps of 0.05 s
+    zero = np.zeros(2)
+    assert env.step(zero).mid()
+    saved = env.get_sim_state()  # after one step
+    assert saved.step_count == 1 and saved.copy().step_count == 1
+    assert env.step(zero).mid() and env.step(zero).last()
+    env.set_sim_state(saved)
+    assert env.step(zero).mid()  # step 2 of 3, not a fourth step past the limit
+    assert env.step(zero).last()
+    env.close()
+
+
+def test_lblock_footprint_gap_matches_a_dense_outline_sampling():
+    from vf_lightning.envs.objects import (
+        LBlock,
+        _box_corners,
+        lblock_boxes,
+        lblock_footprint_gap,
+        lblock_outline_distance,
+    )
+
+    def outline_distances(block, centre, yaw, points):  # lblock_outline_distance for [n, 2] points
+        c, s = np.cos(yaw), np.sin(yaw)
+        d = points - centre
+        local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+        size_a, pos_a, size_b, pos_b = lblock_boxes(block)
+        return np.min(
+            [np.linalg.norm(np.maximum(np.abs(local - pos[:2]) - size[:2], 0.0), axis=1) for size, pos in ((size_a, pos_a), (size_b, pos_b))],
+            axis=0,
+        )
+
+
+    a = LBlock(long_length=0.12, short_length=0.06, width=0.04, height=0.03, rgba=np.ones(4))
+    b = LBlock(long_length=0.09, short_length=0.05, width=0.03, height=0.03, rgba=np.ones(4))
+    # side by side along y, yaw 0: the long arms' edges are 0.1 - 0.02 - 0.015 = 0.065 apart,
+    # but a's short arm reaches up to y = 0.02 + 0.06 = 0.08 at x in [0.04, 0.08]: b's long arm
+    # spans x in [-0.03, 0.06], so the gap is 0.1 - 0.015 - 0.08 = 0.005
+    assert lblock_footprint_gap(a, np.zeros(2), 0.0, b, np.array([0.0, 0.1]), 0.0) == pytest.approx(0.005, abs=1e-12)
+    # two long arms crossing at right angles, no corner inside the other: they intersect
+    assert lblock_footprint_gap(a, np.zeros(2), 0.0, b, np.array([0.02, -0.02]), np.pi / 2) == 0.0
+    rng = np.random.RandomState(0)
+    t = np.linspace(0.0, 1.0, 400, endpoint=False)[:, None]
+    overlaps = 0
+    for _ in range(60):
+        cb, ya, yb = rng.uniform(-0.2, 0.2, 2), rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi)
+        gap = lblock_footprint_gap(a, np.zeros(2), ya, b, cb, yb)
+        outline = np.concatenate(
+            [p[k] + t * (p[(k + 1) % 4] - p[k]) for p in _box_corners(a, np.zeros(2), ya) for k in range(4)]
+        )
+        # (b is never inside a's outline here: b's long arm is longer than a's width)
+        sampled = outline_distances(b, cb, yb, outline).min()
+        assert gap == pytest.approx(sampled, abs=2e-4), (cb, ya, yb)
+        overlaps += gap == 0.0
+    assert 5 < overlaps < 55  # both cases were tested
+    probe = np.array([[0.3, 0.0]])
+    assert outline_distances(a, np.zeros(2), 0.7, probe)[0] == pytest.approx(lblock_outline_distance(a, np.zeros(2), 0.7, probe[0]))
+
+
+@render
+@needs_gl
+def test_arrangements_and_relative_goals_keep_the_blocks_apart():
+    """At the default object_scale 1.5 a pair 0.12 m apart often intersects: over 50 seeds,
+    neither place_arrangement (data/relative's range and the examples') nor a relative task's
+    goal pose puts A inside B."""
+    from vf_lightning.envs import tasks
+    from vf_lightning.envs.arrangements import DEFAULT_MIN_GAP, place_arrangement
+    from vf_lightning.envs.objects import lblock_footprint_gap
+
+    env = make_env(num_objects=2, cameras=("front",), image_height=16, image_width=16, seed=0)
+    blocks = lambda: env.task.scene.blocks  # noqa: E731
+    for seed in range(50):
+        spec = tasks.make_task("relative", env, seed=seed, num_goal_examples=1)
+        gt = env.ground_truth()
+        a, b = blocks()
+        goal, anchor = spec.goal_positions[0, :2], gt.object_positions[1, :2]
+        assert lblock_footprint_gap(a, goal, float(gt.object_yaws[0]), b, anchor, float(gt.object_yaws[1])) >= DEFAULT_MIN_GAP - 1e-12
+        assert tasks.direction_sector(goal - anchor) == spec.direction
+        assert 0.12 - 1e-9 <= spec.info["goal_distance"] <= 0.18 + 1e-9
+        rng = np.random.RandomState(seed)
+        for distance_range in ((0.12, 0.2), (0.1, 0.18)):
+            rec = place_arrangement(env, seed % 8, rng, distance_range=distance_range)
+            (xa, xb), (ya, yb) = rec["object_xy"], rec["object_yaw"]
+            assert lblock_footprint_gap(a, xa, float(ya), b, xb, float(yb)) >= DEFAULT_MIN_GAP - 1e-6
+    env.close()
+
+
 def test_near_object_options_reject_bad_values():
     with pytest.raises(ValueError, match="near_object_start=1.5"):
         TabletopConfig(near_object_start=1.5).validate()

@@ -80,9 +80,10 @@ class CollectionConfig:
         num_trajectories: trajectories in the whole collection (all shards).
         trajectory_length: frames per trajectory, ``T`` (orig: 30); ``T - 1`` actions.
         trajectories_per_shard: trajectories per HDF5 shard file.
-        seed: root seed of the collection (see the module docstring for the derivation).
+        seed: root seed of the collection, an integer >= 0 (see the module docstring for the
+            derivation).
         compression: HDF5 compression filter of the stored arrays.
-        compression_level: gzip level 0-9.
+        compression_level: gzip level 0-9 (recorded but unused with ``lzf`` and ``none``).
         workers: parallel worker processes (each with its own environment).
     """
 
@@ -108,9 +109,31 @@ class CollectionConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers!r}")
         if self.compression not in ("gzip", "lzf", "none"):
             raise ValueError(f"compression must be 'gzip', 'lzf' or 'none', got {self.compression!r}")
+        # Checked here, before manifest.json is written, not first in ShardWriter.
+        if not _is_int(self.compression_level):
+            raise ValueError(f"compression_level must be an integer, got {self.compression_level!r}")
+        if self.compression == "gzip" and not 0 <= self.compression_level <= 9:
+            raise ValueError(
+                f"compression_level must be in 0..9 for compression='gzip' (HDF5's gzip levels), "
+                f"got {self.compression_level!r}"
+            )
+        if not _is_int(self.seed) or self.seed < 0:
+            raise ValueError(
+                f"seed must be an integer >= 0 (numpy.random.SeedSequence entropy), got {self.seed!r}"
+            )
         if not isinstance(self.sampler, dict | str):
             raise ValueError(f"sampler must be a mapping {{'name': ..., **init_args}}, got {self.sampler!r}")
         self.env.validate()
+        # dm_control ends the episode once time_limit is reached and resets the scene on the
+        # next step, ignoring its action: every trajectory must fit in one episode.
+        needed = (self.trajectory_length - 1) * self.env.control_timestep
+        if math.isfinite(self.env.time_limit) and self.env.time_limit < needed * (1 - 1e-6):
+            raise ValueError(
+                f"env.time_limit={self.env.time_limit} s is shorter than a trajectory: "
+                f"trajectory_length={self.trajectory_length} frames take (trajectory_length - 1) x "
+                f"control_timestep = {self.trajectory_length - 1} x {self.env.control_timestep:g} s = "
+                f"{needed:g} s; set env.time_limit >= {needed:g} or inf"
+            )
 
     @property
     def num_shards_total(self) -> int:
@@ -138,6 +161,10 @@ class CollectionConfig:
             "compression": self.compression,
             "compression_level": int(self.compression_level),
         }
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
 
 
 def _json_value(value: Any) -> Any:
@@ -176,8 +203,21 @@ def _ground_truth(env) -> dict[str, np.ndarray]:
     return env.ground_truth().as_dict()
 
 
+def _executed_action(env, action: np.ndarray) -> np.ndarray:
+    """The action ``env`` executes for ``action`` (clipped to its bounds), float32 as stored.
+
+    Equal to ``action`` bit for bit whenever the sampler's bounds lie within the env's (a
+    float32 sampler value at the bound maps back to itself), so data of such samplers is
+    unchanged; a wider sampler's actions are stored as executed, not as drawn.
+    """
+    return np.asarray(env.task.check_action(action), dtype=np.float32)
+
+
 def collect_trajectory(env, sampler, length: int, index: int, seed: int) -> Trajectory:
     """Run ``sampler`` in ``env`` for ``length`` frames (``length - 1`` actions).
+
+    The stored actions are the executed ones: the sampler's, clipped to the environment's
+    action bounds (``TabletopTask.check_action``).
 
     Args:
         env: tabletop environment.
@@ -190,6 +230,11 @@ def collect_trajectory(env, sampler, length: int, index: int, seed: int) -> Traj
     Returns:
         The trajectory: images ``[T, V, H, W, 3]`` uint8, actions ``[T-1, A]``, states
         ``[T, S]``, and ground truth stacked over the ``T`` frames.
+
+    Raises:
+        RuntimeError: the environment ended the episode before the last frame (its next
+            step would reset the scene and ignore the action); the message names the frame
+            and ``time_limit``.
     """
     env_seed, sampler_seed = trajectory_seeds(seed, index)
     timestep = _reset(env, env_seed)
@@ -204,8 +249,16 @@ def collect_trajectory(env, sampler, length: int, index: int, seed: int) -> Traj
             break
         sampler.observe(truth[-1])
         action = np.asarray(sampler.act(state), dtype=np.float32)
-        actions.append(action)
+        actions.append(_executed_action(env, action))
         timestep = env.step(action)
+        if (timestep.last() and t + 1 < length - 1) or timestep.first():
+            time_limit = getattr(getattr(env, "config", None), "time_limit", None)
+            raise RuntimeError(
+                f"the environment ended the episode at frame {t + 1} of trajectory {index}, "
+                f"before its last frame {length - 1} (trajectory_length={length}, "
+                f"env.time_limit={time_limit} s); the next step would reset the scene. Raise "
+                "env.time_limit (inf: no limit)"
+            )
     ground_truth = {key: np.stack([g[key] for g in truth]) for key in truth[0]}
     return Trajectory(
         images=np.stack(images),
@@ -339,7 +392,9 @@ def collect(
     sampler = _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
     output_dir = Path(output_dir)
     spec = config.spec()
-    manifest = update_manifest(output_dir, spec)
+    # A manifest that lists no shards, with no shard files beside it (an earlier run that failed
+    # before writing any), is replaced by this spec instead of refusing it.
+    manifest = update_manifest(output_dir, spec, replace_unused=True)
     mine = [s for s in range(config.num_shards_total) if s % num_shards == shard_index]
     mine_names = {shard_name(s): s for s in mine}
     pending = [name for name in mine_names if name not in manifest["shards"]]

@@ -50,7 +50,7 @@ import torch
 from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset
 
-from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
+from vf_lightning.envs.arrangements import DEFAULT_MIN_GAP, DIRECTIONS, place_arrangement
 
 __all__ = [
     "DIRECTIONS",
@@ -102,6 +102,14 @@ class RelativeSpec:
             benchmark's success needs 0.05-0.2 m, and its tasks start up to 0.45 m apart).
             Rendered after the pair's direction images, so 0 reproduces older files.
         far_distance_range: (min, max) distance of those images (m).
+        object_scale: the environment's ``object_scale`` (block arm lengths and width).
+        object_two_tone: the environment's ``object_two_tone`` (darker short arm).
+        min_gap: smallest distance (m) between the two blocks' footprints; closer
+            configurations are redrawn (:func:`~vf_lightning.envs.arrangements.place_arrangement`).
+
+    A file whose spec lacks one of the last three was rendered before it existed: it reads as
+    :data:`_BEFORE_FIELD`'s value (``object_scale`` 1.0 and flat colours before those settings
+    were recorded, no footprint check), so such a file is refused against today's defaults.
     """
 
     num_pairs: int = 40
@@ -120,6 +128,9 @@ class RelativeSpec:
     version: int = field(default=_FORMAT_VERSION)
     far_per_pair: int = 0
     far_distance_range: tuple[float, float] = (0.25, 0.45)
+    object_scale: float = 1.5
+    object_two_tone: bool = True
+    min_gap: float = DEFAULT_MIN_GAP
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming an impossible setting."""
@@ -155,6 +166,10 @@ class RelativeSpec:
             )
         if self.visible_camera is not None and self.visible_camera not in self.cameras:
             raise ValueError(f"visible_camera={self.visible_camera!r} is not in cameras={list(self.cameras)}")
+        if not 0.25 <= self.object_scale <= 3.0:  # TabletopConfig's range; also refuses NaN
+            raise ValueError(f"object_scale must be in [0.25, 3.0], got {self.object_scale!r}")
+        if not self.min_gap >= 0:
+            raise ValueError(f"min_gap must be >= 0 (m between the footprints), got {self.min_gap!r}")
 
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -163,6 +178,17 @@ class RelativeSpec:
         d["gripper_height_range"] = list(self.gripper_height_range)
         d["far_distance_range"] = list(self.far_distance_range)
         return d
+
+
+#: What a spec setting was before it was recorded (files rendered then do not name it): the
+#: values that reproduce those files.
+_BEFORE_FIELD: dict[str, Any] = {
+    "far_per_pair": 0,
+    "far_distance_range": list(RelativeSpec.far_distance_range),
+    "object_scale": 1.0,
+    "object_two_tone": False,
+    "min_gap": 0.0,
+}
 
 
 def spec_differences(stored: dict[str, Any], wanted: dict[str, Any]) -> list[str]:
@@ -181,6 +207,8 @@ def _env_for(spec: RelativeSpec):
         cameras=tuple(spec.cameras),
         image_height=spec.image_height,
         image_width=spec.image_width,
+        object_scale=spec.object_scale,
+        object_two_tone=spec.object_two_tone,
         action_space="xyz",
         # Poses are written directly; the env's own placement only has to succeed at reset.
         min_spacing=0.08,
@@ -199,6 +227,7 @@ def _place(env, spec, direction: int, rng: np.random.RandomState, with_distracto
         max_distractors=spec.max_distractors,
         with_distractors=with_distractors,
         visible_view=list(spec.cameras).index(spec.visible_camera or spec.cameras[0]),
+        min_gap=spec.min_gap,
     )
 
 
@@ -295,8 +324,8 @@ def load_relative_dataset(path: str | os.PathLike, expected: RelativeSpec | None
                 raise ValueError(f"{path} is incomplete (no 'complete' attribute); delete it to regenerate")
             spec = json.loads(f.attrs["spec"])
             # settings added after a file format's first release, at the values that reproduce it
-            spec.setdefault("far_per_pair", 0)
-            spec.setdefault("far_distance_range", list(RelativeSpec.far_distance_range))
+            for key, value in _BEFORE_FIELD.items():
+                spec.setdefault(key, value)
             data = RelativeImages(
                 images=f["images"][()],
                 pair=f["pair"][()].astype(np.int64),
@@ -453,6 +482,9 @@ class RelativeTasksDataModule(LightningDataModule):
         far_per_pair: images per pair with the blocks far apart, negatives of every task (see
             :class:`RelativeSpec`).
         far_distance_range: (min, max) distance of those images (m).
+        object_scale: the blocks' ``object_scale``; match the environment the classifier
+            will judge (the benchmark's: the default 1.5).
+        object_two_tone: the blocks' ``object_two_tone``, likewise.
     """
 
     def __init__(
@@ -479,6 +511,8 @@ class RelativeTasksDataModule(LightningDataModule):
         generate: bool = True,
         far_per_pair: int = 0,
         far_distance_range: Sequence[float] = (0.25, 0.45),
+        object_scale: float = 1.5,
+        object_two_tone: bool = True,
     ) -> None:
         super().__init__()
         if meta_batch_size < 1:
@@ -511,6 +545,8 @@ class RelativeTasksDataModule(LightningDataModule):
             seed=seed,
             far_per_pair=int(far_per_pair),
             far_distance_range=(float(far_distance_range[0]), float(far_distance_range[1])),
+            object_scale=float(object_scale),
+            object_two_tone=bool(object_two_tone),
         )
         base.validate()
         self.specs = {

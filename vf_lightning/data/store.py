@@ -35,6 +35,7 @@ import contextlib
 import fcntl
 import hashlib
 import json
+import logging
 import os
 import re
 import shutil
@@ -72,6 +73,8 @@ FORMAT = "vf_lightning.play_data"
 FORMAT_VERSION = 1
 MANIFEST_NAME = "manifest.json"
 _SHARD_RE = re.compile(r"^shard-(\d{5,})\.h5$")
+
+log = logging.getLogger(__name__)
 
 
 class CorruptShardError(RuntimeError):
@@ -488,11 +491,26 @@ def spec_differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str
     return _diff(json.loads(json.dumps(old)), json.loads(json.dumps(new)))
 
 
+def _holds_no_shard_data(directory: Path) -> bool:
+    """No published shard, no temporary shard file and no shard lock held by a process."""
+    if list_shards(directory) or any(directory.glob(".shard-*.h5.tmp-*")):
+        return False
+    for lock in directory.glob(".lock-shard-*"):
+        with open(lock, "a+") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return False  # a collection is writing a shard here right now
+            fcntl.flock(fh, fcntl.LOCK_UN)
+    return True
+
+
 def update_manifest(
     directory: str | os.PathLike,
     spec: Mapping[str, Any],
     new_shards: Mapping[str, Mapping[str, Any]] | None = None,
     extra: Mapping[str, Any] | None = None,
+    replace_unused: bool = False,
 ) -> dict[str, Any]:
     """Merge shard entries into ``manifest.json`` under a lock, atomically; return it.
 
@@ -504,17 +522,28 @@ def update_manifest(
         new_shards: ``{shard file name: entry}`` for shards finished by this process; an
             entry has ``trajectories`` (global indices), ``sha256``, ``bytes``, ``seeds``.
         extra: top-level fields to set (``shapes``, ``camera_names``...), first writer wins.
+        replace_unused: a manifest of another specification that lists no shards, in a
+            directory holding no shard files, temporary shard files or busy shard locks (a
+            collection that failed before writing any data), is replaced by a new one for
+            ``spec`` instead of refused: there is no data to mix.
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     with _locked(directory):
-        manifest = load_manifest(directory) or {
+        fresh = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             "spec": json.loads(json.dumps(spec)),
             "shards": {},
         }
+        manifest = load_manifest(directory) or fresh
         diffs = spec_differences(manifest["spec"], spec)
+        if diffs and replace_unused and not manifest["shards"] and _holds_no_shard_data(directory):
+            log.warning(
+                "replacing %s, which lists no shards, by the new specification (%s)",
+                directory / MANIFEST_NAME, "; ".join(diffs),
+            )
+            manifest, diffs = fresh, []
         if diffs:
             raise ManifestMismatchError(
                 f"{directory / MANIFEST_NAME} was collected with a different specification; "
@@ -571,10 +600,13 @@ def subset_dataset(source: str | os.PathLike, destination: str | os.PathLike, nu
 
     For moving a smaller data set to another machine (a device run whose upload is capped,
     ``benchmarks/device/``) or for a quicker experiment. Each copy is checked against the
-    source manifest's sha256 before it is published; the new manifest keeps the source's
-    spec with ``num_trajectories`` and ``num_shards_total`` cut to the subset and
-    ``subset_of`` naming the source, so training on it warns about the spec difference
-    instead of collecting more.
+    source manifest's sha256; the new manifest keeps the source's spec with
+    ``num_trajectories`` and ``num_shards_total`` cut to the subset and ``subset_of`` naming
+    the source, so training on it warns about the spec difference instead of collecting more.
+
+    The subset is built in a temporary sibling directory (``.<destination name>.subset-tmp-<pid>``)
+    and renamed to ``destination`` once complete, so a failure (a bad checksum, a full disk)
+    leaves nothing behind and the same call can be repeated.
 
     Raises:
         FileNotFoundError: ``source`` has no manifest.
@@ -593,19 +625,52 @@ def subset_dataset(source: str | os.PathLike, destination: str | os.PathLike, nu
         raise ValueError(f"num_shards must be in [1, {len(names)}] (the shards of {source}); got {num_shards}")
     if load_manifest(destination) is not None or list_shards(destination):
         raise ValueError(f"{destination} already holds a data set; give an empty or new directory")
-    destination.mkdir(parents=True, exist_ok=True)
     chosen = {name: manifest["shards"][name] for name in names[: int(num_shards)]}
     spec = json.loads(json.dumps(manifest["spec"]))
     spec["num_trajectories"] = sum(len(e["trajectories"]) for e in chosen.values())
     spec["num_shards_total"] = len(chosen)
     spec["subset_of"] = {"path": str(source), "num_shards": len(names)}
-    for name, entry in chosen.items():
-        temp = destination / f".{name}.copy"
-        shutil.copyfile(source / name, temp)
-        digest = sha256_file(temp)
-        if digest != entry.get("sha256"):
-            temp.unlink()
-            raise CorruptShardError(source / name, f"the copy has sha256 {digest}, the manifest lists {entry.get('sha256')}")
-        _publish(temp, destination / name)
     extra = {key: manifest[key] for key in ("shapes", "camera_names", "action_names") if key in manifest}
-    return update_manifest(destination, spec, chosen, extra)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    staging = destination.with_name(f".{destination.name}.subset-tmp-{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)  # a crashed earlier call of this process id
+    staging.mkdir()
+    try:
+        for name, entry in chosen.items():
+            temp = staging / f".{name}.copy"
+            shutil.copyfile(source / name, temp)
+            digest = sha256_file(temp)
+            if digest != entry.get("sha256"):
+                raise CorruptShardError(source / name, f"the copy has sha256 {digest}, the manifest lists {entry.get('sha256')}")
+            _publish(temp, staging / name)
+        result = update_manifest(staging, spec, chosen, extra)
+        _move_into(staging, destination, list(chosen))
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return result
+
+
+def _move_into(staging: Path, destination: Path, shard_names: Sequence[str]) -> None:
+    """Give the finished ``staging`` directory the name ``destination``.
+
+    A missing or empty ``destination`` is replaced by one rename. One that holds other files
+    (no data set: that was checked) gets the shards, then the manifest last; if that fails,
+    the shards moved so far are taken out again.
+    """
+    try:
+        os.rename(staging, destination)  # atomic; replaces an empty directory
+        return
+    except OSError:
+        if not destination.is_dir():
+            raise
+    moved: list[Path] = []
+    try:
+        for name in shard_names:
+            _publish(staging / name, destination / name)
+            moved.append(destination / name)
+        os.replace(staging / MANIFEST_NAME, destination / MANIFEST_NAME)
+    except BaseException:
+        for path in moved:
+            with contextlib.suppress(FileNotFoundError):
+                path.unlink()
+        raise

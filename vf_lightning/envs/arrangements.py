@@ -5,8 +5,10 @@ blocks of a :class:`~vf_lightning.envs.tabletop.TabletopEnv` into its physics: A
 given compass direction of B (the angle jittered, the distance drawn from a range), both at
 random absolute positions and yaws, optional distractor cylinders, and the arm at a random
 pose above the blocks. Nothing is stepped (``qpos`` + ``mj_forward``), so nothing moves, and
-configurations where a block's reference point is out of frame or hidden in the checked
-camera are redrawn.
+configurations where the two blocks' footprints come closer than ``min_gap`` (at the default
+``object_scale`` 1.5 a block reaches up to ~0.15 m from its reference point, so a pair 0.12 m
+apart can sit inside each other) or a block's reference point is out of frame or hidden in the
+checked camera are redrawn.
 
 Two users: the meta-training images of the few-shot goal classifier
 (:mod:`vf_lightning.data.relative`) and the positive examples a ``relative`` benchmark task
@@ -20,7 +22,12 @@ import math
 
 import numpy as np
 
-__all__ = ["DIRECTIONS", "place_arrangement"]
+from vf_lightning.envs.objects import lblock_footprint_gap
+
+__all__ = ["DEFAULT_MIN_GAP", "DIRECTIONS", "place_arrangement"]
+
+#: Default smallest distance (m) between the footprints of A and B in an arrangement.
+DEFAULT_MIN_GAP = 0.01
 
 #: Compass directions of object A relative to object B, counter-clockwise from +x (East).
 DIRECTIONS: tuple[str, ...] = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
@@ -44,6 +51,7 @@ def place_arrangement(
     with_distractors: bool = False,
     visible_view: int = 0,
     max_tries: int = 1000,
+    min_gap: float = DEFAULT_MIN_GAP,
 ) -> dict[str, np.ndarray]:
     """Draw one configuration of blocks 0 (A) and 1 (B) with A in ``direction`` of B; write it.
 
@@ -60,18 +68,24 @@ def place_arrangement(
         with_distractors: place distractor cylinders in this configuration.
         visible_view: camera index in which both blocks' reference points must be visible.
         max_tries: configurations drawn before giving up.
+        min_gap: smallest distance (m) between A's and B's footprints in the table plane
+            (:func:`~vf_lightning.envs.objects.lblock_footprint_gap`); closer configurations
+            are redrawn. 0 = no check (the arrangements drawn before the check existed).
 
     Returns:
         ``object_xy [2, 2]``, ``object_yaw [2]``, ``distractor_xy [max_distractors, 2]`` (NaN
         where absent), ``num_distractors``, ``gripper [5]``, ``object_pixels [2, V, 2]``.
 
     Raises:
-        ValueError: ``direction`` is not in ``0..7`` or the env has fewer than two blocks.
-        RuntimeError: no visible configuration in ``max_tries`` draws (the message names the
-            distance range and the object region).
+        ValueError: ``direction`` is not in ``0..7``, ``min_gap`` is negative, or the env has
+            fewer than two blocks.
+        RuntimeError: no visible, non-intersecting configuration in ``max_tries`` draws (the
+            message names the distance range, ``min_gap`` and the object region).
     """
     if not 0 <= int(direction) < len(DIRECTIONS):
         raise ValueError(f"direction must be an index in 0..{len(DIRECTIONS) - 1}, got {direction!r}")
+    if not min_gap >= 0:
+        raise ValueError(f"min_gap must be >= 0 (m between the footprints), got {min_gap!r}")
     task, physics = env.task, env.physics
     cfg = env.config
     blocks = task.scene.blocks
@@ -91,6 +105,8 @@ def place_arrangement(
         b_xy = rng.uniform(b_lo, b_hi)
         a_xy = b_xy + offset
         yaws = rng.uniform(-np.pi, np.pi, size=2)
+        if min_gap > 0 and lblock_footprint_gap(blocks[0], a_xy, yaws[0], blocks[1], b_xy, yaws[1]) < min_gap:
+            continue  # the blocks would intersect (or touch)
         n_dis = int(rng.randint(1, max_distractors + 1)) if with_distractors else 0
         dis_xy = np.full((max_distractors, 2), np.nan)
         placed = [(a_xy, blocks[0].radius), (b_xy, blocks[1].radius)]
@@ -139,5 +155,5 @@ def place_arrangement(
         }
     raise RuntimeError(
         f"could not place a visible pair in direction {DIRECTIONS[direction]} after {max_tries} tries "
-        f"(distance_range={tuple(distance_range)}, object region x=[{x0}, {x1}], y=[{y0}, {y1}])"
+        f"(distance_range={tuple(distance_range)}, min_gap={min_gap}, object region x=[{x0}, {x1}], y=[{y0}, {y1}])"
     )

@@ -162,7 +162,9 @@ class TabletopConfig:
         object_density: L-block density (kg/m^3).
         arena_width: side of the square arena used to scale goals (m); defaults to the
             workspace's x extent.
-        time_limit: episode length in seconds (``inf``: episodes end when the caller stops).
+        time_limit: episode length in seconds, > 0 (``inf``: episodes end when the caller
+            stops). dm_control resets the scene on the step after the limit, so play data
+            needs ``time_limit >= (trajectory_length - 1) * control_timestep``.
     """
 
     num_objects: int = 1
@@ -318,3 +320,28 @@ class TabletopConfig:
         for name in ("max_delta_xy", "max_delta_z", "max_delta_yaw"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}={getattr(self, name)} must be positive")
+        # Caught here rather than as a MuJoCo compile error that does not name the field
+        # (density, cloth spacing) or as a silently pinned yaw / a wall-less workspace.
+        for name, unit in (
+            ("object_density", "kg/m^3"),
+            ("cloth_spacing", "m"),
+            ("yaw_range", "rad"),
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}={value} must be a positive finite number ({unit})")
+        if not (math.isfinite(self.object_margin) and self.object_margin >= 0):
+            raise ValueError(
+                f"object_margin={self.object_margin} must be >= 0 (m inside the workspace)"
+            )
+        if self.arena_width is not None and not (
+            math.isfinite(self.arena_width) and self.arena_width > 0
+        ):
+            raise ValueError(
+                f"arena_width={self.arena_width} must be a positive finite number (m), or None "
+                "for the workspace's x extent"
+            )
+        if not self.time_limit > 0:  # also refuses NaN; inf = no limit
+            raise ValueError(
+                f"time_limit={self.time_limit} must be > 0 seconds (inf: no limit)"
+            )

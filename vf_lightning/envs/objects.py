@@ -33,6 +33,7 @@ __all__ = [
     "in_heldout_colour_region",
     "lblock_boxes",
     "lblock_inertia",
+    "lblock_footprint_gap",
     "lblock_outline_distance",
     "sample_distractor",
     "sample_lblock",
@@ -146,6 +147,62 @@ def lblock_outline_distance(block: LBlock, centre: np.ndarray, yaw: float, point
         excess = np.maximum(np.abs(local - pos[:2]) - size[:2], 0.0)
         out.append(float(np.linalg.norm(excess)))
     return min(out)
+
+
+def _box_corners(block: LBlock, centre: np.ndarray, yaw: float) -> list[np.ndarray]:
+    """World ``[4, 2]`` corners (in order around the box) of the block's two boxes."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    rot = np.array([[c, -s], [s, c]])
+    size_a, pos_a, size_b, pos_b = lblock_boxes(block)
+    signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+    return [
+        (pos[:2] + signs * size[:2]) @ rot.T + np.asarray(centre, dtype=float)
+        for size, pos in ((size_a, pos_a), (size_b, pos_b))
+    ]
+
+
+def _separated(p: np.ndarray, q: np.ndarray) -> bool:
+    """Separating-axis test of two convex polygons ``[n, 2]`` (corners in order)."""
+    for poly in (p, q):
+        for k in range(len(poly)):
+            edge = poly[(k + 1) % len(poly)] - poly[k]
+            axis = np.array([-edge[1], edge[0]])
+            pp, qq = p @ axis, q @ axis
+            if pp.max() < qq.min() or qq.max() < pp.min():
+                return True
+    return False
+
+
+def _point_to_polygon_edges(x: np.ndarray, poly: np.ndarray) -> float:
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", x - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - x, axis=1)))
+
+
+def _convex_gap(p: np.ndarray, q: np.ndarray) -> float:
+    """Distance between two convex polygons ``[n, 2]`` (corners in order); 0 if they overlap."""
+    if not _separated(p, q):
+        return 0.0
+    # of two separated convex polygons, the closest pair of points includes a corner
+    return min(
+        min(_point_to_polygon_edges(x, q) for x in p),
+        min(_point_to_polygon_edges(x, p) for x in q),
+    )
+
+
+def lblock_footprint_gap(
+    block_a: LBlock, centre_a: np.ndarray, yaw_a: float, block_b: LBlock, centre_b: np.ndarray, yaw_b: float
+) -> float:
+    """Distance (m) in the table plane between two blocks' footprints; 0 when they intersect.
+
+    ``centre_*`` are the blocks' reference points ``[2]`` and ``yaw_*`` their rotations about z.
+    """
+    return min(
+        _convex_gap(p, q)
+        for p in _box_corners(block_a, centre_a, yaw_a)
+        for q in _box_corners(block_b, centre_b, yaw_b)
+    )
 
 
 def lblock_inertia(

@@ -228,13 +228,16 @@ class SimState:
         physics: ``mj_getState(..., mjSTATE_INTEGRATION)``: time, qpos, qvel, activations,
             warm-start accelerations, controls and the interpolation targets (userdata).
         scene: the episode's block and distractor shapes/colours (they live in the model).
+        step_count: control steps taken in the episode so far (``dm_control``'s counter,
+            which ends the episode at ``time_limit``); ``None`` leaves the counter as it is.
     """
 
     physics: np.ndarray
     scene: SceneParams
+    step_count: int | None = None
 
     def copy(self) -> SimState:
-        return SimState(physics=self.physics.copy(), scene=self.scene)
+        return SimState(physics=self.physics.copy(), scene=self.scene, step_count=self.step_count)
 
 
 @dataclass
@@ -848,15 +851,22 @@ class TabletopEnv(control.Environment):
         sig = mujoco.mjtState.mjSTATE_INTEGRATION
         buf = np.empty(mujoco.mj_stateSize(m, sig))
         mujoco.mj_getState(m, d, buf, sig)
-        return SimState(physics=buf, scene=self.task.scene)
+        return SimState(physics=buf, scene=self.task.scene, step_count=int(self._step_count))
 
     def set_sim_state(self, state: SimState) -> None:
-        """Restore a :meth:`get_sim_state` snapshot exactly (same future under same actions)."""
+        """Restore a :meth:`get_sim_state` snapshot exactly (same future under same actions).
+
+        The episode's step counter is restored too, so with a finite ``time_limit`` the episode
+        ends after as many further steps as it would have from the snapshot (rollouts from a
+        restored state do not use up the episode's time).
+        """
         m, d = self.physics.model.ptr, self.physics.data.ptr
         if state.scene is not self.task.scene:
             self.task.apply_scene(self.physics, state.scene)
         mujoco.mj_setState(m, d, state.physics, mujoco.mjtState.mjSTATE_INTEGRATION)
         mujoco.mj_forward(m, d)
+        if state.step_count is not None:
+            self._step_count = int(state.step_count)
         # An episode in progress continues from here (no automatic reset on the next step).
         self._reset_next_step = False
 

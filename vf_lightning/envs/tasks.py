@@ -16,7 +16,9 @@ Families (``make_task(family, env, seed)``):
     within ``threshold``.
 ``relative``
     put object 0 in compass direction ``d`` of object 1 (E, NE, N, NW, W, SW, S, SE; E = +x,
-    N = +y = away from the front camera); the goal pose lies ``relative_distance`` away.
+    N = +y = away from the front camera); the goal pose lies ``relative_distance`` away, or
+    up to ``relative_max_distance`` where object 0 at its goal pose would otherwise touch
+    object 1 (its footprint keeps ``DEFAULT_MIN_GAP`` from object 1's).
     Success: the pair's direction falls in ``d``'s 45 degree sector and the two are 0.05-0.2 m
     apart (paper: "correctly positioned relative to the other").
 ``lift``
@@ -43,8 +45,8 @@ import dm_env
 import numpy as np
 
 from vf_lightning.envs import cameras as cams
-from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
-from vf_lightning.envs.objects import lblock_outline_distance
+from vf_lightning.envs.arrangements import DEFAULT_MIN_GAP, DIRECTIONS, place_arrangement
+from vf_lightning.envs.objects import lblock_footprint_gap, lblock_outline_distance
 from vf_lightning.envs.scripted import CalibratedCameraBaseline, grasp_yaw
 from vf_lightning.envs.tabletop import CLOTH_POINT_NAMES, SimState, TabletopEnv
 
@@ -286,6 +288,7 @@ def make_task(
     cloth_points: str = "edge",
     num_goal_examples: int = 5,
     example_distance_range: tuple[float, float] = (0.1, 0.18),
+    relative_max_distance: float = 0.18,
 ) -> TaskSpec:
     """Reset ``env`` to the scene of ``seed`` and build a task of ``family`` on it.
 
@@ -300,6 +303,10 @@ def make_task(
         threshold: success distance (m); default 0.05 (0.04 for ``cloth_fold``).
         displacement: goal displacement as a fraction of the arena width (push/multiobj/lift).
         relative_distance: distance of the ``relative`` goal pose from the anchor (m).
+        relative_max_distance: ``relative`` only: where object 0 at ``relative_distance``
+            (with its current yaw) would come within ``DEFAULT_MIN_GAP`` of object 1's
+            footprint, the goal moves out in 0.01 m steps up to this distance (m); a direction
+            whose goal still touches object 1 or leaves the object region is not chosen.
         lift_height: range of the ``lift`` goal's reference-point height (m).
         cloth_points: ``cloth_fold`` designations: ``"edge"`` (the folded edge's midpoint to
             the opposite edge's midpoint, P = 1) or ``"corners"`` (its two corners onto the
@@ -365,29 +372,46 @@ def make_task(
     elif family == "relative":
         (x0, y0), (x1, y1) = cfg.object_region
 
-        def goal_for(k: int) -> np.ndarray:
+        yaw0, yaw1 = float(gt.object_yaws[0]), float(gt.object_yaws[1])
+        blocks = task.scene.blocks
+        reach = np.arange(
+            relative_distance, max(relative_distance, relative_max_distance) + 1e-9, 0.01
+        )
+
+        def goal_for(k: int) -> np.ndarray | None:
+            """The nearest goal in direction ``k`` inside the object region whose footprint
+            (object 0 at its current yaw) clears object 1's; ``None`` if there is none."""
             angle = k * np.pi / 4
-            return obj_xy[1] + relative_distance * np.array([np.cos(angle), np.sin(angle)])
+            for dist in reach:
+                goal = obj_xy[1] + dist * np.array([np.cos(angle), np.sin(angle)])
+                if not (x0 <= goal[0] <= x1 and y0 <= goal[1] <= y1):
+                    return None  # farther out stays outside
+                gap = lblock_footprint_gap(blocks[0], goal, yaw0, blocks[1], obj_xy[1], yaw1)
+                if gap >= DEFAULT_MIN_GAP:
+                    return goal
+            return None
 
         # Directions whose goal pose lies inside the object region (an anchor near a side
-        # rules some out); the goal is never clipped, so reaching it satisfies the task.
-        feasible = [
-            k for k in range(8) if x0 <= goal_for(k)[0] <= x1 and y0 <= goal_for(k)[1] <= y1
-        ]
+        # rules some out) and clears object 1; the goal is never clipped, so reaching it
+        # satisfies the task.
+        goals_by_direction = {k: goal_for(k) for k in range(8)}
+        feasible = [k for k, g in goals_by_direction.items() if g is not None]
         if not feasible:
             raise ValueError(
-                f"no direction puts object 0 {relative_distance} m from object 1 at "
-                f"{obj_xy[1].round(3).tolist()} inside the object region; lower relative_distance"
+                f"no direction puts object 0 {relative_distance}-{relative_max_distance} m from "
+                f"object 1 at {obj_xy[1].round(3).tolist()} inside the object region with its "
+                "footprint clear of object 1's; lower relative_distance or raise "
+                "relative_max_distance"
             )
         direction = int(feasible[rng.randint(len(feasible))])
-        goal_xy = goal_for(direction)
+        goal_xy = goals_by_direction[direction]
         goals = np.array(
             [[goal_xy[0], goal_xy[1], gt.object_positions[0, 2]], gt.object_positions[1]]
         )
         designated, moving = [0, 1], [True, False]
         info["pair"] = (0, 1)
         info["direction_name"] = DIRECTIONS[direction]
-        yaw0 = float(gt.object_yaws[0])
+        info["goal_distance"] = float(np.linalg.norm(goal_xy - obj_xy[1]))
 
         def place(e: TabletopEnv) -> None:
             e.task.set_object_pose(e.physics, 0, goals[0], yaw0)
