@@ -297,3 +297,64 @@ def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_m
     # num_gifs counts per family: one rollout of each skill per planning row
     gifs = sorted(p.name for p in (tmp_path / "out" / "gifs").iterdir())
     assert gifs == [f"{row}_{i:04d}.gif" for row in ("simulator_oracle", "visual_mpc") for i in range(3)]
+
+
+def test_resume_and_merge_refuse_results_of_an_overwritten_checkpoint(tmp_path, tiny_checkpoint, capsys):
+    """Each task result records the SHA-256 of the checkpoint its row loaded. A resume after
+    the file was overwritten (``last.ckpt`` after more training) refuses to add tasks of the
+    new model to the old ones; a merge refuses results of two versions; results written
+    before the hash was recorded resume with a warning. The fingerprint does not change."""
+    import shutil
+
+    import torch
+
+    from vf_lightning.checkpoints import sha256
+
+    ckpt = tmp_path / "last.ckpt"
+    shutil.copyfile(tiny_checkpoint, ckpt)
+    out = tmp_path / "out"
+    rows = [{"name": "gt", "tracker": "ground_truth", "cost": {"name": "pixel_distance"}}]
+    config = write_config(tmp_path / "c.yaml", out, rows, ckpt, num_tasks=2, max_steps=1)
+    base = ["--config", str(config), "--num_gifs", "0"]
+    assert main([*base, "--tasks", "0"]) == 0
+    first = out / "tasks" / "gt" / "0000.json"
+    old_sha = sha256(ckpt)
+    assert json.loads(first.read_text())["checkpoints"] == {str(ckpt): old_sha}
+
+    blob = torch.load(ckpt, map_location="cpu", weights_only=False)  # "more training": other weights
+    blob["state_dict"] = {k: v + 0.01 if v.is_floating_point() else v for k, v in blob["state_dict"].items()}
+    torch.save(blob, ckpt)
+    new_sha = sha256(ckpt)
+    assert new_sha != old_sha
+    capsys.readouterr()
+    assert main(base) == 2
+    err = capsys.readouterr().err
+    assert f"{first} was made with checkpoint '{ckpt}' of sha256 {old_sha}, but the file {ckpt} now has sha256 {new_sha}" in err
+    assert not (out / "tasks" / "gt" / "0001.json").exists()
+
+    # a result from before the hash was recorded: accepted, with a warning
+    data = json.loads(first.read_text())
+    del data["checkpoints"]
+    first.write_text(json.dumps(data))
+    assert main(base) == 0
+    log = capsys.readouterr().out
+    assert f"warning: row gt: 1 finished task(s) do not record which checkpoint ['{ckpt}'] they were made with" in log
+    assert "row gt: 1 of 2 tasks already done, 1 to run" in log
+    assert json.loads((out / "tasks" / "gt" / "0001.json").read_text())["checkpoints"] == {str(ckpt): new_sha}
+
+    # merge: a shard made elsewhere with another version of the checkpoint
+    shard = tmp_path / "shard" / "tasks" / "gt"
+    shard.mkdir(parents=True)
+    other = json.loads((out / "tasks" / "gt" / "0001.json").read_text())
+    other["checkpoints"] = {str(ckpt): "f" * 64}
+    (shard / "0001.json").write_text(json.dumps(other))
+    merge = [*base, "--merge", "true", "--output_dir", str(tmp_path / "merged")]
+    assert main([*merge, "--merge_from", str(tmp_path / "shard")]) == 2
+    assert f"{shard / '0001.json'} was made with checkpoint '{ckpt}' of sha256 {'f' * 64}, but the file {ckpt} now has sha256 {new_sha}" in capsys.readouterr().err
+    ckpt.unlink()  # merged on a machine without the checkpoint: the results must agree among themselves
+    assert main([*merge, "--merge_from", str(out), str(tmp_path / "shard")]) == 2
+    err = capsys.readouterr().err
+    assert f"{shard / '0001.json'} was made with checkpoint '{ckpt}' of sha256 {'f' * 64}, but {out / 'tasks' / 'gt' / '0001.json'} has sha256 {new_sha}" in err
+    assert not (tmp_path / "merged").exists()  # a refused merge writes nothing
+    assert main([*merge, "--merge_from", str(out)]) == 0
+    assert json.loads((tmp_path / "merged" / "results.json").read_text())["rows"]["gt"]["num_tasks"] == 2

@@ -95,12 +95,20 @@ def test_bad_jobs_and_failing_workers_are_reported(tmp_path, capsys):
     config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[:1], num_tasks=2)
     assert main(["--config", str(config), "--jobs", "0"]) == 2
     assert "--jobs must be >= 1; got 0" in capsys.readouterr().err
-    # a row that needs a predictor checkpoint that is not configured: each worker fails on it
+    # a row that needs a predictor checkpoint that is not configured: refused before any worker starts
     rows = [*FAST_ROWS[:1], {"name": "learned", "tracker": "ground_truth"}]
     config = write_config(tmp_path / "c2.yaml", out, rows, num_tasks=2)
+    assert main(["--config", str(config), "--jobs", "2"]) == 2
+    captured = capsys.readouterr()
+    assert "error: row 'learned' plans with a trained predictor but no checkpoint is configured" in captured.err
+    assert "workers started" not in captured.out and not (out / "tasks").exists()
+    # a checkpoint file that exists but does not load: each worker fails on it when the row starts
+    broken = tmp_path / "broken.ckpt"
+    broken.write_text("not a checkpoint\n")
+    config = write_config(tmp_path / "c3.yaml", out, rows, checkpoint=broken, num_tasks=2)
     assert main(["--config", str(config), "--jobs", "2"]) == 1
     err = capsys.readouterr().err
-    assert "workers exited with codes {0: 2, 1: 2}" in err and "rerun the same command to resume" in err
+    assert "workers exited with codes {0: 1, 1: 1}" in err and "rerun the same command to resume" in err
     # the rows before the failing one are done and kept; no claim is left behind
     assert sorted(p.name for p in (out / "tasks" / "random").iterdir()) == ["0000.json", "0001.json"]
     assert not list(out.glob("tasks/*/*.claim"))
@@ -147,3 +155,45 @@ def test_the_parent_polls_while_its_workers_run(tmp_path):
     assert codes == [0]
     # several calls while the worker started and ran (it imports torch and dm_control first), one after
     assert len(seen) >= 3 and seen[0] == 0 and seen[-1] == 2
+
+
+def test_sigterm_to_the_parent_stops_every_worker(tmp_path):
+    """``kill PID`` (a scheduler's stop) of a --jobs parent: it terminates its workers before it
+    exits with 143, instead of dying alone and leaving them running."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[1:], num_tasks=6, max_steps=6)
+    proc = subprocess.Popen([sys.executable, "-m", "vf_lightning", "evaluate", "--config", str(config), "--jobs", "2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        line = ""
+        while "workers started" not in line and proc.poll() is None:
+            line = proc.stdout.readline()
+        pids = [int(p) for p in line.split("(pids ")[1].rstrip(")\n").split(", ")]
+        assert len(pids) == 2
+        time.sleep(0.5)
+        os.kill(proc.pid, signal.SIGTERM)  # the parent only, not its process group
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 143, err[-3000:]
+        assert "terminated: the finished tasks are kept" in err
+
+        def alive(pid: int) -> bool:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                return False
+            return True
+
+        deadline = time.time() + 10
+        while any(alive(p) for p in pids) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not any(alive(p) for p in pids), f"workers {pids} still run after their parent was stopped"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # whatever is left of the run (its workers share its group)
+        except ProcessLookupError:
+            pass
+        proc.wait(timeout=30)

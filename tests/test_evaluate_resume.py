@@ -479,3 +479,153 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     mismatch = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{tmp_path / 'other.json'}:both"],
                               capture_output=True, text=True, timeout=120)
     assert mismatch.returncode == 2 and "replay different tasks" in mismatch.stderr
+
+
+def _edited(config, edit):
+    import yaml
+
+    cfg = yaml.safe_load(config.read_text())
+    edit(cfg)
+    config.write_text(yaml.safe_dump(cfg))
+    return config
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda c: c["suite"].update(families=[]), "suite 'push' has no families (suite.families: []); expected at least one"),
+        (lambda c: c["suite"]["families"].append({"name": "push", "num_tasks": -3}),
+         "suite.families[1] ('push'): num_tasks must be a whole number >= 1, got -3"),
+        (lambda c: c["suite"].update(max_steps=0), "suite.max_steps must be a whole number >= 1 (actions per episode), got 0"),
+        (lambda c: c["suite"]["families"][0].update(name="psuh"), "suite.families[0] ('psuh'): unknown task family 'psuh'; expected one of"),
+        (lambda c: c["suite"]["families"][0].update(options={"displacment": [0.1, 0.2]}),
+         "suite.families[0] ('push'): the task builder does not take the option(s) ['displacment']; its options are ["),
+        (lambda c: c["suite"]["families"][0].update(env={"num_objcts": 2}), "suite.families[0] ('push'): unknown env settings ['num_objcts']"),
+        (lambda c: c["rows"].append({"name": "typo", "cost": {"name": "pixel_distanse"}}),
+         "error: row 'typo': cost: no cost plugin named 'pixel_distanse' in group 'vf_lightning.costs'; installed: "),
+        (lambda c: c["rows"].append({"name": "typo", "cost": {"name": "pixel_distance", "wieght": 1.0}}),
+         "error: row 'typo': cost: cost 'pixel_distance' does not take ['wieght']"),
+        (lambda c: c["rows"].append({"name": "typo", "cost": {"class_path": "no_such_module.Cost"}}),
+         "error: row 'typo': cost {'class_path': 'no_such_module.Cost'}: ModuleNotFoundError: No module named 'no_such_module'"),
+        (lambda c: c["rows"].append({"name": "typo", "optimizer": {"name": "cem", "num_samplez": 8}}),
+         "error: row 'typo': optimizer: optimizer 'cem' does not take ['num_samplez']"),
+        (lambda c: c["rows"].append({"name": "learned", "tracker": "ground_truth", "checkpoint": "nowhere.ckpt"}),
+         "error: row 'learned': checkpoint file(s) ['nowhere.ckpt'] not found"),
+        (lambda c: c["rows"].append({"name": "reg", "tracker": "registration", "model": "simulator", "cost": {"name": "registration"}}),
+         "error: row 'reg' uses the registration tracker but registration.checkpoint is not set"),
+    ],
+    ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env",
+         "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint"],
+)
+def test_bad_suites_and_rows_fail_before_any_task_runs(tmp_path, capsys, edit, message):
+    """Every cheap part of the config is checked before the first task: a bad family or a
+    misspelled plugin in the last row fails at once (rc 2, one error line) instead of hours
+    in, and the good rows before it have not run."""
+    out = tmp_path / "out"
+    config = _edited(write_config(tmp_path / "c.yaml", out, FAST_ROWS[:1], num_tasks=2, max_steps=1), edit)
+    assert main(["--config", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert message in err, err
+    assert "Traceback" not in err and not (out / "tasks").exists()
+
+
+def test_a_plugin_that_does_not_import_is_reported_not_raised(tmp_path, capsys, monkeypatch):
+    from vf_lightning import registry
+
+    def broken(group, name):
+        raise registry.PluginLoadError(f"could not load {group[:-1]} plugin {name!r}: ModuleNotFoundError: No module named 'gone'")
+
+    monkeypatch.setattr(registry, "load", broken)
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS[:1], num_tasks=1, max_steps=1)
+    assert main(["--config", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert "error: row 'random': planner.sampler: could not load sampler plugin 'gaussian': ModuleNotFoundError" in err
+
+
+def test_merge_refuses_a_missing_source_folder_or_one_without_tasks(tmp_path, capsys):
+    shard = tmp_path / "shard0"
+    config = write_config(tmp_path / "c.yaml", shard, FAST_ROWS[:1], num_tasks=2, max_steps=1)
+    assert main(["--config", str(config), "--shard_index", "0", "--num_shards", "2"]) == 0
+    merged = ["--config", str(config), "--output_dir", str(tmp_path / "merged"), "--merge", "true", "--merge_from", str(shard)]
+    capsys.readouterr()
+    missing = tmp_path / "shard1"  # misspelled, or not copied back
+    assert main([*merged, str(missing)]) == 2
+    assert f"merge source (--merge_from) '{missing}' does not exist" in capsys.readouterr().err
+    missing.mkdir()
+    (missing / "results.json").write_text("{}")  # a folder, but not an evaluate output_dir
+    assert main([*merged, str(missing)]) == 2
+    assert f"merge source (--merge_from) '{missing}' has no tasks folder" in capsys.readouterr().err
+    assert not (tmp_path / "merged").exists()
+    assert main(merged) == 0  # the shard alone: merged, with the missing task reported
+    assert "incomplete rows (missing tasks): {'random': [1]}" in capsys.readouterr().out
+
+
+def test_results_json_is_standard_json_with_null_for_undefined_figures(tmp_path):
+    """A row without replans has no planning seconds per replan: results.json says null, not
+    NaN (which strict JSON readers refuse); results.md is written whole (no temporary file)."""
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[:1], num_tasks=1, max_steps=1)
+    assert main(["--config", str(config)]) == 0
+
+    def refuse(name):
+        raise AssertionError(f"results.json holds the non-standard constant {name}")
+
+    summary = json.loads((out / "results.json").read_text(), parse_constant=refuse)
+    row = summary["rows"]["random"]
+    assert row["num_tasks"] == 1 and row["num_replans"] == 0
+    assert row["planning_seconds_per_replan"] is None and row["cost_spread_relative"] is None
+    assert (out / "results.md").read_text().startswith("## push")
+    assert sorted(p.name for p in out.iterdir()) == ["results.json", "results.md", "tasks"]
+
+
+def test_the_simulator_oracle_gets_the_planners_pixel_sigma(tmp_path, monkeypatch):
+    from vf_lightning.planning import predictor as predictor_module
+
+    made = []
+
+    class Recording(predictor_module.SimulatorPredictor):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            made.append(self.pixel_sigma)
+
+    monkeypatch.setattr(predictor_module, "SimulatorPredictor", Recording)
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS[1:], num_tasks=1, max_steps=1)
+    assert main(["--config", str(config), "--planner.pixel_sigma", "1.5", "--num_gifs", "0"]) == 0
+    assert made == [1.5]
+
+
+def test_the_random_row_gives_an_object_directed_sampler_the_scene_before_each_action():
+    """run_random_actions calls observe(ground truth) before every act, as data collection
+    does: the object_push sampler needs the block positions (without them it raises)."""
+    import numpy as np
+
+    from vf_lightning.envs.tabletop import make_env
+    from vf_lightning.evaluation.baselines import run_random_actions
+    from vf_lightning.sampling.gaussian import GaussianSampler
+    from vf_lightning.sampling.object_push import ObjectPushSampler
+
+    calls = []
+
+    class Recording(ObjectPushSampler):
+        def observe(self, ground_truth):
+            calls.append(("observe", np.asarray(ground_truth["object_positions"]).copy()))
+            super().observe(ground_truth)
+
+        def act(self, state):
+            calls.append(("act", None))
+            return super().act(state)
+
+    env = make_env(seed=0, cameras=("front",))
+    timestep = env.reset(seed=3)
+    sampler = Recording(push_probability=1.0)
+    last = run_random_actions(env, timestep, sampler, max_steps=4, seed=3)
+    assert [name for name, _ in calls] == ["observe", "act"] * 4
+    assert np.allclose(calls[-2][1], env.ground_truth().object_positions, atol=0.05)  # the scene of that step
+    assert last.observation["state"].shape == timestep.observation["state"].shape
+    # a sampler with the base class's no-op observe is not given the scene (nothing reads it)
+    truths = []
+    ground_truth = env.ground_truth
+    env.ground_truth = lambda: truths.append(1) or ground_truth()
+    run_random_actions(env, env.reset(seed=3), GaussianSampler(std=[0.05, 0.05]), max_steps=2, seed=3)
+    assert truths == []
+    env.close()

@@ -22,6 +22,80 @@ def test_parse_task_range():
         parse_task_range("a:b", 50)
 
 
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("5:3", r"--tasks '5:3': the range '5:3' is empty \(start 5 >= stop 3\); expected start < stop"),
+        ("4:4", r"--tasks '4:4': the range '4:4' is empty \(start 4 >= stop 4\)"),
+        ("0:-1", r"--tasks '0:-1': '0:-1' has a negative index; expected indices 0..9"),
+        ("-2", r"--tasks '-2': '-2' has a negative index"),
+        ("0:2,7:6", r"--tasks '0:2,7:6': the range '7:6' is empty"),
+        (",", r"--tasks ',': expected 'start:stop', an index"),
+    ],
+)
+def test_parse_task_range_refuses_empty_reversed_and_negative_ranges(spec, message):
+    """A range that selects nothing is a typo, not a run of zero tasks that exits 0."""
+    with pytest.raises(ValueError, match=message):
+        parse_task_range(spec, 10)
+
+
+def test_suite_settings_are_checked_naming_the_family_and_the_value():
+    from vf_lightning.evaluation.benchmark import FamilyConfig, SuiteConfig, validate_suite
+
+    validate_suite(SuiteConfig())  # the defaults are fine
+    with pytest.raises(ValueError, match=r"suite 'push' has no families \(suite.families: \[\]\); expected at least one"):
+        validate_suite(SuiteConfig(families=[]))
+    families = [FamilyConfig("push", 2), FamilyConfig("lift", -3)]
+    with pytest.raises(ValueError, match=r"suite.families\[1\] \('lift'\): num_tasks must be a whole number >= 1, got -3"):
+        validate_suite(SuiteConfig(families=families))
+    with pytest.raises(ValueError, match=r"suite.families\[0\] \('push'\): num_tasks must be a whole number >= 1, got 0"):
+        validate_suite(SuiteConfig(families=[FamilyConfig("push", 0)]))
+    with pytest.raises(ValueError, match=r"suite.max_steps must be a whole number >= 1 \(actions per episode\), got 0"):
+        validate_suite(SuiteConfig(max_steps=0))
+    with pytest.raises(ValueError, match=r"suite.outcome_tolerance must be a positive distance \(m\), got -0.01"):
+        validate_suite(SuiteConfig(outcome_tolerance=-0.01))
+
+
+def test_costs_say_whether_they_read_designated_pixels():
+    """The evaluate rows build a tracker only for costs that read designated pixels: a cost
+    says so with its ``uses_designated_pixels`` attribute; one without it is taken to read them."""
+    from vf_lightning.base import Cost
+    from vf_lightning.evaluation.benchmark import _uses_designated_pixels
+
+    class ImageOnly(Cost):
+        uses_designated_pixels = False
+
+        def __call__(self, rollout, goal):
+            raise NotImplementedError
+
+    class Plain(Cost):
+        def __call__(self, rollout, goal):
+            raise NotImplementedError
+
+    assert _uses_designated_pixels(ImageOnly()) is False
+    assert _uses_designated_pixels(Plain()) is True
+
+
+def test_strict_json_writes_null_for_non_finite_floats(tmp_path):
+    """results.json is standard JSON: NaN (a row without replans has no seconds per replan)
+    and infinities become null; the write is atomic (no temporary file left)."""
+    import json
+
+    import numpy as np
+
+    from vf_lightning.evaluation.benchmark import _write_json
+
+    data = {"a": float("nan"), "b": [1.5, float("inf"), np.float32("nan"), np.float64(2.0)], "c": {"d": -float("inf"), "e": "x"}}
+    path = tmp_path / "results.json"
+    _write_json(path, data, strict=True)
+
+    def refuse(name):
+        raise AssertionError(f"non-standard JSON constant {name}")
+
+    assert json.loads(path.read_text(), parse_constant=refuse) == {"a": None, "b": [1.5, None, None, 2.0], "c": {"d": None, "e": "x"}}
+    assert [p.name for p in tmp_path.iterdir()] == ["results.json"]
+
+
 def test_shards_partition_the_selection():
     tasks = list(range(10))
     parts = [shard(tasks, i, 3) for i in range(3)]

@@ -269,3 +269,42 @@ def test_load_archive_names_the_bad_file_label_and_entry(tmp_path):
         paired.load_archive(bad, "gt")
     with pytest.raises(ValueError, match="at least one"):
         paired.archive_rows({})
+
+
+def test_rows_of_different_tasks_are_not_paired():
+    """A task index names the same task only within one suite: results whose seed or family
+    differ at a common index (another suite seed, another family order) are refused."""
+    def task(i: int, seed: int, family: str = "push") -> dict:
+        return {**_result(i, True, 0.1, 0.0), "seed": seed, "family": family}
+
+    a = {i: task(i, 1000 + i) for i in range(3)}
+    other_seed = {i: task(i, 2000 + i) for i in range(3)}
+    with pytest.raises(ValueError, match=r"task 0 is another task in row 'b' than in row 'a': 'a' has seed 1000, 'b' has seed 2000"):
+        paired.compare_rows(a, other_seed)
+    other_family = {**a, 2: task(2, 1002, "lift")}
+    with pytest.raises(ValueError, match=r"task 2 is another task in row 'b' than in row 'a': 'a' has family 'push', 'b' has family 'lift'"):
+        paired.compare_rows(a, other_family)
+    with pytest.raises(ValueError, match=r"task 0 is another task in row 'b of pair 1' than in row 'a of pair 0'.*seed 1000.*seed 2000"):
+        paired.compare_streams([(a, a), (a, other_seed)])
+    with pytest.raises(ValueError, match=r"task 2 is another task in row 'z' than in row 'x'.*family 'push'.*family 'lift'"):
+        paired.compare_many({"x": a, "y": a, "z": other_family})
+    # the same tasks pair; so do results that do not record a field (old hand-written archives)
+    assert paired.compare_rows(a, {i: task(i, 1000 + i) for i in range(2)})["tasks"] == [0, 1]
+    assert paired.compare_rows(a, {i: _result(i, False, 0.1, 0.1) for i in range(3)})["num_tasks"] == 3
+    assert paired.compare_many({"x": a, "y": {i: _result(i, i == 0, 0.1, 0.1) for i in range(3)}})["num_tasks"] == 3
+
+
+def test_archived_rows_of_one_suite_still_pair():
+    """The committed row archives: rows of one suite pair, with or without a recorded family
+    (session 18's archive has none), and rows of another suite do not."""
+    results = REPO / "benchmarks" / "results"
+    s18 = paired.load_spec(f"{results / 'closed_loop_s18.json'}:registration")  # no 'family' field
+    s20 = paired.load_spec(f"{results / 'closed_loop_s20.json'}:opencv")
+    assert "family" not in s18[0] and s20[0]["family"] == "push"
+    assert paired.compare_rows(s18, s20)["num_tasks"] == 50
+    s38 = paired.load_spec(f"{results / 'rows_push_rebuilt_seed2_s38.json'}:registration_seed2")
+    s39 = paired.load_spec(f"{results / 'rows_push_seed1_s39.json'}:registration_seed1")
+    assert paired.compare_streams([(s38, s39), (s20, s39)])["num_tasks"] == 50
+    multiobj = paired.load_spec(f"{results / 'multiobj_s21.json'}:dna")  # suite seed 2000
+    with pytest.raises(ValueError, match=r"task 0 is another task.*seed 1000.*seed 2000"):
+        paired.compare_rows(s20, multiobj)

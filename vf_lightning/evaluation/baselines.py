@@ -20,9 +20,19 @@ __all__ = ["run_calibrated_camera", "run_random_actions"]
 
 
 def run_random_actions(env: Any, timestep: Any, sampler: Sampler, max_steps: int, seed: int) -> Any:
-    """Execute ``max_steps`` actions of ``sampler`` (reset with ``seed``); return the last timestep."""
+    """Execute ``max_steps`` actions of ``sampler`` (reset with ``seed``); return the last timestep.
+
+    As in data collection (:func:`vf_lightning.data.collect.collect_trajectory`), a sampler
+    with its own :meth:`~vf_lightning.base.Sampler.observe` (``object_push`` steers toward
+    the blocks) is given the simulator's ground truth before every action; samplers that keep
+    the base class's no-op are not (their actions do not depend on it).
+    """
+    observe = getattr(type(sampler), "observe", None)
+    observes = observe is not None and observe is not Sampler.observe
     sampler.reset(seed)
     for _ in range(max_steps):
+        if observes:
+            sampler.observe(env.ground_truth().as_dict())
         timestep = env.step(sampler.act(np.asarray(timestep.observation["state"])))
     return timestep
 

@@ -7,9 +7,11 @@ with each tracker, the simulator-as-model oracle, ...) on the same tasks of a *s
 
 * ``tasks/<row>/<index>.json`` — one file per finished (row, task), written atomically as
   soon as the task ends; a rerun skips what is there (resume) after checking that it was
-  produced by the same configuration;
+  produced by the same configuration and the same checkpoint files (each result records
+  their SHA-256, so an overwritten ``last.ckpt`` is not mixed into one table with the old);
 * ``results.json`` and ``results.md`` — per-row success rate with its standard error, final
-  distance, improvement, planning seconds per replan step;
+  distance, improvement, planning seconds per replan step (standard JSON: ``null`` where a
+  figure is undefined, e.g. seconds per replan of a row that does not plan);
 * ``gifs/<row>_<index>.gif`` — real vs predicted rollouts (with designated-pixel heat maps)
   for the first ``num_gifs`` tasks of each family in each MPC row; the configured loggers get them too
   (``<row>/rollout`` at step = task index: a TensorBoard video, or a film strip without
@@ -25,7 +27,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import importlib
+import inspect
 import json
 import math
 import os
@@ -49,6 +51,8 @@ __all__ = [
     "RegistrationConfig",
     "RowConfig",
     "SuiteConfig",
+    "check_config",
+    "checkpoint_identity",
     "main",
     "merge_results",
     "parse_task_range",
@@ -56,6 +60,7 @@ __all__ = [
     "run_parallel",
     "summarize",
     "task_outcome",
+    "validate_suite",
 ]
 
 
@@ -285,8 +290,16 @@ class BenchmarkConfig:
 
 # ------------------------------------------------------------------------------ helpers
 def parse_task_range(spec: str | None, num_tasks: int) -> list[int]:
-    """``"0:10"`` -> ``[0..9]``; ``"3"`` -> ``[3]``; ``"0:10,20:25"`` (unions); ``None`` -> all."""
+    """``"0:10"`` -> ``[0..9]``; ``"3"`` -> ``[3]``; ``"0:10,20:25"`` (unions); ``None`` -> all.
+
+    Raises:
+        ValueError: a part that is not an index or ``start:stop`` (an empty part too), a
+            negative index, an empty or reversed range (``"5:3"``, ``"4:4"``), an index outside
+            the suite, or a suite without tasks; the message names the spec.
+    """
     if spec is None or spec == "":
+        if num_tasks < 1:
+            raise ValueError(f"the suite has no tasks ({num_tasks}); nothing to select")
         return list(range(num_tasks))
     out: list[int] = []
     for part in str(spec).split(","):
@@ -294,13 +307,21 @@ def parse_task_range(spec: str | None, num_tasks: int) -> list[int]:
         try:
             if ":" in part:
                 a, b = part.split(":", 1)
-                lo = int(a) if a else 0
-                hi = int(b) if b else num_tasks
-                out.extend(range(lo, hi))
+                lo = int(a) if a.strip() else 0
+                hi = int(b) if b.strip() else num_tasks
             else:
-                out.append(int(part))
+                lo = int(part)
+                hi = lo + 1
         except ValueError as exc:
             raise ValueError(f"--tasks {spec!r}: expected 'start:stop', an index, or a comma list of those") from exc
+        if lo < 0 or hi < 0:
+            raise ValueError(
+                f"--tasks {spec!r}: {part!r} has a negative index; expected indices 0..{num_tasks - 1} "
+                "(counting from the end is not supported)"
+            )
+        if lo >= hi:
+            raise ValueError(f"--tasks {spec!r}: the range {part!r} is empty (start {lo} >= stop {hi}); expected start < stop")
+        out.extend(range(lo, hi))
     bad = [i for i in out if not 0 <= i < num_tasks]
     if bad:
         raise ValueError(f"--tasks {spec!r} selects {bad[:5]} outside the suite's {num_tasks} tasks (0..{num_tasks - 1})")
@@ -312,6 +333,66 @@ def shard(indices: Sequence[int], shard_index: int, num_shards: int) -> list[int
     if num_shards < 1 or not 0 <= shard_index < num_shards:
         raise ValueError(f"need 0 <= shard_index < num_shards; got shard_index={shard_index}, num_shards={num_shards}")
     return list(indices)[shard_index::num_shards]
+
+
+def _whole(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def validate_suite(suite: SuiteConfig) -> None:
+    """Check a suite's settings before anything runs (or merges).
+
+    Raises:
+        ValueError: no families, a family whose ``num_tasks`` is not a whole number >= 1
+            (it would silently hold no task), ``max_steps`` not a whole number >= 1, a seed
+            that is not a whole number, or an ``outcome_tolerance`` that is not a positive
+            distance; the message names the family and the value.
+    """
+    if not suite.families:
+        raise ValueError(f"suite {suite.name!r} has no families (suite.families: {list(suite.families)!r}); expected at least one")
+    for k, family in enumerate(suite.families):
+        if not _whole(family.num_tasks) or family.num_tasks < 1:
+            raise ValueError(
+                f"suite.families[{k}] ({family.name!r}): num_tasks must be a whole number >= 1, got {family.num_tasks!r}"
+            )
+    if not _whole(suite.max_steps) or suite.max_steps < 1:
+        raise ValueError(f"suite.max_steps must be a whole number >= 1 (actions per episode), got {suite.max_steps!r}")
+    if not _whole(suite.seed):
+        raise ValueError(f"suite.seed must be a whole number, got {suite.seed!r}")
+    tol = suite.outcome_tolerance
+    if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not math.isfinite(tol) or tol <= 0:
+        raise ValueError(f"suite.outcome_tolerance must be a positive distance (m), got {tol!r}")
+
+
+def _check_families(cfg: BenchmarkConfig) -> None:
+    """Each family's name, builder options and env settings, checked without building a task.
+
+    Raises:
+        ValueError: an unknown family, an option its task builder does not take, or env
+            settings that do not make a ``TabletopConfig``; each names the family.
+    """
+    from vf_lightning.envs import tasks as env_tasks
+
+    builder = inspect.signature(env_tasks.make_task)
+    fixed = ("family", "env", "seed")
+    options = sorted(name for name in builder.parameters if name not in fixed)
+    for k, family in enumerate(cfg.suite.families):
+        where = f"suite.families[{k}] ({family.name!r})"
+        if family.name not in env_tasks.FAMILIES:
+            raise ValueError(f"{where}: unknown task family {family.name!r}; expected one of {list(env_tasks.FAMILIES)}")
+        unknown = sorted(set(family.options) - set(options))
+        if unknown:
+            raise ValueError(f"{where}: the task builder does not take the option(s) {unknown}; its options are {options}")
+        try:
+            builder.bind(family.name, None, 0, **family.options)
+        except TypeError as exc:
+            raise ValueError(f"{where}: options {family.options!r} do not fit the task builder: {exc}") from exc
+        try:
+            _env_config(cfg, family)
+        except TypeError as exc:
+            raise ValueError(f"{where}: env settings {({**cfg.env, **family.env})!r}: {exc}") from exc
+        except ValueError as exc:
+            raise ValueError(f"{where}: {exc}") from exc
 
 
 def _fingerprint(cfg: BenchmarkConfig, row: RowConfig, index: int) -> str:
@@ -368,12 +449,37 @@ def _planner_fingerprint(planner: PlannerConfig) -> dict[str, Any]:
     return out
 
 
-def _write_json(path: Path, data: Any) -> None:
+def _write_text(path: Path, text: str) -> None:
     """Write atomically: a reader (or a resumed run) never sees half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True, default=_json_default))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def _write_json(path: Path, data: Any, strict: bool = False) -> None:
+    """Write ``data`` as JSON atomically.
+
+    ``strict`` (the tables: ``results.json``, the shards' summaries): standard JSON, every
+    non-finite float (NaN for a row without replans, say) written as ``null``. Task results
+    keep Python's ``NaN`` (the replay scripts read their traces as floats).
+    """
+    if strict:
+        text = json.dumps(_finite_or_none(data), indent=2, sort_keys=True, default=_json_default, allow_nan=False)
+    else:
+        text = json.dumps(data, indent=2, sort_keys=True, default=_json_default)
+    _write_text(path, text)
+
+
+def _finite_or_none(obj: Any) -> Any:
+    """``obj`` with every NaN or infinite float (also NumPy's) replaced by ``None``."""
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    return obj
 
 
 def _json_default(obj: Any) -> Any:
@@ -619,41 +725,129 @@ def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig)
 
 
 # ------------------------------------------------------------------------------ rows
+@dataclass
+class _RowSetup:
+    """What a row is built from, checked (:func:`_row_setup`): its planner settings and plugins,
+    and the checkpoint files it loads (each of them exists)."""
+
+    planner: PlannerConfig
+    sampler: Any = None
+    optimizer: Any = None
+    cost: Any = None
+    uses_pixels: bool = True
+    checkpoint: str | list[str] | None = None  # the trained predictor(s) of a ``model: predictor`` row
+    registration_checkpoint: str | None = None  # set where the row tracks with the registration network
+    checkpoints: list[str] = field(default_factory=list)  # every checkpoint file the row's results depend on
+
+
+def _build_plugin(group: str, spec: Any, where: str, what: str) -> Any:
+    """``registry.build(group, spec)``; an error names the row and the setting.
+
+    A ``TypeError`` (the class is not a plugin of the group, an argument of the wrong kind) and
+    an ``ImportError`` of a ``class_path`` are configuration errors here, so they become a
+    ``ValueError``; the registry's own errors keep their class.
+    """
+    from vf_lightning import registry
+
+    kept = (ValueError, FileNotFoundError, registry.UnknownPluginError, registry.PluginLoadError)
+    try:
+        return registry.build(group, spec)
+    except kept as exc:
+        if type(exc) not in kept:
+            raise  # a subclass with its own constructor: keep it as it is
+        raise type(exc)(f"{where}: {what}: {exc}") from exc
+    except (TypeError, ImportError) as exc:
+        raise ValueError(f"{where}: {what} {spec!r}: {type(exc).__name__}: {exc}") from exc
+
+
+def _cost_checkpoint(spec: Any) -> str | None:
+    """The ``checkpoint`` argument of a cost plugin spec (classifier, DSAE latent), or ``None``."""
+    if not isinstance(spec, dict):
+        return None
+    value = spec.get("checkpoint", (spec.get("init_args") or {}).get("checkpoint"))
+    return str(value) if isinstance(value, str | os.PathLike) else None
+
+
+def _row_setup(cfg: BenchmarkConfig, row: RowConfig) -> _RowSetup:
+    """Check a row and build its plugins (cheap: no predictor or registration network is loaded).
+
+    Raises:
+        ValueError: an unknown planner override, a bad ``seed_offset``, a mode or tracker
+            without what it needs, a plugin spec its plugin does not take; each names the row.
+        FileNotFoundError: a checkpoint file of the row does not exist.
+        UnknownPluginError, PluginLoadError: a plugin name that is not installed or does not
+            import (:mod:`vf_lightning.registry`).
+    """
+    where = f"row {row.name!r}"
+    planner = copy.deepcopy(cfg.planner)
+    for key, value in row.planner.items():
+        if not hasattr(planner, key):
+            raise ValueError(f"{where}: unknown planner override {key!r}; PlannerConfig fields are {sorted(asdict(planner))}")
+        setattr(planner, key, value)
+    if isinstance(planner.seed_offset, bool) or not isinstance(planner.seed_offset, int):
+        raise ValueError(f"{where}: planner.seed_offset must be a whole number, got {planner.seed_offset!r}")
+    setup = _RowSetup(planner, _build_plugin("samplers", planner.sampler, where, "planner.sampler") if planner.sampler else None)
+    if row.mode == "random" and setup.sampler is None:
+        raise ValueError(f"{where} (mode random) needs planner.sampler")
+    if planner.reflex and not hasattr(setup.sampler, "apply_reflex"):
+        raise ValueError(
+            f"{where}: planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); "
+            f"got {planner.sampler!r}"
+        )
+    if row.mode != "mpc":
+        return setup
+    setup.optimizer = _build_plugin("optimizers", {**planner.optimizer, **row.optimizer}, where, "optimizer")
+    setup.cost = _build_plugin("costs", row.cost, where, "cost")
+    setup.uses_pixels = _uses_designated_pixels(setup.cost)
+    if row.model == "predictor":
+        checkpoint = row.checkpoint or cfg.predictor.checkpoint
+        if checkpoint is None:
+            raise ValueError(f"{where} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
+        setup.checkpoints += _predictor_paths(cfg.predictor, checkpoint, where)
+        setup.checkpoint = checkpoint
+    elif row.tracker == "predictor" and setup.uses_pixels:
+        raise ValueError(f"{where}: the 'predictor' tracker needs model: predictor")
+    if row.tracker == "registration" and setup.uses_pixels:
+        rc = cfg.registration
+        if rc.checkpoint is None:
+            raise ValueError(f"{where} uses the registration tracker but registration.checkpoint is not set")
+        if not Path(rc.checkpoint).is_file():
+            raise FileNotFoundError(f"{where}: registration.checkpoint {str(rc.checkpoint)!r} not found")
+        setup.registration_checkpoint = str(rc.checkpoint)
+        setup.checkpoints.append(setup.registration_checkpoint)
+    cost_checkpoint = _cost_checkpoint(row.cost)
+    if cost_checkpoint is not None and Path(cost_checkpoint).is_file():
+        setup.checkpoints.append(cost_checkpoint)
+    return setup
+
+
+def check_config(cfg: BenchmarkConfig, only: Sequence[str] | None = None) -> dict[str, _RowSetup]:
+    """Check everything of a run that is cheap to check, before any task runs.
+
+    The suite (:func:`validate_suite`), each family's name, options and env settings, and each
+    selected row (:func:`_row_setup`: planner overrides, plugin names and arguments, checkpoint
+    files), so a bad row fails at once instead of when its first task starts. Returns each
+    selected row's setup by name (the plugins built; the networks are loaded later, by the row).
+    """
+    validate_suite(cfg.suite)
+    _check_families(cfg)
+    return {row.name: _row_setup(cfg, row) for row in _selected_rows(cfg, only)}
+
+
 class _RowRunner:
     """Builds what a row needs once (models), then runs it task by task."""
 
-    def __init__(self, cfg: BenchmarkConfig, row: RowConfig) -> None:
-        from vf_lightning import registry
-
+    def __init__(self, cfg: BenchmarkConfig, row: RowConfig, setup: _RowSetup | None = None) -> None:
         self.cfg, self.row = cfg, row
-        planner = copy.deepcopy(cfg.planner)
-        for key, value in row.planner.items():
-            if not hasattr(planner, key):
-                raise ValueError(f"row {row.name!r}: unknown planner override {key!r}; PlannerConfig fields are {sorted(asdict(planner))}")
-            setattr(planner, key, value)
-        if isinstance(planner.seed_offset, bool) or not isinstance(planner.seed_offset, int):
-            raise ValueError(f"row {row.name!r}: planner.seed_offset must be a whole number, got {planner.seed_offset!r}")
-        self.planner = planner
-        self.sampler = registry.build("samplers", planner.sampler) if planner.sampler else None
+        setup = setup if setup is not None else _row_setup(cfg, row)
+        self.planner, self.sampler = setup.planner, setup.sampler
+        self.optimizer, self.cost, self.uses_pixels = setup.optimizer, setup.cost, setup.uses_pixels
+        # what this runner's results were made with (recorded in each task result)
+        self.checkpoints = {path: checkpoint_identity(path) for path in setup.checkpoints}
         self.predictor = None
         self.registration = None
-        if row.mode == "random" and self.sampler is None:
-            raise ValueError(f"row {row.name!r} (mode random) needs planner.sampler")
-        if planner.reflex and not hasattr(self.sampler, "apply_reflex"):
-            raise ValueError(
-                f"row {row.name!r}: planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); "
-                f"got {planner.sampler!r}"
-            )
-        if row.mode != "mpc":
-            return
-        optimizer_spec = {**planner.optimizer, **row.optimizer}
-        self.optimizer = registry.build("optimizers", optimizer_spec)
-        self.cost = registry.build("costs", row.cost)
-        self.uses_pixels = _uses_designated_pixels(self.cost)
-        if row.model == "predictor":
-            checkpoint = row.checkpoint or cfg.predictor.checkpoint
-            if checkpoint is None:
-                raise ValueError(f"row {row.name!r} plans with a trained predictor but no checkpoint is configured (predictor.checkpoint or rows[].checkpoint)")
+        if setup.checkpoint is not None:
+            checkpoint = setup.checkpoint
             self.predictor = video_predictor(cfg.predictor, checkpoint, f"row {row.name!r}")
             paths = _checkpoint_paths(checkpoint)
             if len(paths) > 1:
@@ -661,14 +855,9 @@ class _RowRunner:
             for path in paths:
                 for line in training_scene_warnings(path, cfg):
                     print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
-        elif row.tracker == "predictor" and self.uses_pixels:
-            raise ValueError(f"row {row.name!r}: the 'predictor' tracker needs model: predictor")
-        if row.tracker == "registration" and self.uses_pixels:
-            rc = cfg.registration
-            if rc.checkpoint is None:
-                raise ValueError(f"row {row.name!r} uses the registration tracker but registration.checkpoint is not set")
+        if setup.registration_checkpoint is not None:
             self.registration = registration_model(cfg)
-            for line in training_scene_warnings(rc.checkpoint, cfg):
+            for line in training_scene_warnings(setup.registration_checkpoint, cfg):
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
 
     def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
@@ -737,7 +926,7 @@ class _RowRunner:
             sim_env = TabletopEnv(env_config, seed=seed)
             sim_env.reset(seed=seed)
             # image-only goal costs (classifier, DSAE, image MSE) score rendered futures
-            predictor = SimulatorPredictor(sim_env, render_images=not self.uses_pixels)
+            predictor = SimulatorPredictor(sim_env, pixel_sigma=planner.pixel_sigma, render_images=not self.uses_pixels)
         uses_pixels = self.uses_pixels
         tracker = build_tracker(row.tracker, predictor, self.registration, list(task.designated_objects), **tracker_options(self.cfg, row)) if uses_pixels else None
         mpc = VisualMPC(
@@ -812,12 +1001,9 @@ def _checkpoint_paths(checkpoint: str | os.PathLike | Sequence[str]) -> list[str
     return [str(checkpoint)] if isinstance(checkpoint, str | os.PathLike) else [str(p) for p in checkpoint]
 
 
-def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str = "predictor.checkpoint"):
-    """The planner's model from ``checkpoint``: one path, or a list of two or more distinct
-    paths for an :class:`~vf_lightning.planning.predictor.EnsemblePredictor` of them, each
-    loaded with ``mc``'s class path, device, chunk size, precision and convolution backend."""
-    from vf_lightning.planning.predictor import EnsemblePredictor, VideoPredictor
-
+def _predictor_paths(mc: ModelConfig, checkpoint: str | Sequence[str], where: str) -> list[str]:
+    """The paths of a ``checkpoint`` setting, checked: one path, or two or more distinct paths
+    of an ensemble (without ``adaptation``), each an existing file."""
     paths = _checkpoint_paths(checkpoint)
     if not paths or (len(paths) == 1 and not isinstance(checkpoint, str | os.PathLike)):
         raise ValueError(f"{where}: an ensemble checkpoint list needs at least 2 paths; got {list(paths)!r} (give one path as a string)")
@@ -829,6 +1015,36 @@ def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str
     missing = [p for p in paths if not Path(p).is_file()]
     if missing:
         raise FileNotFoundError(f"{where}: checkpoint file(s) {missing} not found")
+    return paths
+
+
+_IDENTITIES: dict[tuple[str, int, int, int], str] = {}  # (path, inode, size, mtime) -> sha256, per process
+
+
+def checkpoint_identity(path: str | os.PathLike) -> str:
+    """The SHA-256 of a checkpoint file's bytes (:func:`vf_lightning.checkpoints.sha256`).
+
+    Each task result records it for every checkpoint its row loads (``checkpoints``: path ->
+    hash), so a resume or a merge after the file was overwritten (``last.ckpt`` after more
+    training) does not put two models in one table. Hashed once per process while the file's
+    inode, size and modification time stay the same.
+    """
+    from vf_lightning.checkpoints import sha256
+
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _IDENTITIES:
+        _IDENTITIES[key] = sha256(path)
+    return _IDENTITIES[key]
+
+
+def video_predictor(mc: ModelConfig, checkpoint: str | Sequence[str], where: str = "predictor.checkpoint"):
+    """The planner's model from ``checkpoint``: one path, or a list of two or more distinct
+    paths for an :class:`~vf_lightning.planning.predictor.EnsemblePredictor` of them, each
+    loaded with ``mc``'s class path, device, chunk size, precision and convolution backend."""
+    from vf_lightning.planning.predictor import EnsemblePredictor, VideoPredictor
+
+    paths = _predictor_paths(mc, checkpoint, where)
     members = [
         VideoPredictor.from_checkpoint(p, mc.class_path, mc.device, mc.chunk_size, return_images=True,
                                        precision=mc.precision, conv_backend=mc.conv_backend)
@@ -1035,16 +1251,10 @@ def _arrangement_summary(task, initial: dict[str, Any], final: dict[str, Any]) -
 
 
 def _uses_designated_pixels(cost: Any) -> bool:
-    """False for costs that only look at predicted images (goal image, classifier, DSAE latent)."""
-    from vf_lightning.planning.costs import ImageMSECost
-
-    image_only: tuple[type, ...] = (ImageMSECost,)
-    for module, name in (("vf_lightning.planning.classifier_cost", "ClassifierCost"), ("vf_lightning.planning.latent_cost", "LatentDistanceCost")):
-        try:
-            image_only += (getattr(importlib.import_module(module), name),)
-        except (ImportError, AttributeError):
-            continue  # that plugin is not installed in this checkout: no cost can be one of it
-    return not isinstance(cost, image_only)
+    """Whether a cost reads designated pixels (a tracker is built for it), from the cost's
+    ``uses_designated_pixels`` attribute: False for costs that only look at predicted images
+    (goal image, classifier, DSAE latent); a cost without the attribute is taken to use them."""
+    return bool(getattr(cost, "uses_designated_pixels", True))
 
 
 def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any]) -> dict[str, float]:
@@ -1097,6 +1307,36 @@ def _load_done(path: Path, fingerprint: str) -> dict[str, Any] | None:
     return data
 
 
+def _check_identity(path: Path, recorded: dict[str, str], reference: dict[str, tuple[str, str]]) -> None:
+    """Raise when a task result was made with another version of a checkpoint than ``reference``
+    (checkpoint path -> (sha256, where that hash comes from)) names."""
+    for ckpt, sha in recorded.items():
+        if ckpt in reference and reference[ckpt][0] != sha:
+            expected, source = reference[ckpt]
+            raise RuntimeError(
+                f"{path} was made with checkpoint {ckpt!r} of sha256 {sha}, but {source} has sha256 {expected}: "
+                "the file was overwritten (more training?), and one table would mix two models; restore that "
+                f"checkpoint, use another output_dir, or delete {path.parent} to rerun that row"
+            )
+
+
+def _warn_unrecorded(row: str, count: int, checkpoints: Sequence[str] | None) -> None:
+    if count:
+        which = f" {list(checkpoints)}" if checkpoints else ""
+        print(
+            f"[evaluate] warning: row {row}: {count} finished task(s) do not record which checkpoint{which} they were made "
+            "with (written before evaluate recorded it); they are taken as made with the checkpoint as it is now",
+            flush=True,
+        )
+
+
+def _may_use_checkpoints(cfg: BenchmarkConfig, row: RowConfig) -> bool:
+    """Whether a row's results can depend on a checkpoint file (from its config alone)."""
+    return row.mode == "mpc" and (
+        row.model == "predictor" or row.tracker == "registration" or _cost_checkpoint(row.cost) is not None
+    )
+
+
 def _loggers(cfg: BenchmarkConfig) -> list[Any]:
     out = []
     for spec in cfg.loggers:
@@ -1123,19 +1363,40 @@ def _selected_rows(cfg: BenchmarkConfig, only: Sequence[str] | None) -> list[Row
 
 
 def _todo(
-    cfg: BenchmarkConfig, tasks: str | None, shard_index: int, num_shards: int, only: Sequence[str] | None, report: bool = True
+    cfg: BenchmarkConfig,
+    setups: dict[str, _RowSetup],
+    tasks: str | None,
+    shard_index: int,
+    num_shards: int,
+    only: Sequence[str] | None,
+    report: bool = True,
 ) -> tuple[list[RowConfig], dict[str, list[int]]]:
     """The selected rows and, per row, the selected tasks without a finished result.
 
-    Checks the finished results' fingerprints (a file of another configuration is an error).
+    Checks the finished results' fingerprints (a file of another configuration is an error)
+    and the checkpoints they were made with (``setups``, :func:`check_config`: a result made
+    with another version of a checkpoint file is an error; one that does not record it is
+    accepted with a warning).
     """
     rows = _selected_rows(cfg, only)
     indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
     output_dir = Path(cfg.output_dir)
     out = {}
     for row in rows:
-        todo = [i for i in indices if _load_done(_task_path(output_dir, row.name, i), _fingerprint(cfg, row, i)) is None]
+        paths = setups[row.name].checkpoints
+        reference = {p: (checkpoint_identity(p), f"the file {p} now") for p in paths}
+        todo, unrecorded = [], 0
+        for i in indices:
+            path = _task_path(output_dir, row.name, i)
+            data = _load_done(path, _fingerprint(cfg, row, i))
+            if data is None:
+                todo.append(i)
+            elif "checkpoints" in data:
+                _check_identity(path, data["checkpoints"], reference)
+            else:
+                unrecorded += bool(paths)
         if report:
+            _warn_unrecorded(row.name, unrecorded, paths)
             print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
         out[row.name] = todo
     return rows, out
@@ -1170,9 +1431,9 @@ def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
 
 
 def _finish(cfg: BenchmarkConfig, shard_index: int, num_shards: int) -> dict[str, Any]:
-    summary = merge_results(cfg, [Path(cfg.output_dir)], write=num_shards == 1)
+    summary = merge_results(cfg, [Path(cfg.output_dir)], write=num_shards == 1, warn=False)  # _todo warned
     if num_shards > 1:
-        _write_json(Path(cfg.output_dir) / f"results.shard{shard_index}of{num_shards}.json", summary)
+        _write_json(Path(cfg.output_dir) / f"results.shard{shard_index}of{num_shards}.json", summary, strict=True)
     return summary
 
 
@@ -1192,9 +1453,10 @@ def run_benchmark(
     """
     from vf_lightning.evaluation import jobs
 
+    setups = check_config(cfg, only)
     if cfg.num_threads is not None:
         torch.set_num_threads(cfg.num_threads)
-    rows, todo = _todo(cfg, tasks, shard_index, num_shards, only, report=not claim_tasks)
+    rows, todo = _todo(cfg, setups, tasks, shard_index, num_shards, only, report=not claim_tasks)
     output_dir = Path(cfg.output_dir)
     loggers = [] if claim_tasks else _loggers(cfg)
     for row in rows:
@@ -1207,9 +1469,10 @@ def run_benchmark(
                 if claim_tasks and _load_done(path, fingerprint) is not None:
                     continue  # another worker finished it after this one listed it
                 if runner is None:
-                    runner = _RowRunner(cfg, row)
+                    runner = _RowRunner(cfg, row, setups[row.name])
                 result, record = runner.run(i, record_gif=_records_gif(cfg, row, i))
                 result["fingerprint"] = fingerprint
+                result["checkpoints"] = dict(runner.checkpoints)
                 gif = _gif_path(output_dir, row.name, i) if record is not None else None
                 if gif is not None:
                     _write_gif(gif, record)  # before the result: whoever sees the result finds its GIF whole
@@ -1227,7 +1490,7 @@ def run_benchmark(
                 flush=True,
             )
     if claim_tasks:
-        return merge_results(cfg, [output_dir], write=False)
+        return merge_results(cfg, [output_dir], write=False, warn=False)
     summary = _finish(cfg, shard_index, num_shards)
     _log_summary(loggers, summary)
     return summary
@@ -1251,7 +1514,8 @@ def run_parallel(
 
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1; got {jobs}")
-    rows, todo = _todo(cfg, tasks, shard_index, num_shards, only)
+    setups = check_config(cfg, only)  # a bad row fails here, not in every worker
+    rows, todo = _todo(cfg, setups, tasks, shard_index, num_shards, only)
     output_dir = Path(cfg.output_dir)
     for path in job_tools.clear_stale_claims(output_dir):
         print(f"[evaluate] removed a stale claim of a finished or killed run: {path}", flush=True)
@@ -1279,19 +1543,41 @@ def run_parallel(
     return summary, codes
 
 
-def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = True) -> dict[str, Any]:
+def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = True, warn: bool = True) -> dict[str, Any]:
     """Combine per-task files from ``sources`` into ``results.json`` / ``results.md`` in ``output_dir``.
 
     Task files of the current configuration found in any source are copied into
     ``output_dir/tasks`` (so later merges and resumes see them); a file from another
-    configuration is an error. Rows with missing tasks are reported as incomplete.
+    configuration is an error, and so is a file made with another version of a checkpoint
+    than the other files of its row, or than the checkpoint file as it is here (where it
+    exists). Rows with missing tasks are reported as incomplete. ``warn``: print a warning for
+    rows whose task files do not record their checkpoints.
+
+    Raises:
+        FileNotFoundError: a source other than ``output_dir`` that does not exist or has no
+            ``tasks`` folder (a misspelled ``--merge_from``); the message names it.
+        RuntimeError: a task file of another configuration or checkpoint.
     """
+    validate_suite(cfg.suite)
     output_dir = Path(cfg.output_dir)
+    for src in map(Path, sources):
+        if src.resolve() == output_dir.resolve():
+            continue  # the run's own folder: it may hold nothing yet
+        if not src.is_dir():
+            raise FileNotFoundError(f"merge source (--merge_from) {str(src)!r} does not exist")
+        if not (src / "tasks").is_dir():
+            raise FileNotFoundError(
+                f"merge source (--merge_from) {str(src)!r} has no tasks folder: it is not an evaluate output_dir "
+                f"(expected {str(src / 'tasks')}/<row>/<index>.json)"
+            )
     total = num_tasks(cfg.suite)
     per_row: dict[str, list[dict[str, Any]]] = {}
     missing: dict[str, list[int]] = {}
+    copies: dict[Path, dict[str, Any]] = {}  # written once every file is checked: a refused merge writes nothing
     for row in cfg.rows:
         found: dict[int, dict[str, Any]] = {}
+        reference: dict[str, tuple[str, str]] = {}  # checkpoint path -> (sha256, where it was seen)
+        unrecorded = 0
         for src in sources:
             folder = Path(src) / "tasks" / row.name
             if not folder.is_dir():
@@ -1306,10 +1592,22 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
                 data = _load_done(path, _fingerprint(cfg, row, index))
                 if data is None:
                     continue
+                recorded = data.get("checkpoints")
+                if recorded is None:
+                    unrecorded += _may_use_checkpoints(cfg, row)
+                else:
+                    for ckpt in recorded:
+                        if ckpt not in reference and Path(ckpt).is_file():
+                            reference[ckpt] = (checkpoint_identity(ckpt), f"the file {ckpt} now")
+                    _check_identity(path, recorded, reference)
+                    for ckpt, sha in recorded.items():
+                        reference.setdefault(ckpt, (sha, str(path)))
                 found.setdefault(int(data["task_index"]), data)
                 target = _task_path(output_dir, row.name, int(data["task_index"]))
                 if write and not target.exists():
-                    _write_json(target, data)
+                    copies.setdefault(target, data)
+        if warn:
+            _warn_unrecorded(row.name, unrecorded, None)
         per_row[row.name] = [found[i] for i in sorted(found)]
         missing[row.name] = [i for i in range(total) if i not in found]
     summary = {
@@ -1319,8 +1617,10 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
         "missing_tasks": {name: (m if len(m) <= 20 else f"{len(m)} tasks") for name, m in missing.items() if m},
     }
     if write:
-        _write_json(output_dir / "results.json", summary)
-        (output_dir / "results.md").write_text(markdown_table(cfg.suite.name, summary["rows"], total))
+        for target, data in copies.items():
+            _write_json(target, data)
+        _write_json(output_dir / "results.json", summary, strict=True)
+        _write_text(output_dir / "results.md", markdown_table(cfg.suite.name, summary["rows"], total))
     return summary
 
 
@@ -1363,6 +1663,8 @@ def parse_config(argv: Sequence[str]) -> tuple[BenchmarkConfig, Any]:
 
 def main(argv: Sequence[str]) -> int:
     """Entry point of ``python -m vf_lightning evaluate``."""
+    from vf_lightning.registry import PluginLoadError, UnknownPluginError
+
     cfg, args = parse_config(argv)
     codes: list[int] = []
     try:
@@ -1373,12 +1675,16 @@ def main(argv: Sequence[str]) -> int:
             summary, codes = run_parallel(cfg, argv, args.jobs, args.tasks, args.shard_index, args.num_shards, args.only)
         else:
             summary = run_benchmark(cfg, args.tasks, args.shard_index, args.num_shards, args.only, args.claim_tasks)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:
+    except (ValueError, FileNotFoundError, RuntimeError, UnknownPluginError, PluginLoadError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted: the finished tasks are kept; rerun the same command to resume", file=sys.stderr)
         return 130
+    except SystemExit as exc:
+        if exc.code == 143:  # SIGTERM to a --jobs parent (jobs.run_workers stopped its workers)
+            print("terminated: the finished tasks are kept; rerun the same command to resume", file=sys.stderr)
+        raise
     if args.claim_tasks:
         return 0  # a worker: the process that started it prints the tables
     print(markdown_table(cfg.suite.name, summary["rows"], summary["num_tasks"]))

@@ -16,9 +16,11 @@ are left alone.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -82,15 +84,25 @@ def run_workers(
 
     The workers share this process's stdout and stderr (each line names its row and task).
     ``poll`` is called every ``poll_seconds`` while they run and once after (the caller logs
-    the tasks finished so far). Returns their exit codes. On Ctrl-C every worker is terminated
-    before the interrupt propagates; a claim left behind is stale and the next run clears it.
+    the tasks finished so far). Returns their exit codes. On Ctrl-C, or a SIGTERM to this
+    process (a job scheduler's stop, ``kill PID``), every worker is terminated before the
+    interrupt propagates (SIGTERM: ``SystemExit(143)``, the shell's code for it); a claim left
+    behind is stale and the next run clears it.
     """
     if jobs < 1:
         raise ValueError(f"--jobs must be >= 1; got {jobs}")
     command = [sys.executable, "-m", "vf_lightning", "evaluate", *argv, "--jobs", "1", "--claim_tasks", "true"]
-    procs = [subprocess.Popen(command) for _ in range(jobs)]
-    print(f"[evaluate] {jobs} worker{'s' if jobs != 1 else ''} started (pids {', '.join(str(p.pid) for p in procs)})", flush=True)
+    procs: list[subprocess.Popen] = []
+    # SIGTERM's default action ends this process at once and leaves the workers running:
+    # raise instead, so the cleanup below runs (signal handlers can only be set in the main thread)
+    handles = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGTERM) if handles else None
+    if handles:
+        signal.signal(signal.SIGTERM, _raise_on_sigterm)
     try:
+        for _ in range(jobs):
+            procs.append(subprocess.Popen(command))
+        print(f"[evaluate] {jobs} worker{'s' if jobs != 1 else ''} started (pids {', '.join(str(p.pid) for p in procs)})", flush=True)
         while any(p.poll() is None for p in procs):
             time.sleep(poll_seconds)
             if poll is not None:
@@ -99,6 +111,8 @@ def run_workers(
             poll()
         return [p.returncode for p in procs]
     except BaseException:
+        if handles:  # a second SIGTERM must not cut the cleanup short
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
         for p in procs:
             if p.poll() is None:
                 p.terminate()
@@ -107,4 +121,12 @@ def run_workers(
                 p.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 p.kill()
+                p.wait()
         raise
+    finally:
+        if handles:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+def _raise_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)  # 143: what a shell reports for a process ended by SIGTERM

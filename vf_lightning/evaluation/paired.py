@@ -33,6 +33,7 @@ from vf_lightning.evaluation.benchmark import OUTCOMES, _mean_se, task_outcome
 
 __all__ = [
     "archive_rows",
+    "check_same_tasks",
     "compare_many",
     "compare_rows",
     "compare_streams",
@@ -162,17 +163,47 @@ def sign_test_p(wins: int, losses: int) -> float:
     return min(1.0, 2.0 * tail)
 
 
+#: what makes two results of one task index the same task: its seed (the suite's seed plus the
+#: index) and its family; a result without the field (hand-written archives) is not checked on it
+_TASK_KEYS = ("seed", "family")
+
+
+def check_same_tasks(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], tasks: Sequence[int]) -> None:
+    """Check that every row's result of each task index in ``tasks`` is the same task.
+
+    ``rows``: label -> task index -> result. Two rows of one suite see task ``i`` built from
+    the same seed and family; rows of suites with another seed or family order are not paired.
+
+    Raises:
+        ValueError: a task index whose results differ in seed or family; the message names the
+            index, the field and both rows' values.
+    """
+    labels = list(rows)
+    for i in tasks:
+        for key in _TASK_KEYS:
+            seen = [(label, rows[label][i][key]) for label in labels if key in rows[label][i]]
+            for label, value in seen[1:]:
+                if value != seen[0][1]:
+                    raise ValueError(
+                        f"task {i} is another task in row {label!r} than in row {seen[0][0]!r}: {seen[0][0]!r} has "
+                        f"{key} {seen[0][1]!r}, {label!r} has {key} {value!r} (another suite seed or family order?); "
+                        f"paired rows need the same {key} for each task index"
+                    )
+
+
 def compare_rows(
     a: Mapping[int, Mapping[str, Any]], b: Mapping[int, Mapping[str, Any]], outcome_tolerance: float = 0.01
 ) -> dict[str, Any]:
     """Paired statistics of rows ``a`` and ``b`` (task index -> result) on their common tasks.
 
     Raises:
-        ValueError: the rows have no finished task in common.
+        ValueError: the rows have no finished task in common, or a common index is not the
+            same task in both (:func:`check_same_tasks`: another seed or family).
     """
     common = sorted(set(a) & set(b))
     if not common:
         raise ValueError(f"the two rows share no finished task (a has {sorted(a)}, b has {sorted(b)})")
+    check_same_tasks({"a": a, "b": b}, common)
     n = len(common)
     sa = [bool(a[i]["success"]) for i in common]
     sb = [bool(b[i]["success"]) for i in common]
@@ -224,7 +255,8 @@ def compare_streams(
     ``num_episodes``), and each stream's own :func:`compare_rows` statistics (``streams``).
 
     Raises:
-        ValueError: no pair, or no finished task common to every row of every stream.
+        ValueError: no pair, no finished task common to every row of every stream, or a
+            common index that is not the same task in every row (:func:`check_same_tasks`).
     """
     if not pairs:
         raise ValueError("compare_streams needs at least one (a, b) pair of rows")
@@ -232,6 +264,7 @@ def compare_streams(
     if not common:
         sizes = [(len(a), len(b)) for a, b in pairs]
         raise ValueError(f"no finished task is common to every row of every stream (tasks per (a, b) pair: {sizes})")
+    check_same_tasks({f"{side} of pair {k}": row for k, (a, b) in enumerate(pairs) for side, row in (("a", a), ("b", b))}, common)
     streams = [compare_rows({i: a[i] for i in common}, {i: b[i] for i in common}, outcome_tolerance) for a, b in pairs]
     per_task = [
         sum(float(bool(b[i]["success"])) - float(bool(a[i]["success"])) for a, b in pairs) / len(pairs) for i in common
@@ -327,13 +360,15 @@ def compare_many(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], still_px: 
     for a variant without traces), which tells a cautious model from an overconfident one.
 
     Raises:
-        ValueError: fewer than two variants, or no finished task common to all.
+        ValueError: fewer than two variants, no finished task common to all, or a common index
+            that is not the same task in every variant (:func:`check_same_tasks`).
     """
     if len(rows) < 2:
         raise ValueError(f"compare_many needs at least 2 variants; got {list(rows)}")
     common = sorted(set.intersection(*(set(r) for r in rows.values())))
     if not common:
         raise ValueError(f"the variants share no finished task ({ {k: len(v) for k, v in rows.items()} } tasks each)")
+    check_same_tasks(rows, common)
     solved = {label: [bool(r[i]["success"]) for i in common] for label, r in rows.items()}
     counts = {label: sum(s) for label, s in solved.items()}
     per_task = [sum(solved[label][j] for label in rows) for j in range(len(common))]

@@ -239,7 +239,11 @@ def _media_dir(trainer: Trainer) -> Path:
 
 
 def _write_gif(path: os.PathLike, video: torch.Tensor, fps: int) -> None:
+    """Write ``video [T, 3, H, W]`` uint8 as a looping GIF at ``fps`` frames per second."""
     import imageio.v2 as imageio
 
+    if fps <= 0:
+        raise ValueError(f"fps must be > 0, got {fps!r}")
     frames = [np.ascontiguousarray(f.permute(1, 2, 0).numpy()) for f in video]
-    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    # imageio >= 2.28 (pillow plugin) takes a GIF's frame duration in milliseconds, not seconds
+    imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
