@@ -141,6 +141,15 @@ def test_registration_cost_minimal_at_goal_ranks_and_trusts_the_good_registratio
     lam = 1.0 / torch.tensor([[0.05, 0.5]])  # inverse photometric errors (eq. 4, unnormalised)
     c = cost(Rollout(torch.zeros(3, 3, 2), pixel_distributions=pd), Goal(goal_pixels=goal, pixel_weights=lam))
     assert c[0] < c[1] < c[2]
+    # exactly c = sum_i lambda_i c_i, lambda normalised to 1 (10/11, 1/11), c_i = sum_t w_t E||d - g||
+    w_t = torch.tensor([1.0, 1.0, 10.0])
+    each = expected_distance(pd, goal.repeat(1, 2, 1))  # [M, T, V, S]
+    assert torch.allclose(c, torch.einsum("mtvs,t,vs->m", each, w_t, torch.tensor([[10 / 11, 1 / 11]])), rtol=1e-6)
+    # point masses on whole pixels, distances by hand: start-registered (3, 2, 5) px, goal-registered (10, 10, 0) px
+    exact = torch.stack([trajectories([(30, 47), (30, 48), (34, 53)], sigma=0.0)[:, :, :, 0],
+                         trajectories([(30, 40), (36, 58), (30, 50)], sigma=0.0)[:, :, :, 0]], 3)
+    c_exact = cost(Rollout(torch.zeros(1, 3, 2), pixel_distributions=exact), Goal(goal_pixels=goal, pixel_weights=torch.tensor([[20.0, 2.0]])))
+    assert torch.allclose(c_exact, torch.tensor([10 / 11 * (3 + 2 + 10 * 5) + 1 / 11 * (10 + 10 + 10 * 0)]), rtol=1e-6)
     # the start-registered estimate says "good", the goal-registered one says "bad": the cost follows the low-error one
     mixed = torch.cat([rollout(good, bad), rollout(bad, good)])
     c2 = cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal, pixel_weights=lam))
@@ -152,6 +161,24 @@ def test_registration_cost_minimal_at_goal_ranks_and_trusts_the_good_registratio
         cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal))
     with pytest.raises(ValueError, match=r"pixel_weights must be \[V=1, S\*P=2\]"):
         cost(Rollout(torch.zeros(2, 3, 2), pixel_distributions=mixed), Goal(goal_pixels=goal, pixel_weights=torch.ones(1, 3)))
+
+
+def test_registration_cost_gives_each_sources_estimate_of_pixel_p_the_goal_of_pixel_p():
+    """V=1, P=2 designated pixels with different goals, S=2 sources: entry s * P + p of the
+    pixel axis is source s's estimate of pixel p (source-major) and is scored against goal p;
+    c = sum_i lambda_i c_i with lambda normalised over all entries. Point masses, hand distances."""
+    goals = torch.tensor([[[30.0, 50.0], [10.0, 10.0]]])  # [V=1, P=2, 2]
+    paths = [  # (entry, path over T=2, its distances to its own goal by hand)
+        [(30, 47), (30, 50)],  # s=0, p=0: 3, 0
+        [(13, 14), (10, 12)],  # s=0, p=1: 5, 2
+        [(36, 58), (30, 49)],  # s=1, p=0: 10, 1
+        [(10, 10), (10, 17)],  # s=1, p=1: 0, 7
+    ]
+    pd = torch.cat([trajectories(path, sigma=0.0) for path in paths], dim=3)  # [M=1, T=2, V=1, S*P=4, H, W]
+    lam = torch.tensor([[4.0, 3.0, 2.0, 1.0]])  # raw: normalised to 0.4, 0.3, 0.2, 0.1
+    c = RegistrationCost()(Rollout(torch.zeros(1, 2, 2), pixel_distributions=pd), Goal(goal_pixels=goals, pixel_weights=lam))
+    expected = 0.4 * (3 + 10 * 0) + 0.3 * (5 + 10 * 2) + 0.2 * (10 + 10 * 1) + 0.1 * (0 + 10 * 7)  # final_step_weight 10
+    assert torch.allclose(c, torch.tensor([expected]), rtol=1e-6), (c, expected)
 
 
 def test_image_mse_minimal_at_goal_image_and_ranks():

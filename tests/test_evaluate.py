@@ -169,23 +169,100 @@ def test_predictor_adaptation_from_the_command_line_adapts_each_replan_and_keeps
         video_predictor(ModelConfig(adaptation={"stepz": 1}), str(tiny_checkpoint))
 
 
-def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_checkpoint, tiny_registration):
+def recording_trackers(monkeypatch) -> list:
+    """Every tracker ``evaluate`` builds, in order (trackers.build_tracker wrapped)."""
+    from vf_lightning.planning import trackers
+
+    built = []
+    build = trackers.build_tracker
+
+    def recording(*args, **kwargs):
+        built.append(build(*args, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(trackers, "build_tracker", recording)
+    return built
+
+
+def registration_config(tmp_path, out, rows, checkpoint, registration, **kwargs) -> Path:
+    config = write_config(tmp_path / "reg.yaml", out, rows, checkpoint, **kwargs)
+    cfg = yaml.safe_load(config.read_text())
+    cfg["registration"] = {"checkpoint": str(registration)}
+    cfg["num_gifs"] = 0
+    config.write_text(yaml.safe_dump(cfg))
+    return config
+
+
+def test_registration_row_plans_with_start_and_goal_registration(tmp_path, tiny_checkpoint, tiny_registration, monkeypatch):
+    import math
+
+    from vf_lightning.planning.trackers import RegistrationTracker
+
+    built = recording_trackers(monkeypatch)
     out = tmp_path / "out"
     rows = [
         {"name": "registration", "tracker": "registration", "cost": {"name": "registration"}},
         # the simulator as the model with the registration tracker (push suites' simulator_registration)
         {"name": "sim_registration", "model": "simulator", "tracker": "registration", "cost": {"name": "registration"}},
     ]
-    config = write_config(tmp_path / "reg.yaml", out, rows, tiny_checkpoint)
-    cfg = yaml.safe_load(config.read_text())
-    cfg["registration"] = {"checkpoint": str(tiny_registration)}
-    cfg["num_gifs"] = 0
-    config.write_text(yaml.safe_dump(cfg))
+    config = registration_config(tmp_path, out, rows, tiny_checkpoint, tiny_registration)
     assert main(["--config", str(config), "--tasks", "1"]) == 0
+    # one tracker per row's task: registration to the start and to the goal image (R = 2 sources)
+    assert len(built) == 2 and all(isinstance(t, RegistrationTracker) for t in built)
+    for tracker in built:
+        assert tracker.use_start and tracker.use_goal and tracker.num_sources == 2 and tracker.search_centre == "reference"
+        assert tracker.references.shape[0] == 2  # [R = start + goal, V, C, H, W]
     for row in ("registration", "sim_registration"):
         task = json.loads((out / "tasks" / row / "0001.json").read_text())
         assert task["num_replans"] == 2 and task["seed"] == 1001 and task["planning_seconds"] > 0
+        assert str(tiny_registration) in task["checkpoints"] and len(task["checkpoints"][str(tiny_registration)]) == 64
+        if row == "registration":
+            assert str(tiny_checkpoint) in task["checkpoints"]
+        # the registration estimate is scored against the simulator's pixel after the first replan
+        trace = task["trace"]
+        assert trace[0]["tracker_error"] == 0.0 and math.isfinite(trace[1]["tracker_error"]) and trace[1]["tracker_error"] >= 0.0
+        assert task["tracker_error"] == pytest.approx(trace[1]["tracker_error"])
     assert not (out / "gifs").exists()
+
+
+def test_a_registration_row_on_multiobj_tasks_scores_both_designated_pixels(tmp_path, tiny_checkpoint, tiny_registration, monkeypatch):
+    """multiobj: two designated pixels (P = 2), so the registration tracker returns R * P = 4
+    estimates per view. The trace's tracker error used to subtract [V, 4, 2] from the
+    simulator's [V, 2, 2] pixels and abort ``evaluate``; it is the mean over views, sources and
+    pixels of each source's distance to its own pixel's true position."""
+    import math
+
+    import torch
+
+    from vf_lightning.evaluation.benchmark import tracker_error
+
+    built = recording_trackers(monkeypatch)
+    out = tmp_path / "out"
+    rows = [{"name": "registration", "tracker": "registration", "cost": {"name": "registration"}}]
+    config = registration_config(tmp_path, out, rows, tiny_checkpoint, tiny_registration)
+    cfg = yaml.safe_load(config.read_text())
+    cfg["suite"]["families"] = [{"name": "multiobj", "num_tasks": 1}]
+    cfg["env"]["num_objects"] = 2
+    config.write_text(yaml.safe_dump(cfg))
+    assert main(["--config", str(config), "--tasks", "0"]) == 0
+    (tracker,) = built
+    assert tracker.reference_points.shape[:3] == (2, 1, 2)  # [R, V, P = 2]
+    task = json.loads((out / "tasks" / "registration" / "0000.json").read_text())
+    assert task["family"] == "multiobj" and task["num_replans"] == 2 and task["steps"] == 2
+    trace = task["trace"]
+    assert trace[0]["tracker_error"] == 0.0 and math.isfinite(trace[1]["tracker_error"]) and trace[1]["tracker_error"] >= 0.0
+    # the definition, by hand: R = 2 sources, source-major (entry s * P + p is source s of pixel p)
+    estimated = torch.tensor([[[1.0, 1.0], [10.0, 10.0], [4.0, 5.0], [10.0, 13.0]]])  # [V=1, R*P=4, 2]
+    true = torch.tensor([[[1.0, 1.0], [10.0, 10.0]]])  # [V=1, P=2, 2]
+    assert tracker_error(estimated, true) == pytest.approx((0.0 + 0.0 + 5.0 + 3.0) / 4)
+    # one source (P = 2), or one pixel shared by R sources (P = 1): bit for bit the broadcast
+    # difference that the archived rows were scored with
+    noisy = torch.rand(2, 6, 2, generator=torch.Generator().manual_seed(0)) * 40
+    for est, truth in ((noisy[:, :2], noisy[:, 2:4]), (noisy, noisy[:, :1] + 1.5), (noisy[:, :1], noisy[:, 1:2])):
+        assert tracker_error(est, truth) == float((est - truth).norm(dim=-1).mean())
+    assert tracker_error(estimated[:, [0, 2]], true[:, :1]) == pytest.approx((0.0 + 5.0) / 2)
+    with pytest.raises(ValueError, match=r"estimated pixels \(1, 3, 2\) do not match the true pixels \(1, 2, 2\)"):
+        tracker_error(estimated[:, :3], true)
 
 
 def test_relative_rows_plan_with_the_tasks_examples_and_the_simulator_renders_for_the_classifier(tmp_path, tiny_checkpoint):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 from evaluate_helpers import FAST_ROWS, write_config
@@ -219,6 +220,12 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         assert run.returncode == 0, run.stderr
         (task,) = json.loads(out.read_text())["tasks"]
         assert len(task["points"]) == 4  # replan_every 1: every step
+        # the mismatch is taken over the replans after the first (0 by definition there) whose
+        # recorded error is finite, and skips NaN (defaulting to 0): all 3 must be compared, finite
+        compared = [q for q in task["points"][1:] if math.isfinite(q["recorded_tracker_error"])]
+        assert len(compared) == 3, (row, task["points"])
+        assert all(math.isfinite(q["tracker_error"]) and q["tracker_error"] >= 0.0 for q in compared), (row, task["points"])
+        assert max(abs(q["tracker_error"] - q["recorded_tracker_error"]) for q in compared) == task["max_tracker_error_mismatch_px"]
         assert task["max_tracker_error_mismatch_px"] < 1e-5, (row, task["points"])
         assert task["final_replay_divergence_m"] == 0.0
     missing = subprocess.run([*cmd[:6], "--tracker", "registration"], capture_output=True, text=True, timeout=120)

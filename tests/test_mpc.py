@@ -69,26 +69,45 @@ class RecordingCEM(CEM):
         return super().optimize(objective, horizon, action_dim, initial_mean, initial_std, **kwargs)
 
 
+def recording_sampler(std: float, action_repeat: int = 1, bound: float | None = None):
+    """The collection GaussianSampler, counting its planning proposals (``calls``: ``(M, H)`` each)."""
+    from vf_lightning.sampling.gaussian import GaussianSampler
+
+    class Recording(GaussianSampler):
+        def __init__(self):
+            super().__init__(std=[std, std], action_repeat=action_repeat, low=None if bound is None else -bound, high=bound)
+            self.calls: list[tuple[int, int]] = []
+
+        def sample(self, num_samples, horizon, state=None, generator=None):
+            self.calls.append((num_samples, horizon))
+            return super().sample(num_samples, horizon, state, generator)
+
+    return Recording()
+
+
 def test_oracle_closed_loop_pushes_the_block_toward_the_goal_with_warm_start():
     env, ts, designated, goal_pixels, goal_world = push_setup()
     sim = make_env(seed=0, cameras=("front",))
     sim.reset(seed=3)
     optimizer = RecordingCEM(num_samples=16, num_iterations=2, num_elites=4, action_repeat=2, initial_std=0.03, action_low=-0.05, action_high=0.05)
-    mpc = VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, horizon=4)
+    sampler = recording_sampler(0.03, action_repeat=2, bound=0.05)
+    mpc = VisualMPC(SimulatorPredictor(sim), PixelDistanceCost(), optimizer, GroundTruthTracker([0]), action_dim=2, horizon=4, sampler=sampler)
     obs = observe(env, ts)
     mpc.reset(obs, designated, goal_pixels, designated_objects=[0], seed=0)
     d0 = np.linalg.norm(env.ground_truth().object_positions[0, :2] - goal_world[:2])
     for _ in range(4):
         action, info = mpc.act(obs, env.get_sim_state())
         assert info.replanned and info.planning_seconds > 0 and action.shape == (2,)
+        np.testing.assert_array_equal(action, info.plan[0].numpy())  # replanning every step: each plan's first action
         ts = env.step(action)
         obs = observe(env, ts)
     d1 = np.linalg.norm(env.ground_truth().object_positions[0, :2] - goal_world[:2])
     assert d1 < d0 - 0.02, (d0, d1)
     # one entry per CEM iteration; the gripper starts behind the block, so some sample pushes it
     assert len(info.max_pixel_motion) == 2 and max(info.max_pixel_motion) > 1.0
-    # first replan from the sampler/prior, later ones warm-started from the shifted previous plan
-    assert optimizer.initial_means[0] is None
+    # first replan from the sampler, later ones warm-started from the shifted previous plan
+    assert optimizer.initial_means[0] is None and all(m is not None for m in optimizer.initial_means[1:])
+    assert sampler.calls == [(16, 4)]  # the sampler proposed for the cold replan only
     mean, std = optimizer.initial_means[1]
     assert std[-1, 0] == pytest.approx(0.03) and std[0, 0] == pytest.approx(0.015)
 
@@ -102,15 +121,23 @@ def test_video_predictor_controller_two_steps_with_predictor_propagation_and_rep
     env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
     predictor = VideoPredictor(tiny_sna(), chunk_size=3)
     optimizer = RecordingCEM(num_samples=4, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.02)
-    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor), action_dim=2, horizon=3, replan_every=2, record_predictions=True)
+    sampler = recording_sampler(0.02)
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor), action_dim=2, horizon=3, replan_every=2,
+                    record_predictions=True, sampler=sampler)
     obs = observe(env, ts)
     mpc.reset(obs, designated, goal_pixels, seed=0)
-    infos = []
+    infos, actions = [], []
     for _ in range(3):
         action, info = mpc.act(obs)
         infos.append(info)
+        actions.append(action)
         obs = observe(env, env.step(action))
     assert [i.replanned for i in infos] == [True, False, True]
+    # between replans the plan's next actions are executed, then the new plan's first
+    for k, (i, j) in enumerate(((0, 0), (0, 1), (2, 0))):
+        np.testing.assert_array_equal(actions[k], infos[i].plan[j].numpy())
+    assert not np.array_equal(actions[0], actions[1])
+    assert sampler.calls == [(4, 3)]  # cold first replan only; the replan at step 2 was warm-started
     assert len(infos[0].max_pixel_motion) == 1 and infos[0].max_pixel_motion[0] >= 0 and infos[1].max_pixel_motion == []
     assert infos[1].planning_seconds == 0.0 and torch.equal(infos[1].plan, infos[0].plan)
     pred = infos[0].predicted
@@ -134,6 +161,21 @@ def test_video_predictor_batches_all_samples_and_checks_context():
     assert r.images.shape == (5, 2, 1, 3, 48, 64) and r.pixel_distributions.shape == (5, 2, 1, 1, 48, 64)
     # identical action sequences give identical predictions (one batched, deterministic call)
     assert torch.allclose(r.pixel_distributions[0], r.pixel_distributions[4])
+    # distinct actions: all at once, in chunks of 2 (2 + 2 + 1) and each sample alone predict the same
+    actions = torch.randn(5, 2, 2, generator=torch.Generator().manual_seed(0)) * 0.5
+    whole = predictor.rollout(ctx, actions, pd)
+    chunked = VideoPredictor(predictor.network, chunk_size=2).rollout(ctx, actions, pd)
+    alone = [predictor.rollout(ctx, actions[k : k + 1], pd) for k in range(5)]
+    for other in (chunked, *alone):
+        assert other.images.shape[1:] == whole.images.shape[1:]
+    for name in ("images", "pixel_distributions"):  # equal up to float32 summation order of batched kernels
+        batched = getattr(whole, name)
+        torch.testing.assert_close(getattr(chunked, name), batched, rtol=0, atol=1e-5)
+        torch.testing.assert_close(torch.cat([getattr(a, name) for a in alone]), batched, rtol=0, atol=1e-5)
+    # ... and the samples' predictions differ, so an order mix-up would show
+    for k in range(1, 5):
+        assert (whole.images[k] - whole.images[0]).abs().max() > 1e-3
+        assert (whole.pixel_distributions[k] - whole.pixel_distributions[0]).abs().max() > 1e-7
     with pytest.raises(ValueError, match="needs 2 context frames; got 1"):
         predictor.rollout(PlanningContext(images=torch.rand(1, 1, 3, 48, 64)), torch.zeros(5, 2, 2), pd)
 
@@ -185,13 +227,40 @@ def test_registration_tracker_gives_start_and_goal_estimates_with_lambdas():
     env, ts, designated, goal_pixels, _ = push_setup(cameras=("front", "side"))
     obs = observe(env, ts)
     goal_images = torch.roll(obs.images, shifts=4, dims=-1)
-    tracker = RegistrationTracker(RegistrationModel(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))))
+    matched: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    class Recording(RegistrationModel):
+        def track(self, current, references, reference_points):
+            out = super().track(current, references, reference_points)
+            matched.append(out)
+            return out
+
+    def eq4(errors: torch.Tensor) -> torch.Tensor:
+        """lambda_i = e_i^-1 / sum_j e_j^-1 over all views, sources and pixels (eq. 4), laid out
+        [V, R * P] source-major; an error of 0 (a perfect match) counts as the floor 1e-6."""
+        r, v, p = errors.shape
+        inverse = torch.empty(v, r * p)
+        for i in range(r):
+            for j in range(v):
+                for k in range(p):
+                    inverse[j, i * p + k] = 1.0 / max(float(errors[i, j, k]), 1e-6)
+        return inverse / inverse.sum()
+
+    tracker = RegistrationTracker(Recording(RegistrationNetwork(down_channels=(4, 4, 4), up_channels=(4, 4, 4))))
     est = tracker.reset(obs, designated, goal_pixels, goal_images)
     assert est.pixels.shape == (2, 2, 2) and est.weights.shape == (2, 2)
     # a zero-initialised network registers identically: estimates = the marked pixels, source-major
     assert torch.allclose(est.pixels[:, 0], designated[:, 0]) and torch.allclose(est.pixels[:, 1], goal_pixels[:, 0].clamp(min=0))
     # registering the start image to itself is perfect, so its lambda dominates
     assert (est.weights[:, 0] > est.weights[:, 1]).all() and torch.isclose(est.weights.sum(), torch.tensor(1.0))
+    assert len(matched) == 1 and matched[0][1].shape == (2, 2, 1)  # [R, V, P] photometric errors
+    torch.testing.assert_close(est.weights, eq4(matched[0][1]), rtol=1e-5, atol=0)
+    # a changed frame: every registration has an error, and lambda is still exactly eq. 4 of them
+    est = tracker.update(Observation(obs.images * 0.8 + 0.1 * torch.roll(obs.images, 1, dims=-1)), None, torch.zeros(1, 2))
+    errors = matched[-1][1]
+    assert len(matched) == 2 and (errors > 1e-4).all(), errors
+    torch.testing.assert_close(est.weights, eq4(errors), rtol=1e-5, atol=0)
+    assert (est.weights.sum(1) - 0.5).abs().max() > 1e-3  # normalised over the views together, not per view
     cost = RegistrationCost()
     from vf_lightning.base import Goal, Rollout
     from vf_lightning.planning.pixels import points_to_distributions
@@ -592,6 +661,40 @@ def sliding_episode(optimizer, warm_start=True, pixel_sigma=0.0, tracker_sigma=N
                     action_dim=2, horizon=3, warm_start=warm_start, pixel_sigma=pixel_sigma)
     designated, goal = torch.tensor([[[8.0, 8.0]]]), torch.tensor([[[12.0, 20.0]]])
     return mpc, Observation(images, torch.zeros(2)), designated, goal
+
+
+def test_predictor_propagation_moves_the_estimate_by_the_executed_actions_and_replan_every_executes_the_plan():
+    """Sliding moves a pixel by 10 px per unit of action: after each executed action the
+    predictor tracker's estimate is the designated pixel plus 10 x the actions executed so far.
+    With replan_every 3 the controller executes plan[0], plan[1], plan[2] of the first plan,
+    then replans warm-started; the sampler proposes for the first, cold replan only."""
+    predictor = Sliding()
+    optimizer = RecordingCEM(num_samples=8, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.1)
+    sampler = recording_sampler(0.1)
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor), action_dim=2, horizon=4,
+                    replan_every=3, sampler=sampler)
+    images = torch.rand(1, 3, 24, 32, generator=torch.Generator().manual_seed(0))
+    obs = Observation(images, torch.zeros(2))
+    designated, goal = torch.tensor([[[8.0, 8.0]]]), torch.tensor([[[12.0, 20.0]]])
+    mpc.reset(obs, designated, goal, seed=0)
+    assert torch.equal(mpc.estimate.pixels, designated)
+    infos, actions = [], []
+    for _ in range(5):
+        action, info = mpc.act(obs)
+        infos.append(info)
+        actions.append(torch.as_tensor(action))
+    assert [i.replanned for i in infos] == [True, False, False, True, False]
+    for k in range(3):
+        assert torch.equal(actions[k], infos[0].plan[k]), k
+    assert torch.equal(actions[3], infos[3].plan[0]) and torch.equal(actions[4], infos[3].plan[1])
+    assert not torch.equal(infos[3].plan, infos[0].plan)
+    assert sampler.calls == [(8, 4)]
+    assert optimizer.initial_means[0] is None and torch.equal(optimizer.initial_means[1][0][0], infos[0].plan[3])
+    moved = torch.stack(actions).cumsum(0)
+    assert float(moved[-1].abs().max()) > 0.05  # the pixel does move (more than half a pixel)
+    for k, info in enumerate(infos):  # the estimate each act planned from: k actions executed before it
+        expected = designated + (10.0 * moved[k - 1] if k else torch.zeros(2))
+        torch.testing.assert_close(info.estimate.pixels, expected, rtol=0, atol=1e-4)
 
 
 def test_warm_start_false_gives_the_optimizer_no_initial_mean():

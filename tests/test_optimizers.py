@@ -56,6 +56,48 @@ def test_cem_finds_quadratic_minimum_in_a_few_iterations():
     assert float(quadratic(target)(torch.zeros(1, 5, 2))) > 20 * res.best_cost
 
 
+def test_cem_refits_to_the_k_elites_with_the_biased_std_clamped_at_min_std():
+    """One iteration: the returned mean and std are the K lowest-cost samples' mean and biased
+    (1/K) std, floored at min_std (chosen between the smallest and the largest elite std, so
+    some entries are floored and some are not)."""
+    calls: list[torch.Tensor] = []
+    target = torch.tensor([[0.3, -0.2], [0.1, 0.4], [-0.5, 0.0]])
+    kw = dict(num_samples=40, num_iterations=1, num_elites=6, action_repeat=1, initial_std=0.5)
+    unclamped = CEM(min_std=1e-6, **kw).optimize(quadratic(target, calls), 3, 2, generator=torch.Generator().manual_seed(4))
+    (x,) = calls
+    elites = x[torch.argsort(quadratic(target)(x))[:6]]
+    assert torch.allclose(unclamped.mean, elites.mean(0), atol=1e-6)
+    biased = elites.std(0, unbiased=False)
+    assert torch.allclose(unclamped.std, biased, atol=1e-6)
+    assert not torch.allclose(unclamped.std, elites.std(0, unbiased=True), atol=1e-3)  # not Bessel-corrected
+    floor = float(biased.median())
+    clamped = CEM(min_std=floor, **kw).optimize(quadratic(target), 3, 2, generator=torch.Generator().manual_seed(4))
+    assert torch.allclose(clamped.mean, elites.mean(0), atol=1e-6)
+    assert torch.allclose(clamped.std, biased.clamp_min(floor), atol=1e-6)
+    assert (biased < floor).any() and (biased > floor).any()
+
+
+def test_cem_returns_the_best_sample_over_all_iterations():
+    """An objective that gets 100 worse after its first call: the returned plan and cost are the
+    first iteration's best sample, not the last iteration's (nor the last refit's mean)."""
+    calls: list[torch.Tensor] = []
+    target = torch.full((3, 2), 0.2)
+
+    def worsening(actions: torch.Tensor) -> torch.Tensor:
+        calls.append(actions.clone())
+        return quadratic(target)(actions) + (100.0 if len(calls) > 1 else 0.0)
+
+    res = CEM(num_samples=30, num_iterations=3, num_elites=5, action_repeat=1, initial_std=0.5).optimize(
+        worsening, 3, 2, generator=torch.Generator().manual_seed(2))
+    assert len(calls) == 3
+    first_costs = quadratic(target)(calls[0])
+    i = int(torch.argmin(first_costs))
+    assert res.best_cost == pytest.approx(float(first_costs[i]), abs=1e-6)
+    assert torch.equal(res.best_actions, calls[0][i])
+    # the later iterations' best (without the +100) is better: "best" really is over all calls
+    assert float(quadratic(target)(calls[-1]).min()) < float(first_costs.min())
+
+
 def test_cem_with_action_repeat_searches_decisions_and_returns_per_step_plan():
     g = torch.Generator().manual_seed(1)
     decisions = torch.tensor([[0.5, -0.5], [1.0, 0.0], [-1.0, 0.3], [0.2, 0.2], [0.0, -0.8]])
@@ -260,6 +302,41 @@ def test_icem_converges_decays_population_and_reuses_elites():
     assert res.best_cost < 0.15 * float(quadratic(target)(torch.zeros(1, 6, 2)))
     sizes = [c.shape[0] for c in calls]
     assert sizes[0] == 200 and sizes[1] == int(200 / 1.5) + 3 and sizes[-1] == max(int(200 / 1.5**5), 20) + 3 + 1
+    # replay the refits from the recorded batches (action_repeat 1: decisions are the actions)
+    mean, elites = torch.zeros(6, 2), None
+    for k, x in enumerate(calls):
+        fresh = max(int(200 / 1.5**k), 20)
+        if k > 0:
+            # the best round(0.3 * K) = 3 elites of the previous call, best first, follow the fresh samples
+            assert torch.equal(x[fresh : fresh + 3], elites[:3]), k
+        if k == len(calls) - 1:
+            # the last iteration also scores the distribution's mean itself, as the final row
+            assert x.shape[0] == fresh + 4 and torch.allclose(x[-1], mean, atol=1e-6)
+        else:
+            assert x.shape[0] == fresh + (3 if k else 0)
+        elites = x[torch.argsort(quadratic(target)(x))[:10]]
+        mean = 0.1 * mean + 0.9 * elites.mean(0)  # momentum 0.1 (the default)
+    assert torch.allclose(res.mean, mean, atol=1e-5)
+
+
+def test_icem_samples_coloured_noise_along_the_horizon():
+    """noise_beta 2: the first iteration's samples are smooth in time (lag-1 autocorrelation
+    above 0.5); beta 0 is white noise (near 0), with the same marginal std."""
+
+    def lag1(x: torch.Tensor) -> float:
+        x = x - x.mean(0)
+        return float((x[:, 1:] * x[:, :-1]).mean() / x.var())
+
+    first = {}
+    for beta in (0.0, 2.0):
+        calls: list[torch.Tensor] = []
+        ICEM(num_samples=2000, num_iterations=1, num_elites=10, action_repeat=1, initial_std=0.5, noise_beta=beta,
+             add_mean_last_iteration=False).optimize(quadratic(torch.zeros(16, 2), calls), 16, 2, generator=torch.Generator().manual_seed(0))
+        (first[beta],) = calls
+        assert first[beta].shape == (2000, 16, 2)
+        assert abs(float(first[beta].std()) - 0.5) < 0.03
+    assert lag1(first[2.0]) > 0.5, lag1(first[2.0])
+    assert abs(lag1(first[0.0])) < 0.05, lag1(first[0.0])
 
 
 def test_mppi_converges_on_quadratic():

@@ -173,10 +173,11 @@ def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it
     end = np.linalg.norm(env.ground_truth().object_positions[obj, :2] - goal)
     assert end > start + 0.03, f"the reverse walk should push the block away from the goal: {start:.3f} -> {end:.3f} m"
     assert np.allclose(task.goal_pixels, _task()[1].goal_pixels)  # the probes scored the real goal, untouched
-    for r in results:
-        if 0 < r["contact_fraction"] < 1:
-            assert r["spearman"] == pytest.approx(1.0)
-            assert r["q50:spearman"] == pytest.approx(1.0)  # one-hot simulator maps: the median is the distance
+    with_contact = [r for r in results if 0 < r["contact_fraction"] < 1]
+    assert with_contact, f"no reverse-walk probe had samples both reaching and missing the block: {[r['contact_fraction'] for r in results]}"
+    for r in with_contact:
+        assert r["spearman"] == pytest.approx(1.0)
+        assert r["q50:spearman"] == pytest.approx(1.0)  # one-hot simulator maps: the median is the distance
     samples = results[0]["samples"]
     assert len(samples["model_cost"]) == len(samples["true_cost"]) == len(samples["actions"]) == 24
     assert np.asarray(samples["true_displacement"]).shape == (24, 2, 1, 2)  # [M, V, P, 2]

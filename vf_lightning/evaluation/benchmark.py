@@ -1194,8 +1194,14 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
 
 def tracker_error(estimated_pixels: torch.Tensor, true_pixels: torch.Tensor) -> float:
     """Mean px distance of a tracker's ``[V, R * P, 2]`` estimates from the simulator's ``[V, P, 2]``
-    pixels (a task's ``trace`` ``tracker_error``; one designated pixel broadcasts over the sources)."""
-    return float((estimated_pixels.float() - true_pixels.float()).norm(dim=-1).mean())
+    pixels (a task's ``trace`` ``tracker_error``): each of the ``R`` sources (source-major: entry
+    ``s * P + p`` is source ``s``'s estimate of pixel ``p``) against its own pixel's true position,
+    unweighted, averaged over views, sources and pixels (``benchmarks/replay_trackers.py``'s ``mean``)."""
+    v, p, _ = true_pixels.shape
+    estimated = estimated_pixels.float()
+    if estimated.shape[0] != v or estimated.shape[1] % p:
+        raise ValueError(f"estimated pixels {tuple(estimated.shape)} do not match the true pixels {tuple(true_pixels.shape)} ([V, R * P, 2] against [V, P, 2])")
+    return float((estimated.reshape(v, -1, p, 2) - true_pixels.float().unsqueeze(1)).norm(dim=-1).mean())
 
 
 def _tracker_summary(trace: list[dict[str, float]]) -> dict[str, float]:
