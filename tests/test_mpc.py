@@ -25,6 +25,7 @@ from vf_lightning.planning.trackers import (
     OpenCVTracker,
     PredictorTracker,
     RegistrationTracker,
+    build_tracker,
 )
 
 
@@ -761,6 +762,10 @@ def test_predictor_tracker_honours_the_planners_pixel_sigma():
     assert abs(spread(tracker.reset(obs, designated, goal).distributions) - 2.0) < 0.1
     with pytest.raises(ValueError, match=r"pixel_sigma must be a finite number of pixels >= 0 or None; got -1.0"):
         PredictorTracker(Sliding(), pixel_sigma=-1.0)
+    # a row's tracker_options reach the predictor tracker; one it does not take is named
+    assert build_tracker("predictor", Sliding(), pixel_sigma=1.5).pixel_sigma == 1.5
+    with pytest.raises(ValueError, match=r"takes only the option 'pixel_sigma'; got \['search_centre'\]"):
+        build_tracker("predictor", Sliding(), search_centre="both")
 
 
 class FakeTabletop:

@@ -570,7 +570,10 @@ def build_tracker(
     if name == "predictor":
         if predictor is None:
             raise ValueError("tracker 'predictor' needs the planning predictor")
-        return PredictorTracker(predictor)
+        unknown = sorted(set(kwargs) - {"pixel_sigma"})
+        if unknown:
+            raise ValueError(f"tracker 'predictor' takes only the option 'pixel_sigma'; got {unknown}")
+        return PredictorTracker(predictor, **kwargs)
     if name == "registration":
         if registration is None:
             raise ValueError("tracker 'registration' needs a registration model (registration checkpoint in the config)")
