@@ -212,6 +212,29 @@ def test_cost_ranks_goal_arrangement_first(trained: CAML, mode: str):
             assert ranked_right
 
 
+@pytest.mark.parametrize("mode", ["threshold", "neg_log"])
+def test_cost_values_follow_the_documented_formula(trained: CAML, mode: str):
+    """threshold: ``1 - where(p >= thr, p, 0)``; neg_log: ``-log sigmoid(logit)``, with the
+    logits recomputed independently of the cost (adapt once, predict the final view-1 frame)."""
+    support, query, _, _ = dot_tasks(1, 5, 5, torch.Generator().manual_seed(11))
+    rollout = _rollout_from_finals(query[0])
+    fast = trained.adapt(support[0], num_steps=1)
+    with torch.no_grad():
+        logits = trained.predict(rollout.images[:, -1, 1].clamp(0, 1), fast)
+    p = torch.sigmoid(logits)
+    threshold = float(p.median())
+    cost = ClassifierCost(model=trained, support_images=support[0], view=1, mode=mode, num_steps=1, threshold=threshold)
+    c = cost(rollout, Goal())
+    if mode == "neg_log":
+        expected = -torch.log(torch.sigmoid(logits.double())).float()
+    else:
+        above = p >= threshold
+        assert above.any() and (~above).any()  # values on both sides of the threshold
+        expected = torch.where(above, 1.0 - p, torch.ones_like(p))
+        assert torch.equal(c[~above], torch.ones(int((~above).sum())))
+    torch.testing.assert_close(c, expected, rtol=1e-5, atol=1e-6)
+
+
 def test_cost_takes_examples_from_goal_and_caches_adaptation(trained: CAML):
     support, query, labels, _ = dot_tasks(1, 5, 2, torch.Generator().manual_seed(3))
     cost = ClassifierCost(model=trained, view=1, mode="neg_log")
@@ -227,6 +250,27 @@ def test_cost_takes_examples_from_goal_and_caches_adaptation(trained: CAML):
     assert torch.allclose(cost_b(rollout, Goal()), c1)
 
 
+def test_cost_readapts_when_the_goal_examples_change(trained: CAML):
+    """The benchmark reuses one cost across tasks: new goal examples must not hit the cache."""
+    support, query, _, dirs = dot_tasks(8, 5, 2, torch.Generator().manual_seed(5))
+    a = 0
+    b = next(t for t in range(1, 8) if dirs[t] != dirs[a])
+    ex_a = torch.stack([support[a], support[a]], dim=1)  # [K, V=2, C, H, W]
+    ex_b = torch.stack([support[b], support[b]], dim=1)
+    rollout = _rollout_from_finals(torch.cat([query[a], query[b]]))
+    cost = ClassifierCost(model=trained, view=1, mode="neg_log")
+    c_a = cost(rollout, Goal(goal_examples=ex_a))
+    weights_a = cost._cached_weights
+    with torch.inference_mode():
+        c_b = cost(rollout, Goal(goal_examples=ex_b))
+    assert cost._cached_weights is not weights_a
+    fresh_b = ClassifierCost(model=trained, view=1, mode="neg_log")(rollout, Goal(goal_examples=ex_b))
+    torch.testing.assert_close(c_b, fresh_b)
+    assert (c_b - c_a).abs().max() > 1e-3
+    # and back to A: the A cost again, not B's cached weights
+    torch.testing.assert_close(cost(rollout, Goal(goal_examples=ex_a)), c_a)
+
+
 def test_module_checkpoint_round_trip_feeds_the_cost(tmp_path):
     module = CAMLModule(conv_channels=(4, 4, 4), fc_widths=(8,), test_inner_steps=2)
     import lightning.pytorch as pl
@@ -240,7 +284,15 @@ def test_module_checkpoint_round_trip_feeds_the_cost(tmp_path):
     support = torch.rand(5, 3, 16, 16)
     cost = ClassifierCost(checkpoint=str(ckpt), support_images=support, view=0)
     rollout = Rollout(actions=torch.zeros(3, 2, 2), images=torch.rand(3, 2, 1, 3, 16, 16))
-    assert cost(rollout, Goal()).shape == (3,)
+    c = cost(rollout, Goal())
+    assert c.shape == (3,)
+    # the checkpoint carries the weights: same cost as the in-memory model ...
+    in_memory = ClassifierCost(model=module.caml, support_images=support, view=0)
+    torch.testing.assert_close(c, in_memory(rollout, Goal()))
+    # ... which a differently initialised classifier would not give
+    torch.manual_seed(1)
+    other = CAMLModule(conv_channels=(4, 4, 4), fc_widths=(8,), test_inner_steps=2)
+    assert not torch.allclose(ClassifierCost(model=other.caml, support_images=support, view=0)(rollout, Goal()), c)
 
 
 # ---------------------------------------------------------------------- bad input

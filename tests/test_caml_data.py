@@ -25,17 +25,31 @@ pytestmark = pytest.mark.render
 SPEC = RelativeSpec(num_pairs=2, images_per_direction=4, image_height=32, image_width=32, seed=3)
 
 
+def _gl_unavailable() -> str | None:
+    """Why no OpenGL backend loads, or ``None``: probed with bare mujoco only, so that an error
+    of the project's own rendering code fails the tests instead of skipping them."""
+    from vf_lightning.envs.cameras import prepare_gl
+
+    prepare_gl()  # before the first GL context (see its docstring); not part of the probe
+    try:
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
+        renderer = mujoco.Renderer(model, 8, 8)
+        renderer.close()
+    except Exception as exc:  # noqa: BLE001 - any GL failure of bare mujoco means "skip", with its reason
+        return f"no OpenGL backend loads (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {type(exc).__name__}: {exc}"
+    return None
+
+
+_NO_GL = _gl_unavailable()
+needs_gl = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
+
+
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):
-    try:
-        from vf_lightning.envs.tabletop import make_env
-
-        env = make_env(num_objects=1, cameras=("front",), image_height=16, image_width=16)
-        env.reset(seed=0)
-        env.render()
-        env.close()
-    except Exception as err:  # no GL backend: say so instead of failing every test
-        pytest.skip(f"tabletop rendering unavailable ({type(err).__name__}: {err})")
+    if _NO_GL is not None:
+        pytest.skip(_NO_GL)
     path = tmp_path_factory.mktemp("relative") / "train.h5"
     generate_relative_dataset(path, SPEC, progress=False)
     return path
@@ -122,6 +136,7 @@ def test_task_items_are_positives_and_same_pair_negatives(rendered):
         RelativeTaskDataset(data, view="side")
 
 
+@needs_gl
 def test_datamodule_generates_once_and_batches_tasks(tmp_path):
     kw = dict(
         data_dir=str(tmp_path / "rel"), train_pairs=1, val_pairs=1, images_per_direction=3,
@@ -129,12 +144,7 @@ def test_datamodule_generates_once_and_batches_tasks(tmp_path):
         query_negatives=2, tasks_per_epoch=8,
     )
     dm = RelativeTasksDataModule(**kw)
-    try:
-        dm.prepare_data()
-    except Exception as err:
-        if "GL" in str(err) or "EGL" in type(err).__name__:
-            pytest.skip(f"tabletop rendering unavailable: {err}")
-        raise
+    dm.prepare_data()
     mtimes = {s: os.path.getmtime(dm.path(s)) for s in ("train", "val")}
     RelativeTasksDataModule(**kw).prepare_data()  # reuses the files
     assert {s: os.path.getmtime(dm.path(s)) for s in ("train", "val")} == mtimes

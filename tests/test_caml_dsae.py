@@ -53,6 +53,12 @@ def test_latent_cost_is_zero_at_a_goal_example_and_ranks_it_first():
         Rollout(actions=torch.zeros(2, 2, 2), images=images), Goal(goal_examples=goal_examples[:, None])
     )
     assert c_goal.shape == (2,)
+    with torch.no_grad():
+        z = dsae.feature_points(images[:, -1, 0])
+        z_goal = dsae.feature_points(goal_examples)
+    torch.testing.assert_close(c_goal, torch.cdist(z, z_goal).mean(1))
+    torch.testing.assert_close(c, torch.cdist(z, z_goal).min(1).values)
+    assert c_goal[0] > c[0] + 1e-3  # mean over the examples, not the nearest one
 
 
 def test_latent_cost_bad_input_is_named():

@@ -35,6 +35,41 @@ def test_released_predictor_drops_the_training_state_and_predicts_the_same(tmp_p
     assert torch.equal(a, b)
 
 
+def test_release_keeps_the_training_scene_and_the_hyper_parameters(tmp_path):
+    """A checkpoint of ``fit`` with the PlayDataModule records the data set's scene
+    (``"PlayDataModule": {"data_env": ...}``, which ``evaluate`` checks the suite against) and
+    the hyper-parameters that rebuild the network: both survive the release unchanged."""
+    from lightning.pytorch import Trainer
+    from test_data_store import write_dataset
+
+    from vf_lightning.data.datamodule import PlayDataModule
+    from vf_lightning.models.sna import SNAPredictor
+    from vf_lightning.models.video_prediction import VideoPredictionModule
+
+    spec = write_dataset(tmp_path / "data", num_trajectories=2, per_shard=2, length=5, views=1, size=32)
+    dm = PlayDataModule(data_dir=str(tmp_path / "data"), context_frames=2, horizon=2, batch_size=1, num_workers=0, val_fraction=0.5)
+    torch.manual_seed(0)
+    module = VideoPredictionModule(net=SNAPredictor(action_dim=4, ngf=4, num_transformed_images=1, lstm_kernel_size=3), tv_weight=0.0)
+    trainer = Trainer(
+        max_steps=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, accelerator="cpu", num_sanity_val_steps=0, limit_val_batches=0,
+    )
+    trainer.fit(module, datamodule=dm)
+    source = tmp_path / "fit.ckpt"
+    trainer.save_checkpoint(source)
+    original = torch.load(source, map_location="cpu", weights_only=False)
+    assert original["PlayDataModule"] == {"data_env": spec["env"]}  # what the release must keep is there
+    assert original["hyper_parameters"]
+    released = release_checkpoint(source, tmp_path / "released.ckpt")
+    on_disk = torch.load(tmp_path / "released.ckpt", map_location="cpu", weights_only=False)
+    for blob in (released, on_disk):
+        assert blob["PlayDataModule"] == original["PlayDataModule"]
+        assert blob["hyper_parameters"] == original["hyper_parameters"]
+        assert blob["global_step"] == original["global_step"] == 1
+    net = load_predictor(tmp_path / "released.ckpt")
+    assert net.action_dim == 4 and all(torch.equal(v, on_disk["state_dict"][f"net.{k}"]) for k, v in net.state_dict().items())
+
+
 def test_a_fine_tuned_predictor_loads_where_its_init_checkpoint_does_not_exist(tmp_path):
     """A fine-tune saves ``init_checkpoint`` (the run it started from) as a hyper-parameter; a
     released or copied checkpoint must load without that file."""

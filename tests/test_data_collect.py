@@ -45,6 +45,7 @@ def read_all(directory):
         with h5py.File(path, "r") as fh:
             for key in fh:
                 out[key] = {name: fh[key][name][()] for name in ("images", "actions", "states")}
+                out[key]["sampler_seed"] = int(fh[key].attrs["sampler_seed"])
     return out
 
 
@@ -158,6 +159,20 @@ def test_resume_split_and_reflex_in_the_stored_data(tmp_path):
         target_height = traj["states"][:-1, 2] + traj["actions"][:, 2]
         assert np.all(traj["actions"][target_height < 0.03, -1] == 1.0)
         assert traj["actions"].shape == (7, 5) and traj["images"].shape == (8, 2, 32, 32, 3)
+    # ... exactly: the spec's sampler, reset with the stored seed and acting on the stored
+    # states, gives the stored gripper commands step by step (close, hold, release)
+    from vf_lightning.registry import build
+
+    sampler = build("samplers", store.load_manifest(tmp_path)["spec"]["sampler"])
+    commands = []
+    for index, key in enumerate(sorted(data)):
+        traj = data[key]
+        assert traj["sampler_seed"] == trajectory_seeds(0, index)[1]
+        sampler.reset(traj["sampler_seed"])
+        replayed = np.array([sampler.act(state)[-1] for state in traj["states"][:-1]], dtype=np.float32)
+        np.testing.assert_array_equal(traj["actions"][:, -1], replayed, err_msg=key)
+        commands.append(replayed)
+    assert set(np.concatenate(commands).tolist()) == {-1.0, 1.0}  # both open and close occur
     with pytest.raises(ManifestMismatchError, match="seed: 0 != 1"):
         collect(tiny_config(num_trajectories=6, trajectories_per_shard=2, seed=1), tmp_path, progress=False)
     # a finished shard copied into a directory without manifest is checked and adopted

@@ -1,5 +1,7 @@
 """PlayDataModule: batch contract, split by trajectory, views, workers, corrupt shards."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -41,6 +43,24 @@ def test_window_content_matches_the_stored_trajectory(tmp_path):
     torch.testing.assert_close(item["images"], expected)
     # validation windows are fixed; training windows move
     assert torch.equal(dm.val_set[0]["states"], item["states"])
+
+    def start_of(window, trajectory):
+        matches = [s for s in range(8 - 3 + 1) if np.array_equal(window["states"].numpy(), trajectory.states[s : s + 3])]
+        assert len(matches) == 1  # the window is a real stretch of its trajectory
+        return matches[0]
+
+    torch.manual_seed(1)
+    assert {start_of(dm.val_set[0], traj) for _ in range(10)} == {start}
+    _, train_key, _ = dm.train_trajectories[0]
+    train_traj = make_trajectory(int(train_key.split("-")[1]), length=8)
+    starts = set()
+    for _ in range(30):
+        window = dm.train_set[0]
+        s = start_of(window, train_traj)
+        np.testing.assert_array_equal(window["actions"].numpy(), train_traj.actions[s : s + 2])
+        torch.testing.assert_close(window["images"], torch.from_numpy(train_traj.images[s : s + 3]).permute(0, 1, 4, 2, 3).float() / 255)
+        starts.add(s)
+    assert len(starts) >= 4  # 6 possible starts, drawn afresh on every access
 
 
 def test_split_is_by_trajectory_and_seeded(tmp_path):
@@ -92,6 +112,33 @@ def test_augmentation_changes_only_photometry(tmp_path):
     assert torch.equal(a["actions"], b["actions"]) and not torch.equal(a["images"], b["images"])
     assert 0.0 <= a["images"].min() and a["images"].max() <= 1.0
 
+    def affine(x: torch.Tensor, y: torch.Tensor) -> tuple[float, float, float]:
+        """Fit ``y = gain * x + offset`` on the pixels the clamp left alone: ``(gain, offset,
+        max residual)`` over every frame and view at once."""
+        keep = (y > 0) & (y < 1)
+        xs, ys = x[keep].double(), y[keep].double()
+        design = torch.stack([xs, torch.ones_like(xs)], dim=1)
+        gain, offset = torch.linalg.lstsq(design, ys[:, None]).solution[:, 0].tolist()
+        return gain, offset, float((gain * xs + offset - ys).abs().max())
+
+    # one brightness/contrast draw per item, the same for all 6 frames and both views: a
+    # single affine map of the plain window reproduces the augmented one everywhere
+    assert a["images"].shape[:2] == (6, 2)
+    gain, offset, residual = affine(b["images"], a["images"])
+    assert residual < 1e-5 and abs(gain - 1) <= 0.1 + 1e-6  # contrast=0.1
+    shift = offset - (1 - gain) * float(b["images"].mean())
+    assert 0 < abs(shift) <= 0.3 + 1e-6  # brightness=0.3
+    # each access draws anew
+    gain2, offset2, residual2 = affine(b["images"], aug.train_set[0]["images"])
+    assert residual2 < 1e-5 and (abs(gain2 - gain) > 1e-4 or abs(offset2 - offset) > 1e-4)
+    # train only: validation windows are never augmented
+    plain_val = PlayDataModule(data_dir=str(tmp_path), context_frames=5, horizon=1, num_workers=0, val_fraction=0.5)
+    aug_val = PlayDataModule(data_dir=str(tmp_path), context_frames=5, horizon=1, num_workers=0, val_fraction=0.5, augment=True, brightness=0.3)
+    plain_val.setup()
+    aug_val.setup()
+    assert torch.equal(aug_val.val_set[0]["images"], plain_val.val_set[0]["images"])
+    assert not torch.equal(aug_val.train_set[0]["images"], plain_val.train_set[0]["images"])
+
 
 def test_corrupt_shard_is_refused_with_its_path(tmp_path):
     write_dataset(tmp_path, num_trajectories=4, per_shard=2, length=6)
@@ -101,6 +148,96 @@ def test_corrupt_shard_is_refused_with_its_path(tmp_path):
     dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=2, num_workers=0)
     with pytest.raises(CorruptShardError, match=str(path)):
         dm.setup()
+
+
+def _flip_image_bytes(path) -> None:
+    """Invert 16 bytes inside the first image chunk of the first trajectory of ``path``
+    (the HDF5 structure stays intact; only the data and so the file's sha256 change)."""
+    import h5py
+
+    with h5py.File(path, "r") as fh:
+        key = sorted(k for k in fh if k.startswith("traj-"))[0]
+        info = fh[key]["images"].id.get_chunk_info(0)
+    with open(path, "r+b") as fh:
+        fh.seek(info.byte_offset + info.size // 2)
+        data = fh.read(16)
+        fh.seek(info.byte_offset + info.size // 2)
+        fh.write(bytes(255 - x for x in data))
+
+
+def test_verify_checksums_refuses_a_changed_shard_naming_its_sha256(tmp_path):
+    from vf_lightning.data import store
+
+    write_dataset(tmp_path, num_trajectories=4, per_shard=2, length=6)
+    path = tmp_path / "shard-00001.h5"
+    recorded = store.load_manifest(tmp_path)["shards"]["shard-00001.h5"]["sha256"]
+    _flip_image_bytes(path)
+    actual = store.sha256_file(path)
+    assert actual != recorded
+    with pytest.raises(CorruptShardError, match=re.escape(f"{path}: sha256 {actual} does not match the manifest's {recorded}")):
+        PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=2, num_workers=0).setup()
+    # without the checksums the (structurally intact) shard is accepted
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=2, num_workers=0, val_fraction=0.25, verify_checksums=False)
+    dm.setup()
+    assert len(dm.train_trajectories) + len(dm.val_trajectories) == 4
+    dm.teardown()
+
+
+def test_windows_per_trajectory_repeats_every_training_trajectory(tmp_path):
+    write_dataset(tmp_path, num_trajectories=4, per_shard=2, length=6)
+    dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=2, batch_size=2, num_workers=0, val_fraction=0.25, windows_per_trajectory=3)
+    dm.setup()
+    n_train = len(dm.train_trajectories)
+    assert n_train == 3 and len(dm.train_set) == 3 * n_train
+    assert len(dm.val_set) == len(dm.val_trajectories) == 1  # validation keeps one window each
+    assert sum(batch["images"].shape[0] for batch in dm.train_dataloader()) == 3 * n_train
+    # item i and i + n_train are windows of the same trajectory
+    from test_data_store import make_trajectory
+
+    for i in range(n_train):
+        traj = make_trajectory(int(dm.train_trajectories[i][1].split("-")[1]), length=6)
+        for copy in range(3):
+            states = dm.train_set[i + copy * n_train]["states"].numpy()
+            assert any(np.array_equal(states, traj.states[s : s + 4]) for s in range(3))
+    with pytest.raises(IndexError, match="index 9 out of range for 9 windows"):
+        dm.train_set[9]
+    with pytest.raises(ValueError, match="windows_per_trajectory must be >= 1, got 0"):
+        PlayDataModule(windows_per_trajectory=0)
+
+
+def test_an_existing_data_set_with_another_spec_is_used_with_a_warning(tmp_path, caplog, monkeypatch):
+    from dataclasses import replace
+
+    from vf_lightning.data import datamodule, store
+    from vf_lightning.data.collect import CollectionConfig, collect
+    from vf_lightning.envs.config import TabletopConfig
+
+    config = CollectionConfig(
+        env=TabletopConfig(image_height=16, image_width=16, num_objects=1, cameras=("front",)),
+        num_trajectories=2, trajectory_length=4, trajectories_per_shard=2,
+    )
+    collect(config, tmp_path, progress=False)
+    manifest_bytes = (tmp_path / "manifest.json").read_bytes()
+    stamps = {p.name: p.stat().st_mtime_ns for p in store.list_shards(tmp_path)}
+
+    def no_collection(*args, **kwargs):
+        raise AssertionError("an existing complete data set must not be re-collected")
+
+    monkeypatch.setattr(datamodule, "collect", no_collection)
+    with caplog.at_level("WARNING", logger="vf_lightning"):
+        PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=1, num_workers=0, collection=config).prepare_data()
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]  # the same spec: silent
+    with caplog.at_level("WARNING", logger="vf_lightning"):
+        dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=1, num_workers=0, val_fraction=0.5, collection=replace(config, seed=1))
+        dm.prepare_data()
+        dm.setup()
+    (record,) = [r for r in caplog.records if r.levelname == "WARNING"]
+    message = record.getMessage()
+    assert f"using the existing data set {tmp_path}" in message and "seed: 0 != 1" in message
+    assert (tmp_path / "manifest.json").read_bytes() == manifest_bytes
+    assert {p.name: p.stat().st_mtime_ns for p in store.list_shards(tmp_path)} == stamps
+    assert len(dm.train_trajectories) + len(dm.val_trajectories) == 2
+    dm.teardown()
 
 
 def test_missing_data_without_collection_spec(tmp_path):

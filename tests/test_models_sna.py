@@ -284,6 +284,32 @@ def test_state_conditioning_predicts_states():
         net.rollout(torch.rand(1, 2, 1, 3, 32, 32), None, torch.randn(4, 3, 4))
 
 
+def test_context_states_condition_the_images_and_the_state_head_starts_as_identity():
+    torch.manual_seed(0)
+    net = SNAPredictor(action_dim=4, state_dim=5, use_state=True, ngf=4)  # context_frames=2
+    images, actions, states = torch.rand(2, 4, 1, 3, 32, 32), torch.randn(2, 3, 4), torch.randn(2, 4, 5)
+    out = net(images, actions, states)
+    # the state is tiled into every layer: other context states, other predicted images
+    moved = states.clone()
+    moved[:, :2] += 1.0
+    assert (net(images, actions, moved).images - out.images).abs().max() > 1e-4
+    # states after the context are not read (open loop)
+    later = states.clone()
+    later[:, 2:] += 1.0
+    assert torch.equal(net(images, actions, later).images, out.images)
+    # the residual state head is zero-initialised: each step predicts its input state, and
+    # after the context the last context state is carried forward unchanged
+    assert torch.count_nonzero(net.state_head.weight) == 0 and torch.count_nonzero(net.state_head.bias) == 0
+    torch.testing.assert_close(out.states, states[:, [0, 1, 1]], rtol=0, atol=0)
+    context_states = torch.randn(1, 2, 5)
+    roll = net.rollout(images[:1, :2], context_states, torch.randn(4, 3, 4))
+    torch.testing.assert_close(roll.states, context_states[:, -1:].expand(4, 3, 5), rtol=0, atol=0)
+    roll_actions = torch.randn(4, 3, 4)
+    a = net.rollout(images[:1, :2], context_states, roll_actions).images
+    b = net.rollout(images[:1, :2], context_states + 1.0, roll_actions).images
+    assert (a - b).abs().max() > 1e-4
+
+
 def test_warp_signature_unchanged():
     image = torch.rand(1, 2, 8, 8)
     flow = torch.zeros(1, 2, 8, 8)

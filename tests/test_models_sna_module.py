@@ -446,6 +446,28 @@ def test_l2_reconstruction_loss_is_the_mean_squared_error():
     assert float(expected) != pytest.approx(float(torch.nn.functional.l1_loss(out.images, batch["images"][:, 1:])))
 
 
+def test_default_losses_are_l1_reconstruction_plus_weighted_flow_total_variation():
+    """Defaults: recon = mean |pred - target| over the predicted frames 1..T-1; tv = mean
+    |vertical difference| + mean |horizontal difference| of every flow field; loss = recon +
+    1e-3 * tv."""
+    batch = _windows()
+    module = make_module()
+    assert module.loss_name == "l1" and module.tv_weight == 1e-3
+    with torch.no_grad():
+        out, losses = module._predict_and_score(batch["images"], batch["actions"], batch["states"], None)
+    target = batch["images"][:, 1:]
+    expected_recon = (out.images.float() - target).abs().mean()
+    torch.testing.assert_close(losses["recon"], expected_recon)
+    assert float(expected_recon) != pytest.approx(float(torch.nn.functional.mse_loss(out.images, target)))
+    flows = out.flows.float()  # [B, N, V, F, 2, H, W]
+    assert flows.shape[:2] == (4, 4) and flows.shape[-3:] == (2, 16, 16)
+    vertical = flows.diff(dim=-2).abs().mean()
+    horizontal = flows.diff(dim=-1).abs().mean()
+    assert vertical > 0 and horizontal > 0 and not torch.isclose(vertical, horizontal)
+    torch.testing.assert_close(losses["tv"], vertical + horizontal)
+    torch.testing.assert_close(losses["loss"], expected_recon + 1e-3 * (vertical + horizontal))
+
+
 def test_state_loss_is_logged_and_weighted_into_the_total():
     batch = _windows()
     torch.manual_seed(0)

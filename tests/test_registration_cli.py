@@ -51,6 +51,23 @@ def test_fit_registration_config_collects_data_and_trains(tmp_path):
     assert module.network.config == network.config and module.loss.config["match_pixels"] == 128
     flow = network.register(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32))
     assert flow.shape == (1, 2, 32, 32) and torch.isfinite(flow).all()
+    # it trained: the configured 3 optimizer steps, and weights moved off their initial values
+    blob = torch.load(last[0], map_location="cpu", weights_only=False)
+    assert blob["global_step"] == 3
+    adam = blob["optimizer_states"][0]["state"]
+    assert adam and all(int(state["step"]) == 3 for state in adam.values())
+    # the run's initial weights: seed_everything 0 (the config's), then the network is built
+    from lightning.pytorch import seed_everything
+
+    from vf_lightning.models.registration import RegistrationNetwork
+
+    seed_everything(0, verbose=False)
+    fresh = RegistrationNetwork(**network.config).state_dict()
+    trained = network.state_dict()
+    moved = {k: float((trained[k].float() - v.float()).abs().max()) for k, v in fresh.items() if v.is_floating_point()}
+    assert moved and all(d > 0 for d in moved.values()), moved  # every parameter changed ...
+    # ... by about what 3 Adam steps of lr 1e-3 move them (another initialisation differs by ~0.1)
+    assert max(moved.values()) < 3 * 2e-3, moved
     events = list(run_dir.rglob("events.out.tfevents.*"))
     assert events, "no TensorBoard events written"
 

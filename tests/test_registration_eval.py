@@ -142,6 +142,26 @@ def test_load_heldout_from_play_data(tmp_path):
     collect(config, tmp_path, progress=False)
     held = load_heldout(tmp_path, val_fraction=0.5)
     assert len(held) == 2
+    # the held-out ones are the DataModule's validation trajectories, none of its training ones
+    import h5py
+
+    from vf_lightning.data.datamodule import PlayDataModule
+    from vf_lightning.data.store import read_trajectory
+
+    def split(seed: int) -> tuple[list[str], set[str]]:
+        dm = PlayDataModule(data_dir=str(tmp_path), context_frames=1, horizon=1, val_fraction=0.5, seed=seed, num_workers=0)
+        dm.setup("fit")
+        return [f"{s}/{k}" for s, k, _ in dm.val_trajectories], {f"{s}/{k}" for s, k, _ in dm.train_trajectories}
+
+    val, train = split(0)
+    assert [t.name for t in held] == val and not set(val) & train and len(train) == 2
+    for t in held:
+        shard, key = t.name.split("/")
+        with h5py.File(tmp_path / shard, "r") as fh:
+            np.testing.assert_array_equal(t.images, read_trajectory(fh[key])["images"])
+    # the seed selects the split as it does for training
+    other = next(seed for seed in range(1, 50) if split(seed)[0] != val)
+    assert [t.name for t in load_heldout(tmp_path, val_fraction=0.5, seed=other)] == split(other)[0]
     traj = held[0]
     assert traj.images.shape == (6, 2, 32, 32, 3) and traj.images.dtype == np.uint8
     assert traj.pixels.shape == (6, 1, 2, 2) and traj.visible.shape == (6, 1, 2)
