@@ -170,6 +170,26 @@ def test_warm_start_with_action_repeat_keeps_last_decision_at_full_std():
     assert torch.equal(cem._reduce_std(std, 6), torch.tensor([[0.5], [1.0]]))
 
 
+def test_warm_start_shifts_whole_decisions_when_the_horizon_cuts_the_last_block():
+    """push_cpu's H = 13 with 5 decisions x repeat 3 (the last decision covers one step):
+    replanning after 3 steps keeps decisions 2-5 at their values with the reduced std, and only
+    the new fifth starts at N(0, full std), as the paper's appendix says."""
+    cem = CEM(num_samples=10, num_elites=2, action_repeat=3, initial_std=[1.0, 2.0], warm_start_std_factor=0.5)
+    decisions = torch.tensor([[1.0, -1.0], [2.0, -2.0], [3.0, -3.0], [4.0, -4.0], [5.0, -5.0]])
+    plan = cem.expand(decisions, 13)
+    mean, std = cem.warm_start(OptimizationResult(plan, 0.0, plan, plan), shift=3)
+    assert mean.shape == std.shape == (13, 2)
+    assert torch.equal(cem._reduce_mean(mean, 13), torch.tensor([[2.0, -2.0], [3.0, -3.0], [4.0, -4.0], [5.0, -5.0], [0.0, 0.0]]))
+    assert torch.equal(cem._reduce_std(std, 13), torch.tensor([[0.5, 1.0]] * 4 + [[1.0, 2.0]]))
+    # two blocks executed: two new decisions at full std
+    mean, std = cem.warm_start(OptimizationResult(plan, 0.0, plan, plan), shift=6)
+    assert torch.equal(cem._reduce_mean(mean, 13)[:3], decisions[2:])
+    assert torch.equal(cem._reduce_std(std, 13), torch.tensor([[0.5, 1.0]] * 3 + [[1.0, 2.0]] * 2))
+    # a shift inside a block stays the per-step shift
+    mean, std = cem.warm_start(OptimizationResult(plan, 0.0, plan, plan), shift=1)
+    assert torch.equal(mean[:12], plan[1:]) and torch.equal(std[-1], torch.tensor([1.0, 2.0]))
+
+
 @pytest.mark.parametrize("policy", ["resample", "reject"])
 def test_inadmissible_samples_are_never_evaluated_or_clipped(policy):
     calls: list[torch.Tensor] = []

@@ -250,12 +250,31 @@ class SamplingOptimizer(Optimizer):
     def warm_start(self, previous: OptimizationResult, shift: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
         """First-iteration ``(mean, std)``, each ``[H, A]``, for the next replanning step.
 
+        With ``action_repeat > 1`` and a shift of whole repeat blocks, the plan is shifted in
+        decision space: mean = the previous best decisions without the executed ones, then 0;
+        std = ``warm_start_std_factor * initial_std`` for the kept decisions, ``initial_std``
+        for the new ones (at least the last), each repeated over its block.
+
         Args:
             previous: the result of the previous replanning step.
             shift: per-step actions executed since that plan was made.
         """
         plan = previous.best_actions
-        return shifted_warm_start(plan, shift, self._full_std(plan.shape[-1]).to(plan), self.warm_start_std_factor)
+        full_std = self._full_std(plan.shape[-1]).to(plan)
+        r = self.action_repeat
+        if r > 1 and shift % r == 0:
+            # Shift whole decisions (the paper's warm start over its 5 decisions x repeat 3): the
+            # kept decisions keep their values at the reduced std and only the new last decision
+            # starts at N(0, full std). Shifting the per-step plan instead would, whenever H is
+            # not a multiple of the repeat (H = 13, repeat 3), merge the last kept decision's
+            # remaining step with the padding: that decision came out at a third of its value
+            # and with the full std.
+            horizon = plan.shape[0]
+            mean, std = shifted_warm_start(plan[::r], shift // r, full_std, self.warm_start_std_factor)
+            return self.expand(mean, horizon), self.expand(std, horizon)
+        # a shift within a repeat block (replan_every not a multiple of action_repeat): the
+        # per-step plan shifted, each block of the new grid then taking its mean (optimize)
+        return shifted_warm_start(plan, shift, full_std, self.warm_start_std_factor)
 
     # ---- admissible range ------------------------------------------------------------------
     def _bounds(self, action_dim: int, like: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor | None]:
