@@ -9,6 +9,7 @@ import pytest
 from evaluate_helpers import FAST_ROWS, write_config
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, main
+from vf_lightning.logging.video import tensorboard_video_supported
 
 
 def test_resume_skips_finished_tasks_and_redoes_torn_ones(tmp_path, capsys):
@@ -97,7 +98,6 @@ def fresh_wandb_run():
 
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fresh_wandb_run):
-    import importlib.util
 
     import yaml
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -115,7 +115,7 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     assert gif.is_file() and not (tmp_path / "out" / "gifs" / "oracle_0001.gif").exists()
     (run,) = (tmp_path / "tb" / "bench").iterdir()
     events = EventAccumulator(str(run), size_guidance={"images": 0, "scalars": 0}).Reload()
-    moviepy = importlib.util.find_spec("moviepy") is not None  # add_video (a GIF image summary), else a film strip
+    moviepy = tensorboard_video_supported()  # add_video (a GIF image summary), else a film strip
     tag = "oracle/rollout" if moviepy else "oracle/rollout_filmstrip"
     assert events.Tags()["images"] == [tag]  # the first task of the MPC row only
     (image,) = events.Images(tag)

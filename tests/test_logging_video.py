@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vf_lightning.logging.video import _write_gif, read_gif
+from vf_lightning.logging.video import _write_gif, read_gif, send_video, tensorboard_video_supported
 
 
 def _video(frames: int = 3) -> torch.Tensor:
@@ -35,3 +35,28 @@ def test_gif_needs_a_positive_fps(tmp_path):
     with pytest.raises(ValueError, match="fps must be > 0, got 0"):
         _write_gif(tmp_path / "v.gif", _video(), fps=0)
     assert not (tmp_path / "v.gif").exists()
+
+
+def test_moviepy_2_without_editor_falls_back_to_a_film_strip_not_an_empty_video(tmp_path, monkeypatch):
+    """moviepy 2 has no ``moviepy.editor``; TensorBoard's ``add_video`` then writes an event
+    with no image. Where that import fails the video goes to TensorBoard as a film strip."""
+    import sys
+
+    from lightning.pytorch.loggers import TensorBoardLogger
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    fake = tmp_path / "site" / "moviepy"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text("__version__ = '2.0.0'\n")  # moviepy 2: no editor module
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    for name in [m for m in sys.modules if m == "moviepy" or m.startswith("moviepy.")]:
+        monkeypatch.delitem(sys.modules, name)
+    assert not tensorboard_video_supported()
+    logger = TensorBoardLogger(save_dir=str(tmp_path / "tb"), name="run")
+    send_video([logger], "val/predictions", _video(), step=7, fps=4)
+    logger.experiment.flush()
+    events = EventAccumulator(logger.log_dir, size_guidance={"images": 0}).Reload()
+    assert events.Tags()["images"] == ["val/predictions_filmstrip"]
+    (image,) = events.Images("val/predictions_filmstrip")
+    assert image.step == 7 and len(image.encoded_image_string) > 0
+    assert (image.width, image.height) == (30, 8)  # three 10-px frames side by side

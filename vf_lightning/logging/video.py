@@ -191,22 +191,35 @@ class PredictionVideoLogger(Callback):
         send_video(trainer.loggers, self.tag, video, step, self.fps, gif_path)
 
 
+def tensorboard_video_supported() -> bool:
+    """Whether TensorBoard's ``add_video`` can encode: it imports ``moviepy.editor``, which
+    moviepy 2 removed. With moviepy 2 installed it prints a warning and writes an event with no
+    image in it, so testing only that moviepy is installed lost every video."""
+    if importlib.util.find_spec("moviepy") is None:
+        return False
+    try:
+        importlib.import_module("moviepy.editor")
+    except Exception:  # noqa: BLE001 (any failure to import means add_video cannot encode)
+        return False
+    return True
+
+
 def send_video(
     loggers: Any, tag: str, video: torch.Tensor, step: int, fps: int, gif_path: os.PathLike | None = None
 ) -> None:
     """Send ``video [T, 3, H, W]`` uint8 to each logger under ``tag`` at ``step``.
 
-    TensorBoard: ``add_video`` when moviepy is installed, else a film strip image
-    (``<tag>_filmstrip``). Weights & Biases: the GIF at ``gif_path`` (required for it).
+    TensorBoard: ``add_video`` where it works (:func:`tensorboard_video_supported`), else a
+    film strip image (``<tag>_filmstrip``). Weights & Biases: the GIF at ``gif_path`` (required for it).
     Other loggers have no video support and get nothing.
     """
     for logger in loggers:
         name = type(logger).__name__
         if name == "TensorBoardLogger":
             writer = logger.experiment
-            if importlib.util.find_spec("moviepy") is not None:
+            if tensorboard_video_supported():
                 writer.add_video(tag, video.unsqueeze(0), global_step=step, fps=fps)
-            else:  # add_video needs moviepy: log a film strip of the frames instead
+            else:  # add_video needs moviepy 1.x: log a film strip of the frames instead
                 strip = torch.cat(list(video), dim=-1)
                 writer.add_image(tag + "_filmstrip", strip, global_step=step, dataformats="CHW")
         elif name == "WandbLogger":
