@@ -36,7 +36,7 @@ model:
     first_order: false
     learn_inner_lr: true          # per-tensor step sizes, init 1.0 (not in the paper; faster)
     inner_parameters: fc          # adapt the FC layers only (ANIL); the convs are meta-learned features (paper: all)
-    learning_rate: 0.01           # Adam; orig 1e-3, raised to fit the 400-step CPU budget
+    learning_rate: 0.01           # Adam; orig 1e-3, raised for a CPU budget (chosen at 400 steps; the run is longer now)
 data:
   class_path: vf_lightning.data.relative.RelativeTasksDataModule
   init_args:

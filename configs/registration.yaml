@@ -33,7 +33,7 @@ model:
       class_path: vf_lightning.models.registration.UnFlowLoss
       init_args:
         photometric_weight: 1.0        # Charbonnier, alpha 0.45, epsilon 1e-3 (UnFlow)
-        census_weight: 1.0             # ternary census, 7x7
+        census_weight: 1.0             # ternary census (window: census_radius below)
         smoothness_weight: 1.0         # second order, x, y and both diagonals
         alpha: 0.45
         epsilon: 0.001

@@ -5,12 +5,13 @@
 # * action_film: instance norm cancels the tiled action; FiLM after every norm restores it
 #   (action effect 0.058 vs 0.016 at step 800).
 # * motion_weight 4: windows in which a block moves are drawn 4x as often (28% -> 61%).
-# * scheduled sampling k=400: p(ground truth) = 1/2 at step k ln k = 2400, ~0 by 4000. With
+# * scheduled sampling k=400: p(ground truth) = 1/2 at step k ln k = 2400 and, without a floor,
+#   ~0 by 4000 (schedule_sampling_floor below keeps it at 0.25 or more). With
 #   k=100 the model went open loop at step ~900, before it had learned the gripper, and then
 #   learned to erase it; k=300 kept it (action effect 0.33 at step 1300).
 # * a snapshot every 500 steps, so the checkpoint for planning can be picked by the
 #   designated-pixel error of benchmarks/bench_sna_propagation.py rather than by val PSNR.
-# Measured (session 4, benchmarks/planning_results.md): step 3000 was the best snapshot
+# Measured (session 4, before the floor existed; benchmarks/planning_results.md): step 3000 was the best snapshot
 # (designated pixel 7% closer than a static one on held-out pushes, action effect 0.31). Once
 # p(ground truth) < 0.1 (step ~3500 on), the action effect collapsed (0.046 at step 4000).
 # Resuming with --ckpt_path: Lightning's Timer restores the time already trained, so a resumed

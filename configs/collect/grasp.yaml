@@ -19,7 +19,7 @@ sampler:
   z_threshold: 0.03          # fingertip height (m) below which the gripper closes
   release_probability: 0.05  # per step, closed and above the threshold
   closed_opening_below: 0.08 # planning start: opening (m) below this = gripper closed
-  z_limits: [0.005, 0.2]     # = env workspace z: clamp of the cumulative predicted height
+  z_limits: [0.005, 0.2]     # clamp of the cumulative predicted height (env workspace z: 0.002-0.2; both below z_threshold)
 num_trajectories: 1000
 trajectory_length: 30
 trajectories_per_shard: 50
