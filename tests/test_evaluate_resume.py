@@ -520,9 +520,12 @@ def _edited(config, edit):
          "error: row 'learned': checkpoint file(s) ['nowhere.ckpt'] not found"),
         (lambda c: c["rows"].append({"name": "reg", "tracker": "registration", "model": "simulator", "cost": {"name": "registration"}}),
          "error: row 'reg' uses the registration tracker but registration.checkpoint is not set"),
+        (lambda c: c["rows"].append({"name": "repeat", "optimizer": {"name": "cem", "action_repeat": 1}}),
+         "error: row 'repeat': planner.sampler.action_repeat=3 differs from the optimizer's action_repeat=1"),
     ],
     ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env",
-         "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint"],
+         "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint",
+         "action_repeat_mismatch"],
 )
 def test_bad_suites_and_rows_fail_before_any_task_runs(tmp_path, capsys, edit, message):
     """Every cheap part of the config is checked before the first task: a bad family or a

@@ -797,6 +797,14 @@ def _row_setup(cfg: BenchmarkConfig, row: RowConfig) -> _RowSetup:
     if row.mode != "mpc":
         return setup
     setup.optimizer = _build_plugin("optimizers", {**planner.optimizer, **row.optimizer}, where, "optimizer")
+    sampler_repeat, optimizer_repeat = getattr(setup.sampler, "action_repeat", None), getattr(setup.optimizer, "action_repeat", None)
+    if sampler_repeat is not None and optimizer_repeat is not None and int(sampler_repeat) != int(optimizer_repeat):
+        # the first iteration keeps one action of each of the sampler's blocks per decision
+        raise ValueError(
+            f"{where}: planner.sampler.action_repeat={sampler_repeat} differs from the optimizer's "
+            f"action_repeat={optimizer_repeat}; the first iteration takes one sampled action per decision, "
+            f"so they must be equal"
+        )
     setup.cost = _build_plugin("costs", row.cost, where, "cost")
     setup.uses_pixels = _uses_designated_pixels(setup.cost)
     if row.model == "predictor":
