@@ -522,10 +522,17 @@ def _edited(config, edit):
          "error: row 'reg' uses the registration tracker but registration.checkpoint is not set"),
         (lambda c: c["rows"].append({"name": "repeat", "optimizer": {"name": "cem", "action_repeat": 1}}),
          "error: row 'repeat': planner.sampler.action_repeat=3 differs from the optimizer's action_repeat=1"),
+        (lambda c: c["rows"].append({"name": "gt", "model": "simulator", "tracker": "ground_truth", "tracker_options": {"noise_pxx": 1.0}}),
+         "error: row 'gt': tracker_options ['noise_pxx'] are not options of the 'ground_truth' tracker; expected some of ['noise_px', 'noise_seed']"),
+        (lambda c: c["rows"].append({"name": "cam", "mode": "scripted", "tracker_options": {"hover_heigth": 0.1}}),
+         "error: row 'cam': tracker_options ['hover_heigth'] are not options of the calibrated-camera baseline"),
+        (lambda c: (c.update(registration={"checkpoint": __file__, "search_centre": "bothh"}),
+                    c["rows"].append({"name": "reg", "tracker": "registration", "model": "simulator", "cost": {"name": "registration"}})),
+         "error: row 'reg': registration.search_centre must be one of ('reference', 'tracked', 'both'), got 'bothh'"),
     ],
     ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env",
          "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint",
-         "action_repeat_mismatch"],
+         "action_repeat_mismatch", "tracker_option", "scripted_option", "search_centre"],
 )
 def test_bad_suites_and_rows_fail_before_any_task_runs(tmp_path, capsys, edit, message):
     """Every cheap part of the config is checked before the first task: a bad family or a

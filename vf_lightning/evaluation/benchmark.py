@@ -794,6 +794,7 @@ def _row_setup(cfg: BenchmarkConfig, row: RowConfig) -> _RowSetup:
             f"{where}: planner.reflex needs a sampler with a grasp reflex (grasp_reflex, cloth); "
             f"got {planner.sampler!r}"
         )
+    _check_tracker_options(row, where)
     if row.mode != "mpc":
         return setup
     setup.optimizer = _build_plugin("optimizers", {**planner.optimizer, **row.optimizer}, where, "optimizer")
@@ -821,12 +822,45 @@ def _row_setup(cfg: BenchmarkConfig, row: RowConfig) -> _RowSetup:
             raise ValueError(f"{where} uses the registration tracker but registration.checkpoint is not set")
         if not Path(rc.checkpoint).is_file():
             raise FileNotFoundError(f"{where}: registration.checkpoint {str(rc.checkpoint)!r} not found")
+        from vf_lightning.planning.trackers import SEARCH_CENTRES
+
+        if rc.search_centre not in SEARCH_CENTRES:
+            raise ValueError(f"{where}: registration.search_centre must be one of {SEARCH_CENTRES}, got {rc.search_centre!r}")
         setup.registration_checkpoint = str(rc.checkpoint)
         setup.checkpoints.append(setup.registration_checkpoint)
     cost_checkpoint = _cost_checkpoint(row.cost)
     if cost_checkpoint is not None and Path(cost_checkpoint).is_file():
         setup.checkpoints.append(cost_checkpoint)
     return setup
+
+
+def _check_tracker_options(row: RowConfig, where: str) -> None:
+    """``rows[].tracker_options`` are keyword arguments of the row's tracker (or, for the
+    scripted row, of the calibrated-camera baseline): a misspelt one fails before any task
+    instead of as a ``TypeError`` at the row's first task."""
+    import dataclasses
+
+    from vf_lightning.planning import trackers
+
+    if not row.tracker_options:
+        return
+    if row.mode == "scripted":
+        from vf_lightning.envs.scripted import CalibratedCameraBaseline
+
+        allowed = {"orientation"} | {f.name for f in dataclasses.fields(CalibratedCameraBaseline)} - {"config"}
+        what = "the calibrated-camera baseline"
+    elif row.mode == "random":
+        raise ValueError(f"{where} (mode random) has no tracker; got tracker_options {sorted(row.tracker_options)}")
+    else:
+        cls = {"registration": trackers.RegistrationTracker, "opencv": trackers.OpenCVTracker,
+               "ground_truth": trackers.GroundTruthTracker, "predictor": trackers.PredictorTracker}.get(row.tracker)
+        if cls is None:
+            return  # an unknown tracker name is refused where the tracker is built
+        allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "model", "predictor", "designated_objects"}
+        what = f"the {row.tracker!r} tracker"
+    unknown = sorted(set(row.tracker_options) - allowed)
+    if unknown:
+        raise ValueError(f"{where}: tracker_options {unknown} are not options of {what}; expected some of {sorted(allowed)}")
 
 
 def check_config(cfg: BenchmarkConfig, only: Sequence[str] | None = None) -> dict[str, _RowSetup]:
