@@ -122,9 +122,21 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     assert image.step == 0
     if not moviepy:
         assert image.width > image.height  # the frames side by side
-    assert {"oracle/success", "random/success", "summary/oracle/success_rate"} <= set(events.Tags()["scalars"])
+    scalars = set(events.Tags()["scalars"])
+    assert {"oracle/success", "random/success", "summary/oracle/success_rate"} <= scalars
+    # the planning diagnostics and the standard errors reach the loggers too, not only the JSON
+    assert {"oracle/num_replans", "oracle/planning_seconds", "oracle/tracker_error", "oracle/cost_spread_relative",
+            "summary/oracle/success_rate_se", "summary/random/num_tasks"} <= scalars
+    assert events.Scalars("random/num_replans")[0].value == 0
+    assert "random/tracker_error" not in scalars  # a random row tracks nothing: no figure, not a NaN
+    assert events.Scalars("oracle/num_replans")[0].value >= 1
+    assert "summary/results/text_summary" in events.Tags()["tensors"]  # the Markdown table as text
+    (text,) = events.Tensors("summary/results/text_summary")
+    assert b"| oracle |" in text.tensor_proto.string_val[0]
     media = list((tmp_path / "wb").rglob("media/videos/oracle/rollout_*.gif"))
     assert len(media) == 1
+    (table,) = list((tmp_path / "wb").rglob("media/table/summary/results_*.table.json"))
+    assert {"oracle", "random"} <= {r[0] for r in json.loads(table.read_text())["data"]}
 
 
 def test_each_task_result_records_the_executed_actions_and_they_replay_the_episode(tmp_path):

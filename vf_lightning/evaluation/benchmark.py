@@ -1459,10 +1459,30 @@ def _records_gif(cfg: BenchmarkConfig, row: RowConfig, index: int) -> bool:
     return row.mode == "mpc" and family_of(cfg.suite, index)[1] < cfg.num_gifs
 
 
+#: a task result's scalars sent to the loggers (``<row>/<key>`` at step = task index), where present and finite
+LOGGED_TASK_KEYS = (
+    "success", "final_distance", "improvement", "success_pixels", "final_pixel_distance", "num_replans",
+    "planning_seconds", "cost_spread", "cost_spread_relative", "predicted_pixel_motion", "predicted_pixel_motion_max",
+    "tracker_error", "tracker_error_max",
+)
+
+
+def _finite_scalars(values: dict[str, Any], keys: Sequence[str] | None = None) -> dict[str, float]:
+    out = {}
+    for k in values if keys is None else keys:
+        v = values.get(k)
+        if isinstance(v, (bool, int, float)) and math.isfinite(float(v)):
+            out[k] = float(v)
+    return out
+
+
 def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None) -> None:
-    """A finished task's metrics, and its real-vs-predicted rollout (``<row>/rollout`` at step = task index)."""
+    """A finished task's metrics (:data:`LOGGED_TASK_KEYS`: outcome, planning time, the cost's
+    spread, the predicted motion and the tracker's error), and its real-vs-predicted rollout
+    (``<row>/rollout``), at step = task index."""
+    metrics = {f"{row}/{k}": v for k, v in _finite_scalars(result, LOGGED_TASK_KEYS).items()}
     for logger in loggers:
-        logger.log_metrics({f"{row}/{k}": float(result[k]) for k in ("success", "final_distance", "improvement")}, step=index)
+        logger.log_metrics(metrics, step=index)
     if loggers and gif is not None and gif.is_file():
         from vf_lightning.logging.video import read_gif, send_video
 
@@ -1470,10 +1490,27 @@ def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, An
 
 
 def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
+    """Every row's summary figures (``summary/<row>/<figure>``: rates and their standard errors,
+    distances, seconds per replan, tracker and cost medians) and the Markdown results table
+    (TensorBoard text ``summary/results``; W&B table ``summary/results``)."""
+    table = markdown_table(summary.get("suite", ""), summary["rows"], summary.get("num_tasks"))
     for logger in loggers:
         for row, s in summary["rows"].items():
             if s.get("num_tasks"):
-                logger.log_metrics({f"summary/{row}/{k}": float(s[k]) for k in ("success_rate", "final_distance", "improvement")}, step=0)
+                logger.log_metrics({f"summary/{row}/{k}": v for k, v in _finite_scalars(s).items()}, step=0)
+        name = type(logger).__name__
+        if name == "TensorBoardLogger":
+            logger.experiment.add_text("summary/results", table, global_step=0)
+        elif name == "WandbLogger":
+            cells: list[list[str]] = []  # the first table of the Markdown (the results; an outcome table follows)
+            for ln in table.splitlines():
+                if ln.startswith("|"):
+                    if not ln.startswith("|---"):
+                        cells.append([c.strip() for c in ln.strip("|").split("|")])
+                elif cells:
+                    break
+            if cells:
+                logger.log_text(key="summary/results", columns=cells[0], data=cells[1:])
         if hasattr(logger, "finalize"):
             logger.finalize("success")
 
