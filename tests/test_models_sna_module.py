@@ -210,6 +210,20 @@ def test_video_callback_with_every_logger(tmp_path, kind):
         assert any(tag.startswith("val/predictions") for tag in events.Tags()["images"])
 
 
+def test_video_callback_logs_every_nth_validation_and_the_final_model_and_keeps_its_count(tmp_path):
+    callback = PredictionVideoLogger(every_n_epochs=2, num_sequences=1)
+    t = L.Trainer(max_steps=4, val_check_interval=1, check_val_every_n_epoch=None, logger=CSVLogger(tmp_path),
+                  callbacks=[callback], default_root_dir=tmp_path, enable_progress_bar=False, enable_model_summary=False,
+                  enable_checkpointing=False, limit_val_batches=1, num_sanity_val_steps=0, accelerator="cpu")
+    t.fit(make_module(), SyntheticPushDataModule(views=1))
+    gifs = sorted(p.name for p in tmp_path.rglob("predictions_step*.gif"))
+    # validations 1 and 3 by the schedule, and 4: the last one, at max_steps
+    assert gifs == ["predictions_step0000001.gif", "predictions_step0000003.gif", "predictions_step0000004.gif"]
+    restored = PredictionVideoLogger(every_n_epochs=2)
+    restored.load_state_dict(callback.state_dict())
+    assert restored._validations == 4
+
+
 def test_track_errors_score_the_advected_pixels_against_the_objects():
     module = make_module()  # context_frames 2
     b, t, v, n, h, w = 2, 5, 1, 2, 32, 32

@@ -92,7 +92,9 @@ class PredictionVideoLogger(Callback):
     that changes most over the real sequence (usually on the moving arm or object).
 
     Args:
-        every_n_epochs: log every n-th validation run.
+        every_n_epochs: log every n-th validation run (counted across a resume: the count is
+            in the checkpoint), and always the validation at ``trainer.max_steps`` (the final
+            model).
         num_sequences: sequences (rows) in the video.
         fps: frames per second of the video/GIF.
         save_gif: also write ``<log_dir>/media/predictions_step<N>.gif``.
@@ -120,6 +122,13 @@ class PredictionVideoLogger(Callback):
         self._validations = 0
         self.last_gif: Path | None = None
 
+    def state_dict(self) -> dict[str, Any]:
+        """The count of validations, saved in checkpoints so a resumed fit keeps the schedule."""
+        return {"validations": self._validations}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._validations = int(state_dict.get("validations", 0))
+
     def on_validation_epoch_start(self, trainer: Trainer, pl_module: LightningModule) -> None:
         if not trainer.sanity_checking:
             self._validations += 1
@@ -140,7 +149,8 @@ class PredictionVideoLogger(Callback):
             or not trainer.is_global_zero
         ):
             return
-        if (self._validations - 1) % self.every_n_epochs:
+        last = trainer.max_steps is not None and trainer.max_steps > 0 and trainer.global_step >= trainer.max_steps
+        if (self._validations - 1) % self.every_n_epochs and not last:  # the final model is always shown
             return
         video = self.render(pl_module, batch)
         self.log_video(trainer, video)
