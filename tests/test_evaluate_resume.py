@@ -520,6 +520,8 @@ def _edited(config, edit):
         (lambda c: c["suite"]["families"][0].update(options={"displacment": [0.1, 0.2]}),
          "suite.families[0] ('push'): the task builder does not take the option(s) ['displacment']; its options are ["),
         (lambda c: c["suite"]["families"][0].update(env={"num_objcts": 2}), "suite.families[0] ('push'): unknown env settings ['num_objcts']"),
+        (lambda c: c["suite"]["families"][0].update(options={"relative_distance": 0.1}),
+         "suite.families[0] ('push'): the option(s) ['relative_distance'] do not apply to 'push' tasks; its options are ['threshold', 'displacement']"),
         (lambda c: c["rows"].append({"name": "typo", "cost": {"name": "pixel_distanse"}}),
          "error: row 'typo': cost: no cost plugin named 'pixel_distanse' in group 'vf_lightning.costs'; installed: "),
         (lambda c: c["rows"].append({"name": "typo", "cost": {"name": "pixel_distance", "wieght": 1.0}}),
@@ -542,7 +544,7 @@ def _edited(config, edit):
                     c["rows"].append({"name": "reg", "tracker": "registration", "model": "simulator", "cost": {"name": "registration"}})),
          "error: row 'reg': registration.search_centre must be one of ('reference', 'tracked', 'both'), got 'bothh'"),
     ],
-    ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env",
+    ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env", "family_option_unused",
          "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint",
          "action_repeat_mismatch", "tracker_option", "scripted_option", "search_centre"],
 )

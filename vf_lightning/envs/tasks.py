@@ -63,6 +63,15 @@ __all__ = [
 
 FAMILIES = ("push", "multiobj", "relative", "lift", "cloth_fold")
 
+#: the :func:`make_task` options each family reads (another one would be accepted and ignored)
+FAMILY_OPTIONS: dict[str, tuple[str, ...]] = {
+    "push": ("threshold", "displacement"),
+    "multiobj": ("threshold", "displacement"),
+    "lift": ("threshold", "displacement", "lift_height"),
+    "relative": ("relative_distance", "relative_max_distance", "num_goal_examples", "example_distance_range"),
+    "cloth_fold": ("threshold", "cloth_points"),
+}
+
 
 def direction_sector(offset_xy: np.ndarray) -> int:
     """Index into :data:`DIRECTIONS` of the 45 degree sector containing ``offset_xy``."""

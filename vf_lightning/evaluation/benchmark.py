@@ -383,6 +383,12 @@ def _check_families(cfg: BenchmarkConfig) -> None:
         unknown = sorted(set(family.options) - set(options))
         if unknown:
             raise ValueError(f"{where}: the task builder does not take the option(s) {unknown}; its options are {options}")
+        unused = sorted(set(family.options) - set(env_tasks.FAMILY_OPTIONS[family.name]))
+        if unused:  # e.g. a displacement on relative tasks, or a success threshold there (relative success is the sector and band)
+            raise ValueError(
+                f"{where}: the option(s) {unused} do not apply to {family.name!r} tasks; "
+                f"its options are {list(env_tasks.FAMILY_OPTIONS[family.name])}"
+            )
         try:
             builder.bind(family.name, None, 0, **family.options)
         except TypeError as exc:
