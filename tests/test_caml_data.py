@@ -9,6 +9,8 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from gl_helpers import NO_GL as _NO_GL
+from gl_helpers import needs_gl
 
 from vf_lightning.data.relative import (
     DIRECTIONS,
@@ -25,25 +27,6 @@ pytestmark = pytest.mark.render
 SPEC = RelativeSpec(num_pairs=2, images_per_direction=4, image_height=32, image_width=32, seed=3)
 
 
-def _gl_unavailable() -> str | None:
-    """Why no OpenGL backend loads, or ``None``: probed with bare mujoco only, so that an error
-    of the project's own rendering code fails the tests instead of skipping them."""
-    from vf_lightning.envs.cameras import prepare_gl
-
-    prepare_gl()  # before the first GL context (see its docstring); not part of the probe
-    try:
-        import mujoco
-
-        model = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-        renderer = mujoco.Renderer(model, 8, 8)
-        renderer.close()
-    except Exception as exc:  # noqa: BLE001 - any GL failure of bare mujoco means "skip", with its reason
-        return f"no OpenGL backend loads (MUJOCO_GL={os.environ.get('MUJOCO_GL')}): {type(exc).__name__}: {exc}"
-    return None
-
-
-_NO_GL = _gl_unavailable()
-needs_gl = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
 
 
 @pytest.fixture(scope="module")

@@ -6,28 +6,13 @@ import os
 
 import numpy as np
 import pytest
+from gl_helpers import needs_gl
 
 import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning.envs import TabletopConfig, make_env
 from vf_lightning.envs import cameras as cams
 
-
-def _gl_available() -> str | None:
-    try:
-        import mujoco
-
-        cams.prepare_gl()
-        model = mujoco.MjModel.from_xml_string("<mujoco><worldbody/></mujoco>")
-        renderer = mujoco.Renderer(model, 8, 8)
-        renderer.close()
-    except Exception as exc:  # noqa: BLE001 - any GL failure means "skip", with its reason
-        return f"no OpenGL backend loads (MUJOCO_GL): {type(exc).__name__}: {exc}"
-    return None
-
-
-_NO_GL = _gl_available()
 render = pytest.mark.render
-needs_gl = pytest.mark.skipif(_NO_GL is not None, reason=_NO_GL or "")
 
 
 @pytest.fixture(scope="module")

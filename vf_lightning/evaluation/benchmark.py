@@ -42,6 +42,7 @@ import numpy as np
 import torch
 
 from vf_lightning.evaluation.baselines import run_calibrated_camera, run_random_actions
+from vf_lightning.planning.costs import uses_designated_pixels as _uses_designated_pixels
 
 __all__ = [
     "BenchmarkConfig",
@@ -389,10 +390,6 @@ def _check_families(cfg: BenchmarkConfig) -> None:
                 f"{where}: the option(s) {unused} do not apply to {family.name!r} tasks; "
                 f"its options are {list(env_tasks.FAMILY_OPTIONS[family.name])}"
             )
-        try:
-            builder.bind(family.name, None, 0, **family.options)
-        except TypeError as exc:
-            raise ValueError(f"{where}: options {family.options!r} do not fit the task builder: {exc}") from exc
         try:
             _env_config(cfg, family)
         except TypeError as exc:
@@ -858,11 +855,9 @@ def _check_tracker_options(row: RowConfig, where: str) -> None:
     elif row.mode == "random":
         raise ValueError(f"{where} (mode random) has no tracker; got tracker_options {sorted(row.tracker_options)}")
     else:
-        cls = {"registration": trackers.RegistrationTracker, "opencv": trackers.OpenCVTracker,
-               "ground_truth": trackers.GroundTruthTracker, "predictor": trackers.PredictorTracker}.get(row.tracker)
-        if cls is None:
+        if row.tracker not in trackers.TRACKERS:
             return  # an unknown tracker name is refused where the tracker is built
-        allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "model", "predictor", "designated_objects"}
+        allowed = trackers.tracker_option_names(row.tracker)
         what = f"the {row.tracker!r} tracker"
     unknown = sorted(set(row.tracker_options) - allowed)
     if unknown:
@@ -885,9 +880,8 @@ def check_config(cfg: BenchmarkConfig, only: Sequence[str] | None = None) -> dic
 class _RowRunner:
     """Builds what a row needs once (models), then runs it task by task."""
 
-    def __init__(self, cfg: BenchmarkConfig, row: RowConfig, setup: _RowSetup | None = None) -> None:
+    def __init__(self, cfg: BenchmarkConfig, row: RowConfig, setup: _RowSetup) -> None:
         self.cfg, self.row = cfg, row
-        setup = setup if setup is not None else _row_setup(cfg, row)
         self.planner, self.sampler = setup.planner, setup.sampler
         self.optimizer, self.cost, self.uses_pixels = setup.optimizer, setup.cost, setup.uses_pixels
         # what this runner's results were made with (recorded in each task result)
@@ -1302,13 +1296,6 @@ def _arrangement_summary(task, initial: dict[str, Any], final: dict[str, Any]) -
         "initial_pair_distance": float(initial["pair_distance"]),
         "final_pair_distance": float(final["pair_distance"]),
     }
-
-
-def _uses_designated_pixels(cost: Any) -> bool:
-    """Whether a cost reads designated pixels (a tracker is built for it), from the cost's
-    ``uses_designated_pixels`` attribute: False for costs that only look at predicted images
-    (goal image, classifier, DSAE latent); a cost without the attribute is taken to use them."""
-    return bool(getattr(cost, "uses_designated_pixels", True))
 
 
 def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any]) -> dict[str, float]:

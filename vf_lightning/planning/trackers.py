@@ -21,6 +21,7 @@ feed the predictor instead of point masses, and optional ``weights [V, P']``.
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any
@@ -38,10 +39,12 @@ __all__ = [
     "OpenCVTracker",
     "PredictorTracker",
     "RegistrationTracker",
+    "TRACKERS",
     "TrackEstimate",
     "Tracker",
     "build_tracker",
     "fused_pixels",
+    "tracker_option_names",
     "turn_about_points",
     "warp_by_homography",
 ]
@@ -559,6 +562,21 @@ class GroundTruthTracker(Tracker):
         return TrackEstimate(clamp_to_image(pix, h, w))
 
 
+#: the trackers :func:`build_tracker` builds, by name
+TRACKERS: dict[str, type[Tracker]] = {
+    "predictor": PredictorTracker,
+    "registration": RegistrationTracker,
+    "opencv": OpenCVTracker,
+    "ground_truth": GroundTruthTracker,
+}
+
+
+def tracker_option_names(name: str) -> set[str]:
+    """The keyword options of tracker ``name`` (its constructor's arguments but the model,
+    predictor and designated objects, which :func:`build_tracker` passes itself)."""
+    return set(inspect.signature(TRACKERS[name].__init__).parameters) - {"self", "model", "predictor", "designated_objects"}
+
+
 def build_tracker(
     name: str,
     predictor: Predictor | None = None,
@@ -570,7 +588,7 @@ def build_tracker(
     if name == "predictor":
         if predictor is None:
             raise ValueError("tracker 'predictor' needs the planning predictor")
-        unknown = sorted(set(kwargs) - {"pixel_sigma"})
+        unknown = sorted(set(kwargs) - tracker_option_names("predictor"))
         if unknown:
             raise ValueError(f"tracker 'predictor' takes only the option 'pixel_sigma'; got {unknown}")
         return PredictorTracker(predictor, **kwargs)
