@@ -595,28 +595,40 @@ def _fmt(m: float, se: float, scale: float = 1.0, digits: int = 1) -> str:
     return f"{m * scale:.{digits}f} ± {se * scale:.{digits}f}"
 
 
+RESULTS_COLUMNS = (
+    "row", "tasks", "success %", "success % (px)", "final dist (cm)", "improvement (cm)", "final dist (px@64)",
+    "plan s / replan", "tracker error (px)",
+)
+
+
+def results_cells(summary: dict[str, dict[str, Any]], expected: int | None = None) -> list[list[str]]:
+    """The main results table's cells, one list per row in :data:`RESULTS_COLUMNS`' order (the
+    Markdown table's and the W&B table's)."""
+    out = []
+    for row, s in summary.items():
+        if not s.get("num_tasks"):
+            out.append([row, "0"] + ["–"] * (len(RESULTS_COLUMNS) - 2))
+            continue
+        n = f"{s['num_tasks']}" + (f"/{expected}" if expected and s["num_tasks"] != expected else "")
+        out.append([
+            row, n, _fmt(s["success_rate"], s["success_rate_se"], 100),
+            _fmt(s.get("success_rate_pixels", float("nan")), s.get("success_rate_pixels_se", float("nan")), 100),
+            _fmt(s["final_distance"], s["final_distance_se"], 100), _fmt(s["improvement"], s["improvement_se"], 100),
+            _fmt(s["final_pixel_distance"], s["final_pixel_distance_se"]),
+            _fmt(s["planning_seconds_per_replan"], float("nan"), 1, 2), _fmt(s.get("tracker_error", float("nan")), float("nan"), 1, 2),
+        ])
+    return out
+
+
 def markdown_table(suite_name: str, summary: dict[str, dict[str, Any]], expected: int | None = None) -> str:
     """The results as a Markdown table (distances in cm and in pixels at 64-px width)."""
     lines = [
         f"## {suite_name}",
         "",
-        "| row | tasks | success % | success % (px) | final dist (cm) | improvement (cm) | final dist (px@64) | plan s / replan | tracker error (px) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| " + " | ".join(RESULTS_COLUMNS) + " |",
+        "|" + "---|" * len(RESULTS_COLUMNS),
     ]
-    for row, s in summary.items():
-        if not s.get("num_tasks"):
-            lines.append(f"| {row} | 0 | – | – | – | – | – | – | – |")
-            continue
-        n = f"{s['num_tasks']}" + (f"/{expected}" if expected and s["num_tasks"] != expected else "")
-        lines.append(
-            f"| {row} | {n} | {_fmt(s['success_rate'], s['success_rate_se'], 100)} "
-            f"| {_fmt(s.get('success_rate_pixels', float('nan')), s.get('success_rate_pixels_se', float('nan')), 100)} "
-            f"| {_fmt(s['final_distance'], s['final_distance_se'], 100)} "
-            f"| {_fmt(s['improvement'], s['improvement_se'], 100)} "
-            f"| {_fmt(s['final_pixel_distance'], s['final_pixel_distance_se'])} "
-            f"| {_fmt(s['planning_seconds_per_replan'], float('nan'), 1, 2)} "
-            f"| {_fmt(s.get('tracker_error', float('nan')), float('nan'), 1, 2)} |"
-        )
+    lines += ["| " + " | ".join(cells) + " |" for cells in results_cells(summary, expected)]
     split = {row: s for row, s in summary.items() if "moved_pixel_improvement" in s}
     if split:  # multi-objective tasks: paper Table 1
         lines += [
@@ -1495,15 +1507,7 @@ def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
         if name == "TensorBoardLogger":
             logger.experiment.add_text("summary/results", table, global_step=0)
         elif name == "WandbLogger":
-            cells: list[list[str]] = []  # the first table of the Markdown (the results; an outcome table follows)
-            for ln in table.splitlines():
-                if ln.startswith("|"):
-                    if not ln.startswith("|---"):
-                        cells.append([c.strip() for c in ln.strip("|").split("|")])
-                elif cells:
-                    break
-            if cells:
-                logger.log_text(key="summary/results", columns=cells[0], data=cells[1:])
+            logger.log_text(key="summary/results", columns=list(RESULTS_COLUMNS), data=results_cells(summary["rows"], summary.get("num_tasks")))
         if hasattr(logger, "finalize"):
             logger.finalize("success")
 
