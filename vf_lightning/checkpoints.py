@@ -20,10 +20,25 @@ from typing import Any
 
 import torch
 
-__all__ = ["TRAINING_STATE", "release_checkpoint", "sha256"]
+__all__ = ["INSTANTIATOR", "TRAINING_STATE", "instantiable_spec", "release_checkpoint", "sha256"]
 
 #: checkpoint entries only a resumed fit reads
 TRAINING_STATE = ("optimizer_states", "lr_schedulers", "loops", "callbacks")
+
+
+#: the ``hparams["_instantiator"]`` that makes ``load_from_checkpoint`` rebuild the parts below
+INSTANTIATOR = "lightning.pytorch.cli.instantiate_module"
+
+
+def instantiable_spec(part: Any, init_args_attribute: str) -> dict[str, Any]:
+    """``{"class_path", "init_args"}`` of a module's part (a network, a loss), its init arguments
+    read from ``part.<init_args_attribute>``: how a LightningModule saves a part in its hparams,
+    never pickled, so ``load_from_checkpoint`` (``weights_only``) rebuilds it through
+    :data:`INSTANTIATOR`."""
+    return {
+        "class_path": f"{type(part).__module__}.{type(part).__qualname__}",
+        "init_args": dict(getattr(part, init_args_attribute, {})),
+    }
 
 
 def sha256(path: str | os.PathLike) -> str:

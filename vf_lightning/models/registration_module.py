@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from lightning.pytorch import LightningModule
 
+from vf_lightning.checkpoints import INSTANTIATOR, instantiable_spec
 from vf_lightning.models.layers import warp
 from vf_lightning.models.registration import RegistrationNetwork, UnFlowLoss
 
@@ -212,11 +213,8 @@ class RegistrationModule(LightningModule):
         # never pickled, as VideoPredictionModule's net: load_from_checkpoint (weights_only)
         # rebuilds them through LightningCLI's instantiator instead of the defaults.
         for key, part in (("network", self.network), ("loss", self.loss)):
-            self.hparams[key] = {
-                "class_path": f"{type(part).__module__}.{type(part).__qualname__}",
-                "init_args": dict(getattr(part, "config", {})),
-            }
-        self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
+            self.hparams[key] = instantiable_spec(part, "config")
+        self.hparams["_instantiator"] = INSTANTIATOR
         if self.loss.match_weight > 0 and self.network.head != "correlation":
             raise ValueError(
                 f"loss.match_weight={self.loss.match_weight} needs network.head='correlation' (the "

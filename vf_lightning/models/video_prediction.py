@@ -27,6 +27,7 @@ from lightning.pytorch.utilities import rank_zero_info
 from torchmetrics import Metric
 from torchmetrics.functional.image import structural_similarity_index_measure
 
+from vf_lightning.checkpoints import INSTANTIATOR, instantiable_spec
 from vf_lightning.models.pixels import distribution_mean, points_to_distributions
 from vf_lightning.models.sna import PredictionOutput, SNAPredictor
 
@@ -322,11 +323,8 @@ class VideoPredictionModule(LightningModule):
         # rebuilt by LightningCLI's instantiator: checkpoints load with weights_only=True,
         # whether they were written by ``python -m vf_lightning fit`` or a plain Trainer.
         self.save_hyperparameters(ignore=["net"])
-        self.hparams["net"] = {
-            "class_path": f"{type(net).__module__}.{type(net).__qualname__}",
-            "init_args": dict(getattr(net, "init_kwargs", {})),
-        }
-        self.hparams["_instantiator"] = "lightning.pytorch.cli.instantiate_module"
+        self.hparams["net"] = instantiable_spec(net, "init_kwargs")
+        self.hparams["_instantiator"] = INSTANTIATOR
         self.net = net
         # Not checked here: __init__ also runs in load_from_checkpoint, where the parent of a
         # fine-tune need not exist (its weights are in the checkpoint); see setup().
