@@ -105,6 +105,7 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     config = write_config(tmp_path / "c.yaml", tmp_path / "out", FAST_ROWS, num_tasks=2)
     cfg = yaml.safe_load(config.read_text())
     cfg["num_gifs"] = 1
+    cfg["gif_fps"] = 10
     cfg["loggers"] = [
         {"class_path": "lightning.pytorch.loggers.TensorBoardLogger", "init_args": {"save_dir": str(tmp_path / "tb"), "name": "bench"}},
         {"class_path": "lightning.pytorch.loggers.WandbLogger", "init_args": {"save_dir": str(tmp_path / "wb"), "offline": True}},
@@ -113,6 +114,11 @@ def test_rollout_videos_go_to_tensorboard_and_wandb(tmp_path, capsys, jobs, fres
     assert main(["--config", str(config), "--jobs", str(jobs)]) == 0
     gif = tmp_path / "out" / "gifs" / "oracle_0000.gif"
     assert gif.is_file() and not (tmp_path / "out" / "gifs" / "oracle_0001.gif").exists()
+    from PIL import Image
+
+    with Image.open(gif) as im:  # gif_fps: 10 frames a second
+        im.seek(1)
+        assert im.info["duration"] == 100
     (run,) = (tmp_path / "tb" / "bench").iterdir()
     events = EventAccumulator(str(run), size_guidance={"images": 0, "scalars": 0}).Reload()
     moviepy = tensorboard_video_supported()  # add_video (a GIF image summary), else a film strip
@@ -516,6 +522,7 @@ def _edited(config, edit):
         (lambda c: c["suite"]["families"].append({"name": "push", "num_tasks": -3}),
          "suite.families[1] ('push'): num_tasks must be a whole number >= 1, got -3"),
         (lambda c: c["suite"].update(max_steps=0), "suite.max_steps must be a whole number >= 1 (actions per episode), got 0"),
+        (lambda c: c.update(gif_fps=0), "gif_fps must be a whole number of frames per second >= 1, got 0"),
         (lambda c: c["suite"]["families"][0].update(name="psuh"), "suite.families[0] ('psuh'): unknown task family 'psuh'; expected one of"),
         (lambda c: c["suite"]["families"][0].update(options={"displacment": [0.1, 0.2]}),
          "suite.families[0] ('push'): the task builder does not take the option(s) ['displacment']; its options are ["),
@@ -544,7 +551,7 @@ def _edited(config, edit):
                     c["rows"].append({"name": "reg", "tracker": "registration", "model": "simulator", "cost": {"name": "registration"}})),
          "error: row 'reg': registration.search_centre must be one of ('reference', 'tracked', 'both'), got 'bothh'"),
     ],
-    ids=["no_families", "negative_num_tasks", "zero_max_steps", "unknown_family", "family_option", "family_env", "family_option_unused",
+    ids=["no_families", "negative_num_tasks", "zero_max_steps", "gif_fps", "unknown_family", "family_option", "family_env", "family_option_unused",
          "cost_name", "cost_argument", "cost_class_path", "optimizer_argument", "missing_checkpoint", "registration_checkpoint",
          "action_repeat_mismatch", "tracker_option", "scripted_option", "search_centre"],
 )

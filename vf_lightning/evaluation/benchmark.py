@@ -287,6 +287,7 @@ class BenchmarkConfig:
     num_gifs: int = 2
     loggers: list[dict[str, Any]] = field(default_factory=list)
     num_threads: int | None = None
+    gif_fps: int = 4  # frames per second of the rollout GIFs and of the loggers' rollout videos
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -886,6 +887,8 @@ def check_config(cfg: BenchmarkConfig, only: Sequence[str] | None = None) -> dic
     """
     validate_suite(cfg.suite)
     _check_families(cfg)
+    if not _whole(cfg.gif_fps) or cfg.gif_fps < 1:
+        raise ValueError(f"gif_fps must be a whole number of frames per second >= 1, got {cfg.gif_fps!r}")
     return {row.name: _row_setup(cfg, row) for row in _selected_rows(cfg, only)}
 
 
@@ -1325,7 +1328,7 @@ def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any
     }
 
 
-def _write_gif(path: Path, record: dict[str, Any]) -> None:
+def _write_gif(path: Path, record: dict[str, Any], fps: int = 4) -> None:
     from vf_lightning.logging.video import _write_gif as write_gif
     from vf_lightning.logging.video import prediction_grid
 
@@ -1337,7 +1340,7 @@ def _write_gif(path: Path, record: dict[str, Any]) -> None:
     else:  # the oracle predicts no images: show the real frames twice
         predicted, distributions = real, None
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_gif(path, prediction_grid(real, predicted, distributions), fps=4)
+    write_gif(path, prediction_grid(real, predicted, distributions), fps=fps)
 
 
 # ------------------------------------------------------------------------------ run / merge
@@ -1481,7 +1484,7 @@ def _finite_scalars(values: dict[str, Any], keys: Sequence[str] | None = None) -
     return out
 
 
-def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None) -> None:
+def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None, fps: int = 4) -> None:
     """A finished task's metrics (:data:`LOGGED_TASK_KEYS`: outcome, planning time, the cost's
     spread, the predicted motion and the tracker's error), and its real-vs-predicted rollout
     (``<row>/rollout``), at step = task index."""
@@ -1491,7 +1494,7 @@ def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, An
     if loggers and gif is not None and gif.is_file():
         from vf_lightning.logging.video import read_gif, send_video
 
-        send_video(loggers, f"{row}/rollout", read_gif(gif), step=index, fps=4, gif_path=gif)
+        send_video(loggers, f"{row}/rollout", read_gif(gif), step=index, fps=fps, gif_path=gif)
 
 
 def _log_summary(loggers: Sequence[Any], summary: dict[str, Any]) -> None:
@@ -1557,12 +1560,12 @@ def run_benchmark(
                 result["checkpoints"] = dict(runner.checkpoints)
                 gif = _gif_path(output_dir, row.name, i) if record is not None else None
                 if gif is not None:
-                    _write_gif(gif, record)  # before the result: whoever sees the result finds its GIF whole
+                    _write_gif(gif, record, cfg.gif_fps)  # before the result: whoever sees the result finds its GIF whole
                 _write_json(path, result)
             finally:
                 if claim_tasks:
                     jobs.release(path)
-            _log_task(loggers, row.name, i, result, gif)
+            _log_task(loggers, row.name, i, result, gif, cfg.gif_fps)
             print(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
@@ -1616,7 +1619,7 @@ def run_parallel(
                 except json.JSONDecodeError:
                     continue  # a torn file of a killed worker: it is redone, and logged, later
                 gif = _gif_path(output_dir, row.name, i) if _records_gif(cfg, row, i) else None
-                _log_task(loggers, row.name, i, result, gif)
+                _log_task(loggers, row.name, i, result, gif, cfg.gif_fps)
                 logged.add((row.name, i))
 
     codes = job_tools.run_workers(argv, min(jobs, pending), poll=log_finished if loggers else None) if pending else []
@@ -1739,7 +1742,7 @@ def parse_config(argv: Sequence[str]) -> tuple[BenchmarkConfig, Any]:
     parser = _parser()
     args = parser.parse_args(list(argv))
     init = parser.instantiate(args) if hasattr(parser, "instantiate") else parser.instantiate_classes(args)
-    cfg_dict = {k: init[k] for k in ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads")}
+    cfg_dict = {k: init[k] for k in ("suite", "env", "predictor", "registration", "planner", "rows", "output_dir", "num_gifs", "loggers", "num_threads", "gif_fps")}
     return BenchmarkConfig(**cfg_dict), args
 
 
