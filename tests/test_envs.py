@@ -284,6 +284,32 @@ def test_relative_task_gives_five_examples_of_its_arrangement_and_restores_the_s
 
 @render
 @needs_gl
+def test_relative_success_band_is_an_option_and_decides_success():
+    import dataclasses
+
+    from vf_lightning.envs import tasks
+
+    env = make_env(num_objects=2, cameras=("front",), seed=0)
+    spec = tasks.make_task("relative", env, seed=3005, num_goal_examples=0)
+    assert spec.info["success_range"] == (0.05, 0.2)  # the default band
+    narrow = tasks.make_task("relative", env, seed=3005, num_goal_examples=0, relative_success_range=(0.1, 0.19))
+    assert narrow.info["success_range"] == (0.1, 0.19)
+    # the band decides: the same state, with the pair's sector as the task's direction
+    out = spec.evaluate(env)
+    d, reached = out["pair_distance"], out["direction_reached"]
+    inside = dataclasses.replace(spec, direction=reached, info={**spec.info, "success_range": (d - 0.01, d + 0.01)})
+    outside = dataclasses.replace(spec, direction=reached, info={**spec.info, "success_range": (d + 0.01, d + 0.02)})
+    assert inside.evaluate(env)["success"] and not outside.evaluate(env)["success"]
+    with pytest.raises(ValueError, match=r"relative goal distances 0.12-0.18 m must lie in relative_success_range \(0.13, 0.2\)"):
+        tasks.make_task("relative", env, seed=3005, relative_success_range=(0.13, 0.2))
+    with pytest.raises(ValueError, match=r"relative_success_range must be \(min, max\) metres with 0 <= min < max, got \(0.2, 0.1\)"):
+        tasks.make_task("relative", env, seed=3005, relative_success_range=(0.2, 0.1))
+    with pytest.raises(ValueError, match=r"example_distance_range must satisfy 0.1 <= min <= max <= 0.19 m"):
+        tasks.make_task("relative", env, seed=3005, relative_success_range=(0.1, 0.19), example_distance_range=(0.05, 0.15))
+
+
+@render
+@needs_gl
 def test_place_arrangement_poses_the_pair_in_the_direction_and_rejects_a_bad_one():
     from vf_lightning.envs.arrangements import DIRECTIONS, place_arrangement
     from vf_lightning.envs.tasks import direction_sector

@@ -63,12 +63,16 @@ __all__ = [
 
 FAMILIES = ("push", "multiobj", "relative", "lift", "cloth_fold")
 
+#: the default band (m) of the pair's distance in which a ``relative`` task succeeds
+RELATIVE_SUCCESS_RANGE = (0.05, 0.2)
+
 #: the :func:`make_task` options each family reads (another one would be accepted and ignored)
 FAMILY_OPTIONS: dict[str, tuple[str, ...]] = {
     "push": ("threshold", "displacement"),
     "multiobj": ("threshold", "displacement"),
     "lift": ("threshold", "displacement", "lift_height"),
-    "relative": ("relative_distance", "relative_max_distance", "num_goal_examples", "example_distance_range"),
+    "relative": ("relative_distance", "relative_max_distance", "num_goal_examples", "example_distance_range",
+                 "relative_success_range"),
     "cloth_fold": ("threshold", "cloth_points"),
 }
 
@@ -163,7 +167,8 @@ class TaskSpec:
             reached = direction_sector(offset)
             out["direction_reached"] = reached
             out["pair_distance"] = pair
-            out["success"] = bool(reached == self.direction and 0.05 <= pair <= 0.2)
+            lo, hi = self.info.get("success_range", RELATIVE_SUCCESS_RANGE)
+            out["success"] = bool(reached == self.direction and lo <= pair <= hi)
         else:
             out["success"] = bool(np.all(distances < self.threshold))
         return out
@@ -240,15 +245,17 @@ def _render_goal(env: TabletopEnv, place) -> np.ndarray:
 
 
 def _render_examples(
-    env: TabletopEnv, direction: int, seed: int, count: int, distance_range: tuple[float, float]
+    env: TabletopEnv, direction: int, seed: int, count: int, distance_range: tuple[float, float],
+    success_range: tuple[float, float] = RELATIVE_SUCCESS_RANGE,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``[count, V, H, W, 3]`` renders of the pair in ``direction`` (random poses and arm) and
     the pair's reference points ``[count, 2, 2]`` in them, then the exact simulator state
     restored. Both blocks are visible in the first camera."""
     lo, hi = (float(v) for v in distance_range)
-    if not 0.05 <= lo <= hi <= 0.2:
+    band_lo, band_hi = success_range
+    if not band_lo <= lo <= hi <= band_hi:
         raise ValueError(
-            f"example_distance_range must satisfy 0.05 <= min <= max <= 0.2 m (the relative "
+            f"example_distance_range must satisfy {band_lo:g} <= min <= max <= {band_hi:g} m (the relative "
             f"family's success band), got {tuple(distance_range)!r}"
         )
     saved = env.get_sim_state()
@@ -298,6 +305,7 @@ def make_task(
     num_goal_examples: int = 5,
     example_distance_range: tuple[float, float] = (0.1, 0.18),
     relative_max_distance: float = 0.18,
+    relative_success_range: tuple[float, float] = RELATIVE_SUCCESS_RANGE,
 ) -> TaskSpec:
     """Reset ``env`` to the scene of ``seed`` and build a task of ``family`` on it.
 
@@ -323,12 +331,23 @@ def make_task(
         num_goal_examples: ``relative`` only: positive examples rendered into
             ``TaskSpec.goal_examples`` (paper: 5; 0 = none).
         example_distance_range: ``relative`` only: (min, max) distance of the pair in those
-            examples (m); inside the success band of 0.05-0.2 m.
+            examples (m); inside the success band.
+        relative_success_range: ``relative`` only: (min, max) distance of the pair (m) within
+            which the task succeeds (with A in the direction's 45 degree sector of B); the goal
+            distances (``relative_distance`` to ``relative_max_distance``) must lie in it.
     """
     if family not in FAMILIES:
         raise ValueError(f"unknown task family {family!r}; choose one of {list(FAMILIES)}")
     if int(num_goal_examples) < 0:
         raise ValueError(f"num_goal_examples must be >= 0, got {num_goal_examples!r}")
+    band = tuple(float(v) for v in relative_success_range)
+    if len(band) != 2 or not all(np.isfinite(band)) or not 0.0 <= band[0] < band[1]:
+        raise ValueError(f"relative_success_range must be (min, max) metres with 0 <= min < max, got {relative_success_range!r}")
+    if family == "relative" and not band[0] <= relative_distance <= max(relative_distance, relative_max_distance) <= band[1]:
+        raise ValueError(
+            f"the relative goal distances {relative_distance}-{max(relative_distance, relative_max_distance)} m must lie in "
+            f"relative_success_range {band}: a goal outside it would not count as success"
+        )
     if family == "cloth_fold":
         _check_env(env, family, 0, cloth=True)
     elif family == "lift":
@@ -419,6 +438,7 @@ def make_task(
         )
         designated, moving = [0, 1], [True, False]
         info["pair"] = (0, 1)
+        info["success_range"] = band
         info["direction_name"] = DIRECTIONS[direction]
         info["goal_distance"] = float(np.linalg.norm(goal_xy - obj_xy[1]))
 
@@ -462,7 +482,7 @@ def make_task(
     goal_images = _render_goal(env, place)
     goal_examples = None
     if family == "relative" and num_goal_examples > 0:
-        goal_examples, example_xy = _render_examples(env, direction, seed, num_goal_examples, example_distance_range)
+        goal_examples, example_xy = _render_examples(env, direction, seed, num_goal_examples, example_distance_range, band)
         info["goal_example_object_xy"] = example_xy  # [K, 2, 2]: A and B in each example (m)
     mats = gt.camera_matrices
     designated_pixels = gt.point_pixels[designated].transpose(1, 0, 2).copy()
