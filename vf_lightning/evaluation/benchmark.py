@@ -1328,7 +1328,7 @@ def _split_improvements(task: Any, initial: dict[str, Any], final: dict[str, Any
     }
 
 
-def _write_gif(path: Path, record: dict[str, Any], fps: int = 4) -> None:
+def _write_gif(path: Path, record: dict[str, Any], fps: int) -> None:
     from vf_lightning.logging.video import _write_gif as write_gif
     from vf_lightning.logging.video import prediction_grid
 
@@ -1484,7 +1484,7 @@ def _finite_scalars(values: dict[str, Any], keys: Sequence[str] | None = None) -
     return out
 
 
-def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None = None, fps: int = 4) -> None:
+def _log_task(loggers: Sequence[Any], row: str, index: int, result: dict[str, Any], gif: Path | None, fps: int) -> None:
     """A finished task's metrics (:data:`LOGGED_TASK_KEYS`: outcome, planning time, the cost's
     spread, the predicted motion and the tracker's error), and its real-vs-predicted rollout
     (``<row>/rollout``), at step = task index."""
