@@ -277,3 +277,29 @@ def test_stored_actions_are_the_executed_ones_when_the_sampler_is_wider_than_the
             np.testing.assert_array_equal(np.stack(states), traj["states"][1:])
     finally:
         env.close()
+
+
+def test_cli_collects_in_a_scene_with_a_moved_camera_and_another_friction(tmp_path):
+    """Scene knobs set on the command line reach the rendered frames and the manifest's spec;
+    the same directory then refuses the default scene, naming the fields."""
+    out, ref = tmp_path / "slippery", tmp_path / "default"
+    common = ["--config", str(ROOT / "configs/collect/push.yaml"), "--env.image_height", "16", "--env.image_width", "16",
+              "--num_trajectories", "2", "--trajectory_length", "3", "--trajectories_per_shard", "2", "--progress", "false"]
+    scene = ["--env.table_friction", "[0.3, 0.005, 0.0001]",
+             "--env.camera_placements", "{front: {position: [0.05, -0.45, 0.6], target: [0, 0, 0], fovy: 45}}"]
+    result = run_cli(*common, *scene, "--output_dir", str(out))
+    assert result.returncode == 0, result.stderr
+    env = json.loads((out / "manifest.json").read_text())["spec"]["env"]
+    assert env["table_friction"] == [0.3, 0.005, 0.0001]
+    assert env["camera_placements"] == {"front": {"position": [0.05, -0.45, 0.6], "target": [0.0, 0.0, 0.0], "fovy": 45.0}}
+    assert main([*common, "--output_dir", str(ref)]) == 0
+    assert "table_friction" not in json.loads((ref / "manifest.json").read_text())["spec"]["env"]
+    moved, default = read_all(out), read_all(ref)
+    key = sorted(moved)[0]
+    # the same seeds: same actions, the front view (V index 0) from elsewhere, the side view the same at step 0
+    np.testing.assert_array_equal(moved[key]["actions"], default[key]["actions"])
+    assert np.abs(moved[key]["images"][0, 0].astype(int) - default[key]["images"][0, 0]).mean() > 5
+    np.testing.assert_array_equal(moved[key]["images"][0, 1], default[key]["images"][0, 1])
+    refused = run_cli(*common, "--output_dir", str(out))
+    assert refused.returncode == 2
+    assert "env.camera_placements" in refused.stderr and "env.table_friction" in refused.stderr

@@ -709,3 +709,180 @@ def test_push_start_geometry_names_the_goal_side():
         assert 0.25 - env.task.scene.blocks[k].radius - 1e-6 <= geo["gripper_gap"] < 0.25, side
         assert geo["goal_distance"] == pytest.approx(np.linalg.norm(goal - block))
     env.close()
+
+
+# ------------------------------------------------------------------ cameras, lights, friction
+def test_scene_settings_at_their_defaults_compile_the_scene_they_replace():
+    """The camera, light and friction fields at their defaults, given as YAML would give them
+    (lists, mappings), compile to the same MuJoCo model as before they existed, whose values
+    are pinned here; so play data and tasks stay bit-identical."""
+    import mujoco
+
+    from vf_lightning.envs.tabletop import build_xml
+
+    explicit = TabletopConfig(
+        camera_placements={"front": {"position": [0.0, -0.5, 0.56], "target": [0, 0, 0], "fovy": 40}},
+        table_friction=[0.6, 0.005, 0.0001],
+        finger_friction=[1.0, 0.03, 0.0001],
+    )
+    assert explicit.table_friction == (0.6, 0.005, 0.0001)
+    models = [mujoco.MjModel.from_xml_string(build_xml(c)) for c in (TabletopConfig(), explicit)]
+
+    def saved(m):
+        buf = np.zeros(mujoco.mj_sizeModel(m), dtype=np.uint8)
+        mujoco.mj_saveModel(m, None, buf)
+        return buf
+
+    np.testing.assert_array_equal(saved(models[0]), saved(models[1]))
+    m = models[0]
+    np.testing.assert_allclose(m.geom_friction[m.geom("table").id], [0.6, 0.005, 0.0001])
+    np.testing.assert_allclose(m.vis.headlight.ambient, [0.45] * 3, rtol=1e-6)
+    np.testing.assert_allclose(m.vis.headlight.diffuse, [0.5] * 3, rtol=1e-6)
+    np.testing.assert_allclose(m.light_diffuse[m.light("sun").id], [0.35] * 3, rtol=1e-6)
+    np.testing.assert_allclose(m.cam_fovy, [40.0, 42.0, 40.0])
+
+
+def test_scene_settings_reach_the_compiled_model():
+    import mujoco
+
+    from vf_lightning.envs.tabletop import build_xml
+
+    cfg = TabletopConfig(
+        cloth=True,
+        table_friction=(0.3, 0.004, 0.0002),
+        object_friction=(0.2, 0.003, 0.0001),
+        finger_friction=(2.0, 0.05, 0.0003),
+        cloth_friction=(0.9, 0.01, 0.0001),
+        headlight_ambient=0.2,
+        headlight_diffuse=0.7,
+        light_diffuse=0.1,
+        camera_placements={"side": {"position": [0.6, 0.1, 0.4], "target": [0.0, 0.0, 0.0], "fovy": 50.0}},
+    )
+    m = mujoco.MjModel.from_xml_string(build_xml(cfg))
+    np.testing.assert_allclose(m.geom_friction[m.geom("table").id], cfg.table_friction)
+    np.testing.assert_allclose(m.geom_friction[m.geom("object0_long").id], cfg.object_friction)
+    fingers = [i for i in range(m.ngeom) if m.geom_bodyid[i] != 0 and "finger" in (m.body(m.geom_bodyid[i]).name)]
+    assert fingers
+    for g in fingers:
+        np.testing.assert_allclose(m.geom_friction[g], cfg.finger_friction)
+    np.testing.assert_allclose(m.flex_friction[0], cfg.cloth_friction)
+    np.testing.assert_allclose(m.vis.headlight.ambient, [0.2] * 3, rtol=1e-6)
+    np.testing.assert_allclose(m.vis.headlight.diffuse, [0.7] * 3, rtol=1e-6)
+    np.testing.assert_allclose(m.light_diffuse[m.light("sun").id], [0.1] * 3, rtol=1e-6)
+    side = m.camera("side").id
+    assert m.cam_fovy[side] == pytest.approx(50.0)
+    np.testing.assert_allclose(m.cam_pos[side], [0.6, 0.1, 0.4])
+    assert m.cam_fovy[m.camera("front").id] == pytest.approx(40.0)  # the others keep theirs
+
+
+@render
+@needs_gl
+def test_a_moved_camera_renders_and_projects_the_block_where_it_now_is():
+    """With ``camera_placements`` the front camera's matrix, the ground-truth pixels and the
+    rendered silhouette all follow the new pose (the same scene, the same seed)."""
+    import mujoco
+
+    moved = {"front": {"position": [0.15, -0.4, 0.5], "target": [0.15, 0.05, 0.0], "fovy": 50.0}}
+    pixels, silhouettes, positions = [], [], []
+    for placements in ({}, moved):
+        env = make_env(num_objects=1, cameras=("front",), camera_placements=placements, seed=4)
+        env.reset()
+        gt = env.ground_truth()
+        m, d = env.physics.model.ptr, env.physics.data.ptr
+        geoms = list(env.task._indices(env.physics)["object_geoms"][0])
+        renderer = mujoco.Renderer(m, env.config.image_height, env.config.image_width)
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(d, camera="front")
+        rows, cols = np.nonzero(np.isin(renderer.render()[..., 0], geoms))
+        renderer.close()
+        silhouettes.append(np.stack([rows, cols], axis=1))
+        pixels.append(gt.object_pixels[0, 0])
+        positions.append(gt.object_positions[0])
+        np.testing.assert_allclose(
+            cams.project(gt.object_positions[0], gt.camera_matrices[0])[0], gt.object_pixels[0, 0], atol=1e-6
+        )
+        env.close()
+    np.testing.assert_array_equal(positions[0], positions[1])  # the same scene
+    assert np.linalg.norm(pixels[1] - pixels[0]) > 3.0  # seen elsewhere in the image
+    # in both poses the projected block centre lies on the rendered silhouette (within 1 px)
+    for px, silhouette in zip(pixels, silhouettes):
+        assert np.min(np.linalg.norm(silhouette - px, axis=1)) <= 1.0
+
+
+@render
+@needs_gl
+def test_lights_and_friction_change_what_the_scene_shows_and_does():
+    """A darker headlight darkens the rendered frame; a slipperier table and block let a
+    sliding block go farther."""
+    means = []
+    for ambient in (0.45, 0.15):
+        env = make_env(num_objects=1, cameras=("front",), headlight_ambient=ambient, seed=5)
+        means.append(env.reset().observation["images"].astype(float).mean())
+        env.close()
+    assert means[1] < means[0] - 10
+
+    travelled = []
+    for friction in ((0.6, 0.005, 0.0001), (0.1, 0.005, 0.0001)):
+        env = make_env(
+            num_objects=1, cameras=("front",), table_friction=friction, object_friction=friction, seed=5
+        )
+        env.reset()
+        start = env.ground_truth().object_positions[0].copy()
+        # the block slides off at 0.5 m/s along +x (away from the gripper) and stops by friction:
+        # v^2 / (2 mu g) = 2.1 cm at mu 0.6, 12.8 cm at mu 0.1
+        dof = env.physics.model.jnt_dofadr[env.physics.model.joint("object0").id]
+        env.physics.data.qvel[dof] = 0.5
+        for _ in range(8):
+            env.step(np.zeros(2))
+        travelled.append(float(np.linalg.norm(env.ground_truth().object_positions[0][:2] - start[:2])))
+        env.close()
+    assert 0.01 < travelled[0] < 0.04, travelled
+    assert travelled[1] > 3 * travelled[0], travelled
+
+
+@pytest.mark.parametrize(
+    "settings, expected",
+    [
+        ({"camera_placements": {"back": {"position": [0, 1, 1], "target": [0, 0, 0], "fovy": 40}}}, r"camera_placements names unknown cameras \['back'\]"),
+        ({"camera_placements": {"front": {"position": [0, 0, 0], "target": [0, 0, 0], "fovy": 40}}}, "equals target"),
+        ({"camera_placements": {"front": {"position": [0, -1, 1], "target": [0, 0, 0], "fovy": 180}}}, r"camera_placements.front.fovy=180.0 must be in \(0, 180\)"),
+        ({"camera_placements": {"front": {"position": [0, -1], "target": [0, 0, 0], "fovy": 40}}}, r"camera_placements.front.position=\[0.0, -1.0\] must be 3 finite numbers"),
+        ({"camera_placements": {"front": {"position": [0, -1, 1], "fovy": 40}}}, "must be a mapping with exactly position, target and fovy"),
+        ({"headlight_ambient": 1.5}, r"headlight_ambient=1.5 must be a grey level in \[0, 1\]"),
+        ({"light_diffuse": -0.1}, r"light_diffuse=-0.1 must be a grey level"),
+        ({"table_friction": (0.0, 0.005, 0.0001)}, r"table_friction=\(0.0, 0.005, 0.0001\) must be \(sliding, torsional, rolling\)"),
+        ({"finger_friction": (1.0, 0.03)}, "finger_friction=.* must be"),
+        ({"object_friction": (1.0, float("nan"), 0.0)}, "object_friction=.* must be"),
+    ],
+)
+def test_scene_settings_reject_bad_values_naming_them(settings, expected):
+    with pytest.raises(ValueError, match=expected):
+        TabletopConfig(**settings).validate()
+
+
+def test_collection_specs_name_scene_settings_only_when_set_and_scene_checks_compare_them():
+    from vf_lightning.data.collect import CollectionConfig
+    from vf_lightning.envs.config import RECORDED_WHEN_SET, scene_differences
+
+    default = CollectionConfig().spec()["env"]
+    assert not set(RECORDED_WHEN_SET) & set(default)  # the spec written before the fields existed
+    assert scene_differences(default, TabletopConfig()) == []
+    lit = TabletopConfig(
+        headlight_ambient=0.3,
+        table_friction=(0.4, 0.005, 0.0001),
+        camera_placements={"front": {"position": [0.0, -0.45, 0.6], "target": [0, 0, 0], "fovy": 45}},
+    )
+    spec = CollectionConfig(env=lit).spec()["env"]
+    assert spec["headlight_ambient"] == 0.3 and spec["table_friction"] == [0.4, 0.005, 0.0001]
+    assert spec["camera_placements"] == {"front": {"position": [0.0, -0.45, 0.6], "target": [0.0, 0.0, 0.0], "fovy": 45.0}}
+    assert "light_diffuse" not in spec
+    # data at those settings, used at the defaults: each difference is named
+    diffs = scene_differences(spec, TabletopConfig())
+    assert [d.split(":")[0] for d in diffs] == ["camera_placements", "headlight_ambient", "table_friction"]
+    assert "'front'" in diffs[0] and "'side'" not in diffs[0]
+    # ... and at the same settings (read back from JSON): none
+    import json
+
+    assert scene_differences(json.loads(json.dumps(spec)), lit) == []
+    # a moved camera that the benchmark does not render is no difference
+    assert scene_differences(spec, TabletopConfig(cameras=("side",), headlight_ambient=0.3, table_friction=(0.4, 0.005, 0.0001))) == []

@@ -300,6 +300,33 @@ def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):
     assert "does not record the scene" in line
 
 
+def test_training_scene_warnings_compare_cameras_lights_and_friction(tmp_path):
+    """A suite whose YAML env moves a camera or changes a friction or a light is another scene
+    than play data collected at the defaults (whose spec does not name those fields), and the
+    same settings recorded in the data's spec are no difference."""
+    import torch
+
+    from vf_lightning.evaluation.benchmark import (
+        BenchmarkConfig,
+        FamilyConfig,
+        SuiteConfig,
+        training_scene_warnings,
+    )
+
+    placement = {"position": [0.0, -0.45, 0.6], "target": [0.0, 0.0, 0.0], "fovy": 45.0}
+    env = {"num_objects": 1, "table_friction": [0.3, 0.005, 0.0001], "light_diffuse": 0.2, "camera_placements": {"front": placement}}
+    cfg = BenchmarkConfig(suite=SuiteConfig(families=[FamilyConfig(name="push", num_tasks=1)]), env=env)
+    default = tmp_path / "default.ckpt"
+    torch.save({"PlayDataModule": {"data_env": {"num_objects": 1, "object_scale": 1.5, "object_two_tone": True}}}, default)
+    (line,) = training_scene_warnings(default, cfg)
+    assert "table_friction: trained=(0.6, 0.005, 0.0001) used=(0.3, 0.005, 0.0001)" in line
+    assert "light_diffuse: trained=0.35 used=0.2" in line
+    assert "camera_placements: trained={'front'" in line and "'side'" not in line
+    same = tmp_path / "same.ckpt"
+    torch.save({"PlayDataModule": {"data_env": {"object_scale": 1.5, "object_two_tone": True, **env}}}, same)
+    assert training_scene_warnings(same, cfg) == []
+
+
 def test_tracker_summary_skips_the_first_replan_and_rows_without_ground_truth():
     from vf_lightning.evaluation.benchmark import _tracker_summary
 

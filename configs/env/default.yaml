@@ -34,3 +34,11 @@ finger_force: 15.0        # squeeze force per finger (N)
 object_density: 400.0     # kg/m^3
 arena_width: null         # goal-displacement scale; null = workspace x extent (0.5)
 time_limit: .inf          # episode length (s); inf = the caller decides
+camera_placements: {}     # replace a camera, e.g. {front: {position: [0, -0.5, 0.56], target: [0, 0, 0], fovy: 40}}
+headlight_ambient: 0.45   # grey level of the even (ambient) light, 0-1
+headlight_diffuse: 0.5    # grey level of the light from the camera, 0-1
+light_diffuse: 0.35       # grey level of the directional overhead light, 0-1
+table_friction: [0.6, 0.005, 0.0001]    # MuJoCo (sliding, torsional, rolling); a contact takes the larger of two geoms'
+object_friction: [0.6, 0.005, 0.0001]   # blocks and distractors
+finger_friction: [1.0, 0.03, 0.0001]    # gripper fingers
+cloth_friction: [1.5, 0.02, 0.0001]     # the cloth sheet

@@ -36,7 +36,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -147,7 +147,7 @@ class CollectionConfig:
 
     def spec(self) -> dict[str, Any]:
         """The JSON spec recorded in (and compared with) the manifest; ``workers`` excluded."""
-        env = {k: _json_value(v) for k, v in asdict(self.env).items()}
+        env = {k: _json_value(v) for k, v in self.env.recorded_settings().items()}
         sampler = {"name": self.sampler} if isinstance(self.sampler, str) else dict(self.sampler)
         return {
             "env": env,

@@ -23,11 +23,11 @@ import importlib
 import importlib.util
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
+from vf_lightning.envs.config import CAMERAS, CameraPlacement
 from vf_lightning.envs.projection import in_image, project
 
 __all__ = [
@@ -47,41 +47,9 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class CameraPlacement:
-    """A fixed camera looking from ``position`` at ``target`` (world frame, metres)."""
-
-    position: tuple[float, float, float]
-    target: tuple[float, float, float]
-    fovy: float  # degrees
-
-    def xyaxes(self) -> np.ndarray:
-        """MJCF ``xyaxes`` (camera x and y axes in world coordinates) for a level look-at."""
-        pos = np.asarray(self.position, dtype=np.float64)
-        forward = np.asarray(self.target, dtype=np.float64) - pos
-        forward /= np.linalg.norm(forward)
-        up = np.array([0.0, 0.0, 1.0])
-        x = np.cross(forward, up)
-        if np.linalg.norm(x) < 1e-9:  # looking straight down: image top = +y of the world
-            x = np.array([1.0, 0.0, 0.0])
-        x /= np.linalg.norm(x)
-        y = np.cross(x, forward)
-        return np.concatenate([x, y])
-
-
-#: The scene's cameras. ``front`` looks at the table from the front (-y) and above, the
-#: view of the original single-camera benchmark; ``side`` looks from +x at a shallow angle, so
-#: that heights are visible (lift/place tasks need both); ``top`` looks straight down.
-CAMERAS: dict[str, CameraPlacement] = {
-    "front": CameraPlacement(position=(0.0, -0.5, 0.56), target=(0.0, 0.0, 0.0), fovy=40.0),
-    "side": CameraPlacement(position=(0.68, 0.0, 0.3), target=(0.0, 0.0, 0.02), fovy=42.0),
-    "top": CameraPlacement(position=(0.0, 0.0, 0.85), target=(0.0, 0.0, 0.0), fovy=40.0),
-}
-
-
-def camera_xml(name: str) -> str:
-    """The ``<camera>`` element of a named camera."""
-    c = CAMERAS[name]
+def camera_xml(name: str, placement: CameraPlacement | None = None) -> str:
+    """The ``<camera>`` element of a named camera, at ``placement`` (default: :data:`CAMERAS`)."""
+    c = CAMERAS[name] if placement is None else placement
     pos = " ".join(f"{v:.6g}" for v in c.position)
     axes = " ".join(f"{v:.6g}" for v in c.xyaxes())
     return f'<camera name="{name}" pos="{pos}" xyaxes="{axes}" fovy="{c.fovy:g}"/>'

@@ -11,17 +11,23 @@ the height of its fingertips above the table.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Any, Literal
+
+import numpy as np
 
 __all__ = [
     "ACTION_SPACES",
     "CAMERA_NAMES",
     "ActionSpace",
+    "CAMERAS",
+    "CameraPlacement",
     "ObjectSplit",
     "TabletopConfig",
     "action_dim",
     "max_objects_for_spacing",
+    "RECORDED_WHEN_SET",
     "SCENE_FIELDS",
     "scene_differences",
 ]
@@ -36,8 +42,71 @@ ACTION_SPACES: dict[str, tuple[str, ...]] = {
     "xyz_yaw_grasp": ("dx", "dy", "dz", "dyaw", "grasp"),
 }
 
+@dataclass(frozen=True)
+class CameraPlacement:
+    """A fixed camera looking from ``position`` at ``target`` (world frame, metres).
+
+    Attributes:
+        position: the camera's centre ``(x, y, z)`` (m).
+        target: the point it looks at ``(x, y, z)`` (m); the image's up is the world's ``+z``
+            (``+y`` when looking straight down).
+        fovy: vertical field of view (degrees, in (0, 180)).
+    """
+
+    position: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy: float  # degrees
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", tuple(float(v) for v in self.position))
+        object.__setattr__(self, "target", tuple(float(v) for v in self.target))
+        object.__setattr__(self, "fovy", float(self.fovy))
+
+    def validate(self, where: str = "camera") -> None:
+        """Raise ``ValueError`` naming an impossible placement."""
+        for name in ("position", "target"):
+            value = getattr(self, name)
+            if len(value) != 3 or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"{where}.{name}={list(value)} must be 3 finite numbers (x, y, z in m)")
+        if math.dist(self.position, self.target) < 1e-6:
+            raise ValueError(f"{where}: position={list(self.position)} equals target; the camera needs a direction")
+        if not (math.isfinite(self.fovy) and 0.0 < self.fovy < 180.0):
+            raise ValueError(f"{where}.fovy={self.fovy} must be in (0, 180) degrees")
+
+    def xyaxes(self) -> np.ndarray:
+        """MJCF ``xyaxes`` (camera x and y axes in world coordinates) for a level look-at."""
+        pos = np.asarray(self.position, dtype=np.float64)
+        forward = np.asarray(self.target, dtype=np.float64) - pos
+        forward /= np.linalg.norm(forward)
+        up = np.array([0.0, 0.0, 1.0])
+        x = np.cross(forward, up)
+        if np.linalg.norm(x) < 1e-9:  # looking straight down: image top = +y of the world
+            x = np.array([1.0, 0.0, 0.0])
+        x /= np.linalg.norm(x)
+        y = np.cross(x, forward)
+        return np.concatenate([x, y])
+
+    def as_json(self) -> dict[str, Any]:
+        return {"position": list(self.position), "target": list(self.target), "fovy": self.fovy}
+
+
+#: The scene's default cameras. ``front`` looks at the table from the front (-y) and above,
+#: the view of the original single-camera benchmark; ``side`` looks from +x at a shallow angle,
+#: so that heights are visible (lift/place tasks need both); ``top`` looks straight down.
+#: ``TabletopConfig.camera_placements`` replaces any of them.
+CAMERAS: dict[str, CameraPlacement] = {
+    "front": CameraPlacement(position=(0.0, -0.5, 0.56), target=(0.0, 0.0, 0.0), fovy=40.0),
+    "side": CameraPlacement(position=(0.68, 0.0, 0.3), target=(0.0, 0.0, 0.02), fovy=42.0),
+    "top": CameraPlacement(position=(0.0, 0.0, 0.85), target=(0.0, 0.0, 0.0), fovy=40.0),
+}
+
 #: Cameras the scene defines (see :mod:`vf_lightning.envs.cameras`).
-CAMERA_NAMES: tuple[str, ...] = ("front", "side", "top")
+CAMERA_NAMES: tuple[str, ...] = tuple(CAMERAS)
+
+#: MuJoCo friction triples ``(sliding, torsional, rolling)`` of the scene's materials. A contact
+#: uses the larger of its two geoms' values in each component, so the table and block values
+#: decide a block's sliding and the finger value a pinch.
+_FRICTION_FIELDS: tuple[str, ...] = ("table_friction", "object_friction", "finger_friction", "cloth_friction")
 
 
 #: Settings that change what a model trained on play data sees or what its actions do; a
@@ -59,26 +128,96 @@ SCENE_FIELDS: tuple[str, ...] = (
     "push_height",
     "object_density",
     "finger_force",
+    "camera_placements",
+    "headlight_ambient",
+    "headlight_diffuse",
+    "light_diffuse",
+    *_FRICTION_FIELDS,
+)
+
+#: Fields added after play data was first recorded whose default is the scene before them: a
+#: collection spec names them only when they differ from the default, so data collected before
+#: they existed (and any collected at the defaults since) keeps the same specification.
+RECORDED_WHEN_SET: tuple[str, ...] = (
+    "camera_placements",
+    "headlight_ambient",
+    "headlight_diffuse",
+    "light_diffuse",
+    *_FRICTION_FIELDS,
 )
 
 
-#: What the scene was before a field existed (data collected then does not name it).
+#: What the scene was before a field existed (data collected then does not name it); the
+#: :data:`RECORDED_WHEN_SET` fields were their defaults (filled in by :func:`scene_differences`).
 _BEFORE_FIELD: dict[str, object] = {"object_scale": 1.0, "object_two_tone": False, "cloth": False}
+
+
+def _scene_value(name: str, value: Any, cameras: tuple[str, ...] | None = None) -> Any:
+    """A scene field's value in a comparable form: sequences as tuples, and camera placements
+    resolved against the defaults for the cameras that render (all of them by default)."""
+    if name == "camera_placements":
+        placements = _placements(value or {}, "camera_placements")
+        names = cameras if cameras is not None else CAMERA_NAMES
+        return {n: placements.get(n, CAMERAS.get(n)) for n in names}
+    if isinstance(value, list | tuple):
+        return tuple(float(v) for v in value)
+    return value
+
+
+def _placements(value: Any, where: str) -> dict[str, CameraPlacement]:
+    """``{name: CameraPlacement}`` from placements or their JSON/YAML mappings."""
+    if not isinstance(value, Mapping):
+        raise ValueError(
+            f"{where}={value!r} must map camera names to {{position, target, fovy}}"
+        )
+    out = {}
+    for name, placement in value.items():
+        if isinstance(placement, CameraPlacement):
+            out[name] = placement
+            continue
+        if not isinstance(placement, Mapping) or set(placement) != {"position", "target", "fovy"}:
+            raise ValueError(
+                f"{where}.{name}={placement!r} must be a mapping with exactly position, target "
+                "and fovy"
+            )
+        try:
+            out[name] = CameraPlacement(**placement)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where}.{name}={dict(placement)!r}: {exc}") from exc
+    return out
 
 
 def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
     """``["field: trained=... used=..."]`` for each :data:`SCENE_FIELDS` entry that differs.
 
     ``trained`` is the ``env`` section of a play-data collection spec (a dict). A field it
-    lacks was collected before the field existed: it counts as :data:`_BEFORE_FIELD`'s value,
-    and is skipped when that is unknown.
+    lacks was collected before the field existed (or, for :data:`RECORDED_WHEN_SET`, at its
+    default): it counts as :data:`_BEFORE_FIELD`'s value or that default, and is skipped when
+    neither is known. Camera placements are compared for the cameras ``used`` renders.
     """
     out = []
+    defaults = {f.name: getattr(TabletopConfig(), f.name) for f in fields(TabletopConfig) if f.name in RECORDED_WHEN_SET}
     for name in SCENE_FIELDS:
-        if name not in trained and name not in _BEFORE_FIELD:
+        if name not in trained and name not in _BEFORE_FIELD and name not in defaults:
             continue
-        a, b = trained.get(name, _BEFORE_FIELD.get(name)), getattr(used, name)
-        same = math.isclose(float(a), float(b), rel_tol=1e-9) if isinstance(b, float) else a == b
+        before = _BEFORE_FIELD[name] if name in _BEFORE_FIELD else defaults.get(name)
+        cams = tuple(used.cameras) if name == "camera_placements" else None
+        a = _scene_value(name, trained.get(name, before), cams)
+        b = _scene_value(name, getattr(used, name), cams)
+        if name == "camera_placements":
+            moved = [n for n in b if a[n] != b[n]]
+            if moved:
+                out.append(
+                    f"{name}: trained={ {n: a[n].as_json() for n in moved} } "
+                    f"used={ {n: b[n].as_json() for n in moved} }"
+                )
+            continue
+        if isinstance(b, float):
+            same = math.isclose(float(a), b, rel_tol=1e-9)
+        elif isinstance(b, tuple) and isinstance(a, tuple) and len(a) == len(b):
+            same = all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(a, b))
+        else:
+            same = a == b
         if not same:
             out.append(f"{name}: trained={a!r} used={b!r}")
     return out
@@ -165,6 +304,22 @@ class TabletopConfig:
         time_limit: episode length in seconds, > 0 (``inf``: episodes end when the caller
             stops). dm_control resets the scene on the step after the limit, so play data
             needs ``time_limit >= (trajectory_length - 1) * control_timestep``.
+        camera_placements: ``{camera name: {position, target, fovy}}`` replacing the default
+            placement (:data:`CAMERAS`) of any of ``front``, ``side``, ``top``; ``{}`` = the
+            defaults. Camera matrices, designated pixels and the calibrated baseline follow
+            the placement, since they read the compiled model's cameras.
+        headlight_ambient: grey level (0-1) of the headlight's ambient light, which lights
+            every surface evenly.
+        headlight_diffuse: grey level (0-1) of the headlight's diffuse light (from each camera).
+        light_diffuse: grey level (0-1) of the directional overhead light.
+        table_friction: MuJoCo ``friction`` ``(sliding, torsional, rolling)`` of the table.
+        object_friction: the same for the blocks and distractors.
+        finger_friction: the same for the gripper's fingers.
+        cloth_friction: the same for the cloth (``cloth=True``).
+
+    The last eight are scene settings a model trained on play data depends on
+    (:data:`SCENE_FIELDS`); collection specs record them only when set
+    (:data:`RECORDED_WHEN_SET`).
     """
 
     num_objects: int = 1
@@ -199,6 +354,27 @@ class TabletopConfig:
     object_density: float = 400.0
     arena_width: float | None = None
     time_limit: float = float("inf")
+    camera_placements: dict[str, CameraPlacement] = field(default_factory=dict)
+    headlight_ambient: float = 0.45
+    headlight_diffuse: float = 0.5
+    light_diffuse: float = 0.35
+    table_friction: tuple[float, float, float] = (0.6, 0.005, 0.0001)
+    object_friction: tuple[float, float, float] = (0.6, 0.005, 0.0001)
+    finger_friction: tuple[float, float, float] = (1.0, 0.03, 0.0001)
+    cloth_friction: tuple[float, float, float] = (1.5, 0.02, 0.0001)
+
+    def __post_init__(self) -> None:
+        # YAML and JSON give mappings and lists: placements as CameraPlacement, triples as tuples
+        if isinstance(self.camera_placements, Mapping):
+            self.camera_placements = _placements(self.camera_placements, "camera_placements")
+        for name in _FRICTION_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, list):
+                setattr(self, name, tuple(value))
+
+    def camera_placement(self, name: str) -> CameraPlacement:
+        """Where camera ``name`` is: its ``camera_placements`` entry, else the default."""
+        return self.camera_placements.get(name, CAMERAS[name])
 
     @property
     def control_timestep(self) -> float:
@@ -345,3 +521,41 @@ class TabletopConfig:
             raise ValueError(
                 f"time_limit={self.time_limit} must be > 0 seconds (inf: no limit)"
             )
+        placements = _placements(self.camera_placements, "camera_placements")
+        unknown = sorted(set(placements) - set(CAMERA_NAMES))
+        if unknown:
+            raise ValueError(
+                f"camera_placements names unknown cameras {unknown}; known: {list(CAMERA_NAMES)}"
+            )
+        for name, placement in placements.items():
+            placement.validate(f"camera_placements.{name}")
+        for name in ("headlight_ambient", "headlight_diffuse", "light_diffuse"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name}={value!r} must be a grey level in [0, 1]")
+        for name in _FRICTION_FIELDS:
+            value = getattr(self, name)
+            if (
+                not isinstance(value, tuple | list)
+                or len(value) != 3
+                or not all(isinstance(v, int | float) and math.isfinite(v) and v >= 0 for v in value)
+                or not value[0] > 0
+            ):
+                raise ValueError(
+                    f"{name}={value!r} must be (sliding, torsional, rolling): 3 finite numbers "
+                    ">= 0 with sliding > 0"
+                )
+
+    def recorded_settings(self) -> dict[str, Any]:
+        """The fields a collection spec records: all but the :data:`RECORDED_WHEN_SET` ones
+        left at their defaults (so such specs equal those written before the fields existed)."""
+        default = TabletopConfig()
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name in RECORDED_WHEN_SET and _scene_value(f.name, value) == _scene_value(f.name, getattr(default, f.name)):
+                continue
+            if f.name == "camera_placements":
+                value = {n: p.as_json() for n, p in value.items()}
+            out[f.name] = value
+        return out

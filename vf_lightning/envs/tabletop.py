@@ -84,6 +84,11 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.6g}" for v in np.atleast_1d(values))
 
 
+def _grey(level: float) -> str:
+    """An MJCF RGB triple of one grey level."""
+    return _fmt([level] * 3)
+
+
 def _finger_xml(side: str, sign: int) -> str:
     """One finger body: ``sign`` +1 sits at +y (closes towards -y), -1 the mirror image.
 
@@ -140,10 +145,10 @@ def build_xml(config: TabletopConfig) -> str:
     <flexcomp name="{CLOTH_NAME}" type="grid" count="{n} {n} 1" spacing="{s} {s} {s}"
               pos="0 0 {_CLOTH_RADIUS + 0.001:g}" radius="{_CLOTH_RADIUS:g}" dim="2" mass="0.1" rgba="0.85 0.85 0.9 1">
       <edge equality="true" damping="0.002"/>
-      <contact condim="4" friction="1.5 0.02 0.0001" solref="0.01 1" selfcollide="none"
+      <contact condim="4" friction="{_fmt(config.cloth_friction)}" solref="0.01 1" selfcollide="none"
                contype="2" conaffinity="2"/>
     </flexcomp>"""
-    camera_xml = "\n    ".join(cams.camera_xml(name) for name in cams.CAMERAS)
+    camera_xml = "\n    ".join(cams.camera_xml(name, config.camera_placement(name)) for name in cams.CAMERAS)
     fingers = "\n".join(_finger_xml(side, sign) for side, sign in (("left", 1), ("right", -1)))
     opt_w = max(config.image_width, 64)
     opt_h = max(config.image_height, 48)
@@ -163,25 +168,25 @@ def build_xml(config: TabletopConfig) -> str:
   <visual>
     <quality shadowsize="0" offsamples="0"/>
     <global offwidth="{opt_w}" offheight="{opt_h}"/>
-    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <headlight ambient="{_grey(config.headlight_ambient)}" diffuse="{_grey(config.headlight_diffuse)}" specular="0 0 0"/>
     <map znear="0.02" zfar="5"/>
   </visual>
   <default>
     <geom solref="0.01 1" solimp="0.95 0.99 0.001"/>
     <default class="object">
-      <geom type="box" condim="4" friction="0.6 0.005 0.0001" density="{config.object_density:g}"
+      <geom type="box" condim="4" friction="{_fmt(config.object_friction)}" density="{config.object_density:g}"
             contype="1" conaffinity="3"/>
     </default>
     <default class="finger">
-      <geom type="box" condim="4" friction="1.0 0.03 0.0001" rgba="0.25 0.25 0.28 1"/>
+      <geom type="box" condim="4" friction="{_fmt(config.finger_friction)}" rgba="0.25 0.25 0.28 1"/>
     </default>
   </default>
   <worldbody>
-    <light name="sun" directional="true" pos="0 0 2" dir="0.2 0.3 -1" diffuse="0.35 0.35 0.35"
+    <light name="sun" directional="true" pos="0 0 2" dir="0.2 0.3 -1" diffuse="{_grey(config.light_diffuse)}"
            specular="0 0 0" castshadow="false"/>
     <geom name="table" type="plane" size="1.5 1.5 0.5" rgba="0.55 0.5 0.45 1" condim="3"
           contype="1" conaffinity="3"
-          friction="0.6 0.005 0.0001"/>
+          friction="{_fmt(config.table_friction)}"/>
     {camera_xml}
     <body name="gripper" gravcomp="1">
       <inertial pos="0 0 0.05" mass="0.5" diaginertia="0.002 0.002 0.002"/>

@@ -392,7 +392,7 @@ def _check_families(cfg: BenchmarkConfig) -> None:
                 f"its options are {list(env_tasks.FAMILY_OPTIONS[family.name])}"
             )
         try:
-            _env_config(cfg, family)
+            _env_config(cfg, family).validate()
         except TypeError as exc:
             raise ValueError(f"{where}: env settings {({**cfg.env, **family.env})!r}: {exc}") from exc
         except ValueError as exc:
