@@ -303,3 +303,18 @@ def test_cli_collects_in_a_scene_with_a_moved_camera_and_another_friction(tmp_pa
     refused = run_cli(*common, "--output_dir", str(out))
     assert refused.returncode == 2
     assert "env.camera_placements" in refused.stderr and "env.table_friction" in refused.stderr
+
+
+def test_data_collected_before_the_placement_gap_is_not_extended_with_it(tmp_path):
+    """A manifest without ``placement_gap`` (data collected before it, or with ``null``) reads
+    as the old placement: a default collection into it is refused, naming the field, and the
+    data already there is untouched."""
+    out = tmp_path / "old"
+    old = tiny_config(env=TabletopConfig(image_height=32, image_width=32, num_objects=2, action_space="xyz_yaw_grasp", placement_gap=None))
+    collect(old, out, progress=False)
+    assert "placement_gap" not in store.load_manifest(out)["spec"]["env"]
+    before = {p.name: p.read_bytes() for p in store.list_shards(out)}
+    with pytest.raises(ManifestMismatchError, match=r"env.placement_gap: None != 0.005"):
+        collect(tiny_config(num_trajectories=6), out, progress=False)
+    assert {p.name: p.read_bytes() for p in store.list_shards(out)} == before
+    store.verify_dataset(out)

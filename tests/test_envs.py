@@ -886,3 +886,61 @@ def test_collection_specs_name_scene_settings_only_when_set_and_scene_checks_com
     assert scene_differences(json.loads(json.dumps(spec)), lit) == []
     # a moved camera that the benchmark does not render is no difference
     assert scene_differences(spec, TabletopConfig(cameras=("side",), headlight_ambient=0.3, table_friction=(0.4, 0.005, 0.0001))) == []
+
+
+# ------------------------------------------------------------------ placement gap at reset
+def _placement(env, seed):
+    env.reset(seed=seed)
+    gt = env.ground_truth()
+    return env.task.scene, gt.object_positions[:, :2].copy(), gt.object_yaws.copy(), gt.gripper[:2].copy()
+
+
+def _footprint_clearances(scene, xy, yaws, gripper_xy):
+    from vf_lightning.envs.objects import lblock_footprint_gap, lblock_outline_distance
+
+    nb = len(scene.blocks)
+    out = []
+    for i in range(nb):
+        for j in range(i + 1, nb):
+            out.append(lblock_footprint_gap(scene.blocks[i], xy[i], yaws[i], scene.blocks[j], xy[j], yaws[j]))
+        for k, d in enumerate(scene.distractors):
+            out.append(lblock_outline_distance(scene.blocks[i], xy[i], yaws[i], xy[nb + k]) - d.radius)
+        out.append(lblock_outline_distance(scene.blocks[i], xy[i], yaws[i], gripper_xy) - 0.02)
+    return out
+
+
+def test_reset_keeps_footprints_apart_and_leaves_clear_placements_as_they_were():
+    """Under the old placement (placement_gap=None, reference points min_spacing apart) blocks
+    of two-block push resets intersect; with the default gap no footprint (L outline,
+    distractor disc, closed fingers) comes within 5 mm, and every seed whose old placement was
+    already clear gives the very same scene."""
+    settings = dict(num_objects=2, num_distractors=1, cameras=("front",), image_height=16, image_width=16, settle_steps=0)
+    old_env, new_env = make_env(placement_gap=None, **settings), make_env(**settings)
+    old_bad = same = 0
+    for seed in range(150):
+        old, new = _placement(old_env, seed), _placement(new_env, seed)
+        assert min(_footprint_clearances(*new)) >= 0.005 - 1e-9, seed
+        if min(_footprint_clearances(*old)) < 0.005:
+            old_bad += 1
+        else:
+            for a, b in zip(old[1:], new[1:]):
+                np.testing.assert_array_equal(a, b)
+            same += 1
+    old_env.close()
+    new_env.close()
+    assert old_bad >= 5, old_bad  # what the gap is for (about 9 % of these scenes)
+    assert same == 150 - old_bad
+
+
+def test_placement_gap_is_recorded_refused_when_impossible_and_validated(tmp_path):
+    from vf_lightning.data.collect import CollectionConfig
+
+    assert CollectionConfig().spec()["env"]["placement_gap"] == 0.005
+    assert "placement_gap" not in CollectionConfig(env=TabletopConfig(placement_gap=None)).spec()["env"]
+    env = make_env(num_objects=2, cameras=("front",), image_height=16, image_width=16, placement_gap=0.3)
+    with pytest.raises(ValueError, match=r"placement_gap=0.3 m between their footprints after 1000 tries"):
+        env.reset(seed=0)
+    env.close()
+    for bad in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match=rf"placement_gap={bad} must be a distance >= 0"):
+            TabletopConfig(placement_gap=bad).validate()

@@ -30,6 +30,7 @@ object_margin: 0.05       # objects start this far inside the x/y workspace
 min_spacing: 0.12         # minimum distance between object centres at reset
 near_object_start: 0.0    # probability an episode starts with the gripper next to a block (play data with contact)
 near_object_gap: [0.03, 0.08]  # gripper centre to the block's outline at such a start (m)
+placement_gap: 0.005      # smallest gap (m) between footprints (L outlines, distractor discs, closed fingers) at reset; null: centre spacing only (before session 46)
 finger_force: 15.0        # squeeze force per finger (N)
 object_density: 400.0     # kg/m^3
 arena_width: null         # goal-displacement scale; null = workspace x extent (0.5)

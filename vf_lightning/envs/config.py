@@ -27,6 +27,7 @@ __all__ = [
     "TabletopConfig",
     "action_dim",
     "max_objects_for_spacing",
+    "RECORDED_UNLESS_NONE",
     "RECORDED_WHEN_SET",
     "SCENE_FIELDS",
     "scene_differences",
@@ -134,6 +135,11 @@ SCENE_FIELDS: tuple[str, ...] = (
     "light_diffuse",
     *_FRICTION_FIELDS,
 )
+
+#: Fields whose ``None`` is the behaviour before they existed (and not their default): a
+#: collection spec names them unless ``None``, so data collected before them reads as ``None``
+#: and is refused for extension at the new default, whose scenes differ.
+RECORDED_UNLESS_NONE: tuple[str, ...] = ("placement_gap",)
 
 #: Fields added after play data was first recorded whose default is the scene before them: a
 #: collection spec names them only when they differ from the default, so data collected before
@@ -304,6 +310,13 @@ class TabletopConfig:
         time_limit: episode length in seconds, > 0 (``inf``: episodes end when the caller
             stops). dm_control resets the scene on the step after the limit, so play data
             needs ``time_limit >= (trajectory_length - 1) * control_timestep``.
+        placement_gap: smallest distance (m) at reset between the footprints in the table
+            plane of the placed bodies: the blocks' L outlines, the distractors' discs and, at
+            a push-height start, the closed fingers (a 2 cm disc); a placement that breaks it
+            is drawn again. ``None``: only ``min_spacing`` between reference points, the
+            placement before session 46, under which the blocks of 5.7 % of two-block push
+            resets intersected (1.0 % still did after settling). Recorded in collection specs
+            unless ``None``.
         camera_placements: ``{camera name: {position, target, fovy}}`` replacing the default
             placement (:data:`CAMERAS`) of any of ``front``, ``side``, ``top``; ``{}`` = the
             defaults. Camera matrices, designated pixels and the calibrated baseline follow
@@ -350,6 +363,7 @@ class TabletopConfig:
     min_spacing: float = 0.12
     near_object_start: float = 0.0
     near_object_gap: tuple[float, float] = (0.03, 0.08)
+    placement_gap: float | None = 0.005
     finger_force: float = 15.0
     object_density: float = 400.0
     arena_width: float | None = None
@@ -489,6 +503,13 @@ class TabletopConfig:
             raise ValueError(
                 f"near_object_gap={self.near_object_gap} must be (low, high) with 0 <= low <= high (m)"
             )
+        if self.placement_gap is not None and not (
+            isinstance(self.placement_gap, int | float) and math.isfinite(self.placement_gap) and self.placement_gap >= 0
+        ):
+            raise ValueError(
+                f"placement_gap={self.placement_gap!r} must be a distance >= 0 (m) between footprints at "
+                "reset, or None for the centre spacing alone"
+            )
         if self.cloth and self.cloth_count < 3:
             raise ValueError(f"cloth_count={self.cloth_count} must be >= 3")
         if self.finger_force <= 0:
@@ -548,12 +569,15 @@ class TabletopConfig:
 
     def recorded_settings(self) -> dict[str, Any]:
         """The fields a collection spec records: all but the :data:`RECORDED_WHEN_SET` ones
-        left at their defaults (so such specs equal those written before the fields existed)."""
+        left at their defaults and the :data:`RECORDED_UNLESS_NONE` ones set to ``None`` (so
+        such specs equal those written before the fields existed)."""
         default = TabletopConfig()
         out: dict[str, Any] = {}
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in RECORDED_WHEN_SET and _scene_value(f.name, value) == _scene_value(f.name, getattr(default, f.name)):
+                continue
+            if f.name in RECORDED_UNLESS_NONE and value is None:
                 continue
             if f.name == "camera_placements":
                 value = {n: p.as_json() for n, p in value.items()}

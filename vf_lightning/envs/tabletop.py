@@ -40,6 +40,7 @@ from vf_lightning.envs.objects import (  # noqa: E402
     TWO_TONE_SHADE,
     SceneParams,
     lblock_boxes,
+    lblock_footprint_gap,
     lblock_inertia,
     lblock_outline_distance,
     sample_distractor,
@@ -75,6 +76,8 @@ _PAD_HALF_Y = (
 _CLOTH_RADIUS = 0.005  # flex vertex radius: the sheet is 1 cm thick, so fingers can pinch it
 
 _SETTLED_SPEED = 1e-3  # m/s or rad/s: every joint slower than this counts as at rest
+_CLOSED_FINGER_REACH = 0.02  # closed fingers' reach from the gripper's centre in the table plane
+_PLACEMENT_TRIES = 1000  # whole placements drawn at reset before placement_gap gives up
 
 # userdata layout: [0:4] interpolation start (x, y, z, yaw), [4:8] target, [8] finger command.
 _UD_START, _UD_TARGET, _UD_FINGER, _NUSERDATA = slice(0, 4), slice(4, 8), 8, 9
@@ -522,6 +525,22 @@ class TabletopTask(base.Task):
         radii = [b.radius for b in scene.blocks] + [d.radius for d in scene.distractors]
         xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
         yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
+        if cfg.placement_gap is not None:
+            # Rejection: a placement whose footprints come closer than placement_gap is drawn
+            # again, whole (positions and yaws), so the accepted ones are uniform over the valid
+            # set; a placement that is clear draws nothing more (the scene it gave before).
+            for _attempt in range(_PLACEMENT_TRIES):
+                if self._placement_clear(scene, xy, yaws, gxy if low_start else None):
+                    break
+                xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
+                yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
+            else:
+                raise ValueError(
+                    f"could not place {len(scene.blocks)} blocks and {len(scene.distractors)} "
+                    f"distractors with placement_gap={cfg.placement_gap} m between their footprints "
+                    f"after {_PLACEMENT_TRIES} tries; lower placement_gap or the counts, or raise "
+                    "min_spacing"
+                )
         if near:
             gxy = self._near_object_start(rng, scene, xy, yaws)
 
@@ -545,6 +564,28 @@ class TabletopTask(base.Task):
             physics.step(cfg.substeps)
             if k >= 1 and float(np.max(np.abs(physics.data.qvel))) < _SETTLED_SPEED:
                 break
+
+    def _placement_clear(self, scene: SceneParams, xy: np.ndarray, yaws: np.ndarray, gripper_xy) -> bool:
+        """Every pair of placed footprints at least ``placement_gap`` apart: blocks' L outlines,
+        distractor discs and, at a push-height start (``gripper_xy`` given), the closed
+        fingers' disc of radius :data:`_CLOSED_FINGER_REACH`."""
+        gap = float(self.config.placement_gap)
+        nb = len(scene.blocks)
+        discs = [(xy[nb + k], d.radius) for k, d in enumerate(scene.distractors)]
+        if gripper_xy is not None:
+            discs.append((np.asarray(gripper_xy, dtype=float), _CLOSED_FINGER_REACH))
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                if lblock_footprint_gap(scene.blocks[i], xy[i], float(yaws[i]), scene.blocks[j], xy[j], float(yaws[j])) < gap:
+                    return False
+            for centre, radius in discs:
+                if lblock_outline_distance(scene.blocks[i], xy[i], float(yaws[i]), centre) - radius < gap:
+                    return False
+        for a in range(len(discs)):
+            for b in range(a + 1, len(discs)):
+                if np.linalg.norm(discs[a][0] - discs[b][0]) - discs[a][1] - discs[b][1] < gap:
+                    return False
+        return True
 
     def _near_object_start(self, rng, scene: SceneParams, xy: np.ndarray, yaws: np.ndarray) -> np.ndarray:
         """A gripper start next to a random task block (``near_object_start``).
