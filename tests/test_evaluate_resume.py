@@ -84,6 +84,17 @@ def test_results_go_to_the_configured_loggers(tmp_path):
     (metrics,) = (tmp_path / "logs" / "bench").rglob("metrics.csv")
     text = metrics.read_text()
     assert "random/final_distance" in text and "summary/random/success_rate" in text
+    # a resume (tasks 0-1 done, 2 to run) logs the finished tasks too: its run shows all three
+    assert main(["--config", str(config), "--tasks", "0:3"]) == 0
+    import csv
+
+    with open(tmp_path / "logs" / "bench" / "version_1" / "metrics.csv") as fh:
+        logged = {int(r["step"]) for r in csv.DictReader(fh) if r.get("random/final_distance")}
+    assert logged == {0, 1, 2}
+    assert main(["--config", str(config), "--tasks", "0:4", "--jobs", "2"]) == 0  # and with workers
+    with open(tmp_path / "logs" / "bench" / "version_2" / "metrics.csv") as fh:
+        logged = {int(r["step"]) for r in csv.DictReader(fh) if r.get("random/final_distance")}
+    assert logged == {0, 1, 2, 3}
 
 
 @pytest.fixture

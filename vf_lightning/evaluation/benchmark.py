@@ -1458,6 +1458,25 @@ def _todo(
     return rows, out
 
 
+def _log_finished_before(
+    loggers: Sequence[Any], cfg: BenchmarkConfig, rows: Sequence[RowConfig], todo: dict[str, list[int]], tasks: str | None, shard_index: int, num_shards: int
+) -> None:
+    """Log the selected tasks that an earlier run finished (a resume), so that each run's
+    loggers show every task of its selection, not only the ones it ran itself."""
+    if not loggers:
+        return
+    indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
+    output_dir = Path(cfg.output_dir)
+    for row in rows:
+        pending = set(todo[row.name])
+        for i in indices:
+            if i in pending:
+                continue
+            result = json.loads(_task_path(output_dir, row.name, i).read_text())
+            gif = _gif_path(output_dir, row.name, i)
+            _log_task(loggers, row.name, i, result, gif if _records_gif(cfg, row, i) and gif.is_file() else None, cfg.gif_fps)
+
+
 def _gif_path(output_dir: Path, row: str, index: int) -> Path:
     return output_dir / "gifs" / f"{row}_{index:04d}.gif"
 
@@ -1544,6 +1563,7 @@ def run_benchmark(
     rows, todo = _todo(cfg, setups, tasks, shard_index, num_shards, only, report=not claim_tasks)
     output_dir = Path(cfg.output_dir)
     loggers = [] if claim_tasks else _loggers(cfg)
+    _log_finished_before(loggers, cfg, rows, todo, tasks, shard_index, num_shards)
     for row in rows:
         runner = None  # built on the first task this process runs (a worker may win none of the row's)
         for i in todo[row.name]:
@@ -1606,6 +1626,7 @@ def run_parallel(
         print(f"[evaluate] removed a stale claim of a finished or killed run: {path}", flush=True)
     pending = sum(not job_tools.claim_path(_task_path(output_dir, row, i)).exists() for row, v in todo.items() for i in v)
     loggers = _loggers(cfg)
+    _log_finished_before(loggers, cfg, rows, todo, tasks, shard_index, num_shards)
     logged: set[tuple[str, int]] = set()
 
     def log_finished() -> None:  # the tasks the workers have finished since the last call
