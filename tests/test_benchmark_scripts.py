@@ -32,3 +32,62 @@ def test_help_prints_the_archive_example_one_option_a_line():
     run = subprocess.run([sys.executable, str(script), "--help"], capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert "    python benchmarks/archive_rows.py \\\n        --row gt_seed2=" in run.stdout
+
+
+SEED_ROWS = Path(__file__).resolve().parents[1] / "benchmarks" / "seed_rows.sh"
+
+
+def _seed_rows(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(SEED_ROWS), *args], capture_output=True, text=True, timeout=60)
+
+
+def test_seed_rows_runs_the_sets_chunk_by_chunk_with_the_seed_rows_settings():
+    """``seed_rows.sh --dry_run``: per chunk of tasks, the main rows then the yaw row, each an
+    ``evaluate`` of push_cpu.yaml that parses, with planner stream 2, the seed's fine-tune, the
+    registration search of its set; then the archive of the four rows."""
+    from vf_lightning.evaluation import benchmark as bm
+
+    run = _seed_rows("--seed", "3", "--tasks", "0:12", "--archive", "rows.json", "--dry_run")
+    assert run.returncode == 0, run.stderr
+    commands = [line.split()[1:] for line in run.stdout.splitlines() if line.startswith("[dry_run] ")]
+    evaluates, (archive,) = commands[:-1], commands[-1:]
+    value = lambda cmd, key: cmd[cmd.index(key) + 1]  # noqa: E731
+    assert [(value(c, "--tasks"), value(c, "--only")) for c in evaluates] == [
+        (r, rows) for r in ("0:5", "5:10", "10:12")
+        for rows in ("[ground_truth_registration,registration,predictor_propagation]", "[registration]")
+    ]
+    skip = {"--only", "--tasks", "--jobs"}  # evaluate's own options, not the config's
+
+    def config(cmd):
+        assert cmd[:4] == ["python", "-m", "vf_lightning", "evaluate"]
+        return bm.parse_config([a for i, a in enumerate(cmd[4:], 4) if a not in skip and cmd[i - 1] not in skip])[0]
+
+    main_cfg, yaw_cfg = config(evaluates[0]), config(evaluates[1])
+    for cfg in (main_cfg, yaw_cfg):
+        assert cfg.planner.seed_offset == 2 and cfg.num_threads == 1 and cfg.num_gifs == 0
+        assert cfg.predictor.checkpoint == "outputs/seed3/dna_finetune/checkpoints/last.ckpt"
+        assert cfg.registration.search_centre == "both"
+    assert main_cfg.output_dir == "outputs/benchmark/push_cpu_seed3" and main_cfg.registration.yaw_hypotheses is None
+    assert yaw_cfg.output_dir == "outputs/benchmark/push_cpu_seed3_yaw" and yaw_cfg.registration.yaw_window_deg == 20
+    assert archive[:2] == ["python", "benchmarks/archive_rows.py"]
+    labels = [value(archive[i:], "--row").split("=")[0] for i, a in enumerate(archive) if a == "--row"]
+    assert labels == ["gt_seed3", "registration_seed3", "propagation_seed3", "registration_yaw_seed3"]
+    assert value(archive, "--output") == "rows.json"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        ([], "--seed needs a non-negative integer"),
+        (["--seed", "3", "--tasks", "9:3"], "--tasks needs A:B with A < B"),
+        (["--seed", "3", "--chunk", "0"], "--chunk and --jobs need a whole number >= 1, got '0'"),
+        (["--seed", "3", "sideways"], "unknown set 'sideways'; expected main or yaw"),
+        (["--seed", "3", "--archive", "rows.txt"], "--archive needs a .json file"),
+        (["--seed", "3", "--bogus"], "unknown option '--bogus'"),
+        (["--seed", "987"], "no predictor at outputs/seed987/dna_finetune/checkpoints/last.ckpt: train it first"),
+    ],
+)
+def test_seed_rows_refuses_bad_arguments_naming_them(args, message):
+    run = _seed_rows(*args)
+    assert run.returncode == 2 and message in run.stderr, run.stderr
+    assert "[dry_run]" not in run.stdout and "evaluate" not in run.stdout
