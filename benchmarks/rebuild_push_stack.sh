@@ -67,6 +67,11 @@ sys.exit(0 if int(ckpt.get("global_step", 0)) >= int(sys.argv[2]) else 1)
 EOF
 }
 
+step_of() {  # step_of CKPT: the optimizer steps a checkpoint has reached (none: 0)
+    [ -f "$1" ] || { echo 0; return; }
+    python -c 'import sys, torch; print(int(torch.load(sys.argv[1], map_location="cpu", weights_only=False).get("global_step", 0)))' "$1"
+}
+
 seeded() {  # seeded PATH: where PATH (outputs/X or runs/X) lives for this seed
     if [ "$seed" -eq 0 ]; then echo "$1"; else echo "${1%%/*}/seed$seed/${1#*/}"; fi
 }
@@ -91,9 +96,18 @@ fit() {  # fit NAME CKPT STEPS PARENT ARGS...: one resumable fit stage (PARENT: 
         echo "[rebuild] $name starts from $(seeded "$parent"), which does not exist: run its stage first" >&2; exit 2
     fi
     local resume=()
-    [ -f "$ckpt" ] && resume=(--ckpt_path last)
+    # A resume lifts the configs' max_time safety net: Lightning's timer resumes with the time
+    # already spent, suspended time included, so a stage resumed after a long stop would end
+    # again at once, short of its steps.
+    [ -f "$ckpt" ] && resume=(--ckpt_path last --trainer.max_time null)
     say "[rebuild] $name: $(date -u +%H:%M:%S) fit $* ${seed_args[*]} ${resume[*]}"
     run python -m vf_lightning fit "$@" "${seed_args[@]}" "${resume[@]}"
+    if [ "$dry_run" -eq 0 ] && ! finished "$ckpt" "$steps"; then
+        # a fit that stops early (trainer.max_time) exits 0: the next stage must not start from it
+        echo "[rebuild] $name stopped before step $steps (step $(step_of "$ckpt") in $ckpt; trainer.max_time?):" \
+             "rerun the same command to resume it" >&2
+        exit 3
+    fi
     say "[rebuild] $name: $(date -u +%H:%M:%S) done"
 }
 

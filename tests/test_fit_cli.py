@@ -666,3 +666,36 @@ def test_rebuild_refuses_a_bad_seed_an_unknown_option_and_a_missing_parent():
         run = subprocess.run(["bash", str(REBUILD), *args], capture_output=True, text=True, timeout=120)
         assert run.returncode == 2 and message in run.stderr, (args, run.stderr)
         assert "fit --config" not in run.stdout
+
+
+def test_rebuild_resumes_without_the_time_cap_and_stops_when_a_fit_ends_short(tmp_path):
+    """A stage with a checkpoint resumes it with ``--trainer.max_time null`` (the timer resumes
+    with the time already spent, suspended time included). A fit that stops before the stage's
+    steps, as one capped by max_time does (exit 0), stops the script (exit 3, naming the step)
+    instead of starting the next stage from it. The fit here is a stand-in ``python`` on PATH
+    that does nothing for ``-m vf_lightning fit`` and runs the real interpreter otherwise (the
+    script reads checkpoints' steps with it)."""
+    import shutil
+
+    (tmp_path / "benchmarks").mkdir()
+    script = shutil.copy(REBUILD, tmp_path / "benchmarks")
+    ckpt = tmp_path / "outputs" / "dna_action_maps" / "checkpoints" / "last.ckpt"
+    ckpt.parent.mkdir(parents=True)
+    torch.save({"global_step": 1000}, ckpt)
+    dry = subprocess.run(["bash", script, "--dry_run", "dna"], capture_output=True, text=True, timeout=120)
+    assert dry.returncode == 0, dry.stderr
+    (line,) = [x for x in dry.stdout.splitlines() if x.startswith("[dry_run] ")]
+    assert line.endswith("--ckpt_path last --trainer.max_time null")
+    shim = tmp_path / "bin"
+    shim.mkdir()
+    (shim / "python").write_text(
+        f'#!/usr/bin/env bash\nif [ "$1 $2 $3" = "-m vf_lightning fit" ]; then echo "fit $*" >> {tmp_path}/fits; exit 0; fi\n'
+        f'exec {sys.executable} "$@"\n'
+    )
+    (shim / "python").chmod(0o755)
+    env = dict(os.environ, PATH=f"{shim}:{os.environ['PATH']}")
+    run = subprocess.run(["bash", script, "dna", "finetune"], capture_output=True, text=True, timeout=120, env=env)
+    assert run.returncode == 3, (run.stdout, run.stderr)
+    assert "dna stopped before step 2600 (step 1000 in outputs/dna_action_maps/checkpoints/last.ckpt" in run.stderr
+    assert len((tmp_path / "fits").read_text().splitlines()) == 1  # the fine-tune never started
+    assert "finetune:" not in run.stdout
