@@ -16,7 +16,7 @@
 # --dry_run prints each stage's command instead of running it.
 # Stages (times measured on the 2-core CPU, benchmarks/planning_results.md; session 37's fresh
 # machine, the same AVX512 AMD EPYC with less steal, ran collect dna finetune registration in 91 min):
-#   collect       data/push, 1000 play trajectories (30 s with 2 workers)
+#   collect       data/push, 1000 play trajectories (30 s with 2 workers); a complete data/push is kept
 #   dna           the planning DNA from scratch, 2600 steps (63 min)  -> outputs/dna_action_maps
 #   finetune      heavier object-track loss, 2500 steps (56 min)      -> outputs/dna_finetune (push_cpu's predictor)
 #   finetune2     track weight 0.03, 2500 steps (53 min)              -> outputs/dna_finetune2
@@ -113,7 +113,15 @@ fit() {  # fit NAME CKPT STEPS PARENT ARGS...: one resumable fit stage (PARENT: 
 
 for stage in "${stages[@]}"; do
     case $stage in
-        collect) run python -m vf_lightning collect --config configs/collect/push.yaml --workers 2 ;;
+        collect)
+            # A complete data/push is kept even where its spec is older than the configs' (session 46's
+            # placement_gap): every training of the recipe so far used it, and fit warns of the spec.
+            if python -c 'import sys; from vf_lightning.data.store import load_manifest
+m = load_manifest("data/push"); sys.exit(0 if m and m["counts"]["complete"] else 1)' 2>/dev/null; then
+                echo "[rebuild] collect: data/push holds a complete data set, skipped (delete it to collect anew)"
+            else
+                run python -m vf_lightning collect --config configs/collect/push.yaml --workers 2
+            fi ;;
         dna) fit dna outputs/dna_action_maps/checkpoints/last.ckpt 2600 - "${stack[@]}" ;;
         finetune) fit finetune outputs/dna_finetune/checkpoints/last.ckpt 2500 outputs/dna_action_maps/checkpoints/last.ckpt "${stack[@]}" \
             --config configs/dna_action_maps_finetune.yaml ;;

@@ -34,19 +34,30 @@ while [ $# -gt 0 ]; do
     esac
 done
 if ! [[ $seed =~ ^[0-9]+$ ]]; then echo "--seed needs a non-negative integer (the training to evaluate), got '$seed'" >&2; exit 2; fi
+seed=$((10#$seed))  # as rebuild_push_stack.sh names its folders: --seed 03 is outputs/seed3
 if ! [[ $tasks =~ ^([0-9]+):([0-9]+)$ ]] || [ "${BASH_REMATCH[1]}" -ge "${BASH_REMATCH[2]}" ]; then
     echo "--tasks needs A:B with A < B (task indices), got '$tasks'" >&2; exit 2
 fi
 first=$((10#${BASH_REMATCH[1]})) end=$((10#${BASH_REMATCH[2]}))
-for v in "$chunk" "$jobs"; do
-    if ! [[ $v =~ ^[1-9][0-9]*$ ]]; then echo "--chunk and --jobs need a whole number >= 1, got '$v'" >&2; exit 2; fi
-done
-if [ -n "$archive" ] && [[ $archive != *.json ]]; then echo "--archive needs a .json file, got '$archive'" >&2; exit 2; fi
+if ! [[ $chunk =~ ^[1-9][0-9]*$ ]]; then echo "--chunk needs a whole number of tasks >= 1, got '$chunk'" >&2; exit 2; fi
+if ! [[ $jobs =~ ^[1-9][0-9]*$ ]]; then echo "--jobs needs a whole number of workers >= 1, got '$jobs'" >&2; exit 2; fi
+if [ -n "$archive" ]; then
+    if [[ $archive != *.json ]]; then echo "--archive needs a .json file, got '$archive'" >&2; exit 2; fi
+    # archive_rows.py keeps an existing archive: say so now, not after hours of rows
+    if [ -e "$archive" ]; then echo "--archive $archive exists (archives are not replaced): name another file" >&2; exit 2; fi
+fi
 sets=("$@")
 [ ${#sets[@]} -eq 0 ] && sets=(main yaw)
+seen=" "
 for s in "${sets[@]}"; do
     case $s in main|yaw) ;; *) echo "unknown set '$s'; expected main or yaw" >&2; exit 2 ;; esac
+    if [[ $seen == *" $s "* ]]; then echo "set '$s' is given twice" >&2; exit 2; fi
+    seen+="$s "
 done
+suite=$(python -c 'import sys
+from vf_lightning.evaluation import benchmark as bm
+print(bm.num_tasks(bm.parse_config(["--config", sys.argv[1]])[0].suite))' configs/benchmark/push_cpu.yaml 2>/dev/null)
+if [ "$end" -gt "$suite" ]; then echo "--tasks $tasks reaches past push_cpu.yaml's $suite tasks" >&2; exit 2; fi
 
 if [ "$seed" -eq 0 ]; then ckpt=outputs/dna_finetune/checkpoints/last.ckpt; else ckpt=outputs/seed$seed/dna_finetune/checkpoints/last.ckpt; fi
 if [ "$dry_run" -eq 0 ] && [ ! -f "$ckpt" ]; then

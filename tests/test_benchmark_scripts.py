@@ -80,11 +80,15 @@ def test_seed_rows_runs_the_sets_chunk_by_chunk_with_the_seed_rows_settings():
     [
         ([], "--seed needs a non-negative integer"),
         (["--seed", "3", "--tasks", "9:3"], "--tasks needs A:B with A < B"),
-        (["--seed", "3", "--chunk", "0"], "--chunk and --jobs need a whole number >= 1, got '0'"),
+        (["--seed", "3", "--chunk", "0"], "--chunk needs a whole number of tasks >= 1, got '0'"),
+        (["--seed", "3", "--jobs", "x"], "--jobs needs a whole number of workers >= 1, got 'x'"),
+        (["--seed", "3", "--tasks", "40:55"], "--tasks 40:55 reaches past push_cpu.yaml's 50 tasks"),
+        (["--seed", "3", "main", "main"], "set 'main' is given twice"),
+        (["--seed", "3", "--archive", "benchmarks/results/rows_push_seed1_s39.json"], "exists (archives are not replaced)"),
         (["--seed", "3", "sideways"], "unknown set 'sideways'; expected main or yaw"),
         (["--seed", "3", "--archive", "rows.txt"], "--archive needs a .json file"),
         (["--seed", "3", "--bogus"], "unknown option '--bogus'"),
-        (["--seed", "987"], "no predictor at outputs/seed987/dna_finetune/checkpoints/last.ckpt: train it first"),
+        (["--seed", "0987"], "no predictor at outputs/seed987/dna_finetune/checkpoints/last.ckpt: train it first"),
     ],
 )
 def test_seed_rows_refuses_bad_arguments_naming_them(args, message):

@@ -519,3 +519,36 @@ def test_data_sets_that_cannot_share_a_batch_are_refused_by_name(tmp_path):
     missing = PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "none")], collection=[None, None], **kwargs)
     with pytest.raises(FileNotFoundError, match="no complete data set at .*none"):
         missing.prepare_data()
+
+
+def test_mixing_data_sets_from_other_viewpoints_lights_or_friction_is_warned_by_name(tmp_path, caplog):
+    """Real collections with the same cameras and shapes but a moved front camera and a
+    slipperier table can share batches (a randomised scene), with a warning that names what
+    differs; data sets of one scene mix silently."""
+    import logging
+
+    from vf_lightning.data.collect import CollectionConfig, collect
+    from vf_lightning.envs.config import TabletopConfig
+
+    common = dict(image_height=16, image_width=16, cameras=("front",), num_objects=1)
+    spec = dict(num_trajectories=2, trajectory_length=4, trajectories_per_shard=2, workers=1)
+    scenes = {
+        "a": TabletopConfig(**common),
+        "b": TabletopConfig(**common),
+        "moved": TabletopConfig(
+            **common,
+            table_friction=(0.3, 0.005, 0.0001),
+            camera_placements={"front": {"position": [0.05, -0.45, 0.6], "target": [0, 0, 0], "fovy": 45}},
+        ),
+    }
+    for name, env in scenes.items():
+        collect(CollectionConfig(env=env, seed=len(name), **spec), tmp_path / name, progress=False)
+    kwargs = dict(context_frames=1, horizon=2, num_workers=0, val_fraction=0.5)
+    with caplog.at_level(logging.WARNING, logger="vf_lightning.data.datamodule"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "b")], **kwargs).setup()
+    assert "different scenes" not in caplog.text
+    with caplog.at_level(logging.WARNING, logger="vf_lightning.data.datamodule"):
+        PlayDataModule(data_dir=[str(tmp_path / "a"), str(tmp_path / "moved")], **kwargs).setup()
+    (line,) = [r.getMessage() for r in caplog.records if "different scenes" in r.getMessage()]
+    assert "camera_placements: a={'front'" in line and "fovy': 45.0" in line
+    assert "table_friction: a=(0.6, 0.005, 0.0001) b=(0.3, 0.005, 0.0001)" in line

@@ -682,3 +682,51 @@ def test_the_random_row_gives_an_object_directed_sampler_the_scene_before_each_a
     run_random_actions(env, env.reset(seed=3), GaussianSampler(std=[0.05, 0.05]), max_steps=2, seed=3)
     assert truths == []
     env.close()
+
+
+def test_results_record_their_task_identity_and_a_resume_or_pairing_on_another_task_is_refused(tmp_path, capsys):
+    """Each task result records the identity of the task it was made on (a hash of the start
+    and goal as built). A resume finds a result whose recorded identity is not the task as built
+    now (what a code change that moves a seed's scene leaves) and refuses it, naming the file; a
+    paired comparison refuses it too. Results from before the identity existed are accepted with
+    a warning."""
+    from vf_lightning.evaluation import benchmark as bm
+    from vf_lightning.evaluation import paired
+
+    out = tmp_path / "out"
+    config = write_config(tmp_path / "c.yaml", out, FAST_ROWS[:1], num_tasks=3)
+    assert main(["--config", str(config), "--tasks", "0:2"]) == 0
+    path = out / "tasks" / "random" / "0000.json"
+    result = json.loads(path.read_text())
+    cfg, _ = bm.parse_config(["--config", str(config)])
+    assert len(result["task_identity"]) == 16
+    assert bm.task_identity(cfg, 0) == result["task_identity"] != bm.task_identity(cfg, 1)
+    other = dict(result, task_identity="0" * 16)  # made on another build of task 0
+    path.write_text(json.dumps(other))
+    capsys.readouterr()
+    assert main(["--config", str(config), "--tasks", "0:3"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path} was made on another task 0: its task identity is {'0' * 16}" in err
+    assert not (out / "tasks" / "random" / "0002.json").exists()  # refused before any task ran
+    with pytest.raises(ValueError, match="task 0 is another task in row 'b' than in row 'a': 'a' has task_identity"):
+        paired.check_same_tasks({"a": {0: result}, "b": {0: other}}, [0])
+    paired.check_same_tasks({"a": {0: result}, "b": {0: dict(result)}}, [0])
+    del other["task_identity"]  # a result from before identities were recorded
+    path.write_text(json.dumps(other))
+    assert main(["--config", str(config), "--tasks", "0:3"]) == 0
+    assert "row random: 1 finished task(s) do not record their task identity" in capsys.readouterr().out
+
+
+def test_the_task_identity_tells_a_moved_scene_from_the_same_one():
+    """The relative suite's task 9 has intersecting blocks under the old placement
+    (placement_gap null), so the scene and its identity change with the gap; task 0's do not."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from vf_lightning.evaluation import benchmark as bm
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "benchmark" / "relative_cpu.yaml"
+    cfg, _ = bm.parse_config(["--config", str(config)])
+    old = replace(cfg, env={**cfg.env, "placement_gap": None})
+    assert bm.task_identity(cfg, 0) == bm.task_identity(old, 0)
+    assert bm.task_identity(cfg, 9) != bm.task_identity(old, 9)

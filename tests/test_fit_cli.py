@@ -699,3 +699,22 @@ def test_rebuild_resumes_without_the_time_cap_and_stops_when_a_fit_ends_short(tm
     assert "dna stopped before step 2600 (step 1000 in outputs/dna_action_maps/checkpoints/last.ckpt" in run.stderr
     assert len((tmp_path / "fits").read_text().splitlines()) == 1  # the fine-tune never started
     assert "finetune:" not in run.stdout
+
+
+def test_rebuild_keeps_a_complete_play_data_set_and_collects_a_missing_one(tmp_path):
+    """The collect stage collects data/push where there is none, and keeps a complete one
+    (whose spec may predate the configs', as this machine's does), saying so."""
+    import shutil
+
+    from test_data_store import write_dataset
+
+    (tmp_path / "benchmarks").mkdir()
+    script = shutil.copy(REBUILD, tmp_path / "benchmarks")
+    fresh = subprocess.run(["bash", script, "--dry_run", "collect"], capture_output=True, text=True, timeout=120)
+    assert fresh.returncode == 0, fresh.stderr
+    assert "[dry_run] python -m vf_lightning collect --config configs/collect/push.yaml --workers 2" in fresh.stdout
+    write_dataset(tmp_path / "data" / "push", num_trajectories=2, per_shard=2, length=4, size=16)
+    kept = subprocess.run(["bash", script, "--dry_run", "collect"], capture_output=True, text=True, timeout=120)
+    assert kept.returncode == 0, kept.stderr
+    assert "[rebuild] collect: data/push holds a complete data set, skipped" in kept.stdout
+    assert "[dry_run]" not in kept.stdout

@@ -543,6 +543,13 @@ class PlayDataModule(LightningDataModule):
                 raise ValueError(
                     f"data sets {self.data_dir} and {directory} cannot be mixed: {what} {a} against {b}"
                 )
+        # The same camera names and shapes, yet another viewpoint, light or friction: allowed
+        # (a randomised scene), but each view index then means more than one camera.
+        from vf_lightning.envs.config import appearance_differences
+
+        diffs = appearance_differences((first.get("spec") or {}).get("env") or {}, (other.get("spec") or {}).get("env") or {})
+        if diffs:
+            log.warning("data sets %s and %s are mixed but were rendered in different scenes: %s", self.data_dir, directory, "; ".join(diffs))
 
     def _motion_start_weights(self, trajectories: Sequence[TrajectoryRef]) -> list[np.ndarray]:
         """Weight of each window start per trajectory: ``motion_weight`` where an object moves.

@@ -20,12 +20,14 @@ import numpy as np
 __all__ = [
     "ACTION_SPACES",
     "CAMERA_NAMES",
+    "APPEARANCE_FIELDS",
     "ActionSpace",
     "CAMERAS",
     "CameraPlacement",
     "ObjectSplit",
     "TabletopConfig",
     "action_dim",
+    "appearance_differences",
     "max_objects_for_spacing",
     "RECORDED_UNLESS_NONE",
     "RECORDED_WHEN_SET",
@@ -229,6 +231,34 @@ def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
     return out
 
 
+#: The scene fields that change how a data set's images look from its cameras or how its
+#: objects slide, with the same camera names and image shapes (what mixed data sets compare).
+APPEARANCE_FIELDS: tuple[str, ...] = (
+    "camera_placements",
+    "headlight_ambient",
+    "headlight_diffuse",
+    "light_diffuse",
+    *_FRICTION_FIELDS,
+)
+
+
+def appearance_differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """``["field: a=... b=..."]`` for each :data:`APPEARANCE_FIELDS` entry in which two
+    collection specs' ``env`` sections differ (a field a spec lacks is the default)."""
+    default = TabletopConfig()
+    cameras = tuple(a.get("cameras") or default.cameras)
+    out = []
+    for name in APPEARANCE_FIELDS:
+        va, vb = (_scene_value(name, env.get(name, getattr(default, name)), cameras) for env in (a, b))
+        if name == "camera_placements":
+            moved = [n for n in cameras if va.get(n) != vb.get(n)]
+            if moved:
+                out.append(f"{name}: a={ {n: va[n].as_json() for n in moved} } b={ {n: vb[n].as_json() for n in moved} }")
+        elif va != vb:
+            out.append(f"{name}: a={va!r} b={vb!r}")
+    return out
+
+
 def action_dim(action_space: str) -> int:
     """Number of action dimensions of an action space name."""
     return len(ACTION_SPACES[action_space])
@@ -310,7 +340,7 @@ class TabletopConfig:
         time_limit: episode length in seconds, > 0 (``inf``: episodes end when the caller
             stops). dm_control resets the scene on the step after the limit, so play data
             needs ``time_limit >= (trajectory_length - 1) * control_timestep``.
-        placement_gap: smallest distance (m) at reset between the footprints in the table
+        placement_gap: smallest distance (m, > 0) at reset between the footprints in the table
             plane of the placed bodies: the blocks' L outlines, the distractors' discs and, at
             a push-height start, the closed fingers (a 2 cm disc); a placement that breaks it
             is drawn again. ``None``: only ``min_spacing`` between reference points, the
@@ -503,11 +533,12 @@ class TabletopConfig:
             raise ValueError(
                 f"near_object_gap={self.near_object_gap} must be (low, high) with 0 <= low <= high (m)"
             )
+        # > 0: the footprint distances are 0 for touching and for intersecting shapes alike
         if self.placement_gap is not None and not (
-            isinstance(self.placement_gap, int | float) and math.isfinite(self.placement_gap) and self.placement_gap >= 0
+            isinstance(self.placement_gap, int | float) and math.isfinite(self.placement_gap) and self.placement_gap > 0
         ):
             raise ValueError(
-                f"placement_gap={self.placement_gap!r} must be a distance >= 0 (m) between footprints at "
+                f"placement_gap={self.placement_gap!r} must be a distance > 0 (m) between footprints at "
                 "reset, or None for the centre spacing alone"
             )
         if self.cloth and self.cloth_count < 3:
@@ -579,7 +610,7 @@ class TabletopConfig:
                 continue
             if f.name in RECORDED_UNLESS_NONE and value is None:
                 continue
-            if f.name == "camera_placements":
-                value = {n: p.as_json() for n, p in value.items()}
+            if f.name == "camera_placements":  # the moved cameras only: {side: moved} == {front: default, side: moved}
+                value = {n: p.as_json() for n, p in sorted(value.items()) if p != CAMERAS[n]}
             out[f.name] = value
         return out

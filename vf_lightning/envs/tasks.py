@@ -38,6 +38,7 @@ expressed that way at the goal.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -134,6 +135,30 @@ class TaskSpec:
     def start_images(self) -> np.ndarray:
         """``[V, H, W, 3]`` uint8 first observation."""
         return self.timestep.observation["images"]
+
+    def identity(self) -> str:
+        """16 hex digits of a sha256 over what the task is: its family and seed, the start
+        state (simulator state and images), the goal (images, pixels, world positions, which
+        points move, threshold) and the success examples. Two builds of one task agree; a
+        change of code or settings that changes the task changes it."""
+        h = hashlib.sha256(f"{self.family}:{self.seed}:{self.threshold!r}:{self.direction!r}".encode())
+        for name, value in (
+            ("physics", self.initial_state.physics),
+            ("start_images", self.start_images),
+            ("goal_images", self.goal_images),
+            ("designated_objects", np.asarray(self.designated_objects, dtype=np.int64)),
+            ("designated_pixels", self.designated_pixels),
+            ("goal_pixels", self.goal_pixels),
+            ("goal_positions", self.goal_positions),
+            ("moving", self.moving),
+            ("goal_examples", self.goal_examples),
+        ):
+            h.update(name.encode())
+            if value is not None:
+                array = np.ascontiguousarray(value)
+                h.update(f"{array.dtype.str}{array.shape}".encode())
+                h.update(array.tobytes())
+        return h.hexdigest()[:16]
 
     def evaluate(self, env: TabletopEnv) -> dict[str, Any]:
         """Score the env's current state against the goal.

@@ -927,6 +927,7 @@ class _RowRunner:
         env_config = _env_config(cfg, family)
         env = TabletopEnv(env_config, seed=seed)
         task = env_tasks.make_task(family.name, env, seed, **family.options)
+        identity = task.identity()
         timestep = task.timestep
         initial = task.evaluate(env)
         executed = _record_actions(env)
@@ -946,6 +947,7 @@ class _RowRunner:
             "task_index": index,
             "family": family.name,
             "seed": seed,
+            "task_identity": identity,
             "success": bool(final["success"]),
             "success_pixels": bool(final.get("success_pixels", final["success"])),
             "initial_success": bool(initial["success"]),
@@ -1193,6 +1195,20 @@ def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
     return env, task, observation_of(env, task.timestep)
 
 
+def task_identity(cfg: BenchmarkConfig, index: int) -> str:
+    """:meth:`~vf_lightning.envs.tasks.TaskSpec.identity` of task ``index`` as built now."""
+    from vf_lightning.envs import tasks as env_tasks
+    from vf_lightning.envs.tabletop import TabletopEnv
+
+    family, _ = family_of(cfg.suite, index)
+    seed = cfg.suite.seed + index
+    env = TabletopEnv(_env_config(cfg, family), seed=seed)
+    try:
+        return env_tasks.make_task(family.name, env, seed, **family.options).identity()
+    finally:
+        env.close()
+
+
 def tracker_options(cfg: BenchmarkConfig, row: RowConfig) -> dict[str, Any]:
     """The keyword arguments of the row's tracker: ``registration.use_start``/``use_goal``/
     ``search_centre``/``centre_step``/``yaw_hypotheses``/``yaw_prior_px``/``yaw_window_deg`` for the registration
@@ -1438,21 +1454,42 @@ def _todo(
     indices = shard(parse_task_range(tasks, num_tasks(cfg.suite)), shard_index, num_shards)
     output_dir = Path(cfg.output_dir)
     out = {}
+    built: dict[int, str] = {}  # task identities as built now, shared by the rows
     for row in rows:
         paths = setups[row.name].checkpoints
         reference = {p: (checkpoint_identity(p), f"the file {p} now") for p in paths}
-        todo, unrecorded = [], 0
+        todo, unrecorded, no_identity = [], 0, 0
         for i in indices:
             path = _task_path(output_dir, row.name, i)
             data = _load_done(path, _fingerprint(cfg, row, i))
             if data is None:
                 todo.append(i)
-            elif "checkpoints" in data:
+                continue
+            if "checkpoints" in data:
                 _check_identity(path, data["checkpoints"], reference)
             else:
                 unrecorded += bool(paths)
+            if not report:  # a --jobs worker: the process that started it has checked
+                continue
+            if "task_identity" not in data:
+                no_identity += 1
+                continue
+            if i not in built:
+                built[i] = task_identity(cfg, i)
+            if data["task_identity"] != built[i]:
+                raise ValueError(
+                    f"{path} was made on another task {i}: its task identity is {data['task_identity']}, the task "
+                    f"built now is {built[i]} (the code or settings that build the suite's scenes changed since); "
+                    "use another output_dir, or delete the row's results to redo them"
+                )
         if report:
             _warn_unrecorded(row.name, unrecorded, paths)
+            if no_identity:
+                print(
+                    f"[evaluate] warning: row {row.name}: {no_identity} finished task(s) do not record their task identity "
+                    "(made before it was recorded), so they cannot be checked against the tasks as built now",
+                    flush=True,
+                )
             print(f"[evaluate] row {row.name}: {len(indices) - len(todo)} of {len(indices)} tasks already done, {len(todo)} to run", flush=True)
         out[row.name] = todo
     return rows, out

@@ -164,8 +164,10 @@ def sign_test_p(wins: int, losses: int) -> float:
 
 
 #: what makes two results of one task index the same task: its seed (the suite's seed plus the
-#: index) and its family; a result without the field (hand-written archives) is not checked on it
-_TASK_KEYS = ("seed", "family")
+#: index), its family and, since session 46, its task identity (a hash of the start and goal as
+#: built: the same seed can give another scene after a code change); a result without the field
+#: (older results, hand-written archives) is not checked on it
+_TASK_KEYS = ("seed", "family", "task_identity")
 
 
 def check_same_tasks(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], tasks: Sequence[int]) -> None:
@@ -175,8 +177,8 @@ def check_same_tasks(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], tasks:
     the same seed and family; rows of suites with another seed or family order are not paired.
 
     Raises:
-        ValueError: a task index whose results differ in seed or family; the message names the
-            index, the field and both rows' values.
+        ValueError: a task index whose results differ in seed, family or task identity; the
+            message names the index, the field and both rows' values.
     """
     labels = list(rows)
     for i in tasks:
@@ -186,7 +188,8 @@ def check_same_tasks(rows: Mapping[str, Mapping[int, Mapping[str, Any]]], tasks:
                 if value != seen[0][1]:
                     raise ValueError(
                         f"task {i} is another task in row {label!r} than in row {seen[0][0]!r}: {seen[0][0]!r} has "
-                        f"{key} {seen[0][1]!r}, {label!r} has {key} {value!r} (another suite seed or family order?); "
+                        f"{key} {seen[0][1]!r}, {label!r} has {key} {value!r} (another suite seed or family order, or a scene "
+                        "that changed?); "
                         f"paired rows need the same {key} for each task index"
                     )
 
