@@ -688,8 +688,8 @@ def test_results_record_their_task_identity_and_a_resume_or_pairing_on_another_t
     """Each task result records the identity of the task it was made on (a hash of the start
     and goal as built). A resume finds a result whose recorded identity is not the task as built
     now (what a code change that moves a seed's scene leaves) and refuses it, naming the file; a
-    paired comparison refuses it too. Results from before the identity existed are accepted with
-    a warning."""
+    paired comparison refuses it too, and so does a merge of sources that saw two versions.
+    Results from before the identity existed are accepted with a warning."""
     from vf_lightning.evaluation import benchmark as bm
     from vf_lightning.evaluation import paired
 
@@ -715,6 +715,15 @@ def test_results_record_their_task_identity_and_a_resume_or_pairing_on_another_t
     path.write_text(json.dumps(other))
     assert main(["--config", str(config), "--tasks", "0:3"]) == 0
     assert "row random: 1 finished task(s) do not record their task identity" in capsys.readouterr().out
+    # merging sources that saw two versions of one task is refused, and writes nothing
+    path.write_text(json.dumps(result))
+    elsewhere = tmp_path / "elsewhere" / "tasks" / "random"
+    elsewhere.mkdir(parents=True)
+    (elsewhere / "0000.json").write_text(json.dumps(dict(result, task_identity="1" * 16)))
+    merged = write_config(tmp_path / "m.yaml", tmp_path / "merged", FAST_ROWS[:1], num_tasks=3)
+    assert main(["--config", str(merged), "--merge", "true", "--merge_from", str(out), str(tmp_path / "elsewhere")]) == 2
+    assert "were made on different versions of task 0" in capsys.readouterr().err
+    assert not (tmp_path / "merged" / "results.json").exists()
 
 
 def test_the_task_identity_tells_a_moved_scene_from_the_same_one():

@@ -1699,7 +1699,8 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
     Raises:
         FileNotFoundError: a source other than ``output_dir`` that does not exist or has no
             ``tasks`` folder (a misspelled ``--merge_from``); the message names it.
-        RuntimeError: a task file of another configuration or checkpoint.
+        RuntimeError: a task file of another configuration or checkpoint, or of another
+            version of its task than another file of that task (``task_identity``).
     """
     validate_suite(cfg.suite)
     output_dir = Path(cfg.output_dir)
@@ -1717,6 +1718,7 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
     per_row: dict[str, list[dict[str, Any]]] = {}
     missing: dict[str, list[int]] = {}
     copies: dict[Path, dict[str, Any]] = {}  # written once every file is checked: a refused merge writes nothing
+    identities: dict[int, tuple[str, Path]] = {}  # task index -> (task identity, the first file that records it)
     for row in cfg.rows:
         found: dict[int, dict[str, Any]] = {}
         reference: dict[str, tuple[str, str]] = {}  # checkpoint path -> (sha256, where it was seen)
@@ -1745,6 +1747,14 @@ def merge_results(cfg: BenchmarkConfig, sources: Sequence[Path], write: bool = T
                     _check_identity(path, recorded, reference)
                     for ckpt, sha in recorded.items():
                         reference.setdefault(ckpt, (sha, str(path)))
+                if "task_identity" in data:  # every row and source must have seen the same task
+                    first = identities.setdefault(index, (data["task_identity"], path))
+                    if first[0] != data["task_identity"]:
+                        raise RuntimeError(
+                            f"{path} and {first[1]} were made on different versions of task {index} (task identity "
+                            f"{data['task_identity']} against {first[0]}): the scenes changed between the runs; "
+                            "merge only results of one version"
+                        )
                 found.setdefault(int(data["task_index"]), data)
                 target = _task_path(output_dir, row.name, int(data["task_index"]))
                 if write and not target.exists():
