@@ -33,15 +33,11 @@ from vf_lightning.evaluation import paired
 
 def geometry(cfg: bm.BenchmarkConfig, tasks: list[int]) -> dict[int, dict[str, float]]:
     from vf_lightning.envs import tasks as env_tasks
-    from vf_lightning.envs.tabletop import TabletopEnv
 
     out = {}
     for i in tasks:
-        family, _ = bm.family_of(cfg.suite, i)
-        seed = cfg.suite.seed + i
-        env = TabletopEnv(bm._env_config(cfg, family), seed=seed)
+        env, task = bm.build_task(cfg, i)
         try:
-            task = env_tasks.make_task(family.name, env, seed, **family.options)
             out[i] = env_tasks.push_start_geometry(env, task)
         finally:
             env.close()

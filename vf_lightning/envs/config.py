@@ -111,6 +111,16 @@ CAMERA_NAMES: tuple[str, ...] = tuple(CAMERAS)
 #: decide a block's sliding and the finger value a pinch.
 _FRICTION_FIELDS: tuple[str, ...] = ("table_friction", "object_friction", "finger_friction", "cloth_friction")
 
+#: The scene fields that change how the scene looks from its cameras or how its objects slide,
+#: for the same camera names and image shapes (what mixed data sets compare).
+APPEARANCE_FIELDS: tuple[str, ...] = (
+    "camera_placements",
+    "headlight_ambient",
+    "headlight_diffuse",
+    "light_diffuse",
+    *_FRICTION_FIELDS,
+)
+
 
 #: Settings that change what a model trained on play data sees or what its actions do; a
 #: benchmark scene that differs from the training scene in any of them is a different domain.
@@ -131,11 +141,7 @@ SCENE_FIELDS: tuple[str, ...] = (
     "push_height",
     "object_density",
     "finger_force",
-    "camera_placements",
-    "headlight_ambient",
-    "headlight_diffuse",
-    "light_diffuse",
-    *_FRICTION_FIELDS,
+    *APPEARANCE_FIELDS,
 )
 
 #: Fields whose ``None`` is the behaviour before they existed (and not their default): a
@@ -146,13 +152,7 @@ RECORDED_UNLESS_NONE: tuple[str, ...] = ("placement_gap",)
 #: Fields added after play data was first recorded whose default is the scene before them: a
 #: collection spec names them only when they differ from the default, so data collected before
 #: they existed (and any collected at the defaults since) keeps the same specification.
-RECORDED_WHEN_SET: tuple[str, ...] = (
-    "camera_placements",
-    "headlight_ambient",
-    "headlight_diffuse",
-    "light_diffuse",
-    *_FRICTION_FIELDS,
-)
+RECORDED_WHEN_SET: tuple[str, ...] = APPEARANCE_FIELDS
 
 
 #: What the scene was before a field existed (data collected then does not name it); the
@@ -209,37 +209,29 @@ def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
         if name not in trained and name not in _BEFORE_FIELD and name not in defaults:
             continue
         before = _BEFORE_FIELD[name] if name in _BEFORE_FIELD else defaults.get(name)
-        cams = tuple(used.cameras) if name == "camera_placements" else None
-        a = _scene_value(name, trained.get(name, before), cams)
-        b = _scene_value(name, getattr(used, name), cams)
-        if name == "camera_placements":
-            moved = [n for n in b if a[n] != b[n]]
-            if moved:
-                out.append(
-                    f"{name}: trained={ {n: a[n].as_json() for n in moved} } "
-                    f"used={ {n: b[n].as_json() for n in moved} }"
-                )
-            continue
-        if isinstance(b, float):
-            same = math.isclose(float(a), b, rel_tol=1e-9)
-        elif isinstance(b, tuple) and isinstance(a, tuple) and len(a) == len(b):
-            same = all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(a, b))
-        else:
-            same = a == b
-        if not same:
-            out.append(f"{name}: trained={a!r} used={b!r}")
+        line = _difference(name, trained.get(name, before), getattr(used, name), tuple(used.cameras), ("trained", "used"))
+        if line:
+            out.append(line)
     return out
 
 
-#: The scene fields that change how a data set's images look from its cameras or how its
-#: objects slide, with the same camera names and image shapes (what mixed data sets compare).
-APPEARANCE_FIELDS: tuple[str, ...] = (
-    "camera_placements",
-    "headlight_ambient",
-    "headlight_diffuse",
-    "light_diffuse",
-    *_FRICTION_FIELDS,
-)
+def _difference(name: str, a: Any, b: Any, cameras: tuple[str, ...], labels: tuple[str, str]) -> str | None:
+    """``"name: A=... B=..."`` where a scene field's two values differ, else ``None``: floats
+    and sequences to 1e-9 relative, camera placements for ``cameras`` (those that differ)."""
+    va, vb = _scene_value(name, a, cameras), _scene_value(name, b, cameras)
+    if name == "camera_placements":
+        moved = [n for n in cameras if va[n] != vb[n]]
+        if not moved:
+            return None
+        va, vb = ({n: v[n].as_json() for n in moved} for v in (va, vb))
+        return f"{name}: {labels[0]}={va} {labels[1]}={vb}"
+    if isinstance(vb, float):
+        same = math.isclose(float(va), vb, rel_tol=1e-9)
+    elif isinstance(vb, tuple) and isinstance(va, tuple) and len(va) == len(vb):
+        same = all(math.isclose(x, y, rel_tol=1e-9) for x, y in zip(va, vb))
+    else:
+        same = va == vb
+    return None if same else f"{name}: {labels[0]}={va!r} {labels[1]}={vb!r}"
 
 
 def appearance_differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
@@ -247,16 +239,8 @@ def appearance_differences(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[s
     collection specs' ``env`` sections differ (a field a spec lacks is the default)."""
     default = TabletopConfig()
     cameras = tuple(a.get("cameras") or default.cameras)
-    out = []
-    for name in APPEARANCE_FIELDS:
-        va, vb = (_scene_value(name, env.get(name, getattr(default, name)), cameras) for env in (a, b))
-        if name == "camera_placements":
-            moved = [n for n in cameras if va.get(n) != vb.get(n)]
-            if moved:
-                out.append(f"{name}: a={ {n: va[n].as_json() for n in moved} } b={ {n: vb[n].as_json() for n in moved} }")
-        elif va != vb:
-            out.append(f"{name}: a={va!r} b={vb!r}")
-    return out
+    lines = (_difference(n, a.get(n, getattr(default, n)), b.get(n, getattr(default, n)), cameras, ("a", "b")) for n in APPEARANCE_FIELDS)
+    return [line for line in lines if line]
 
 
 def action_dim(action_space: str) -> int:

@@ -918,15 +918,12 @@ class _RowRunner:
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
 
     def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
-        from vf_lightning.envs import tasks as env_tasks
-        from vf_lightning.envs.tabletop import TabletopEnv
 
         cfg, row = self.cfg, self.row
         family, _ = family_of(cfg.suite, index)
         seed = cfg.suite.seed + index
         env_config = _env_config(cfg, family)
-        env = TabletopEnv(env_config, seed=seed)
-        task = env_tasks.make_task(family.name, env, seed, **family.options)
+        env, task = build_task(cfg, index)
         identity = task.identity()
         timestep = task.timestep
         initial = task.evaluate(env)
@@ -1182,29 +1179,30 @@ def rotation_bin(degrees: float) -> str:
 def replay_start(cfg: BenchmarkConfig, result: dict[str, Any]):
     """The environment, task and first observation of a recorded task result, rebuilt from its
     seed as ``evaluate`` built them (``(env, task, observation)``; close the env when done)."""
+    index = int(result["task_index"])
+    if int(result["seed"]) != cfg.suite.seed + index:
+        raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {cfg.suite.seed + index} (another config?)")
+    env, task = build_task(cfg, index)
+    return env, task, observation_of(env, task.timestep)
+
+
+def build_task(cfg: BenchmarkConfig, index: int):
+    """``(env, task)``: task ``index`` of the suite built as ``evaluate`` builds it (its family's
+    env, reset to the task's seed); close the env when done."""
     from vf_lightning.envs import tasks as env_tasks
     from vf_lightning.envs.tabletop import TabletopEnv
 
-    index = int(result["task_index"])
     family, _ = family_of(cfg.suite, index)
     seed = cfg.suite.seed + index
-    if int(result["seed"]) != seed:
-        raise ValueError(f"task {index}: the result's seed {result['seed']} is not the suite's {seed} (another config?)")
     env = TabletopEnv(_env_config(cfg, family), seed=seed)
-    task = env_tasks.make_task(family.name, env, seed, **family.options)
-    return env, task, observation_of(env, task.timestep)
+    return env, env_tasks.make_task(family.name, env, seed, **family.options)
 
 
 def task_identity(cfg: BenchmarkConfig, index: int) -> str:
     """:meth:`~vf_lightning.envs.tasks.TaskSpec.identity` of task ``index`` as built now."""
-    from vf_lightning.envs import tasks as env_tasks
-    from vf_lightning.envs.tabletop import TabletopEnv
-
-    family, _ = family_of(cfg.suite, index)
-    seed = cfg.suite.seed + index
-    env = TabletopEnv(_env_config(cfg, family), seed=seed)
+    env, task = build_task(cfg, index)
     try:
-        return env_tasks.make_task(family.name, env, seed, **family.options).identity()
+        return task.identity()
     finally:
         env.close()
 
