@@ -95,3 +95,27 @@ def test_seed_rows_refuses_bad_arguments_naming_them(args, message):
     run = _seed_rows(*args)
     assert run.returncode == 2 and message in run.stderr, run.stderr
     assert "[dry_run]" not in run.stdout and "evaluate" not in run.stdout
+
+
+def test_issue7_targets_reproduces_the_archived_trainings_pooled_gaps():
+    """The three archived stream-2 trainings give the figures the notes report (session 40:
+    registration - propagation pooled -1.3 +- 4.8, registration - ground truth -10.0 +- 5.2,
+    150 episodes), and a malformed training is refused by name."""
+    results = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+    r, s1, p1, s2 = (results / f for f in ("rows_push_rebuilt_seed2_s38.json", "rows_push_seed1_s39.json",
+                                             "rows_push_seed1_propagation_s39.json", "rows_push_seed2_0-49_s40.json"))
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "issue7_targets.py"
+    args = ["--training", f"retrain={r}:ground_truth_seed2,{r}:registration_seed2,{r}:propagation_seed2",
+            "--training", f"seed1={s1}:gt_seed1,{s1}:registration_seed1,{p1}:propagation_seed1",
+            "--training", f"seed2={s2}:gt_train_seed2,{s2}:registration_train_seed2,{s2}:propagation_train_seed2",
+            "--random", f"{r}:random_seed2"]
+    run = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    lines = run.stdout.splitlines()
+    assert "| registration success ≥ 66 % | 12 % | 32 % | 28 % | 24.0 % | no |" in lines
+    assert "| registration − propagation ≥ +20 (points) | -6.0 ± 6.6 | +0.0 ± 9.0 | +2.0 ± 8.3 | -1.3 ± 4.8 | no |" in lines
+    assert "| registration − ground truth ≥ −15 (points) | -8.0 ± 7.5 | -2.0 ± 8.8 | -20.0 ± 9.0 | -10.0 ± 5.2 | yes |" in lines
+    assert lines[-1].endswith("| 2 of 3 trainings |")
+    bad = subprocess.run([sys.executable, str(script), "--training", f"x={r}:registration_seed2", "--random", f"{r}:random_seed2"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "expected NAME=GT,REG,PROP" in bad.stderr
