@@ -523,16 +523,17 @@ class TabletopTask(base.Task):
             cloth_offset = rng.uniform(-0.04, 0.04, size=2)
 
         radii = [b.radius for b in scene.blocks] + [d.radius for d in scene.distractors]
-        xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
+        fixed_gripper = gxy if low_start else None  # the gripper is an obstacle at push height
+        xy = self._sample_positions(rng, radii, fixed_gripper, cloth_offset)
         yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
         if cfg.placement_gap is not None:
             # Rejection: a placement whose footprints come closer than placement_gap is drawn
             # again, whole (positions and yaws), so the accepted ones are uniform over the valid
             # set; a placement that is clear draws nothing more (the scene it gave before).
             for _attempt in range(_PLACEMENT_TRIES):
-                if self._placement_clear(scene, xy, yaws, gxy if low_start else None):
+                if self._placement_clear(scene, xy, yaws, fixed_gripper):
                     break
-                xy = self._sample_positions(rng, radii, gxy if low_start else None, cloth_offset)
+                xy = self._sample_positions(rng, radii, fixed_gripper, cloth_offset)
                 yaws = rng.uniform(-np.pi, np.pi, size=self.num_bodies)
             else:
                 raise ValueError(
