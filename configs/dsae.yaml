@@ -26,6 +26,7 @@ data:
     val_object_split: heldout
     images_per_direction: 12
     cameras: [front]
+    scene: null                   # or the suite env's camera_placements / headlight_ambient / headlight_diffuse / light_diffuse
     view: front
     image_height: 48
     image_width: 64

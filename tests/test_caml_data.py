@@ -224,3 +224,43 @@ def test_rendered_pairs_never_intersect(rendered):
                 assert lblock_footprint_gap(a, xy[i, 0], float(yaw[i, 0]), b, xy[i, 1], float(yaw[i, 1])) >= SPEC.min_gap - 1e-6
     finally:
         env.close()
+
+
+def test_scene_settings_change_the_images_and_are_recorded(rendered, tmp_path):
+    """``scene`` renders the images in the suite's lights and camera placements. The spec records
+    it, so a file of another scene is refused naming it, and a spec at the defaults names no
+    scene, as files rendered before the setting existed (``rendered``'s)."""
+    from dataclasses import replace
+
+    base = replace(SPEC, num_pairs=1, images_per_direction=1, far_per_pair=0)
+    dark = replace(base, scene={"headlight_ambient": 0.1, "headlight_diffuse": 0.15, "light_diffuse": 0.1})
+    moved = {"front": {"position": [0.1, -0.45, 0.5], "target": [0.0, 0.05, 0.0], "fovy": 45}}
+    turned = replace(base, scene={"camera_placements": moved, "headlight_diffuse": 0.5})  # 0.5: the default
+    files = {name: generate_relative_dataset(tmp_path / f"{name}.h5", spec, progress=False)
+             for name, spec in (("base", base), ("dark", dark), ("turned", turned))}
+    images = {name: load_relative_dataset(path, spec).images.astype(np.float64)
+              for (name, path), spec in zip(files.items(), (base, dark, turned))}
+    assert images["base"].mean() - images["dark"].mean() >= 10  # grey levels, the same poses
+    assert np.abs(images["base"] - images["turned"]).mean() >= 5
+    with h5py.File(files["dark"]) as f:
+        assert json.loads(f.attrs["spec"])["scene"] == {"headlight_ambient": 0.1, "headlight_diffuse": 0.15, "light_diffuse": 0.1}
+    with h5py.File(files["turned"]) as f:  # the moved camera only; the default light is no setting
+        assert json.loads(f.attrs["spec"])["scene"] == {
+            "camera_placements": {"front": {"position": [0.1, -0.45, 0.5], "target": [0.0, 0.05, 0.0], "fovy": 45.0}}
+        }
+    with pytest.raises(ValueError, match=r"different settings \(scene: stored=\{'headlight_ambient': 0.1.*wanted=None\)"):
+        load_relative_dataset(files["dark"], base)
+    with h5py.File(rendered) as f:
+        assert "scene" not in json.loads(f.attrs["spec"])
+    assert "scene" not in replace(SPEC, scene={"light_diffuse": 0.35}).as_json()  # the default
+
+
+def test_bad_scene_settings_are_refused_naming_them():
+    with pytest.raises(ValueError, match=r"scene names \['table_friction'\]; a relative data set may set only"):
+        RelativeTasksDataModule(data_dir="unused", scene={"table_friction": [0.6, 0.005, 0.0001]})
+    with pytest.raises(ValueError, match=r"headlight_diffuse=-1 must be a grey level in \[0, 1\]"):
+        RelativeTasksDataModule(data_dir="unused", scene={"headlight_diffuse": -1})
+    with pytest.raises(ValueError, match=r"camera_placements names unknown cameras \['back'\]"):
+        RelativeSpec(scene={"camera_placements": {"back": {"position": [0, 1, 1], "target": [0, 0, 0], "fovy": 40}}}).validate()
+    with pytest.raises(ValueError, match=r"scene must map .* got \[1\]"):
+        RelativeSpec(scene=[1]).validate()

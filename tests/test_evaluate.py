@@ -265,7 +265,7 @@ def test_a_registration_row_on_multiobj_tasks_scores_both_designated_pixels(tmp_
         tracker_error(estimated[:, :3], true)
 
 
-def test_relative_rows_plan_with_the_tasks_examples_and_the_simulator_renders_for_the_classifier(tmp_path, tiny_checkpoint):
+def test_relative_rows_plan_with_the_tasks_examples_and_the_simulator_renders_for_the_classifier(tmp_path, tiny_checkpoint, capsys):
     from evaluate_helpers import tiny_caml_checkpoint
 
     caml = tiny_caml_checkpoint(tmp_path)
@@ -281,6 +281,8 @@ def test_relative_rows_plan_with_the_tasks_examples_and_the_simulator_renders_fo
     cfg["env"]["num_objects"] = 2
     config.write_text(yaml.safe_dump(cfg))
     assert main(["--config", str(config), "--tasks", "0"]) == 0
+    # the classifier's checkpoint is checked against the suite's scene (this one records none)
+    assert f"warning: row simulator_classifier: cost: {caml} does not record the scene" in capsys.readouterr().out
     for row in ("simulator_classifier", "pixel_error"):
         task = json.loads((out / "tasks" / row / "0000.json").read_text())
         assert task["family"] == "relative" and task["num_replans"] == 2 and task["planning_seconds"] > 0

@@ -300,6 +300,39 @@ def test_training_scene_warnings_name_the_fields_that_differ(tmp_path):
     assert "does not record the scene" in line
 
 
+def test_a_cost_model_is_checked_against_the_scene_its_images_were_rendered_in(tmp_path):
+    """A classifier's or DSAE's checkpoint records the relative data's scene (its data module's
+    state), and ``images_only`` compares what a still image shows: a moved camera or another
+    light is a difference, friction is not."""
+    import torch
+
+    from vf_lightning.data.relative import RelativeTasksDataModule
+    from vf_lightning.evaluation.benchmark import (
+        BenchmarkConfig,
+        FamilyConfig,
+        SuiteConfig,
+        training_scene_warnings,
+    )
+
+    moved = {"front": {"position": [0.1, -0.45, 0.5], "target": [0.0, 0.05, 0.0], "fovy": 45.0}}
+    suite = SuiteConfig(families=[FamilyConfig(name="relative", num_tasks=1)])
+    default, turned = tmp_path / "default.ckpt", tmp_path / "turned.ckpt"
+    for path, scene in ((default, None), (turned, {"camera_placements": moved, "light_diffuse": 0.2})):
+        dm = RelativeTasksDataModule(data_dir="unused", cameras=["front"], scene=scene)
+        torch.save({"RelativeTasksDataModule": dm.state_dict()}, path)
+    cfg = BenchmarkConfig(suite=suite, env={"num_objects": 2, "cameras": ["front"]})
+    assert training_scene_warnings(default, cfg, images_only=True) == []
+    (line,) = training_scene_warnings(turned, cfg, images_only=True)
+    assert "camera_placements: trained={'front': {'position': [0.1, -0.45, 0.5]" in line
+    assert "light_diffuse: trained=0.2 used=0.35" in line
+    same = BenchmarkConfig(suite=suite, env={"num_objects": 2, "cameras": ["front"], "camera_placements": moved, "light_diffuse": 0.2})
+    assert training_scene_warnings(turned, same, images_only=True) == []
+    slippery = BenchmarkConfig(suite=suite, env={"num_objects": 2, "cameras": ["front"], "table_friction": [0.1, 0.005, 0.0001]})
+    assert training_scene_warnings(default, slippery, images_only=True) == []  # a still image shows no friction
+    (line,) = training_scene_warnings(default, slippery)
+    assert "table_friction" in line
+
+
 def test_training_scene_warnings_compare_cameras_lights_and_friction(tmp_path):
     """A suite whose YAML env moves a camera or changes a friction or a light is another scene
     than play data collected at the defaults (whose spec does not name those fields), and the

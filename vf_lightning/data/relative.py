@@ -51,9 +51,11 @@ from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset
 
 from vf_lightning.envs.arrangements import DEFAULT_MIN_GAP, DIRECTIONS, place_arrangement
+from vf_lightning.envs.config import TabletopConfig
 
 __all__ = [
     "DIRECTIONS",
+    "SCENE_SETTINGS",
     "RelativeImages",
     "RelativeSpec",
     "RelativeTaskDataset",
@@ -67,6 +69,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 _FORMAT_VERSION = 1
+
+#: The :class:`~vf_lightning.envs.config.TabletopConfig` fields a relative data set may set
+#: (``RelativeSpec.scene``): how its images look. The poses are written into the physics
+#: directly, so the scene's dynamics (friction, forces) play no part.
+SCENE_SETTINGS: tuple[str, ...] = ("camera_placements", "headlight_ambient", "headlight_diffuse", "light_diffuse")
 
 
 def direction_of(offset_xy: np.ndarray) -> np.ndarray:
@@ -106,6 +113,11 @@ class RelativeSpec:
         object_two_tone: the environment's ``object_two_tone`` (darker short arm).
         min_gap: smallest distance (m) between the two blocks' footprints; closer
             configurations are redrawn (:func:`~vf_lightning.envs.arrangements.place_arrangement`).
+        scene: :data:`SCENE_SETTINGS` to render with (``{}``: the environment's defaults), e.g.
+            ``{"camera_placements": {"front": {...}}, "headlight_diffuse": 0.3}``: set them as
+            the suite the classifier will judge sets its ``env``. The spec records the settings
+            that differ from the defaults, and none when all are defaults (as files rendered
+            before this setting existed, which therefore still match).
 
     A file whose spec lacks one of the last three was rendered before it existed: it reads as
     :data:`_BEFORE_FIELD`'s value (``object_scale`` 1.0 and flat colours before those settings
@@ -131,6 +143,7 @@ class RelativeSpec:
     object_scale: float = 1.5
     object_two_tone: bool = True
     min_gap: float = DEFAULT_MIN_GAP
+    scene: dict[str, Any] = field(default_factory=dict)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming an impossible setting."""
@@ -170,6 +183,41 @@ class RelativeSpec:
             raise ValueError(f"object_scale must be in [0.25, 3.0], got {self.object_scale!r}")
         if not self.min_gap >= 0:
             raise ValueError(f"min_gap must be >= 0 (m between the footprints), got {self.min_gap!r}")
+        self.scene_settings()  # raises on an unknown or impossible scene setting
+
+    def scene_settings(self) -> dict[str, Any]:
+        """:attr:`scene` in its recorded form (JSON): the settings that differ from the
+        environment's defaults, camera placements as ``{camera: {position, target, fovy}}`` for
+        the moved cameras only.
+
+        Raises:
+            ValueError: ``scene`` is not a mapping, names a field outside
+                :data:`SCENE_SETTINGS`, or holds an impossible value (the error names it).
+        """
+        if not isinstance(self.scene, dict):
+            raise ValueError(f"scene must map {list(SCENE_SETTINGS)} to values, got {self.scene!r}")
+        unknown = sorted(set(self.scene) - set(SCENE_SETTINGS))
+        if unknown:
+            raise ValueError(f"scene names {unknown}; a relative data set may set only {list(SCENE_SETTINGS)}")
+        try:
+            config = TabletopConfig(cameras=tuple(self.cameras), **self.scene)
+            config.validate()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"scene={self.scene!r}: {exc}") from exc
+        recorded = config.recorded_settings()
+        return {k: recorded[k] for k in SCENE_SETTINGS if k in recorded}
+
+    def env_settings(self) -> dict[str, Any]:
+        """The scene the images were rendered in, as a play-data spec's ``env`` section names it
+        (what :func:`vf_lightning.envs.config.scene_differences` compares with a suite's env)."""
+        return {
+            "cameras": list(self.cameras),
+            "image_height": self.image_height,
+            "image_width": self.image_width,
+            "object_scale": self.object_scale,
+            "object_two_tone": self.object_two_tone,
+            **self.scene_settings(),
+        }
 
     def as_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -177,6 +225,11 @@ class RelativeSpec:
         d["distance_range"] = list(self.distance_range)
         d["gripper_height_range"] = list(self.gripper_height_range)
         d["far_distance_range"] = list(self.far_distance_range)
+        scene = self.scene_settings()
+        if scene:
+            d["scene"] = scene
+        else:  # the defaults: as files rendered before the setting existed
+            del d["scene"]
         return d
 
 
@@ -212,6 +265,7 @@ def _env_for(spec: RelativeSpec):
         action_space="xyz",
         # Poses are written directly; the env's own placement only has to succeed at reset.
         min_spacing=0.08,
+        **spec.scene,
     )
 
 
@@ -485,6 +539,11 @@ class RelativeTasksDataModule(LightningDataModule):
         object_scale: the blocks' ``object_scale``; match the environment the classifier
             will judge (the benchmark's: the default 1.5).
         object_two_tone: the blocks' ``object_two_tone``, likewise.
+        scene: how the images look (:data:`SCENE_SETTINGS`: ``camera_placements``,
+            ``headlight_ambient``, ``headlight_diffuse``, ``light_diffuse``), likewise: the
+            values of the suite's ``env`` (``None``: the environment's defaults). Checkpoints
+            record the scene (:meth:`state_dict`), and ``evaluate`` warns when a cost's
+            classifier or DSAE judges another scene than it was trained on.
     """
 
     def __init__(
@@ -513,6 +572,7 @@ class RelativeTasksDataModule(LightningDataModule):
         far_distance_range: Sequence[float] = (0.25, 0.45),
         object_scale: float = 1.5,
         object_two_tone: bool = True,
+        scene: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if meta_batch_size < 1:
@@ -547,6 +607,7 @@ class RelativeTasksDataModule(LightningDataModule):
             far_distance_range=(float(far_distance_range[0]), float(far_distance_range[1])),
             object_scale=float(object_scale),
             object_two_tone=bool(object_two_tone),
+            scene=dict(scene or {}),
         )
         base.validate()
         self.specs = {
@@ -582,6 +643,15 @@ class RelativeTasksDataModule(LightningDataModule):
                 raise FileNotFoundError(f"no relative-task data at {path} and generate=False")
             log.info("rendering relative-arrangement tasks into %s (%d pairs)", path, spec.num_pairs)
             generate_relative_dataset(path, spec)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Saved in every checkpoint: ``{"data_env": ...}``, the scene the images were rendered
+        in (:meth:`RelativeSpec.env_settings`), as play data modules save theirs, so that
+        ``evaluate`` can check a cost's classifier against the suite's scene."""
+        return {"data_env": self.specs["train"].env_settings()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Nothing to restore: the scene is the configured one (checked against the files)."""
 
     def _dataset(self, split: str, random: bool, num_tasks: int | None) -> RelativeTaskDataset:
         data = load_relative_dataset(self.path(split), self.specs[split])

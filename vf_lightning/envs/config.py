@@ -11,7 +11,7 @@ the height of its fingertips above the table.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any, Literal
 
@@ -31,6 +31,7 @@ __all__ = [
     "max_objects_for_spacing",
     "RECORDED_UNLESS_NONE",
     "RECORDED_WHEN_SET",
+    "IMAGE_FIELDS",
     "SCENE_FIELDS",
     "scene_differences",
 ]
@@ -144,6 +145,21 @@ SCENE_FIELDS: tuple[str, ...] = (
     *APPEARANCE_FIELDS,
 )
 
+#: The :data:`SCENE_FIELDS` that change what a still image of a scene looks like: what a model
+#: trained on rendered images alone (the goal classifier, the DSAE) is compared on. The others
+#: change how the scene moves, which a still image does not show.
+IMAGE_FIELDS: tuple[str, ...] = (
+    "cloth",
+    "object_scale",
+    "object_two_tone",
+    "image_height",
+    "image_width",
+    "camera_placements",
+    "headlight_ambient",
+    "headlight_diffuse",
+    "light_diffuse",
+)
+
 #: Fields whose ``None`` is the behaviour before they existed (and not their default): a
 #: collection spec names them unless ``None``, so data collected before them reads as ``None``
 #: and is refused for extension at the new default, whose scenes differ.
@@ -195,8 +211,9 @@ def _placements(value: Any, where: str) -> dict[str, CameraPlacement]:
     return out
 
 
-def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
-    """``["field: trained=... used=..."]`` for each :data:`SCENE_FIELDS` entry that differs.
+def scene_differences(trained: dict, used: TabletopConfig, names: Sequence[str] = SCENE_FIELDS) -> list[str]:
+    """``["field: trained=... used=..."]`` for each of ``names`` (by default every
+    :data:`SCENE_FIELDS` entry) that differs.
 
     ``trained`` is the ``env`` section of a play-data collection spec (a dict). A field it
     lacks was collected before the field existed (or, for :data:`RECORDED_WHEN_SET`, at its
@@ -205,7 +222,9 @@ def scene_differences(trained: dict, used: TabletopConfig) -> list[str]:
     """
     out = []
     defaults = {f.name: getattr(TabletopConfig(), f.name) for f in fields(TabletopConfig) if f.name in RECORDED_WHEN_SET}
-    for name in SCENE_FIELDS:
+    for name in names:
+        if name not in SCENE_FIELDS:
+            raise ValueError(f"{name!r} is not a scene field; expected one of {list(SCENE_FIELDS)}")
         if name not in trained and name not in _BEFORE_FIELD and name not in defaults:
             continue
         before = _BEFORE_FIELD[name] if name in _BEFORE_FIELD else defaults.get(name)

@@ -717,14 +717,19 @@ def observation_of(env, timestep, with_ground_truth: bool = True):
     return Observation(images, state, gt, torch.as_tensor(np.asarray(mats), dtype=torch.float32))
 
 
-def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig) -> list[str]:
-    """Where the suite's scenes differ from the scene a checkpoint's play data came from.
+def training_scene_warnings(
+    checkpoint: str | os.PathLike, cfg: BenchmarkConfig, images_only: bool = False
+) -> list[str]:
+    """Where the suite's scenes differ from the scene a checkpoint's training data came from.
 
-    Reads the ``data_env`` that :class:`~vf_lightning.data.datamodule.PlayDataModule` saves in
-    each checkpoint (a model trained on several data sets: the closest of its ``data_envs``);
-    checkpoints written before it did yield one "not recorded" line.
+    Reads the ``data_env`` that :class:`~vf_lightning.data.datamodule.PlayDataModule` (play
+    data) and :class:`~vf_lightning.data.relative.RelativeTasksDataModule` (rendered relative
+    arrangements) save in each checkpoint (a model trained on several data sets: the closest of
+    its ``data_envs``); checkpoints written before they did yield one "not recorded" line.
+    ``images_only``: compare only the :data:`~vf_lightning.envs.config.IMAGE_FIELDS` (a model of
+    still images, the goal classifier or the DSAE of a cost).
     """
-    from vf_lightning.envs.config import scene_differences
+    from vf_lightning.envs.config import IMAGE_FIELDS, SCENE_FIELDS, scene_differences
 
     ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
     saved = next((v for v in ckpt.values() if isinstance(v, dict) and "data_env" in v), None)
@@ -734,7 +739,8 @@ def training_scene_warnings(checkpoint: str | os.PathLike, cfg: BenchmarkConfig)
     out = []
     for family in cfg.suite.families:
         # a model trained on several data sets: compare with the closest of their scenes
-        diffs = min((scene_differences(env, _env_config(cfg, family)) for env in trained_envs), key=len)
+        names = IMAGE_FIELDS if images_only else SCENE_FIELDS
+        diffs = min((scene_differences(env, _env_config(cfg, family), names) for env in trained_envs), key=len)
         if diffs:
             out.append(f"family {family.name!r} plans in another scene than {checkpoint} was trained on: " + "; ".join(diffs))
     return out
@@ -916,6 +922,10 @@ class _RowRunner:
             self.registration = registration_model(cfg)
             for line in training_scene_warnings(setup.registration_checkpoint, cfg):
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
+        cost_checkpoint = _cost_checkpoint(row.cost)
+        if cost_checkpoint is not None and cost_checkpoint in setup.checkpoints:  # a goal classifier or DSAE: still images
+            for line in training_scene_warnings(cost_checkpoint, cfg, images_only=True):
+                print(f"[evaluate] warning: row {row.name}: cost: {line}", flush=True)
 
     def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
 
