@@ -318,3 +318,34 @@ def test_data_collected_before_the_placement_gap_is_not_extended_with_it(tmp_pat
         collect(tiny_config(num_trajectories=6), out, progress=False)
     assert {p.name: p.read_bytes() for p in store.list_shards(out)} == before
     store.verify_dataset(out)
+
+
+def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path):
+    """A sampler rewritten as ``init_args``, as a ``class_path`` or with a default spelled out
+    builds the same sampler: a rerun with it resumes the collection, keeping the manifest's own
+    wording, while another value of one argument is still refused and nothing is written."""
+    from vf_lightning.registry import resolved_spec
+
+    first = tiny_config(num_trajectories=4, trajectories_per_shard=2)
+    collect(first, tmp_path, shard_index=0, num_shards=2, progress=False)  # stopped after shard 0
+    recorded = store.load_manifest(tmp_path)["spec"]
+    args = {k: v for k, v in first.sampler.items() if k != "name"}
+    rewritten = {"class_path": "vf_lightning.sampling.grasp_reflex.GraspReflexSampler", "init_args": {**args, "action_repeat": 3}}
+    assert resolved_spec("samplers", rewritten) == resolved_spec("samplers", first.sampler)  # action_repeat 3: its default
+    nested = {"name": "grasp_reflex", "init_args": {**args, "z_threshold": 0.04}}
+    with pytest.raises(ManifestMismatchError, match=r"sampler.init_args: None != \{.*'z_threshold': 0.04"):
+        collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=nested), tmp_path, progress=False)
+    assert [p.name for p in store.list_shards(tmp_path)] == ["shard-00000.h5"]
+    manifest = collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=rewritten), tmp_path, progress=False)
+    assert manifest["counts"]["complete"] and manifest["counts"]["trajectories"] == 4
+    assert manifest["spec"] == recorded  # as first written
+    with h5py.File(tmp_path / "shard-00001.h5") as fh:  # the new shard records the manifest's wording
+        assert json.loads(fh.attrs["spec"])["sampler"] == recorded["sampler"]
+    reference = tmp_path / "reference"  # the same data as one uninterrupted run of the first config
+    collect(first, reference, progress=False)
+    resumed, whole = read_all(tmp_path), read_all(reference)
+    assert sorted(resumed) == sorted(whole)
+    for key, traj in whole.items():
+        np.testing.assert_array_equal(resumed[key]["actions"], traj["actions"])
+    with pytest.raises(ValueError, match=r"GraspReflexSampler: got an unexpected keyword argument 'stdd'"):
+        resolved_spec("samplers", {"name": "grasp_reflex", "stdd": 1})

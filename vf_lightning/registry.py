@@ -44,6 +44,7 @@ __all__ = [
     "build",
     "list_plugins",
     "load",
+    "resolved_spec",
 ]
 
 #: The distribution whose entry points count as built-ins.
@@ -256,6 +257,60 @@ def build(group: str, spec: Any) -> Any:
         f"cannot build a {short[:-1]} from {spec!r}: expected a registered name, "
         f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"
     )
+
+
+def resolved_spec(group: str, spec: Any) -> dict[str, Any]:
+    """What a plugin spec builds, independent of how it is written: ``{"class": "module.Class",
+    "init_args": {...}}`` with every argument of the class's constructor, the defaults filled
+    in, as JSON values (tuples as lists).
+
+    A registered name, ``{"name": ..., **init_args}``, the same with an ``init_args`` mapping,
+    and ``{"class_path": ..., "init_args": ...}`` of one class with the same values resolve
+    alike, as do an argument given at its default and one left out. Nothing is constructed.
+
+    Raises:
+        ValueError: ``spec`` is not one of those forms, or names an argument the class does not
+            take (the message names it).
+        UnknownPluginError, PluginLoadError, TypeError: as :func:`load` and :func:`build`.
+    """
+    import json
+
+    short, _full, base = _group(group)
+    if isinstance(spec, str):
+        spec = {"name": spec}
+    if not isinstance(spec, Mapping):
+        raise ValueError(
+            f"cannot resolve a {short[:-1]} from {spec!r}: expected a registered name, "
+            f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"
+        )
+    spec = dict(spec)
+    if "class_path" in spec:
+        cls = import_class_path(spec.pop("class_path"))
+        if not (isinstance(cls, type) and issubclass(cls, base)):
+            raise TypeError(f"{cls!r} is not a subclass of {base.__qualname__}")
+        init_args = dict(spec.pop("init_args", None) or {})
+        if spec:
+            raise ValueError(f"unexpected keys {sorted(spec)} next to class_path; put them in init_args")
+    elif "name" in spec:
+        cls = load(group, spec.pop("name"))
+        init_args = dict(spec.pop("init_args", None) or {})
+        init_args.update(spec)
+    else:
+        raise ValueError(f"cannot resolve a {short[:-1]} from {spec!r}: it has neither 'name' nor 'class_path'")
+    signature = inspect.signature(cls)
+    try:
+        bound = signature.bind(**init_args)
+    except TypeError as exc:
+        raise ValueError(f"{short[:-1]} {cls.__qualname__}: {exc}") from exc
+    bound.apply_defaults()
+    arguments: dict[str, Any] = {}
+    for name, value in bound.arguments.items():
+        kind = signature.parameters[name].kind
+        if kind is inspect.Parameter.VAR_KEYWORD:
+            arguments.update(value)  # passed on by keyword: as if named
+        elif kind is not inspect.Parameter.VAR_POSITIONAL:  # keyword arguments bind no positionals
+            arguments[name] = value
+    return {"class": f"{cls.__module__}.{cls.__qualname__}", "init_args": json.loads(json.dumps(arguments, default=repr))}
 
 
 def import_class_path(path: str) -> Any:

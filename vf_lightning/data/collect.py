@@ -36,7 +36,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -357,6 +357,23 @@ def _progress_bar(total: int, enabled: bool, desc: str):
     return tqdm(total=total, unit="traj", desc=desc, disable=not enabled, dynamic_ncols=True, file=sys.stderr)
 
 
+def _as_recorded(config: CollectionConfig, recorded: dict[str, Any] | None) -> CollectionConfig:
+    """``config`` with its sampler written as ``recorded`` (a manifest's or shard's spec) writes
+    it, where the two build the same sampler (:func:`vf_lightning.registry.resolved_spec`: a
+    name or a class path, flat or ``init_args``, a default given or left out), so that such a
+    rewrite of the config extends the data set instead of being refused; else ``config``."""
+    from vf_lightning.registry import resolved_spec
+
+    theirs = (recorded or {}).get("sampler")
+    if theirs is None or theirs == config.spec()["sampler"]:
+        return config
+    try:
+        same = resolved_spec("samplers", theirs) == resolved_spec("samplers", config.sampler)
+    except (ValueError, TypeError, KeyError, ImportError):  # one this install cannot resolve: not the same
+        same = False
+    return replace(config, sampler=dict(theirs)) if same else config
+
+
 def collect(
     config: CollectionConfig,
     output_dir: str | os.PathLike,
@@ -391,6 +408,7 @@ def collect(
     config.validate()
     sampler = _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
     output_dir = Path(output_dir)
+    config = _as_recorded(config, (load_manifest(output_dir) or {}).get("spec"))
     spec = config.spec()
     # A manifest that lists no shards, with no shard files beside it (an earlier run that failed
     # before writing any), is replaced by this spec instead of refusing it.
@@ -415,7 +433,7 @@ def collect(
                 raise ValueError(f"shard {path} holds trajectories {found}, this collection expects {wanted} there")
             with h5py.File(path, "r") as fh:
                 shard_spec = json.loads(fh.attrs.get("spec", "null"))
-            diffs = spec_differences(shard_spec or {}, spec)
+            diffs = spec_differences(shard_spec or {}, _as_recorded(config, shard_spec).spec())
             if diffs:
                 raise ManifestMismatchError(f"shard {path} was collected with a different specification: {'; '.join(diffs)}")
             log.info("recording finished shard %s that the manifest did not list", path)
