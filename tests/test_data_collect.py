@@ -333,7 +333,7 @@ def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path):
     rewritten = {"class_path": "vf_lightning.sampling.grasp_reflex.GraspReflexSampler", "init_args": {**args, "action_repeat": 3}}
     assert resolved_spec("samplers", rewritten) == resolved_spec("samplers", first.sampler)  # action_repeat 3: its default
     nested = {"name": "grasp_reflex", "init_args": {**args, "z_threshold": 0.04}}
-    with pytest.raises(ManifestMismatchError, match=r"sampler.init_args: None != \{.*'z_threshold': 0.04"):
+    with pytest.raises(ManifestMismatchError, match=r"sampler.init_args: None != \{.*What the samplers build differs in: init_args.z_threshold: 0.03 != 0.04$"):
         collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=nested), tmp_path, progress=False)
     assert [p.name for p in store.list_shards(tmp_path)] == ["shard-00000.h5"]
     manifest = collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=rewritten), tmp_path, progress=False)

@@ -374,6 +374,21 @@ def _as_recorded(config: CollectionConfig, recorded: dict[str, Any] | None) -> C
     return replace(config, sampler=dict(theirs)) if same else config
 
 
+def _sampler_differences(recorded: dict[str, Any] | None, config: CollectionConfig) -> str:
+    """``"init_args.x: a != b; ..."`` where the sampler ``recorded`` names and ``config``'s build
+    differently, both resolved (:func:`vf_lightning.registry.resolved_spec`); ``""`` when they
+    build the same one or either cannot be resolved here."""
+    from vf_lightning.registry import resolved_spec
+
+    theirs = (recorded or {}).get("sampler")
+    if theirs is None:
+        return ""
+    try:
+        return "; ".join(spec_differences(resolved_spec("samplers", theirs), resolved_spec("samplers", config.sampler)))
+    except (ValueError, TypeError, KeyError, ImportError):
+        return ""
+
+
 def collect(
     config: CollectionConfig,
     output_dir: str | os.PathLike,
@@ -408,11 +423,18 @@ def collect(
     config.validate()
     sampler = _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
     output_dir = Path(output_dir)
-    config = _as_recorded(config, (load_manifest(output_dir) or {}).get("spec"))
+    recorded = (load_manifest(output_dir) or {}).get("spec")
+    config = _as_recorded(config, recorded)
     spec = config.spec()
     # A manifest that lists no shards, with no shard files beside it (an earlier run that failed
     # before writing any), is replaced by this spec instead of refusing it.
-    manifest = update_manifest(output_dir, spec, replace_unused=True)
+    try:
+        manifest = update_manifest(output_dir, spec, replace_unused=True)
+    except ManifestMismatchError as exc:
+        hint = _sampler_differences(recorded, config)
+        if hint:
+            raise ManifestMismatchError(f"{exc}. What the samplers build differs in: {hint}") from None
+        raise
     mine = [s for s in range(config.num_shards_total) if s % num_shards == shard_index]
     mine_names = {shard_name(s): s for s in mine}
     pending = [name for name in mine_names if name not in manifest["shards"]]
