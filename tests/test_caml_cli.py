@@ -70,7 +70,7 @@ def test_fit_through_the_cli_writes_a_checkpoint_the_cost_loads(tmp_path: Path):
 
     # the scene of the rendered images, which evaluate checks a classifier cost's suite against
     saved = torch.load(ckpts[-1], map_location="cpu", weights_only=False)["RelativeTasksDataModule"]
-    assert saved == {"data_env": {"cameras": ["front"], "image_height": 24, "image_width": 24, "object_scale": 1.5, "object_two_tone": True}}
+    assert saved == {"data_env": {"cameras": ["front"], "view": "front", "image_height": 24, "image_width": 24, "object_scale": 1.5, "object_two_tone": True}}
 
     from vf_lightning.base import Goal, Rollout
     from vf_lightning.planning.classifier_cost import ClassifierCost

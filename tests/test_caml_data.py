@@ -253,6 +253,8 @@ def test_scene_settings_change_the_images_and_are_recorded(rendered, tmp_path):
     with h5py.File(rendered) as f:
         assert "scene" not in json.loads(f.attrs["spec"])
     assert "scene" not in replace(SPEC, scene={"light_diffuse": 0.35}).as_json()  # the default
+    side = {"side": {"position": [0.6, 0.1, 0.3], "target": [0.0, 0.0, 0.0], "fovy": 40}}
+    assert "scene" not in replace(SPEC, scene={"camera_placements": side}).as_json()  # not a camera it renders
 
 
 def test_bad_scene_settings_are_refused_naming_them():

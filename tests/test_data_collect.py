@@ -320,7 +320,7 @@ def test_data_collected_before_the_placement_gap_is_not_extended_with_it(tmp_pat
     store.verify_dataset(out)
 
 
-def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path):
+def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path, caplog):
     """A sampler rewritten as ``init_args``, as a ``class_path`` or with a default spelled out
     builds the same sampler: a rerun with it resumes the collection, keeping the manifest's own
     wording, while another value of one argument is still refused and nothing is written."""
@@ -329,9 +329,24 @@ def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path):
     first = tiny_config(num_trajectories=4, trajectories_per_shard=2)
     collect(first, tmp_path, shard_index=0, num_shards=2, progress=False)  # stopped after shard 0
     recorded = store.load_manifest(tmp_path)["spec"]
+    assert store.load_manifest(tmp_path)["sampler_resolved"] == resolved_spec("samplers", first.sampler)
     args = {k: v for k, v in first.sampler.items() if k != "name"}
     rewritten = {"class_path": "vf_lightning.sampling.grasp_reflex.GraspReflexSampler", "init_args": {**args, "action_repeat": 3}}
     assert resolved_spec("samplers", rewritten) == resolved_spec("samplers", first.sampler)  # action_repeat 3: its default
+    # judged against what the sampler resolved to when the collection began: had a default
+    # changed since (here: the record says release_probability 0.2), the rewording is refused
+    manifest_path = tmp_path / store.MANIFEST_NAME
+    kept = manifest_path.read_text()
+    changed = json.loads(kept)
+    changed["sampler_resolved"]["init_args"]["release_probability"] = 0.2
+    manifest_path.write_text(json.dumps(changed))
+    with pytest.raises(ManifestMismatchError, match=r"build differs in: init_args.release_probability: 0.2 != 0.1$"):
+        collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=rewritten), tmp_path, progress=False)
+    del changed["sampler_resolved"]  # a manifest from before the record: compared as written
+    manifest_path.write_text(json.dumps(changed))
+    with pytest.raises(ManifestMismatchError, match=r"sampler.class_path: None != "):
+        collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=rewritten), tmp_path, progress=False)
+    manifest_path.write_text(kept)
     nested = {"name": "grasp_reflex", "init_args": {**args, "z_threshold": 0.04}}
     with pytest.raises(ManifestMismatchError, match=r"sampler.init_args: None != \{.*What the samplers build differs in: init_args.z_threshold: 0.03 != 0.04$"):
         collect(tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=nested), tmp_path, progress=False)
@@ -349,3 +364,11 @@ def test_the_same_sampler_written_another_way_resumes_the_collection(tmp_path):
         np.testing.assert_array_equal(resumed[key]["actions"], traj["actions"])
     with pytest.raises(ValueError, match=r"GraspReflexSampler: got an unexpected keyword argument 'stdd'"):
         resolved_spec("samplers", {"name": "grasp_reflex", "stdd": 1})
+    # fit's data module takes the rewritten collection as the data set's own, and another one not
+    for sampler, warned in ((rewritten, False), (nested, True)):
+        caplog.clear()
+        dm = PlayDataModule(data_dir=str(tmp_path), context_frames=2, horizon=3, batch_size=1, num_workers=0,
+                            collection=tiny_config(num_trajectories=4, trajectories_per_shard=2, sampler=sampler))
+        with caplog.at_level("WARNING", logger="vf_lightning"):
+            dm.prepare_data()
+        assert ("collected with a different spec" in caplog.text) is warned

@@ -331,6 +331,17 @@ def test_a_cost_model_is_checked_against_the_scene_its_images_were_rendered_in(t
     assert training_scene_warnings(default, slippery, images_only=True) == []  # a still image shows no friction
     (line,) = training_scene_warnings(default, slippery)
     assert "table_friction" in line
+    # only the camera the model saw counts: a moved side camera is no difference, unless the
+    # cost judges that camera (its view index), which it was never trained on
+    two = BenchmarkConfig(suite=suite, env={"num_objects": 2, "cameras": ["front", "side"], "camera_placements": {"side": moved["front"]}})
+    assert training_scene_warnings(default, two, images_only=True) == []
+    assert training_scene_warnings(default, two, images_only=True, view=0) == []
+    (line,) = training_scene_warnings(default, two, images_only=True, view=1)
+    assert "camera: trained='front' used='side' (view 1 of ['front', 'side'])" in line
+    other = tmp_path / "weights.npz"  # a third-party cost's checkpoint of another format
+    other.write_bytes(b"not a torch file")
+    (line,) = training_scene_warnings(other, cfg, images_only=True)
+    assert line.startswith(f"cannot read the scene of {other} (") and "cannot check it" in line
 
 
 def test_training_scene_warnings_compare_cameras_lights_and_friction(tmp_path):

@@ -266,7 +266,9 @@ def resolved_spec(group: str, spec: Any) -> dict[str, Any]:
 
     A registered name, ``{"name": ..., **init_args}``, the same with an ``init_args`` mapping,
     and ``{"class_path": ..., "init_args": ...}`` of one class with the same values resolve
-    alike, as do an argument given at its default and one left out. Nothing is constructed.
+    alike, as do an argument of the class's own constructor given at its default and one left
+    out (arguments it passes on through ``**kwargs`` are compared as given). Nothing is
+    constructed.
 
     Raises:
         ValueError: ``spec`` is not one of those forms, or names an argument the class does not

@@ -59,7 +59,7 @@ from vf_lightning.data.store import (
 )
 from vf_lightning.envs.config import TabletopConfig
 
-__all__ = ["CollectionConfig", "collect", "collect_trajectory", "main", "trajectory_seeds"]
+__all__ = ["CollectionConfig", "as_recorded", "collect", "collect_trajectory", "main", "resolved_sampler", "trajectory_seeds"]
 
 log = logging.getLogger(__name__)
 
@@ -357,36 +357,50 @@ def _progress_bar(total: int, enabled: bool, desc: str):
     return tqdm(total=total, unit="traj", desc=desc, disable=not enabled, dynamic_ncols=True, file=sys.stderr)
 
 
-def _as_recorded(config: CollectionConfig, recorded: dict[str, Any] | None) -> CollectionConfig:
-    """``config`` with its sampler written as ``recorded`` (a manifest's or shard's spec) writes
-    it, where the two build the same sampler (:func:`vf_lightning.registry.resolved_spec`: a
-    name or a class path, flat or ``init_args``, a default given or left out), so that such a
-    rewrite of the config extends the data set instead of being refused; else ``config``."""
+def resolved_sampler(config: CollectionConfig) -> dict[str, Any] | None:
+    """What ``config``'s sampler builds (:func:`vf_lightning.registry.resolved_spec`), or ``None``
+    where it cannot be resolved without building it."""
     from vf_lightning.registry import resolved_spec
 
-    theirs = (recorded or {}).get("sampler")
-    if theirs is None or theirs == config.spec()["sampler"]:
-        return config
     try:
-        same = resolved_spec("samplers", theirs) == resolved_spec("samplers", config.sampler)
-    except (ValueError, TypeError, KeyError, ImportError):  # one this install cannot resolve: not the same
-        same = False
-    return replace(config, sampler=dict(theirs)) if same else config
-
-
-def _sampler_differences(recorded: dict[str, Any] | None, config: CollectionConfig) -> str:
-    """``"init_args.x: a != b; ..."`` where the sampler ``recorded`` names and ``config``'s build
-    differently, both resolved (:func:`vf_lightning.registry.resolved_spec`); ``""`` when they
-    build the same one or either cannot be resolved here."""
-    from vf_lightning.registry import resolved_spec
-
-    theirs = (recorded or {}).get("sampler")
-    if theirs is None:
-        return ""
-    try:
-        return "; ".join(spec_differences(resolved_spec("samplers", theirs), resolved_spec("samplers", config.sampler)))
+        return resolved_spec("samplers", config.sampler)
     except (ValueError, TypeError, KeyError, ImportError):
-        return ""
+        return None
+
+
+def as_recorded(config: CollectionConfig, manifest: dict[str, Any] | None) -> CollectionConfig:
+    """``config`` with its sampler written as ``manifest``'s spec writes it, where the two build
+    the same sampler: a name or a class path, flat or ``init_args``, a default given or left out.
+    So a rerun with such a rewritten config resumes the collection instead of being refused.
+
+    "The same" is judged against ``manifest["sampler_resolved"]``, what the sampler resolved to
+    when the collection began, not against today's defaults (a default changed since would
+    otherwise let a rewording mix two samplers); a manifest written before that record
+    existed keeps the comparison as written. Else ``config`` unchanged.
+    """
+    if not manifest:
+        return config
+    theirs, resolved = (manifest.get("spec") or {}).get("sampler"), manifest.get("sampler_resolved")
+    if theirs is None or resolved is None or theirs == config.spec()["sampler"]:
+        return config
+    return replace(config, sampler=dict(theirs)) if resolved_sampler(config) == resolved else config
+
+
+def _sampler_differences(manifest: dict[str, Any] | None, config: CollectionConfig) -> str:
+    """``"init_args.x: a != b; ..."`` where ``manifest``'s sampler (as resolved when it began, or
+    its wording resolved today) and ``config``'s build differently; ``""`` when either cannot be
+    resolved here."""
+    from vf_lightning.registry import resolved_spec
+
+    manifest = manifest or {}
+    theirs = manifest.get("sampler_resolved")
+    if theirs is None and (manifest.get("spec") or {}).get("sampler") is not None:
+        try:
+            theirs = resolved_spec("samplers", manifest["spec"]["sampler"])
+        except (ValueError, TypeError, KeyError, ImportError):
+            theirs = None
+    ours = resolved_sampler(config)
+    return "" if theirs is None or ours is None else "; ".join(spec_differences(theirs, ours))
 
 
 def collect(
@@ -423,18 +437,28 @@ def collect(
     config.validate()
     sampler = _build_sampler(config)  # fail fast on an unknown sampler or a wrong action dimension
     output_dir = Path(output_dir)
-    recorded = (load_manifest(output_dir) or {}).get("spec")
-    config = _as_recorded(config, recorded)
+    before = load_manifest(output_dir)
+    config = as_recorded(config, before)
     spec = config.spec()
+    # what the sampler builds, recorded by the collection's first run (first writer wins): the
+    # reference against which a rerun's rewritten sampler is judged the same (as_recorded)
+    resolved = resolved_sampler(config)
+    extra = {"sampler_resolved": resolved} if resolved is not None and not (before and before.get("shards")) else None
     # A manifest that lists no shards, with no shard files beside it (an earlier run that failed
     # before writing any), is replaced by this spec instead of refusing it.
     try:
-        manifest = update_manifest(output_dir, spec, replace_unused=True)
+        manifest = update_manifest(output_dir, spec, extra=extra, replace_unused=True)
     except ManifestMismatchError as exc:
-        hint = _sampler_differences(recorded, config)
+        hint = _sampler_differences(before, config)
         if hint:
             raise ManifestMismatchError(f"{exc}. What the samplers build differs in: {hint}") from None
         raise
+    recorded = manifest.get("sampler_resolved")
+    if recorded is not None and resolved is not None and recorded != resolved:
+        log.warning(
+            "%s: the sampler, written as in the manifest, now builds another sampler than when the "
+            "collection began (its defaults changed?): %s", output_dir, "; ".join(spec_differences(recorded, resolved)),
+        )
     mine = [s for s in range(config.num_shards_total) if s % num_shards == shard_index]
     mine_names = {shard_name(s): s for s in mine}
     pending = [name for name in mine_names if name not in manifest["shards"]]
@@ -455,7 +479,7 @@ def collect(
                 raise ValueError(f"shard {path} holds trajectories {found}, this collection expects {wanted} there")
             with h5py.File(path, "r") as fh:
                 shard_spec = json.loads(fh.attrs.get("spec", "null"))
-            diffs = spec_differences(shard_spec or {}, _as_recorded(config, shard_spec).spec())
+            diffs = spec_differences(shard_spec or {}, spec)
             if diffs:
                 raise ManifestMismatchError(f"shard {path} was collected with a different specification: {'; '.join(diffs)}")
             log.info("recording finished shard %s that the manifest did not list", path)

@@ -31,7 +31,7 @@ import torch
 from lightning.pytorch import LightningDataModule
 from torch.utils.data import DataLoader, Dataset
 
-from vf_lightning.data.collect import CollectionConfig, collect
+from vf_lightning.data.collect import CollectionConfig, as_recorded, collect
 from vf_lightning.data.store import (
     MANIFEST_NAME,
     check_shard,
@@ -409,7 +409,8 @@ class PlayDataModule(LightningDataModule):
         if self._is_complete(directory):
             if collection is not None:
                 manifest = load_manifest(directory)
-                diffs = spec_differences(manifest["spec"], collection.spec())
+                # a sampler written another way that builds the same one is no difference
+                diffs = spec_differences(manifest["spec"], as_recorded(collection, manifest).spec())
                 if diffs:
                     log.warning(
                         "using the existing data set %s, collected with a different spec than "

@@ -119,7 +119,8 @@ class RelativeSpec:
             that differ from the defaults, and none when all are defaults (as files rendered
             before this setting existed, which therefore still match).
 
-    A file whose spec lacks one of the last three was rendered before it existed: it reads as
+    A file whose spec lacks ``far_per_pair``, ``object_scale``, ``object_two_tone`` or
+    ``min_gap`` was rendered before it existed: it reads as
     :data:`_BEFORE_FIELD`'s value (``object_scale`` 1.0 and flat colours before those settings
     were recorded, no footprint check), so such a file is refused against today's defaults.
     """
@@ -188,7 +189,7 @@ class RelativeSpec:
     def scene_settings(self) -> dict[str, Any]:
         """:attr:`scene` in its recorded form (JSON): the settings that differ from the
         environment's defaults, camera placements as ``{camera: {position, target, fovy}}`` for
-        the moved cameras only.
+        the moved cameras among :attr:`cameras` only.
 
         Raises:
             ValueError: ``scene`` is not a mapping, names a field outside
@@ -205,13 +206,20 @@ class RelativeSpec:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"scene={self.scene!r}: {exc}") from exc
         recorded = config.recorded_settings()
+        if "camera_placements" in recorded:  # the cameras that render: another camera's placement changes no image
+            placements = {n: p for n, p in recorded["camera_placements"].items() if n in self.cameras}
+            recorded["camera_placements"] = placements
+            if not placements:
+                del recorded["camera_placements"]
         return {k: recorded[k] for k in SCENE_SETTINGS if k in recorded}
 
     def env_settings(self) -> dict[str, Any]:
         """The scene the images were rendered in, as a play-data spec's ``env`` section names it
-        (what :func:`vf_lightning.envs.config.scene_differences` compares with a suite's env)."""
+        (what :func:`vf_lightning.envs.config.scene_differences` compares with a suite's env),
+        and ``view``: the camera the models are trained on (:attr:`visible_camera`)."""
         return {
             "cameras": list(self.cameras),
+            "view": self.visible_camera or self.cameras[0],
             "image_height": self.image_height,
             "image_width": self.image_width,
             "object_scale": self.object_scale,

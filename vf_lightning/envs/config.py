@@ -211,14 +211,17 @@ def _placements(value: Any, where: str) -> dict[str, CameraPlacement]:
     return out
 
 
-def scene_differences(trained: dict, used: TabletopConfig, names: Sequence[str] = SCENE_FIELDS) -> list[str]:
+def scene_differences(
+    trained: dict, used: TabletopConfig, names: Sequence[str] = SCENE_FIELDS, cameras: Sequence[str] | None = None
+) -> list[str]:
     """``["field: trained=... used=..."]`` for each of ``names`` (by default every
-    :data:`SCENE_FIELDS` entry) that differs.
+    :data:`SCENE_FIELDS` entry) that differs; camera placements of ``cameras`` (by default
+    every camera ``used`` renders).
 
     ``trained`` is the ``env`` section of a play-data collection spec (a dict). A field it
     lacks was collected before the field existed (or, for :data:`RECORDED_WHEN_SET`, at its
     default): it counts as :data:`_BEFORE_FIELD`'s value or that default, and is skipped when
-    neither is known. Camera placements are compared for the cameras ``used`` renders.
+    neither is known.
     """
     out = []
     defaults = {f.name: getattr(TabletopConfig(), f.name) for f in fields(TabletopConfig) if f.name in RECORDED_WHEN_SET}
@@ -228,7 +231,8 @@ def scene_differences(trained: dict, used: TabletopConfig, names: Sequence[str] 
         if name not in trained and name not in _BEFORE_FIELD and name not in defaults:
             continue
         before = _BEFORE_FIELD[name] if name in _BEFORE_FIELD else defaults.get(name)
-        line = _difference(name, trained.get(name, before), getattr(used, name), tuple(used.cameras), ("trained", "used"))
+        compared = tuple(used.cameras if cameras is None else cameras)
+        line = _difference(name, trained.get(name, before), getattr(used, name), compared, ("trained", "used"))
         if line:
             out.append(line)
     return out

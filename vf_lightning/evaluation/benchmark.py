@@ -718,7 +718,7 @@ def observation_of(env, timestep, with_ground_truth: bool = True):
 
 
 def training_scene_warnings(
-    checkpoint: str | os.PathLike, cfg: BenchmarkConfig, images_only: bool = False
+    checkpoint: str | os.PathLike, cfg: BenchmarkConfig, images_only: bool = False, view: int | None = None
 ) -> list[str]:
     """Where the suite's scenes differ from the scene a checkpoint's training data came from.
 
@@ -727,20 +727,38 @@ def training_scene_warnings(
     arrangements) save in each checkpoint (a model trained on several data sets: the closest of
     its ``data_envs``); checkpoints written before they did yield one "not recorded" line.
     ``images_only``: compare only the :data:`~vf_lightning.envs.config.IMAGE_FIELDS` (a model of
-    still images, the goal classifier or the DSAE of a cost).
+    still images, the goal classifier or the DSAE of a cost), and camera placements only of the
+    cameras the model saw: the suite's camera ``view`` (the cost's camera index), which must be
+    the recorded ``view``, or else the cameras both render.
     """
     from vf_lightning.envs.config import IMAGE_FIELDS, SCENE_FIELDS, scene_differences
 
-    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
-    saved = next((v for v in ckpt.values() if isinstance(v, dict) and "data_env" in v), None)
+    try:
+        ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    except Exception as exc:  # noqa: BLE001 - a plugin's checkpoint of another format: nothing to check
+        return [f"cannot read the scene of {checkpoint} ({type(exc).__name__}: {exc}); cannot check it"]
+    values = ckpt.values() if isinstance(ckpt, dict) else ()
+    saved = next((v for v in values if isinstance(v, dict) and "data_env" in v), None)
     if saved is None:
         return [f"{checkpoint} does not record the scene its training data came from; cannot check it"]
     trained_envs = saved.get("data_envs") or [saved["data_env"]]
     out = []
     for family in cfg.suite.families:
-        # a model trained on several data sets: compare with the closest of their scenes
-        names = IMAGE_FIELDS if images_only else SCENE_FIELDS
-        diffs = min((scene_differences(env, _env_config(cfg, family), names) for env in trained_envs), key=len)
+        used = _env_config(cfg, family)
+        lines = []
+        for env in trained_envs:  # a model trained on several data sets: the closest of their scenes
+            if not images_only:
+                lines.append(scene_differences(env, used, SCENE_FIELDS))
+                continue
+            seen = [c for c in used.cameras if c in env.get("cameras", used.cameras)]
+            judged: list[str] = []
+            if view is not None and "view" in env:
+                name = used.cameras[view] if 0 <= view < len(used.cameras) else None
+                seen = [name] if name is not None else []
+                if name != env["view"]:
+                    judged = [f"camera: trained={env['view']!r} used={name!r} (view {view} of {list(used.cameras)})"]
+            lines.append(judged + scene_differences(env, used, IMAGE_FIELDS, seen))
+        diffs = min(lines, key=len)
         if diffs:
             out.append(f"family {family.name!r} plans in another scene than {checkpoint} was trained on: " + "; ".join(diffs))
     return out
@@ -924,7 +942,8 @@ class _RowRunner:
                 print(f"[evaluate] warning: row {row.name}: {line}", flush=True)
         cost_checkpoint = _cost_checkpoint(row.cost)
         if cost_checkpoint is not None and cost_checkpoint in setup.checkpoints:  # a goal classifier or DSAE: still images
-            for line in training_scene_warnings(cost_checkpoint, cfg, images_only=True):
+            view = getattr(self.cost, "view", None)
+            for line in training_scene_warnings(cost_checkpoint, cfg, images_only=True, view=view if isinstance(view, int) else None):
                 print(f"[evaluate] warning: row {row.name}: cost: {line}", flush=True)
 
     def run(self, index: int, record_gif: bool) -> tuple[dict[str, Any], dict[str, Any] | None]:
