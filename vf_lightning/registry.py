@@ -224,6 +224,30 @@ def _construct(cls: type, init_args: dict[str, Any], what: str) -> Any:
     return cls(**init_args)
 
 
+def _class_and_args(group: str, spec: Mapping[str, Any]) -> tuple[type, dict[str, Any], str] | None:
+    """``(class, init_args, what)`` of a mapping spec (``{"name": ..., **init_args}``, with or
+    without an ``init_args`` mapping, or ``{"class_path": ..., "init_args": ...}``); ``None``
+    for a mapping with neither key. ``what`` names the plugin in error messages."""
+    short, _full, base = _group(group)
+    spec = dict(spec)
+    if "class_path" in spec:
+        cls = import_class_path(spec["class_path"])
+        if not (isinstance(cls, type) and issubclass(cls, base)):
+            raise TypeError(
+                f"class_path {spec['class_path']!r} is not a subclass of {base.__qualname__}"
+            )
+        extra = set(spec) - {"class_path", "init_args"}
+        if extra:
+            raise ValueError(f"unexpected keys {sorted(extra)} next to class_path; put them in init_args")
+        return cls, dict(spec.get("init_args") or {}), f"{short[:-1]} {spec['class_path']!r}"
+    if "name" in spec:
+        name = spec.pop("name")
+        init_args = dict(spec.pop("init_args", None) or {})
+        init_args.update(spec)
+        return load(group, name), init_args, f"{short[:-1]} {name!r}"
+    return None
+
+
 def build(group: str, spec: Any) -> Any:
     """Instantiate a plugin from a config value.
 
@@ -236,27 +260,13 @@ def build(group: str, spec: Any) -> Any:
         return spec
     if isinstance(spec, str):
         return load(group, spec)()
-    if isinstance(spec, Mapping):
-        spec = dict(spec)
-        if "class_path" in spec:
-            cls = import_class_path(spec["class_path"])
-            if not (isinstance(cls, type) and issubclass(cls, base)):
-                raise TypeError(
-                    f"class_path {spec['class_path']!r} is not a subclass of {base.__qualname__}"
-                )
-            extra = set(spec) - {"class_path", "init_args"}
-            if extra:
-                raise ValueError(f"unexpected keys {sorted(extra)} next to class_path; put them in init_args")
-            return _construct(cls, dict(spec.get("init_args") or {}), f"{short[:-1]} {spec['class_path']!r}")
-        if "name" in spec:
-            name = spec.pop("name")
-            init_args = dict(spec.pop("init_args", None) or {})
-            init_args.update(spec)
-            return _construct(load(group, name), init_args, f"{short[:-1]} {name!r}")
-    raise ValueError(
-        f"cannot build a {short[:-1]} from {spec!r}: expected a registered name, "
-        f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"
-    )
+    parsed = _class_and_args(group, spec) if isinstance(spec, Mapping) else None
+    if parsed is None:
+        raise ValueError(
+            f"cannot build a {short[:-1]} from {spec!r}: expected a registered name, "
+            f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"
+        )
+    return _construct(*parsed)
 
 
 def resolved_spec(group: str, spec: Any) -> dict[str, Any]:
@@ -277,28 +287,16 @@ def resolved_spec(group: str, spec: Any) -> dict[str, Any]:
     """
     import json
 
-    short, _full, base = _group(group)
+    short = _group(group)[0]
     if isinstance(spec, str):
         spec = {"name": spec}
-    if not isinstance(spec, Mapping):
+    parsed = _class_and_args(group, spec) if isinstance(spec, Mapping) else None
+    if parsed is None:
         raise ValueError(
             f"cannot resolve a {short[:-1]} from {spec!r}: expected a registered name, "
             f"{{'name': ..., **init_args}} or {{'class_path': ..., 'init_args': {{...}}}}"
         )
-    spec = dict(spec)
-    if "class_path" in spec:
-        cls = import_class_path(spec.pop("class_path"))
-        if not (isinstance(cls, type) and issubclass(cls, base)):
-            raise TypeError(f"{cls!r} is not a subclass of {base.__qualname__}")
-        init_args = dict(spec.pop("init_args", None) or {})
-        if spec:
-            raise ValueError(f"unexpected keys {sorted(spec)} next to class_path; put them in init_args")
-    elif "name" in spec:
-        cls = load(group, spec.pop("name"))
-        init_args = dict(spec.pop("init_args", None) or {})
-        init_args.update(spec)
-    else:
-        raise ValueError(f"cannot resolve a {short[:-1]} from {spec!r}: it has neither 'name' nor 'class_path'")
+    cls, init_args, _what = parsed
     signature = inspect.signature(cls)
     try:
         bound = signature.bind(**init_args)
