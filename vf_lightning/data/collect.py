@@ -357,15 +357,20 @@ def _progress_bar(total: int, enabled: bool, desc: str):
     return tqdm(total=total, unit="traj", desc=desc, disable=not enabled, dynamic_ncols=True, file=sys.stderr)
 
 
-def resolved_sampler(config: CollectionConfig) -> dict[str, Any] | None:
-    """What ``config``'s sampler builds (:func:`vf_lightning.registry.resolved_spec`), or ``None``
+def _resolve_sampler(sampler: Any) -> dict[str, Any] | None:
+    """What a sampler spec builds (:func:`vf_lightning.registry.resolved_spec`), or ``None``
     where it cannot be resolved without building it."""
     from vf_lightning.registry import resolved_spec
 
     try:
-        return resolved_spec("samplers", config.sampler)
+        return resolved_spec("samplers", sampler)
     except (ValueError, TypeError, KeyError, ImportError):
         return None
+
+
+def resolved_sampler(config: CollectionConfig) -> dict[str, Any] | None:
+    """What ``config``'s sampler builds, or ``None`` where it cannot be resolved."""
+    return _resolve_sampler(config.sampler)
 
 
 def as_recorded(config: CollectionConfig, manifest: dict[str, Any] | None) -> CollectionConfig:
@@ -390,15 +395,10 @@ def _sampler_differences(manifest: dict[str, Any] | None, config: CollectionConf
     """``"init_args.x: a != b; ..."`` where ``manifest``'s sampler (as resolved when it began, or
     its wording resolved today) and ``config``'s build differently; ``""`` when either cannot be
     resolved here."""
-    from vf_lightning.registry import resolved_spec
-
     manifest = manifest or {}
     theirs = manifest.get("sampler_resolved")
     if theirs is None and (manifest.get("spec") or {}).get("sampler") is not None:
-        try:
-            theirs = resolved_spec("samplers", manifest["spec"]["sampler"])
-        except (ValueError, TypeError, KeyError, ImportError):
-            theirs = None
+        theirs = _resolve_sampler(manifest["spec"]["sampler"])
     ours = resolved_sampler(config)
     return "" if theirs is None or ours is None else "; ".join(spec_differences(theirs, ours))
 
