@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from config_worker import run_python
 
 SCRIPTS = sorted((Path(__file__).resolve().parents[1] / "benchmarks").glob("*.py"))
 
@@ -109,13 +110,13 @@ def test_issue7_targets_reproduces_the_archived_trainings_pooled_gaps():
             "--training", f"seed1={s1}:gt_seed1,{s1}:registration_seed1,{p1}:propagation_seed1",
             "--training", f"seed2={s2}:gt_train_seed2,{s2}:registration_train_seed2,{s2}:propagation_train_seed2",
             "--random", f"{r}:random_seed2"]
-    run = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+    run = run_python([sys.executable, str(script), *args], timeout=120)
     assert run.returncode == 0, run.stderr
     lines = run.stdout.splitlines()
     assert "| registration success ≥ 66 % | 12 % | 32 % | 28 % | 24.0 % | no |" in lines
     assert "| registration − propagation ≥ +20 (points) | -6.0 ± 6.6 | +0.0 ± 9.0 | +2.0 ± 8.3 | -1.3 ± 4.8 | no |" in lines
     assert "| registration − ground truth ≥ −15 (points) | -8.0 ± 7.5 | -2.0 ± 8.8 | -20.0 ± 9.0 | -10.0 ± 5.2 | yes |" in lines
     assert lines[-1].endswith("| 2 of 3 trainings |")
-    bad = subprocess.run([sys.executable, str(script), "--training", f"x={r}:registration_seed2", "--random", f"{r}:random_seed2"],
-                         capture_output=True, text=True, timeout=120)
+    bad = run_python([sys.executable, str(script), "--training", f"x={r}:registration_seed2", "--random", f"{r}:random_seed2"],
+                         timeout=120)
     assert bad.returncode == 2 and "expected NAME=GT,REG,PROP" in bad.stderr

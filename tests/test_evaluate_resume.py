@@ -6,6 +6,7 @@ import json
 import math
 
 import pytest
+from config_worker import run_python
 from evaluate_helpers import FAST_ROWS, write_config
 
 from vf_lightning.evaluation.benchmark import OUTCOMES, main
@@ -185,7 +186,6 @@ def test_each_task_result_records_the_executed_actions_and_they_replay_the_episo
 
 
 def test_planner_hold_within_px_holds_at_the_goal_and_the_counterfactual_replay_agrees(tmp_path):
-    import subprocess
     import sys
 
     import numpy as np
@@ -210,7 +210,7 @@ def test_planner_hold_within_px_holds_at_the_goal_and_the_counterfactual_replay_
     out = tmp_path / "cf.json"
     cmd = [sys.executable, "benchmarks/hold_counterfactual.py", "--config", str(config), "--row", f"{tmp_path / 'plain'}:oracle",
            "--tracker", "ground_truth", "--hold_px", "0.001", "1000", "--output", str(out)]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    run = run_python(cmd, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "| 1000.0 |" in run.stdout
     data = json.loads(out.read_text())
@@ -222,13 +222,12 @@ def test_planner_hold_within_px_holds_at_the_goal_and_the_counterfactual_replay_
     assert task["hold"]["1000.0"]["final_distance"] == pytest.approx(held["final_distance"], abs=1e-3)
     # at the start the ground-truth estimate is the designated pixel: the task's pixel distance
     assert task["points"][0]["tracked_px"] == pytest.approx(plain["initial_pixel_distance"], abs=1e-3)
-    bad = subprocess.run([*cmd[:-5], "--hold_px", "0", "--output", str(out)], capture_output=True, text=True, timeout=120)
+    bad = run_python([*cmd[:-5], "--hold_px", "0", "--output", str(out)], timeout=120)
     assert bad.returncode == 2 and "--hold_px must all be > 0; got [0.0]" in bad.stderr
 
 
 def test_hold_counterfactual_replays_predictor_propagation_and_registration_exactly(tmp_path):
     """The replayed trackers reproduce what the row's own trackers recorded, to the last bit."""
-    import subprocess
     import sys
 
     from evaluate_helpers import tiny_predictor_checkpoint, tiny_registration_checkpoint
@@ -245,7 +244,7 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         out = tmp_path / f"{row}.json"
         cmd = [sys.executable, "benchmarks/hold_counterfactual.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:{row}", *extra,
                "--hold_px", "2", "--output", str(out)]
-        run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        run = run_python(cmd, timeout=300)
         assert run.returncode == 0, run.stderr
         (task,) = json.loads(out.read_text())["tasks"]
         assert len(task["points"]) == 4  # replan_every 1: every step
@@ -257,13 +256,13 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         assert max(abs(q["tracker_error"] - q["recorded_tracker_error"]) for q in compared) == task["max_tracker_error_mismatch_px"]
         assert task["max_tracker_error_mismatch_px"] < 1e-5, (row, task["points"])
         assert task["final_replay_divergence_m"] == 0.0
-    missing = subprocess.run([*cmd[:6], "--tracker", "registration"], capture_output=True, text=True, timeout=120)
+    missing = run_python([*cmd[:6], "--tracker", "registration"], timeout=120)
     assert missing.returncode == 2 and "--tracker registration needs --registration_checkpoint" in missing.stderr
     # the search-centre replay: its paper variant reproduces the row's recorded tracker errors
     out = tmp_path / "trackers.json"
     cmd = [sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:registration",
            "--registration_checkpoint", str(reg), "--variants", "reference", "tracked/1", "--output", str(out)]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    run = run_python(cmd, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "| reference |" in run.stdout and "| tracked/1 |" in run.stdout
     (task,) = json.loads(out.read_text())["tasks"]
@@ -274,19 +273,19 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
     for q, e in zip(task["points"][1:], recorded[1:]):  # the trace records 0 at step 0 by definition
         assert abs(q["reference"]["mean"] - e["tracker_error"]) < 1e-5, (q, e)
         assert q["tracked/1"]["fused"] >= 0.0 and q["reference"]["fused"] <= q["reference"]["mean"] + 1e-6
-    bad = subprocess.run([*cmd[:-5], "--variants", "previous"], capture_output=True, text=True, timeout=120)
+    bad = run_python([*cmd[:-5], "--variants", "previous"], timeout=120)
     assert bad.returncode == 2 and "--variants 'previous': expected one of ('reference', 'tracked', 'both')" in bad.stderr
-    bad = subprocess.run([*cmd[:-5], "--variants", "both+roll"], capture_output=True, text=True, timeout=120)
+    bad = run_python([*cmd[:-5], "--variants", "both+roll"], timeout=120)
     assert bad.returncode == 2 and "--variants 'both+roll'" in bad.stderr and "optionally with +yaw" in bad.stderr
-    one_view = subprocess.run([*cmd[:-5], "--variants", "reference+yaw"], capture_output=True, text=True, timeout=120)
+    one_view = run_python([*cmd[:-5], "--variants", "reference+yaw"], timeout=120)
     assert one_view.returncode == 2 and "need the calibrated cameras of two or more views; the observation has 1 view(s)" in one_view.stderr
     # a fresh machine has only the row archives: the replay reads one and gives the same errors
     archive = tmp_path / "rows.json"
-    made = subprocess.run([sys.executable, "benchmarks/archive_rows.py", "--row", f"reg={tmp_path / 'out'}:registration",
-                           "--output", str(archive)], capture_output=True, text=True, timeout=120)
+    made = run_python([sys.executable, "benchmarks/archive_rows.py", "--row", f"reg={tmp_path / 'out'}:registration",
+                           "--output", str(archive)], timeout=120)
     assert made.returncode == 0, made.stderr
     from_archive = tmp_path / "trackers_archive.json"
-    run = subprocess.run([*cmd[:5], f"{archive}:reg", *cmd[6:-1], str(from_archive)], capture_output=True, text=True, timeout=300)
+    run = run_python([*cmd[:5], f"{archive}:reg", *cmd[6:-1], str(from_archive)], timeout=300)
     assert run.returncode == 0, run.stderr
     def untimed(path):  # the replay itself, without the wall-clock update times (which differ run to run)
         tasks = json.loads(path.read_text())["tasks"]
@@ -294,7 +293,7 @@ def test_hold_counterfactual_replays_predictor_propagation_and_registration_exac
         return [{k: v for k, v in t.items() if k != "update_seconds"} for t in tasks]
 
     assert untimed(from_archive) == untimed(out)
-    wrong = subprocess.run([*cmd[:5], f"{archive}:registration", *cmd[6:]], capture_output=True, text=True, timeout=120)
+    wrong = run_python([*cmd[:5], f"{archive}:registration", *cmd[6:]], timeout=120)
     assert wrong.returncode == 2 and "has no row 'registration'; it has ['reg']" in wrong.stderr
 
 
@@ -398,7 +397,6 @@ def test_planner_seed_offset_reseeds_only_the_planner_and_its_own_results(tmp_pa
 def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     """benchmarks/rotated_reference_probe.py replays a real episode and registers to the rotated start image."""
     import importlib.util
-    import subprocess
     import sys
     from pathlib import Path
 
@@ -427,7 +425,7 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     out = tmp_path / "probe.json"
     cmd = [sys.executable, str(script), "--config", str(config), "--row", f"{tmp_path / 'out'}:random", "--registration_checkpoint", str(reg),
            "--tasks", "0:1", "--steps", "0", "3", "--angles", "-20", "0", "20", "--output", str(out)]
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    run = run_python(cmd, timeout=300)
     assert run.returncode == 0, run.stderr
     data = json.loads(out.read_text())
     (task,) = data["tasks"]
@@ -442,15 +440,15 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     (span,) = data["summary"]  # the probes after step 0, in the bin of their rotation
     assert data["summary"][span]["probes"] == 1 and data["summary"][span]["unrotated"] == pytest.approx(steps[1]["unrotated"])
     assert "view 1: error by angle -20:" in run.stdout and "| probes |" in run.stdout
-    every = subprocess.run([*cmd[:cmd.index("--steps")], "--angles", "0", "10", "--quiet", "--output", str(out)], capture_output=True, text=True, timeout=300)
+    every = run_python([*cmd[:cmd.index("--steps")], "--angles", "0", "10", "--quiet", "--output", str(out)], timeout=300)
     assert every.returncode == 0, every.stderr
     assert [s["step"] for s in json.loads(out.read_text())["tasks"][0]["steps"]] == [0, 1, 2, 3] and "error by angle" not in every.stdout
-    no_zero = subprocess.run([*cmd[:cmd.index("--angles")], "--angles", "10", "20"], capture_output=True, text=True, timeout=120)
+    no_zero = run_python([*cmd[:cmd.index("--angles")], "--angles", "10", "20"], timeout=120)
     assert no_zero.returncode == 2 and "--angles must include 0" in no_zero.stderr
-    late = subprocess.run([*cmd[:cmd.index("--steps")], "--steps", "9"], capture_output=True, text=True, timeout=120)
+    late = run_python([*cmd[:cmd.index("--steps")], "--steps", "9"], timeout=120)
     assert late.returncode == 2 and "--steps [9]: the episodes have steps 0..3" in late.stderr
     # --turn yaw: one turn of the table plane for both views; at 0 it is the unrotated reference
-    yaw = subprocess.run([*cmd, "--turn", "yaw", "--quiet"], capture_output=True, text=True, timeout=300)
+    yaw = run_python([*cmd, "--turn", "yaw", "--quiet"], timeout=300)
     assert yaw.returncode == 0, yaw.stderr
     turned = json.loads(out.read_text())
     for s, plain in zip(turned["tasks"][0]["steps"], steps):
@@ -459,8 +457,8 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     assert len(turned["tasks"][0]["camera_matrices"]) == 2 and turned["tasks"][0]["steps"][0]["signed_rotation_deg"] == 0.0
     # yaw_pick_offline.py scores pick rules on that --turn yaw probe (the replan after the first)
     picks_out = tmp_path / "picks.json"
-    offline = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--output", str(picks_out)],
-                             capture_output=True, text=True, timeout=120)
+    offline = run_python([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--output", str(picks_out)],
+                             timeout=120)
     assert offline.returncode == 0, offline.stderr
     rules = json.loads(picks_out.read_text())["rules"]
     later = turned["tasks"][0]["steps"][1]
@@ -473,18 +471,18 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
         if not name.startswith("soft"):
             assert s["mean"] >= rules["oracle"]["mean"] - 1e-6, name
     assert "| greedy prior 0.2 window 20 | 1 |" in offline.stdout
-    unprobed = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--angles", "0", "5"],
-                              capture_output=True, text=True, timeout=120)
+    unprobed = run_python([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(out), "--angles", "0", "5"],
+                              timeout=120)
     assert unprobed.returncode == 2 and "--angles [0.0, 5.0]" in unprobed.stderr and "probed [-20.0, 0.0, 20.0]" in unprobed.stderr
     plain = tmp_path / "plain_probe.json"
     plain.write_text(json.dumps({**turned, "argv": [a for a in turned["argv"] if a not in ("--turn", "yaw")]}))
-    not_yaw = subprocess.run([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(plain)], capture_output=True, text=True, timeout=120)
+    not_yaw = run_python([sys.executable, "benchmarks/yaw_pick_offline.py", "--probe", str(plain)], timeout=120)
     assert not_yaw.returncode == 2 and "not a rotated_reference_probe.py --turn yaw output" in not_yaw.stderr
     # the replay of trackers with yaw hypotheses on the same two-view episode records each pick
     replay = tmp_path / "replay.json"
-    run = subprocess.run([sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:random",
+    run = run_python([sys.executable, "benchmarks/replay_trackers.py", "--config", str(config), "--row", f"{tmp_path / 'out'}:random",
                           "--registration_checkpoint", str(reg), "--variants", "both", "both+yaw", "--yaw_hypotheses", "-20", "-10", "0", "10", "20",
-                          "--yaw_window_deg", "10", "--output", str(replay)], capture_output=True, text=True, timeout=300)
+                          "--yaw_window_deg", "10", "--output", str(replay)], timeout=300)
     assert run.returncode == 0, run.stderr
     points = json.loads(replay.read_text())["tasks"][0]["points"]
     assert all(q["both+yaw"]["yaw_deg"] in (-20.0, -10.0, 0.0, 10.0, 20.0) and "yaw_deg" not in q["both"] for q in points)
@@ -497,8 +495,8 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     assert timing["both+yaw"]["seconds_per_update"] > timing["both"]["seconds_per_update"] > 0  # 3 hypotheses' registrations, not 1
     # compare_replays.py pairs the two variants replan by replan on these frames
     paired_out = tmp_path / "paired.json"
-    cmp = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:both+yaw",
-                          "--output", str(paired_out)], capture_output=True, text=True, timeout=120)
+    cmp = run_python([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:both+yaw",
+                          "--output", str(paired_out)], timeout=120)
     assert cmp.returncode == 0, cmp.stderr
     paired = json.loads(paired_out.read_text())
     diffs = [q["both+yaw"]["fused"] - q["both"]["fused"] for q in points[1:]]
@@ -506,14 +504,14 @@ def test_rotated_reference_probe_on_a_recorded_two_view_episode(tmp_path):
     assert paired["episodes"]["all"]["mean_difference"] == pytest.approx(float(np.mean(diffs)))
     assert paired["replans"]["all"]["b_mean"] == pytest.approx(float(np.mean([q["both+yaw"]["fused"] for q in points[1:]])))
     assert "| all | " in cmp.stdout and "Wilcoxon p" in cmp.stdout
-    wrong = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:tracked"],
-                           capture_output=True, text=True, timeout=120)
+    wrong = run_python([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{replay}:tracked"],
+                           timeout=120)
     assert wrong.returncode == 2 and "has variants ['both', 'both+yaw'], not 'tracked'" in wrong.stderr
     other = json.loads(replay.read_text())
     other["tasks"][0]["task_index"] += 1
     (tmp_path / "other.json").write_text(json.dumps(other))
-    mismatch = subprocess.run([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{tmp_path / 'other.json'}:both"],
-                              capture_output=True, text=True, timeout=120)
+    mismatch = run_python([sys.executable, "benchmarks/compare_replays.py", "--a", f"{replay}:both", "--b", f"{tmp_path / 'other.json'}:both"],
+                              timeout=120)
     assert mismatch.returncode == 2 and "replay different tasks" in mismatch.stderr
 
 

@@ -24,10 +24,10 @@ REBUILD = REPO / "benchmarks" / "rebuild_push_stack.sh"
 def print_config(configs: list[str], env: dict | None = None, extra: tuple[str, ...] = ()) -> dict:
     """The config ``fit --config C1 --config C2 ... [EXTRA] --print_config`` resolves, parsed."""
     import yaml
+    from config_worker import run_cli
 
-    cmd = [sys.executable, "-m", "vf_lightning", "fit", *(a for c in configs for a in ("--config", c)), *extra, "--print_config"]
-    env = dict(os.environ, PYTHONPATH=str(REPO)) if env is None else env
-    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    argv = ["fit", *(a for c in configs for a in ("--config", c)), *extra, "--print_config"]
+    proc = run_cli(argv, env=env, cwd=REPO)  # one long-lived CLI process for every resolution (tests/config_worker.py)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return yaml.safe_load(proc.stdout)
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from config_worker import run_python
 
 from vf_lightning.evaluation import paired
 
@@ -86,17 +86,17 @@ def test_compare_rows_cli_on_two_output_folders(tmp_path):
         sys.executable, "benchmarks/compare_rows.py", "--a", f"{tmp_path / 'base'}:registration",
         "--b", f"{tmp_path / 'tie'}:registration", "--output", str(out),
     ]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = run_python(cmd, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
     stats = json.loads(out.read_text())
     assert stats["tasks"] == [0, 1] and stats["b_only"] == [1] and stats["a_only"] == []
     assert "| successes | 1 (50 %) | 2 (100 %) |" in proc.stdout
     assert "untouched->success 1" in proc.stdout
-    named = subprocess.run([*cmd, "--labels", "plain,tie"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    named = run_python([*cmd, "--labels", "plain,tie"], cwd=REPO, timeout=120)
     assert named.returncode == 0 and "| paired, 2 tasks | plain | tie |" in named.stdout
-    one = subprocess.run([*cmd, "--labels", "plain"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    one = run_python([*cmd, "--labels", "plain"], cwd=REPO, timeout=120)
     assert one.returncode == 2 and "'plain'" in one.stderr
-    bad = subprocess.run([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, capture_output=True, text=True, timeout=120)
+    bad = run_python([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, timeout=120)
     assert bad.returncode == 2 and "OUTPUT_DIR:ROW" in bad.stderr and "'registration'" in bad.stderr
     assert "Traceback" not in bad.stderr
 
@@ -139,19 +139,19 @@ def test_compare_rows_cli_pairs_repeated_sides_stream_by_stream(tmp_path):
     out = tmp_path / "streams.json"
     cmd = [sys.executable, "benchmarks/compare_rows.py", "--a", f"{tmp_path / 'a0'}:row", "--a", f"{tmp_path / 'a1'}:row",
            "--b", f"{tmp_path / 'b0'}:row", "--b", f"{tmp_path / 'b1'}:row", "--labels", "gt,reg", "--output", str(out)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = run_python(cmd, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "| stream 0 | 1 | 2 | +25.0 ± 47.9 |" in proc.stdout and "all 2 streams (8 episodes)" in proc.stdout
     stats = json.loads(out.read_text())
     assert stats["a"] == [f"{tmp_path / 'a0'}:row", f"{tmp_path / 'a1'}:row"] and stats["success_difference"] == pytest.approx(0.25)
-    uneven = subprocess.run(cmd[:-6] + ["--labels", "gt,reg"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    uneven = run_python(cmd[:-6] + ["--labels", "gt,reg"], cwd=REPO, timeout=120)
     assert uneven.returncode == 2 and "got 2 --a" in uneven.stderr and "1 --b" in uneven.stderr
-    named = subprocess.run(cmd + ["--pair_labels", "retrain,seed1"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    named = run_python(cmd + ["--pair_labels", "retrain,seed1"], cwd=REPO, timeout=120)
     assert named.returncode == 0, named.stderr
     assert "| retrain | 1 | 2 | +25.0 ± 47.9 |" in named.stdout and "| seed1 | 1 | 2 | +25.0 ± 25.0 |" in named.stdout
     assert "| stream 0 |" not in named.stdout
     assert json.loads(out.read_text())["pair_labels"] == ["retrain", "seed1"]
-    bad = subprocess.run(cmd + ["--pair_labels", "seed1"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    bad = run_python(cmd + ["--pair_labels", "seed1"], cwd=REPO, timeout=120)
     assert bad.returncode == 2 and "--pair_labels needs one name per --a/--b pair: got 1 ('seed1') for 2 pairs" in bad.stderr
 
 
@@ -197,16 +197,16 @@ def test_compare_variants_cli(tmp_path):
         _write_row(tmp_path / name / "tasks" / "gt", results)
     out = tmp_path / "variants.json"
     cmd = [sys.executable, "benchmarks/compare_variants.py", *[a for n in "xyz" for a in ("--row", f"{n}={tmp_path / n}:gt")], "--tasks", "0:2", "--output", str(out)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = run_python(cmd, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "| x | 2 (100 %) | 0.5 | – | – |" in proc.stdout and "Variants solving each task: 12" in proc.stdout
     assert "| y | 1 (50 %) | 1.0 | 50 % | 2.5 |" in proc.stdout
     stats = json.loads(out.read_text())
     assert stats["tasks"] == [0, 1] and stats["successes"] == {"x": 2, "y": 1, "z": 0}
     assert stats["predicted_motion"]["y"] == {"replans": 4, "still_share": 0.5, "max_motion_mean": 2.5}
-    twice = subprocess.run([*cmd[:4], *cmd[2:4]], cwd=REPO, capture_output=True, text=True, timeout=120)
+    twice = run_python([*cmd[:4], *cmd[2:4]], cwd=REPO, timeout=120)
     assert twice.returncode == 2 and "given twice" in twice.stderr
-    bad = subprocess.run([*cmd[:2], "--row", f"{tmp_path / 'x'}:gt", "--row", "y=nowhere:gt"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    bad = run_python([*cmd[:2], "--row", f"{tmp_path / 'x'}:gt", "--row", "y=nowhere:gt"], cwd=REPO, timeout=120)
     assert bad.returncode == 2 and "LABEL=OUTPUT_DIR:ROW" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -219,7 +219,7 @@ def test_archive_rows_cli_keeps_rows_whole_and_pairs_like_the_folders(tmp_path):
     archive = tmp_path / "rows.json"
     cmd = [sys.executable, "benchmarks/archive_rows.py", "--row", f"gt_seed2={tmp_path / 'bench'}:gt",
            "--row", f"reg_seed2={tmp_path / 'bench'}:reg", "--command", "evaluate ...", "--output", str(archive)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = run_python(cmd, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "gt_seed2: 4 tasks, 2 solved" in proc.stdout
     data = json.loads(archive.read_text())
@@ -229,8 +229,8 @@ def test_archive_rows_cli_keeps_rows_whole_and_pairs_like_the_folders(tmp_path):
 
     def compare(a: str, b: str) -> dict:
         out = tmp_path / "cmp.json"
-        run = subprocess.run([sys.executable, "benchmarks/compare_rows.py", "--a", a, "--b", b, "--output", str(out)],
-                             cwd=REPO, capture_output=True, text=True, timeout=120)
+        run = run_python([sys.executable, "benchmarks/compare_rows.py", "--a", a, "--b", b, "--output", str(out)],
+                             cwd=REPO, timeout=120)
         assert run.returncode == 0, run.stderr
         return {k: v for k, v in json.loads(out.read_text()).items() if k not in ("a", "b")}
 
@@ -239,16 +239,16 @@ def test_archive_rows_cli_keeps_rows_whole_and_pairs_like_the_folders(tmp_path):
     assert from_folders["a_only"] == [0] and from_folders["b_only"] == [3]
 
     before = archive.read_bytes()
-    again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    again = run_python(cmd, cwd=REPO, timeout=120)
     assert again.returncode == 2 and "exists" in again.stderr and "--overwrite" in again.stderr
     assert archive.read_bytes() == before  # nothing already written is lost
-    replaced = subprocess.run([*cmd[:4], "--output", str(archive), "--overwrite"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    replaced = run_python([*cmd[:4], "--output", str(archive), "--overwrite"], cwd=REPO, timeout=120)
     assert replaced.returncode == 0, replaced.stderr
     assert list(json.loads(archive.read_text())["tasks"]) == ["gt_seed2"]
-    twice = subprocess.run([*cmd[:4], "--row", f"gt_seed2={tmp_path / 'bench'}:reg", "--output", str(tmp_path / "x.json")],
-                           cwd=REPO, capture_output=True, text=True, timeout=120)
+    twice = run_python([*cmd[:4], "--row", f"gt_seed2={tmp_path / 'bench'}:reg", "--output", str(tmp_path / "x.json")],
+                           cwd=REPO, timeout=120)
     assert twice.returncode == 2 and "'gt_seed2' is given twice" in twice.stderr and not (tmp_path / "x.json").exists()
-    suffix = subprocess.run([*cmd[:4], "--output", str(tmp_path / "rows.txt")], cwd=REPO, capture_output=True, text=True, timeout=120)
+    suffix = run_python([*cmd[:4], "--output", str(tmp_path / "rows.txt")], cwd=REPO, timeout=120)
     assert suffix.returncode == 2 and "rows.txt" in suffix.stderr and ".json" in suffix.stderr
 
 

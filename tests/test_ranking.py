@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from config_worker import run_python
 
 import vf_lightning  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from vf_lightning.base import Rollout
@@ -192,13 +192,13 @@ def test_the_reverse_walk_pushes_the_block_away_from_the_real_goal_and_probes_it
 def test_bench_cost_ranking_cli_with_the_simulator(tmp_path):
     out = tmp_path / "ranking.json"
     cmd = [sys.executable, "benchmarks/bench_cost_ranking.py", "--checkpoint", "simulator", "--tasks", "0:1", "--probe_every", "20", "--num_samples", "16", "--output", str(out)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    proc = run_python(cmd, cwd=REPO, timeout=300)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())
     assert data[0]["checkpoint"] == "simulator" and len(data[0]["probes"]) == 3  # steps 0, 20, 40 of 45
     assert data[0]["walk"] == "push"
     assert "spearman" in proc.stdout
-    bad = subprocess.run([*cmd[:-2], "--row", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    bad = run_python([*cmd[:-2], "--row", "nope"], cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "'nope'" in bad.stderr and "predictor_propagation" in bad.stderr
 
 
@@ -276,17 +276,17 @@ def test_bench_cost_ranking_replays_a_rows_recorded_episodes(tmp_path):
     out = tmp_path / "replay.json"
     cmd = [sys.executable, "benchmarks/bench_cost_ranking.py", "--checkpoint", "simulator", "--tasks", "0:2", "--probe_every", "20",
            "--num_samples", "8", "--replay", f"{tmp_path / 'bench'}:oracle", "--replay_successes", "--output", str(out)]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    proc = run_python(cmd, cwd=REPO, timeout=300)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(out.read_text())[0]
     assert data["walk"] == "replay" and data["tasks"] == [0]  # task 1 failed: left out
     assert len(data["probes"]) == 3 and "reference_model_rank" in data["probes"][0]
     assert "reference (the replayed row's next actions)" in proc.stdout
     (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True}))
-    bad = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    bad = run_python(cmd, cwd=REPO, timeout=300)
     assert bad.returncode == 2 and "has no 'actions'" in bad.stderr and "0000.json" in bad.stderr
     (rows / "0000.json").write_text(json.dumps({"task_index": 0, "success": True, "actions": plan.tolist()}))
-    missing = subprocess.run([*cmd[:-5], "--tasks", "0:3", "--replay", f"{tmp_path / 'bench'}:oracle"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    missing = run_python([*cmd[:-5], "--tasks", "0:3", "--replay", f"{tmp_path / 'bench'}:oracle"], cwd=REPO, timeout=300)
     assert missing.returncode == 2 and "no result for task 2" in missing.stderr
 
 
@@ -303,7 +303,7 @@ def test_replay_by_outcome_groups_the_probes_by_another_rows_outcome_classes(tmp
     (row / "0001.json").write_text(json.dumps({"task_index": 1, "success": True, "initial_distance": 0.1, "final_distance": 0.01}))
     cmd = [sys.executable, "benchmarks/replay_by_outcome.py", "--probes", str(tmp_path / "p.json"), "--row", f"{tmp_path / 'bench'}:gt",
            "--output", str(tmp_path / "g.json")]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    proc = run_python(cmd, cwd=REPO, timeout=120)
     assert proc.returncode == 0, proc.stderr
     groups = json.loads((tmp_path / "g.json").read_text())
     assert groups["pushing"]["probes"] == 3 and groups["still"]["probes"] == 1
@@ -312,5 +312,5 @@ def test_replay_by_outcome_groups_the_probes_by_another_rows_outcome_classes(tmp
     assert groups["pushing/success"]["model_elite"] == 1.0 and groups["pushing/short"]["probes"] == 0
     assert "| pushing/untouched | 2 (1) | 0.60 (0.60) | 0 % | +2.25 / +4.50 |" in proc.stdout
     (row / "0001.json").unlink()
-    bad = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+    bad = run_python(cmd, cwd=REPO, timeout=120)
     assert bad.returncode == 2 and "no result for the probed tasks [1]" in bad.stderr

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
+
+from config_worker import run_python
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "benchmarks" / "reach_and_keep.py"
@@ -25,8 +26,8 @@ def test_counts_reached_kept_and_lost_and_pools_by_label_prefix(tmp_path):
     archive = tmp_path / "rows.json"
     archive.write_text(json.dumps({"tasks": {"a": a, "b": b}}))
     out = tmp_path / "counts.json"
-    run = subprocess.run([sys.executable, str(SCRIPT), "--row", f"reg/one={archive}:a", "--row", f"reg/two={archive}:b",
-                          "--output", str(out)], capture_output=True, text=True, timeout=120)
+    run = run_python([sys.executable, str(SCRIPT), "--row", f"reg/one={archive}:a", "--row", f"reg/two={archive}:b",
+                          "--output", str(out)], timeout=120)
     assert run.returncode == 0, run.stderr
     data = json.loads(out.read_text())
     assert data["rows"]["reg/one"] == {"tasks": 3, "successes": 1, "reached": 2, "kept": 1, "reached_then_lost": [1],
@@ -35,16 +36,16 @@ def test_counts_reached_kept_and_lost_and_pools_by_label_prefix(tmp_path):
     assert data["pooled"]["reg"] == {"rows": ["reg/one", "reg/two"], "tasks": 5, "successes": 2, "reached": 3, "kept": 2}
     assert "| reg/one | 3 | 1 | 2 | 1 | 50 % | 1 [1] |" in run.stdout and "| reg (pooled) | 5 | 2 | 3 | 2 | 67 % | 1 |" in run.stdout
     # inside means strictly below the radius: at 2 cm no task of row a reached it (task 0 ended at exactly 0.02)
-    tight = subprocess.run([sys.executable, str(SCRIPT), "--row", f"x={archive}:a", "--radius", "0.02"], capture_output=True, text=True, timeout=120)
+    tight = run_python([sys.executable, str(SCRIPT), "--row", f"x={archive}:a", "--radius", "0.02"], timeout=120)
     assert tight.returncode == 0 and "| x | 3 | 1 | 0 | 0 | – | 0 [] |" in tight.stdout
 
 
 def test_bad_radius_and_rows_without_a_trace_are_named(tmp_path):
     archive = tmp_path / "rows.json"
     archive.write_text(json.dumps({"tasks": {"a": [{"task_index": 4, "success": False, "initial_distance": 0.1, "final_distance": 0.1}]}}))
-    bad = subprocess.run([sys.executable, str(SCRIPT), "--row", f"x={archive}:a", "--radius", "-1"], capture_output=True, text=True, timeout=120)
+    bad = run_python([sys.executable, str(SCRIPT), "--row", f"x={archive}:a", "--radius", "-1"], timeout=120)
     assert bad.returncode == 2 and "--radius must be a positive distance (m), got -1.0" in bad.stderr
-    no_trace = subprocess.run([sys.executable, str(SCRIPT), "--row", f"x={archive}:a"], capture_output=True, text=True, timeout=120)
+    no_trace = run_python([sys.executable, str(SCRIPT), "--row", f"x={archive}:a"], timeout=120)
     assert no_trace.returncode == 2 and "task 4 has no 'trace'" in no_trace.stderr
-    missing = subprocess.run([sys.executable, str(SCRIPT), "--row", f"x={archive}:b"], capture_output=True, text=True, timeout=120)
+    missing = run_python([sys.executable, str(SCRIPT), "--row", f"x={archive}:b"], timeout=120)
     assert missing.returncode == 2 and "has no row 'b'; it has ['a']" in missing.stderr

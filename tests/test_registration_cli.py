@@ -79,8 +79,10 @@ def test_turned_registration_config_layers_on_the_default():
     import yaml
 
     def resolved(*configs):
-        cmd = [sys.executable, "-m", "vf_lightning", "fit", *[a for c in configs for a in ("--config", str(ROOT / "configs" / c))], "--print_config"]
-        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=dict(os.environ, WANDB_MODE="disabled"))
+        from config_worker import run_cli
+
+        argv = ["fit", *[a for c in configs for a in ("--config", str(ROOT / "configs" / c))], "--print_config"]
+        proc = run_cli(argv, env=dict(os.environ, WANDB_MODE="disabled"), cwd=ROOT)
         assert proc.returncode == 0, proc.stderr[-4000:]
         return yaml.safe_load(proc.stdout)
 

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from config_worker import run_python
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -33,7 +33,7 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
         sys.executable, "benchmarks/task_geometry.py", "--config", "configs/benchmark/push_cpu.yaml",
         "--output_dir", str(out_dir), "--rows", "registration", "--tasks", "0:3", "--output", str(output),
     ]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    proc = run_python(cmd, cwd=REPO, timeout=300)
     assert proc.returncode == 0, proc.stderr
     records = json.loads(output.read_text())
     assert [r["task_index"] for r in records] == [0, 1, 2]
@@ -49,5 +49,5 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
     counted = [line.split("|")[3:8] for line in lines]  # tasks, success, untouched, wrong_way, short
     assert sum(int(c[0]) for c in counted) == 2
     assert sum(int(c[1]) for c in counted) == 1 and sum(int(c[3]) for c in counted) == 1
-    missing = subprocess.run([*cmd[:-6], "--rows", "nope"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    missing = run_python([*cmd[:-6], "--rows", "nope"], cwd=REPO, timeout=300)
     assert missing.returncode == 2 and "'nope'" in missing.stderr and "Traceback" not in missing.stderr
