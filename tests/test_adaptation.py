@@ -61,6 +61,7 @@ def test_the_controller_adapts_before_each_replan_and_the_next_task_starts_from_
         a = info.adaptation
         assert set(a) >= {"loss", "recon", "track_px", "loss_last", "recon_last", "track_px_last", "seconds"}
         assert a["seconds"] > 0 and info.planning_seconds >= a["seconds"]
+        assert a["cpu_seconds"] > 0 and info.planning_cpu_seconds >= a["cpu_seconds"]
         assert a["loss_last"] < a["loss"]  # two steps at lr 1e-2 on one short sequence
     # the planner's network is the adapted one (the weights moved) ...
     assert any(not torch.equal(trained[k], v) for k, v in base.network.state_dict().items())

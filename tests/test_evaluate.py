@@ -57,6 +57,7 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
     task = json.loads((out / "tasks" / "predictor_propagation" / "0000.json").read_text())
     assert task["steps"] == 2 and task["num_replans"] == 2 and task["seed"] == 1000
     assert task["planning_seconds"] > 0 and isinstance(task["success"], bool) and isinstance(task["success_pixels"], bool)
+    assert task["planning_cpu_seconds"] > 0 and "s/replan (CPU " in proc.stdout
     # how much the first CEM iteration's costs separated the samples (finite for a planning row)
     assert task["cost_spread"] >= 0 and task["cost_spread_relative"] >= 0
     assert task["predicted_pixel_motion_max"] >= task["predicted_pixel_motion"] >= 0
@@ -68,6 +69,7 @@ def test_cli_runs_two_steps_of_a_real_task_with_a_tiny_model(tmp_path, tiny_chec
     summary = json.loads((out / "results.json").read_text())
     assert summary["rows"]["predictor_propagation"]["num_tasks"] == 1
     assert summary["rows"]["predictor_propagation"]["tracker_error"] == pytest.approx(task["tracker_error"])
+    assert summary["rows"]["predictor_propagation"]["planning_cpu_seconds_per_replan"] == pytest.approx(task["planning_cpu_seconds"] / 2)
     assert summary["missing_tasks"]["predictor_propagation"] == [1, 2, 3]
     assert (out / "results.md").read_text().startswith("## push")
     gif = out / "gifs" / "predictor_propagation_0000.gif"

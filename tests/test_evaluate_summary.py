@@ -117,7 +117,16 @@ def test_summarize_success_rate_standard_error_and_means():
     assert s["final_distance"] == pytest.approx(0.04)
     assert s["final_distance_se"] == pytest.approx(0.040 / 2, rel=0.2)
     assert s["planning_seconds_per_replan"] == pytest.approx(1.0)
+    assert math.isnan(s["planning_cpu_seconds_per_replan"])  # results that do not record it (before session 48)
+    results[0]["planning_cpu_seconds"], results[1]["planning_cpu_seconds"] = 4.0, 12.0
+    s = summarize(results)
+    assert s["planning_cpu_seconds_per_replan"] == pytest.approx(0.8) and s["planning_seconds_per_replan"] == pytest.approx(1.0)
+    del results[1]["planning_cpu_seconds"]  # a row resumed across the change: over the tasks that record it
+    assert summarize(results)["planning_cpu_seconds_per_replan"] == pytest.approx(0.4)
+    results[1]["planning_cpu_seconds"] = 12.0
     table = markdown_table("push", {"registration": s, "empty": summarize([])}, expected=4)
+    assert "| plan s / replan | plan CPU s / replan | tracker error (px) |" in table
+    assert "| 1.00 | 0.80 | – |" in table
     assert "| registration | 4 | 75.0 ± 21.7 | – | 4.0 ± 2.0 |" in table
     assert "| empty | 0 |" in table
     for r, px in zip(results, (True, False, False, True)):

@@ -113,6 +113,32 @@ def test_oracle_closed_loop_pushes_the_block_toward_the_goal_with_warm_start():
     assert std[-1, 0] == pytest.approx(0.03) and std[0, 0] == pytest.approx(0.015)
 
 
+class WaitingCEM(CEM):
+    """The real CEM after ``wait`` seconds of sleep: time spent off the CPU, as when the process
+    waits for a core or is stopped."""
+
+    def __init__(self, wait: float, **kwargs):
+        super().__init__(**kwargs)
+        self.wait = wait
+
+    def optimize(self, *args, **kwargs):
+        import time
+
+        time.sleep(self.wait)
+        return super().optimize(*args, **kwargs)
+
+
+def test_planning_cpu_seconds_leave_out_time_off_the_cpu_that_the_wall_time_counts():
+    env, ts, designated, goal_pixels, _ = push_setup()
+    predictor = VideoPredictor(tiny_sna(), chunk_size=4)
+    optimizer = WaitingCEM(0.5, num_samples=4, num_iterations=1, num_elites=2, action_repeat=1, initial_std=0.02)
+    mpc = VisualMPC(predictor, PixelDistanceCost(), optimizer, PredictorTracker(predictor), action_dim=2, horizon=2)
+    mpc.reset(observe(env, ts), designated, goal_pixels, seed=0)
+    _, info = mpc.act(observe(env, ts))
+    assert info.replanned and info.planning_seconds >= 0.5
+    assert 0 < info.planning_cpu_seconds < info.planning_seconds - 0.4, (info.planning_seconds, info.planning_cpu_seconds)
+
+
 def tiny_sna(action_dim: int = 2) -> SNAPredictor:
     torch.manual_seed(0)
     return SNAPredictor(action_dim=action_dim, ngf=4, num_transformed_images=1, lstm_kernel_size=3).eval()
@@ -141,6 +167,7 @@ def test_video_predictor_controller_two_steps_with_predictor_propagation_and_rep
     assert sampler.calls == [(4, 3)]  # cold first replan only; the replan at step 2 was warm-started
     assert len(infos[0].max_pixel_motion) == 1 and infos[0].max_pixel_motion[0] >= 0 and infos[1].max_pixel_motion == []
     assert infos[1].planning_seconds == 0.0 and torch.equal(infos[1].plan, infos[0].plan)
+    assert infos[0].planning_cpu_seconds > 0 and infos[1].planning_cpu_seconds == 0.0
     pred = infos[0].predicted
     assert pred.images.shape == (1, 3, 2, 3, 48, 64) and pred.pixel_distributions.shape == (1, 3, 2, 1, 48, 64)
     # the tracked distribution after two executed steps is still a distribution

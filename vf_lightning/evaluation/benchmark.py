@@ -569,6 +569,11 @@ def summarize(results: Sequence[dict[str, Any]], outcome_tolerance: float = 0.01
     seconds = sum(float(r.get("planning_seconds", 0.0)) for r in results)
     out["num_replans"] = replans
     out["planning_seconds_per_replan"] = seconds / replans if replans else float("nan")
+    # the same in CPU time, over the tasks that record it (results from before session 48 do not)
+    timed = [r for r in results if "planning_cpu_seconds" in r]
+    timed_replans = sum(int(r.get("num_replans", 0)) for r in timed)
+    out["planning_cpu_seconds_per_replan"] = (
+        sum(float(r["planning_cpu_seconds"]) for r in timed) / timed_replans if timed_replans else float("nan"))
     # planning diagnostics: median over the tasks that have them (NaN for rows that do not plan)
     for key in ("cost_spread_relative", "predicted_pixel_motion", "tracker_error"):
         values = [float(r[key]) for r in results if math.isfinite(float(r.get(key, float("nan"))))]
@@ -598,7 +603,7 @@ def _fmt(m: float, se: float, scale: float = 1.0, digits: int = 1) -> str:
 
 RESULTS_COLUMNS = (
     "row", "tasks", "success %", "success % (px)", "final dist (cm)", "improvement (cm)", "final dist (px@64)",
-    "plan s / replan", "tracker error (px)",
+    "plan s / replan", "plan CPU s / replan", "tracker error (px)",
 )
 
 
@@ -616,7 +621,9 @@ def results_cells(summary: dict[str, dict[str, Any]], expected: int | None = Non
             _fmt(s.get("success_rate_pixels", float("nan")), s.get("success_rate_pixels_se", float("nan")), 100),
             _fmt(s["final_distance"], s["final_distance_se"], 100), _fmt(s["improvement"], s["improvement_se"], 100),
             _fmt(s["final_pixel_distance"], s["final_pixel_distance_se"]),
-            _fmt(s["planning_seconds_per_replan"], float("nan"), 1, 2), _fmt(s.get("tracker_error", float("nan")), float("nan"), 1, 2),
+            _fmt(s["planning_seconds_per_replan"], float("nan"), 1, 2),
+            _fmt(s.get("planning_cpu_seconds_per_replan", float("nan")), float("nan"), 1, 2),
+            _fmt(s.get("tracker_error", float("nan")), float("nan"), 1, 2),
         ])
     return out
 
@@ -959,7 +966,7 @@ class _RowRunner:
         executed = _record_actions(env)
         start = time.perf_counter()
         record: dict[str, Any] = {"real": [], "predicted": [], "distributions": []}
-        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": [], "held_steps": 0}
+        planning_seconds, replans, diag = 0.0, 0, {"spreads": [], "motions": [], "trace": [], "held_steps": 0, "cpu_seconds": 0.0}
         if row.mode == "random":
             run_random_actions(env, timestep, self.sampler, cfg.suite.max_steps, seed)
         elif row.mode == "scripted":
@@ -989,6 +996,7 @@ class _RowRunner:
             "num_replans": replans,
             "held_steps": diag["held_steps"],
             "planning_seconds": planning_seconds,
+            "planning_cpu_seconds": diag["cpu_seconds"],
             **_cost_spread_summary(diag["spreads"]),
             **_motion_summary(diag["motions"]),
             **_tracker_summary(diag["trace"]),
@@ -1042,7 +1050,7 @@ class _RowRunner:
             seed=seed + planner.seed_offset,
             goal_examples=goal_examples_of(task, goal_images),
         )
-        planning_seconds, replans, held = 0.0, 0, 0
+        planning_seconds, cpu_seconds, replans, held = 0.0, 0.0, 0, 0
         spreads: list[tuple[float, float]] = []  # (best, median) cost of each replan's first iteration
         motions: list[float] = []  # largest predicted designated-pixel motion of each first iteration (px)
         trace: list[dict[str, float]] = []  # one entry per replan (see _trace_entry)
@@ -1057,6 +1065,7 @@ class _RowRunner:
             held += int(info.held)
             if info.replanned:
                 planning_seconds += info.planning_seconds
+                cpu_seconds += info.planning_cpu_seconds
                 replans += 1
                 if info.max_pixel_motion:
                     motions.append(float(info.max_pixel_motion[0]))
@@ -1078,7 +1087,8 @@ class _RowRunner:
                 offset += 1
         if sim_env is not None:
             sim_env.close()
-        return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held}
+        return planning_seconds, replans, {"spreads": spreads, "motions": motions, "trace": trace, "held_steps": held,
+                                           "cpu_seconds": cpu_seconds}
 
 
 def _checkpoint_paths(checkpoint: str | os.PathLike | Sequence[str]) -> list[str]:
@@ -1553,7 +1563,7 @@ def _records_gif(cfg: BenchmarkConfig, row: RowConfig, index: int) -> bool:
 #: a task result's scalars sent to the loggers (``<row>/<key>`` at step = task index), where present and finite
 LOGGED_TASK_KEYS = (
     "success", "final_distance", "improvement", "success_pixels", "final_pixel_distance", "num_replans",
-    "planning_seconds", "cost_spread", "cost_spread_relative", "predicted_pixel_motion", "predicted_pixel_motion_max",
+    "planning_seconds", "planning_cpu_seconds", "cost_spread", "cost_spread_relative", "predicted_pixel_motion", "predicted_pixel_motion_max",
     "tracker_error", "tracker_error_max",
 )
 
@@ -1654,6 +1664,7 @@ def run_benchmark(
                 f"[evaluate] {row.name} task {i}: success={result['success']} final={result['final_distance']:.3f} m "
                 f"improvement={result['improvement']:+.3f} m replans={result['num_replans']} "
                 f"plan={result['planning_seconds'] / max(result['num_replans'], 1):.2f} s/replan "
+                f"(CPU {result.get('planning_cpu_seconds', float('nan')) / max(result['num_replans'], 1):.2f} s) "
                 f"cost spread={result.get('cost_spread_relative', float('nan')):.3g} "
                 f"predicted pixel motion={result.get('predicted_pixel_motion', float('nan')):.2f} px",
                 flush=True,

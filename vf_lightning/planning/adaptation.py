@@ -183,13 +183,14 @@ class AdaptivePredictor(Predictor):
         """Take :attr:`steps` gradient steps on the episode.
 
         Returns the losses of the first step (``loss``, ``recon``, ``track_px``: the model as
-        it was) and of the last (``*_last``, before its update) and ``seconds``; ``{}`` (and
+        it was) and of the last (``*_last``, before its update), ``seconds`` (wall) and ``cpu_seconds``
+        (this process's CPU time, as :attr:`~vf_lightning.planning.mpc.PlanInfo.planning_cpu_seconds`); ``{}`` (and
         nothing done) before ``context_frames + 1`` frames exist or with 0 steps.
         """
         if self.steps == 0 or len(history) < self.context_frames + 1:
             self.last = {}
             return {}
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         if self._optimizer is None:
             self._optimizer = torch.optim.Adam(self.network.parameters(), lr=self.lr)
         first: dict[str, float] = {}
@@ -205,7 +206,8 @@ class AdaptivePredictor(Predictor):
                     torch.nn.utils.clip_grad_norm_(self.network.parameters(), self.max_grad_norm)
                 self._optimizer.step()
         self._optimizer.zero_grad(set_to_none=True)
-        result = {**first, **{f"{k}_last": v for k, v in parts.items()}, "seconds": time.perf_counter() - start}
+        result = {**first, **{f"{k}_last": v for k, v in parts.items()}, "seconds": time.perf_counter() - start,
+                  "cpu_seconds": time.process_time() - cpu_start}
         self.last = result
         return result
 

@@ -41,6 +41,10 @@ class PlanInfo:
     Attributes:
         replanned: whether the optimizer ran at this step.
         planning_seconds: wall time of the optimization (0 if not replanned).
+        planning_cpu_seconds: CPU time of this process (all its threads) over the same span. Unlike
+            the wall time it does not grow while the process waits for a core or is stopped, so
+            timings taken beside other work stay comparable; with T busy threads it is up to T
+            times the wall time.
         best_cost: cost of the plan being executed.
         plan: ``[H, A]`` the plan being executed.
         estimate: where the designated pixels were taken to be (``None`` without them).
@@ -53,7 +57,8 @@ class PlanInfo:
             designated pixel within ``hold_within_px`` of its goal (see :class:`VisualMPC`).
         adaptation: what the predictor's online adaptation did before this replan (losses at
             its first and last step, seconds; :meth:`~vf_lightning.planning.adaptation.AdaptivePredictor.adapt`),
-            empty if it did not adapt. Its seconds are part of ``planning_seconds``.
+            empty if it did not adapt. Its seconds are part of ``planning_seconds`` (and its
+            ``cpu_seconds`` of ``planning_cpu_seconds``).
     """
 
     replanned: bool
@@ -66,6 +71,7 @@ class PlanInfo:
     max_pixel_motion: list[float] = field(default_factory=list)
     held: bool = False
     adaptation: dict[str, float] = field(default_factory=dict)
+    planning_cpu_seconds: float = 0.0
 
 
 def estimate_points(estimate: TrackEstimate, num_pixels: int) -> torch.Tensor:
@@ -313,12 +319,13 @@ class VisualMPC:
         if replan and self._at_goal():
             return self._hold(context)
         self.holding = False
-        seconds = 0.0
+        seconds = cpu_seconds = 0.0
         diagnostics: dict[str, list[float]] = {}
         adaptation: dict[str, float] = {}
         if replan and hasattr(self.predictor, "adapt"):  # learn from the episode so far, then plan
             adaptation = self.predictor.adapt(self._history())
             seconds += adaptation.get("seconds", 0.0)
+            cpu_seconds += adaptation.get("cpu_seconds", 0.0)
         if replan:
             initial_mean = initial_std = None
             if self.warm_start and self.result is not None and hasattr(self.optimizer, "warm_start"):
@@ -328,7 +335,7 @@ class VisualMPC:
             if self.action_filter is not None:
                 fn = _filtered(fn, self.action_filter, state)
             kwargs = {"state": state} if "state" in inspect.signature(self.optimizer.optimize).parameters else {}
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             self.result = self.optimizer.optimize(
                 fn,
                 self.horizon,
@@ -340,6 +347,7 @@ class VisualMPC:
                 **kwargs,
             )
             seconds += time.perf_counter() - start
+            cpu_seconds += time.process_time() - cpu_start
             self.steps_since_plan = 0
             self.plan = self.result.best_actions
             if self.action_filter is not None:  # execute what the model was shown
@@ -355,6 +363,7 @@ class VisualMPC:
         info = PlanInfo(
             replanned=replan,
             planning_seconds=seconds,
+            planning_cpu_seconds=cpu_seconds,
             best_cost=float(self.result.best_cost),
             plan=plan.clone(),
             estimate=self.estimate,
