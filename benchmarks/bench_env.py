@@ -13,7 +13,7 @@ Prints:
 
 Usage::
 
-    python benchmarks/bench_env.py [--steps 500] [--trials 20] [--tasks 0]
+    python benchmarks/bench_env.py [--steps 100] [--trials 20] [--tasks 0]
 """
 
 from __future__ import annotations

@@ -12,8 +12,9 @@ tasks. The table gives, per training and pooled over the trainings (the task as 
 - registration - ground-truth registration, paired (target >= -15 points);
 - registration - random, paired, with its sign-test p ("far above random": p < 0.05 here).
 
-The trainings archived so far (planner stream 2), with seed 3's rows from
-``benchmarks/seed_rows.sh --seed 3 --archive benchmarks/results/rows_push_seed3.json``:
+The trainings of planner stream 2. The first three are archived; the fourth (seed 3) is
+archived by ``benchmarks/seed_rows.sh --seed 3 --archive benchmarks/results/rows_push_seed3.json``
+once its rows finish (leave its ``--training`` out until then):
 
     python benchmarks/issue7_targets.py \
         --training retrain=R:ground_truth_seed2,R:registration_seed2,R:propagation_seed2 \

@@ -17,7 +17,7 @@
 # Checkpoints (best val/acc_after, i.e. after the 1-step adaptation used in training, and
 # last) go to outputs/caml/checkpoints/; ClassifierCost loads them with
 # `checkpoint: <path>` (set its num_steps: 1 to adapt as in training). TensorBoard logs:
-# lightning_logs/caml/.
+# outputs/caml/tensorboard/ (before session 48: lightning_logs/caml/).
 seed_everything: 0
 model:
   class_path: vf_lightning.models.caml_module.CAMLModule
@@ -28,7 +28,7 @@ model:
     fc_widths: [64]               # + the logit layer = 2 FC layers
     temperature: 0.1              # initial spatial-softmax temperature (1.0 stalls at chance)
     zero_init_output: true        # linear head only: zero logit layer, the inner step is a learned similarity
-    head: distance                # logit = b - s * mean (h - c)^2; the inner step pulls c to the examples (paper: linear)
+    head: distance                # logit = b - (s/2) * sum (h - c)^2; the inner step pulls c to the examples (paper: linear)
     inner_lr: 1.0                 # orig ~1.0
     train_inner_steps: 1          # orig: 1 step in meta-training
     test_inner_steps: 10          # orig: up to 10 at test time (logged in validation)
@@ -66,15 +66,16 @@ trainer:
   check_val_every_n_epoch: 10
   log_every_n_steps: 10
   enable_progress_bar: false
+  default_root_dir: outputs/caml  # the run's one folder: the logger and the checkpoints below follow it
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: lightning_logs
-      name: caml
+      save_dir: ${trainer.default_root_dir}
+      name: tensorboard
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        dirpath: outputs/caml/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         monitor: val/acc_after
         mode: max
         save_last: true

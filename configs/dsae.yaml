@@ -45,15 +45,16 @@ trainer:
   check_val_every_n_epoch: 2
   log_every_n_steps: 10
   enable_progress_bar: false
+  default_root_dir: outputs/dsae  # the run's one folder: the logger and the checkpoints below follow it
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: lightning_logs
-      name: dsae
+      save_dir: ${trainer.default_root_dir}
+      name: tensorboard
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        dirpath: outputs/dsae/checkpoints
+        dirpath: ${trainer.default_root_dir}/checkpoints
         monitor: val/reconstruction
         mode: min
         save_last: true

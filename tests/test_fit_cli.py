@@ -271,6 +271,8 @@ def test_one_run_folder_moves_the_logger_and_every_checkpoint(tmp_path):
     for path in sorted((REPO / "configs").glob("*.yaml")):
         trainer = (yaml.safe_load(path.read_text()) or {}).get("trainer") or {}
         folder = trainer.get("default_root_dir")
+        writes = "logger" in trainer or any((cb.get("init_args") or {}).get("dirpath") for cb in trainer.get("callbacks") or [])
+        assert folder is not None or not writes, f"{path} names a logger or checkpoint folder but no trainer.default_root_dir"
         if folder is None:
             continue
         assert "logger" not in trainer or trainer["logger"]["init_args"]["save_dir"] == "${trainer.default_root_dir}", path
@@ -315,6 +317,11 @@ def test_relative_benchmarks_read_the_checkpoints_the_caml_and_dsae_configs_writ
 
     caml, dsae = print_config(["configs/caml.yaml"]), print_config(["configs/dsae.yaml"])
     assert caml["data"] == dsae["data"]
+    assert last_checkpoint(caml) == "outputs/caml/checkpoints/last.ckpt" and last_checkpoint(dsae) == "outputs/dsae/checkpoints/last.ckpt"
+    root = "/tmp/elsewhere"  # one override moves the logs and the checkpoints of both
+    for config in ("configs/caml.yaml", "configs/dsae.yaml"):
+        moved = print_config([config], extra=("--trainer.default_root_dir", root))["trainer"]
+        assert moved["logger"]["init_args"]["save_dir"] == root and last_checkpoint({"trainer": moved}) == f"{root}/checkpoints/last.ckpt"
     assert caml["model"]["init_args"]["head"] == "distance" and caml["model"]["init_args"]["inner_parameters"] == "fc"
     for name in ("relative.yaml", "relative_cpu.yaml"):
         cfg = yaml.safe_load((REPO / "configs/benchmark" / name).read_text())

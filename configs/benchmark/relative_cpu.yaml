@@ -1,8 +1,8 @@
 # Relative arrangements (paper §VII-C, "push A to the <direction> of B", any absolute position
 # counts) sized for a 2-core CPU: the suite of relative.yaml with push_cpu.yaml's planner
-# (max_steps 45, replan every 3 steps, iCEM with M = 50 decaying to 12) and the push planning
-# predictor, which was trained on two-object play data (configs/collect/push.yaml) and plans
-# here with the front camera only. Every row gets the same goal specification: the task's five
+# (max_steps 45, replan every 3 steps, iCEM with M = 50 decaying to 12) and the planning DNA
+# (before push_cpu.yaml's fine-tune), which was trained on two-object play data
+# (configs/collect/push.yaml) and plans here with the front camera only. Every row gets the same goal specification: the task's five
 # rendered examples of success (TaskSpec.goal_examples: the task's own pair in the task's
 # direction at random absolute positions, yaws and arm poses), as in the paper.
 #   python -m vf_lightning evaluate --config configs/benchmark/relative_cpu.yaml --tasks 0:24 --jobs 2
