@@ -318,7 +318,7 @@ def test_bad_images_are_named():
         CAML(GoalClassifier(), inner_lr=-1)
 
 
-def test_bad_cost_inputs_are_named(trained: CAML):
+def test_bad_cost_inputs_are_named(trained: CAML, tmp_path):
     with pytest.raises(ValueError, match="exactly one of checkpoint"):
         ClassifierCost()
     with pytest.raises(ValueError, match="'probability'"):
@@ -337,8 +337,20 @@ def test_bad_cost_inputs_are_named(trained: CAML):
         cost(_rollout_from_finals(torch.rand(2, 3, 16, 16)), Goal(goal_examples=torch.rand(5, 2, 3, 12, 12)))
     with pytest.raises(ValueError, match=r"got shape \(5, 12, 12\)"):
         load_support_images(torch.rand(5, 12, 12))
-    u8 = torch.randint(0, 255, (5, 12, 12, 3), dtype=torch.uint8)
-    assert load_support_images(u8).shape == (5, 3, 12, 12)
+    u8 = torch.randint(0, 256, (5, 12, 16, 3), dtype=torch.uint8)  # [K, H, W, C] as rendered, not square
+    expected = u8.permute(0, 3, 1, 2).float() / 255.0
+    assert torch.equal(load_support_images(u8), expected) and load_support_images(u8).shape == (5, 3, 12, 16)
+    import numpy as np
+
+    np.save(tmp_path / "support.npy", u8.numpy())
+    torch.save(expected, tmp_path / "support.pt")
+    assert torch.equal(load_support_images(tmp_path / "support.npy"), expected)
+    assert torch.equal(load_support_images(str(tmp_path / "support.pt")), expected)
+    with pytest.raises(FileNotFoundError, match="support_images file '.*nowhere.npy' does not exist"):
+        load_support_images(tmp_path / "nowhere.npy")
+    (tmp_path / "support.png").write_bytes(b"")
+    with pytest.raises(ValueError, match="must end in .npy or .pt"):
+        load_support_images(tmp_path / "support.png")
 
 
 def test_costs_build_through_the_registry(trained: CAML):

@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 import torch
 
-# ~1-2.5 min on the shared 2-core CPU (process start-up, rendering, 2 meta-steps, validation)
-pytestmark = [pytest.mark.render, pytest.mark.slow]
+# ~25 s on the 2-core CPU (process start-up, rendering, 2 meta-steps, validation; session 48),
+# so it runs in the default suite: the only end-to-end CAML fit
+pytestmark = [pytest.mark.render]
 
 CONFIG = """
 seed_everything: 0

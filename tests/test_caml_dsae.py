@@ -78,7 +78,16 @@ def test_latent_cost_checks_the_goal_examples_shape_and_view():
         LatentDistanceCost(model=dsae)(rollout, Goal(goal_examples=torch.rand(2, 3, 8, 8)))
     with pytest.raises(ValueError, match=r"view=1 is out of range for goal.goal_examples with V=1"):
         LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 1, 3, 8, 8)))
-    assert LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=torch.rand(2, 2, 3, 8, 8))).shape == (1,)
+    # view 1 of the candidates and of the examples, not view 0
+    torch.manual_seed(0)
+    rollout = Rollout(actions=torch.zeros(2, 1, 2), images=torch.rand(2, 1, 2, 3, 8, 8))
+    examples = torch.rand(3, 2, 3, 8, 8)
+    one = LatentDistanceCost(model=dsae, view=1)(rollout, Goal(goal_examples=examples))
+    zero = LatentDistanceCost(model=dsae, view=0)(rollout, Goal(goal_examples=examples))
+    with torch.no_grad():
+        expected = torch.cdist(dsae.feature_points(rollout.images[:, -1, 1]), dsae.feature_points(examples[:, 1])).min(1).values
+    torch.testing.assert_close(one, expected)
+    assert not torch.allclose(one, zero)
 
 
 def test_dsae_module_checkpoint_round_trip(tmp_path):
@@ -98,6 +107,15 @@ def test_dsae_module_checkpoint_round_trip(tmp_path):
     assert loaded.dsae.reconstruction_size == (8, 8) and loaded.learning_rate == 1e-2
     for key, value in module.state_dict().items():
         assert torch.equal(loaded.state_dict()[key], value), key
+    # the latent cost built from the checkpoint file scores as the trained autoencoder does
+    images = torch.rand(3, 1, 1, 3, 16, 16, generator=torch.Generator().manual_seed(3))
+    support = _dots(4, seed=5)
+    rollout = Rollout(actions=torch.zeros(3, 1, 2), images=images)
+    from_file = LatentDistanceCost(checkpoint=str(path), support_images=support)(rollout, Goal())
+    torch.testing.assert_close(from_file, LatentDistanceCost(model=module.dsae, support_images=support)(rollout, Goal()))
+    assert from_file.shape == (3,) and (from_file > 0).all()
+    with pytest.raises(FileNotFoundError, match="DSAE checkpoint '.*missing.ckpt' does not exist"):
+        LatentDistanceCost(checkpoint=str(tmp_path / "missing.ckpt"))
     images = _dots(3, seed=5)
     with torch.no_grad():
         for a, b in zip(module.dsae.eval()(images), loaded.dsae.eval()(images)):

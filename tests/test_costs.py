@@ -216,7 +216,8 @@ def test_image_mse_to_the_nearest_example_is_minimal_at_any_example():
 
 
 def test_costs_load_through_the_registry():
-    assert isinstance(registry.build("costs", {"name": "pixel_distance", "final_step_weight": 5.0}), PixelDistanceCost)
+    pixel = registry.build("costs", {"name": "pixel_distance", "final_step_weight": 5.0})
+    assert isinstance(pixel, PixelDistanceCost) and pixel.final_step_weight == 5.0
     assert isinstance(registry.build("costs", "registration"), RegistrationCost)
     assert isinstance(registry.build("costs", {"class_path": "vf_lightning.planning.costs.ImageMSECost"}), ImageMSECost)
 

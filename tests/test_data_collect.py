@@ -98,8 +98,7 @@ def test_a_second_collection_of_the_same_shards_fails_and_leaves_the_first_alone
     store.verify_dataset(out)
 
 
-@pytest.mark.slow
-def test_two_workers_write_the_same_data_as_one(tmp_path):
+def test_two_workers_write_the_same_data_as_one(tmp_path):  # ~5 s: in the default suite since session 48
     """Seeds depend on the trajectory index, not on the worker: 1 and 2 workers agree."""
     results = {}
     for workers in (1, 2):

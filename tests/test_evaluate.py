@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -313,7 +314,8 @@ def test_goal_examples_are_the_tasks_own_or_its_goal_image():
     assert goal_examples_of(push, None) is None
 
 
-def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_checkpoint):
+def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_checkpoint, monkeypatch):
+    built = recording_trackers(monkeypatch)
     out = tmp_path / "out"
     config = write_config(tmp_path / "rel.yaml", out, [{"name": "pixel_error", "cost": {"name": "image_mse"}}], tiny_checkpoint)
     cfg = yaml.safe_load(config.read_text())
@@ -324,6 +326,8 @@ def test_goal_image_row_on_a_relative_task_needs_no_tracker(tmp_path, tiny_check
     task = json.loads((out / "tasks" / "pixel_error" / "0000.json").read_text())
     assert task["family"] == "relative" and task["num_replans"] == 2
     assert "stationary_pixel_improvement" in task  # object 1 is the anchor that must stay
+    assert built == []  # image_mse reads no designated pixels: no tracker was built or updated
+    assert math.isnan(task["tracker_error"]) and all(math.isnan(e["tracker_error"]) for e in task["trace"][1:])
 
 
 def test_the_multitask_suite_plans_push_lift_and_cloth_with_one_two_view_grasp_model(tmp_path):

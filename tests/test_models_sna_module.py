@@ -208,6 +208,11 @@ def test_video_callback_with_every_logger(tmp_path, kind):
 
         events = EventAccumulator(str(logger.log_dir), size_guidance={"images": 0}).Reload()
         assert any(tag.startswith("val/predictions") for tag in events.Tags()["images"])
+    if kind == "wandb":  # the GIF reached the run's media, not only the local file
+        import wandb
+
+        wandb.finish()
+        assert list(tmp_path.rglob("media/videos/val/predictions_*.gif")), sorted(str(p) for p in tmp_path.rglob("*.gif"))
 
 
 def test_video_callback_logs_every_nth_validation_and_the_final_model_and_keeps_its_count(tmp_path):

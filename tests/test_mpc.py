@@ -378,6 +378,7 @@ def test_bf16_rollouts_match_fp32():
     fp32 = VideoPredictor(net).rollout(ctx, actions, pd)
     bf16 = VideoPredictor(net, precision="bf16").rollout(ctx, actions, pd)
     assert bf16.images.dtype == torch.float32
+    assert (fp32.images - bf16.images).abs().max() > 0  # bf16 ran: its rounding leaves a difference
     assert (fp32.images - bf16.images).abs().max() < 0.05
     assert (fp32.pixel_distributions - bf16.pixel_distributions).abs().max() < 1e-3
     with pytest.raises(ValueError, match="precision must be '32', 'bf16' or 'auto'; got 'fp8'"):

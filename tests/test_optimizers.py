@@ -223,6 +223,8 @@ def test_reproducible_under_a_seed():
     r1 = CEM(num_samples=30, num_elites=5).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(3))
     r2 = CEM(num_samples=30, num_elites=5).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(3))
     assert torch.equal(r1.best_actions, r2.best_actions)
+    r3 = CEM(num_samples=30, num_elites=5).optimize(quadratic(target), 4, 2, generator=torch.Generator().manual_seed(4))
+    assert not torch.equal(r1.best_actions, r3.best_actions)  # the samples come from the generator given
 
 
 def test_objective_with_wrong_shape_and_nan_costs():
@@ -381,9 +383,11 @@ def test_first_iteration_with_the_collection_gaussian_sampler():
 
 
 def test_registry_builds_each_optimizer_by_name():
-    assert isinstance(registry.build("optimizers", {"name": "cem", "num_samples": 50, "num_elites": 5}), CEM)
-    assert isinstance(registry.build("optimizers", {"name": "icem", "noise_beta": 3.0}), ICEM)
-    assert isinstance(registry.build("optimizers", {"name": "mppi", "temperature": 2.0}), MPPI)
+    cem = registry.build("optimizers", {"name": "cem", "num_samples": 50, "num_elites": 5})
+    icem = registry.build("optimizers", {"name": "icem", "noise_beta": 3.0})
+    mppi = registry.build("optimizers", {"name": "mppi", "temperature": 2.0})
+    assert isinstance(cem, CEM) and isinstance(icem, ICEM) and isinstance(mppi, MPPI)
+    assert (cem.num_samples, cem.num_elites, icem.noise_beta, mppi.temperature) == (50, 5, 3.0, 2.0)
 
 
 @pytest.mark.parametrize("name", ["cem", "icem"])

@@ -13,10 +13,20 @@ from vf_lightning.models.sna import SNAPredictor
 from vf_lightning.planning.predictor import VideoPredictor
 
 
-def test_native_bf16_asks_onednn_on_cpu():
-    expected = torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported()
-    assert prec.native_bf16("cpu") is bool(expected)
+@pytest.mark.parametrize("available, supported", [(True, True), (True, False), (False, True)])
+def test_native_bf16_asks_onednn_on_cpu(monkeypatch, available, supported):
+    monkeypatch.setattr(torch.backends.mkldnn, "is_available", lambda: available)
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: supported)
+    assert prec.native_bf16("cpu") is (available and supported)
     assert prec.native_bf16("meta") is False
+
+
+@pytest.mark.parametrize("available, supported", [(True, True), (True, False), (False, True)])
+def test_native_bf16_asks_cuda_on_a_gpu(monkeypatch, available, supported):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: available)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: supported)
+    assert prec.native_bf16("cuda") is (available and supported)
+    assert prec.native_bf16("cuda:0") is (available and supported)
 
 
 @pytest.mark.parametrize("native, expected", [(True, "bf16"), (False, "32")])

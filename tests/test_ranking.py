@@ -118,6 +118,7 @@ def test_the_simulator_ranks_exactly_like_itself_and_a_static_model_at_chance():
     assert [r["step"] for r in exact] == [0, 8, 16]
     with_contact = [r for r in exact if 0 < r["contact_fraction"] < 1]
     assert with_contact, "no probe had samples both reaching and missing the block"
+    assert any(np.isfinite(r["elite_quality"]) for r in with_contact)  # NaN is allowed per probe, not everywhere
     for r in with_contact:
         assert r["spearman"] == pytest.approx(1.0)
         assert r["elite_quality"] == pytest.approx(1.0) or np.isnan(r["elite_quality"])

@@ -67,6 +67,7 @@ def test_generator_makes_planning_samples_reproducible():
     x1 = s.sample(10, 6, state, torch.Generator().manual_seed(3))
     x2 = s.sample(10, 6, state, torch.Generator().manual_seed(3))
     assert torch.equal(x1, x2)
+    assert not torch.equal(x1, s.sample(10, 6, state, torch.Generator().manual_seed(4)))  # from the generator given
 
 
 @pytest.mark.parametrize(

@@ -49,5 +49,11 @@ def test_task_geometry_counts_outcomes_by_start_side(tmp_path):
     counted = [line.split("|")[3:8] for line in lines]  # tasks, success, untouched, wrong_way, short
     assert sum(int(c[0]) for c in counted) == 2
     assert sum(int(c[1]) for c in counted) == 1 and sum(int(c[3]) for c in counted) == 1
+    # each task is counted on the side its start geometry puts it: line 0 goal side, line 1 behind
+    for line, goal_side in zip(lines, (True, False)):
+        tasks, success, _untouched, wrong_way, _short = (int(c) for c in line.split("|")[3:8])
+        mine = [r for r in records[:2] if (r["goal_side_cosine"] > 0) == goal_side]
+        assert (tasks, success, wrong_way) == (
+            len(mine), sum(r["registration"] == "success" for r in mine), sum(r["registration"] == "wrong_way" for r in mine)), line
     missing = run_python([*cmd[:-6], "--rows", "nope"], cwd=REPO, timeout=300)
     assert missing.returncode == 2 and "'nope'" in missing.stderr and "Traceback" not in missing.stderr
