@@ -88,6 +88,27 @@ def test_fit_writes_checkpoints_metrics_and_video(run_dir):
     assert saved["trainer"]["precision"] == ("bf16-mixed" if native_bf16("cpu") else "32-true")
 
 
+def test_validate_reports_a_checkpoints_held_out_metrics(run_dir):
+    """``validate --config C --ckpt_path CKPT`` (README "Commands"): one validation epoch of the
+    saved weights, the same PSNR as the fit's last validation of them."""
+    last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
+    if not last.is_file():
+        run_fit(run_dir)
+    env = dict(os.environ, WANDB_MODE="disabled", OMP_NUM_THREADS="1", PYTHONPATH=str(REPO))
+    env.setdefault("MUJOCO_GL", "egl")
+    cmd = [sys.executable, "-m", "vf_lightning", "validate", "--config", str(CONFIG), "--ckpt_path", str(last),
+           "--trainer.logger", "false"]
+    proc = subprocess.run(cmd, cwd=run_dir, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    import re
+
+    found = re.search(r"val/psnr\s+([0-9.]+)\s*$", proc.stdout, re.M)  # the "Validate metric" table
+    assert found, proc.stdout[-3000:]
+    metrics = next((run_dir / "outputs" / "csv").glob("version_*/metrics.csv"))
+    fitted = [float(r["val/psnr"]) for r in csv.DictReader(metrics.open()) if r.get("val/psnr")]
+    assert float(found.group(1)) == pytest.approx(fitted[-1], abs=0.01)
+
+
 def test_resume_from_last_ckpt_continues_training(run_dir):
     last = run_dir / "outputs" / "checkpoints" / "last.ckpt"
     if not last.is_file():
