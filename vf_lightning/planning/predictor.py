@@ -293,11 +293,29 @@ class VideoPredictor(Predictor):
                     outs_img.append(out.images.float())
                 if pd is not None:
                     outs_pd.append(out.pixel_distributions.float())
+        extras = {}
+        if maps:  # where each sample commands the fingertip, as the action maps draw it
+            extras["commanded_pixels"] = self._commanded_pixels(context, actions_dev).to(actions.device)
         return Rollout(
             actions=actions,
             images=torch.cat(outs_img) if outs_img else None,
             pixel_distributions=torch.cat(outs_pd) if outs_pd else None,
+            extras=extras,
         )
+
+    def _commanded_pixels(self, context: PlanningContext, actions: torch.Tensor) -> torch.Tensor:
+        """``[M, H, V, 2]``: the commanded fingertip pixel (row, col) after each planned action in
+        every view: the current state plus the running sum of the actions, clipped to the
+        workspace as the network's action maps are
+        (:func:`~vf_lightning.models.action_maps.commanded_positions`), through the calibration."""
+        from vf_lightning.models.action_maps import commanded_positions, project_points
+
+        m = actions.shape[0]
+        now = context.states[-1:].to(actions.device, torch.float32).unsqueeze(0).expand(m, 1, -1)
+        low, high = getattr(self.network, "action_map_bounds", (None, None))
+        _, after = commanded_positions(now, actions, 0, low, high, getattr(self.network, "action_map_z_limits", None))
+        cams = context.camera_matrices.to(actions.device, torch.float32).unsqueeze(0).expand(m, -1, -1, -1)
+        return project_points(after, cams)
 
 
 class EnsemblePredictor(Predictor):
@@ -327,9 +345,17 @@ class EnsemblePredictor(Predictor):
     def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
         """Every member's rollout of the same ``M`` sequences, averaged."""
         outs = [m.rollout(context, actions, pixel_distributions) for m in self.members]
-        extras = sorted({k for o in outs for k in o.extras})
-        if extras:
-            raise ValueError(f"an ensemble averages images and pixel distributions only; its members returned extras {extras}")
+        # extras are kept where every member returns the same (the commanded fingertip pixels of
+        # the same actions); anything else cannot be averaged
+        extras: dict[str, torch.Tensor] = {}
+        for key in sorted({k for o in outs for k in o.extras}):
+            values = [o.extras.get(key) for o in outs]
+            if any(v is None for v in values) or not all(torch.equal(values[0], v) for v in values[1:]):
+                raise ValueError(
+                    f"an ensemble averages images and pixel distributions only; its members returned extras "
+                    f"{key!r} that differ (or that not every member returns)"
+                )
+            extras[key] = values[0]
         if pixel_distributions is not None and any(o.pixel_distributions is None for o in outs):
             missing = [type(m).__name__ for m, o in zip(self.members, outs) if o.pixel_distributions is None]
             raise ValueError(f"ensemble members {missing} returned no pixel distributions")
@@ -338,6 +364,7 @@ class EnsemblePredictor(Predictor):
             actions=actions,
             images=torch.stack(images).mean(0) if all(i is not None for i in images) else None,
             pixel_distributions=None if pixel_distributions is None else torch.stack([o.pixel_distributions for o in outs]).mean(0),
+            extras=extras,
         )
 
 

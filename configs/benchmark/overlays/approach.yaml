@@ -1,0 +1,17 @@
+# Rows whose pixel cost adds a pull of the commanded fingertip toward each block's push point,
+# the side away from its goal (vf_lightning/planning/approach_cost.py): it breaks the ties of
+# the replans in which the learned model predicts no sample to move the block (37-55 % of them,
+# benchmarks/planning_results.md sessions 18 and 35). Not the paper's cost; the same tasks,
+# trackers and planner as push_cpu.yaml's rows of the same tracker, to pair with them:
+#   python -m vf_lightning evaluate --config configs/benchmark/push_cpu.yaml \
+#       --config configs/benchmark/overlays/search_both.yaml --config configs/benchmark/overlays/approach.yaml \
+#       --planner.seed_offset 2 --predictor.checkpoint CKPT --only '[ground_truth_approach]' ...
+#   python benchmarks/compare_rows.py --a OUT:ground_truth_registration --b OUT_APPROACH:ground_truth_approach
+# This file replaces the rows. Result: benchmarks/planning_results.md, session 48.
+rows:
+  - name: ground_truth_approach
+    tracker: ground_truth
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
+  - name: registration_approach
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}

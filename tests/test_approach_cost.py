@@ -1,0 +1,146 @@
+"""The approach cost: a pixel cost plus the commanded fingertip's closest pass to the push point."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from vf_lightning import registry
+from vf_lightning.base import Goal, Rollout
+from vf_lightning.planning.approach_cost import ApproachCost, push_point_distance
+from vf_lightning.planning.costs import PixelDistanceCost, RegistrationCost
+from vf_lightning.planning.pixels import points_to_distributions
+
+
+def test_push_point_sits_behind_the_pixel_on_its_goal_line_and_the_closest_pass_counts():
+    # the pixel at (10, 10), its goal at (10, 20): the push point 4 px behind is (10, 6)
+    designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 20.0]]])
+    path = torch.zeros(2, 3, 1, 2)
+    path[0] = torch.tensor([[[30.0, 30.0]], [[10.0, 6.0]], [[10.0, 30.0]]])  # passes the push point at step 1
+    path[1] = torch.tensor([[[30.0, 30.0]], [[30.0, 30.0]], [[13.0, 10.0]]])  # ends 3 px from the pixel itself
+    d = push_point_distance(path, designated, goal, offset_px=4.0)
+    assert d[0].item() == pytest.approx(0.0)
+    assert d[1].item() == pytest.approx(math.hypot(3.0, 4.0))  # (13, 10) to (10, 6)
+    # a pixel already at its goal: the push point is the pixel
+    at_goal = push_point_distance(path[1:], goal, goal, offset_px=4.0)
+    assert at_goal.item() == pytest.approx(math.hypot(3.0, 10.0))  # (13, 10) to (10, 20)
+
+
+def test_views_and_pixels_are_averaged_and_source_estimates_weighted():
+    path = torch.zeros(1, 1, 2, 2)  # one step, two views, at the origin
+    designated = torch.tensor([[[0.0, 10.0]], [[0.0, 20.0]]])  # [V=2, P=1, 2]
+    goal = torch.tensor([[[0.0, 30.0]], [[0.0, 40.0]]])
+    d = push_point_distance(path, designated, goal, offset_px=0.0)
+    assert d.item() == pytest.approx((10.0 + 20.0) / 2)
+    # the registration tracker's two sources per pixel, weighted 3:1 in view 0 and 1:1 in view 1
+    two = torch.tensor([[[0.0, 8.0], [0.0, 16.0]], [[0.0, 20.0], [0.0, 20.0]]])  # [V, S*P = 2, 2]
+    weights = torch.tensor([[3.0, 1.0], [1.0, 1.0]])
+    d = push_point_distance(path, two, goal, offset_px=0.0, pixel_weights=weights)
+    assert d.item() == pytest.approx((10.0 + 20.0) / 2)  # view 0: 0.75 * 8 + 0.25 * 16 = 10
+    with pytest.raises(ValueError, match=r"designated_pixels must be \[V=2, S\*P, 2\] with P=2"):
+        push_point_distance(path, designated, torch.zeros(2, 2, 2), 4.0)
+    with pytest.raises(ValueError, match=r"commanded_pixels must be \[M, H, V, 2\]"):
+        push_point_distance(torch.zeros(1, 2, 2), designated, goal, 4.0)
+
+
+def _rollout(pixels: torch.Tensor, commanded: torch.Tensor | None) -> Rollout:
+    """A rollout whose designated pixel sits at ``pixels [M, H, 2]`` (one view, one pixel)."""
+    m, h = pixels.shape[:2]
+    pd = points_to_distributions(pixels.reshape(m * h, 1, 2), 24, 32, sigma=1.0).reshape(m, h, 1, 1, 24, 32)
+    extras = {} if commanded is None else {"commanded_pixels": commanded}
+    return Rollout(actions=torch.zeros(m, h, 2), pixel_distributions=pd, extras=extras)
+
+
+def test_it_breaks_the_tie_of_a_flat_base_cost_and_leaves_a_predicted_push_first():
+    goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
+    still = torch.tensor([12.0, 10.0]).expand(3, 4, 2).clone()  # the model moves the pixel in no sample
+    commanded = torch.zeros(3, 4, 1, 2)
+    commanded[0] = torch.tensor([2.0, 2.0])  # far from the block
+    commanded[1] = torch.tensor([12.0, 6.0])  # behind it, on the goal line
+    commanded[2] = torch.tensor([12.0, 14.0])  # on its goal side
+    flat = _rollout(still, commanded)
+    base = PixelDistanceCost()(flat, goal)
+    assert torch.allclose(base, base[0].expand(3))  # a tie
+    cost = ApproachCost(weight=1.0, offset_px=4.0)(flat, goal)
+    assert cost[1] < cost[2] < cost[0]
+    torch.testing.assert_close(cost - base, push_point_distance(commanded, goal.designated_pixels, goal.goal_pixels, 4.0))
+    # a sample the model predicts to push the pixel 4 px toward the goal beats the best approach
+    pushed = still.clone()
+    pushed[0, 1:, 1] = torch.tensor([11.0, 12.0, 14.0])
+    cost = ApproachCost(weight=1.0, offset_px=4.0)(_rollout(pushed, commanded), goal)
+    assert cost.argmin().item() == 0
+    # weight 0: the base cost exactly, extras or not
+    torch.testing.assert_close(ApproachCost(weight=0.0)(_rollout(pushed, None), goal), PixelDistanceCost()(_rollout(pushed, None), goal))
+
+
+def test_bad_settings_and_missing_inputs_are_named():
+    goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
+    rollout = _rollout(torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone(), None)
+    with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\].*action maps.*got extras \[\]"):
+        ApproachCost()(rollout, goal)
+    with pytest.raises(ValueError, match="needs goal.designated_pixels"):
+        ApproachCost()(_rollout(torch.zeros(2, 3, 2), torch.zeros(2, 3, 1, 2)), Goal(goal_pixels=goal.goal_pixels))
+    with pytest.raises(ValueError, match=r"weight must be >= 0; got -1"):
+        ApproachCost(weight=-1)
+    with pytest.raises(ValueError, match=r"offset_px must be >= 0; got -2"):
+        ApproachCost(offset_px=-2)
+    with pytest.raises(ValueError, match="base must be a designated-pixel cost; ImageMSECost scores images only"):
+        ApproachCost(base="image_mse")
+
+
+def test_builds_through_the_registry_around_any_pixel_cost():
+    cost = registry.build("costs", {"name": "approach", "base": {"name": "registration", "final_step_weight": 5.0}, "weight": 0.5})
+    assert isinstance(cost, ApproachCost) and isinstance(cost.base, RegistrationCost)
+    assert (cost.base.final_step_weight, cost.weight, cost.offset_px) == (5.0, 0.5, 4.0)
+    assert isinstance(ApproachCost().base, PixelDistanceCost)
+
+
+def test_the_action_map_predictor_returns_where_each_sample_commands_the_fingertip():
+    """VideoPredictor's ``commanded_pixels``: the current state plus the actions' running sum,
+    clipped to the network's workspace, through the calibration: what its action maps draw."""
+    from vf_lightning.models.action_maps import commanded_pixels
+    from vf_lightning.models.sna import SNAPredictor
+    from vf_lightning.planning.predictor import EnsemblePredictor, PlanningContext, VideoPredictor
+
+    torch.manual_seed(0)
+    net = SNAPredictor(action_dim=2, ngf=4, num_transformed_images=1, lstm_kernel_size=3, action_map_sigma=1.5,
+                       action_map_workspace=[[-0.2, -0.2], [0.2, 0.2]]).eval()
+    cams = torch.tensor([[[100.0, 0.0, 32.0, 0.0], [0.0, 100.0, 24.0, 0.0], [0.0, 0.0, 1.0, 1.0]]])  # [V=1, 3, 4]
+    states = torch.tensor([[0.0, 0.0, 0.05, 0.0, 0.0], [0.18, 0.01, 0.05, 0.0, 0.0]])  # [Tc=2, S]
+    ctx = PlanningContext(images=torch.rand(2, 1, 3, 48, 64), states=states, actions=torch.zeros(1, 2), camera_matrices=cams)
+    actions = torch.tensor([[[0.01, 0.0], [0.01, 0.0], [0.01, 0.0]], [[0.0, -0.01], [0.0, -0.01], [0.0, 0.0]]])
+    out = VideoPredictor(net).rollout(ctx, actions, torch.full((1, 1, 48, 64), 1 / (48 * 64)))
+    got = out.extras["commanded_pixels"]
+    assert got.shape == (2, 3, 1, 2)
+    # what the network's own maps use for the future steps (the after-action pixel)
+    expected = commanded_pixels(states[None].expand(2, -1, -1), torch.cat((torch.zeros(2, 1, 2), actions), 1),
+                                cams[None].expand(2, -1, -1, -1), 1, (-0.2, -0.2), (0.2, 0.2))[:, 1:, :, 1]
+    torch.testing.assert_close(got, expected)
+    # sample 0 runs into the x bound at 0.2 m: the last two steps are the same pixel
+    torch.testing.assert_close(got[0, 1], got[0, 2])
+    assert not torch.allclose(got[0, 0], got[0, 1])
+    # an ensemble keeps the members' common commanded pixels
+    both = EnsemblePredictor([VideoPredictor(net), VideoPredictor(net)]).rollout(ctx, actions, torch.full((1, 1, 48, 64), 1 / (48 * 64)))
+    torch.testing.assert_close(both.extras["commanded_pixels"], got)
+
+
+def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
+    """overlays/approach.yaml: the same suite and planner as push_cpu.yaml (+ search_both), each
+    row the push_cpu row of its tracker with its cost wrapped."""
+    from pathlib import Path
+
+    from vf_lightning.evaluation.benchmark import parse_config
+
+    configs = Path(__file__).resolve().parents[1] / "configs" / "benchmark"
+    stack = ["--config", str(configs / "push_cpu.yaml"), "--config", str(configs / "overlays" / "search_both.yaml")]
+    base, _ = parse_config(stack)
+    cfg, _ = parse_config([*stack, "--config", str(configs / "overlays" / "approach.yaml")])
+    assert cfg.suite == base.suite and cfg.planner == base.planner and cfg.registration == base.registration
+    plain = {r.name: r for r in base.rows}
+    for name, ref in (("ground_truth_approach", "ground_truth_registration"), ("registration_approach", "registration")):
+        (row,) = [r for r in cfg.rows if r.name == name]
+        assert row.tracker == plain[ref].tracker and row.cost["base"] == plain[ref].cost
+        cost = registry.build("costs", row.cost)
+        assert isinstance(cost, ApproachCost) and (cost.weight, cost.offset_px) == (1.0, 4.0)

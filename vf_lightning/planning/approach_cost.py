@@ -1,0 +1,124 @@
+"""A pixel cost plus a pull of the commanded gripper toward the side of the block it must push.
+
+Why (``benchmarks/planning_results.md``, sessions 18 and 35): with a learned predictor, in
+37-55 % of the push suite's replans no sampled action sequence is predicted to move the
+designated pixel, so every sample costs the same and CEM's plan wanders; with the same samples
+the simulator as the model leaves only 8 of 50 tasks untouched. The tie needs no model to break:
+the robot knows where each sample sends its fingertip (its state and the calibrated cameras,
+what the action maps already draw: ``rollout.extras["commanded_pixels"]``), and the tracker says
+where the designated pixel is now. The block moves toward its goal only when pushed from the
+side away from the goal, so a sample that brings the fingertip to that side is the better of
+two samples that the model says leave the block where it is.
+
+``c = base(rollout, goal) + weight * mean_{v,p} min_t || f_t^v - (d_{v,p} - offset_px * u_{v,p}) ||``
+
+with ``f_t^v`` the commanded fingertip pixel after action ``t`` in view ``v``, ``d`` the
+designated pixel now (``goal.designated_pixels``), ``u`` the unit vector from ``d`` to its goal
+pixel: the push point sits ``offset_px`` behind the block on the goal line. The minimum over the
+horizon counts the closest pass; the base cost (``pixel_distance`` or ``registration``) still
+decides among samples the model predicts to push. Not in the paper: an option for predictors
+whose costs are flat, off unless a row names it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import torch
+
+from vf_lightning.base import Cost, Goal, Rollout
+
+__all__ = ["ApproachCost", "push_point_distance"]
+
+
+def push_point_distance(
+    commanded_pixels: torch.Tensor,
+    designated_pixels: torch.Tensor,
+    goal_pixels: torch.Tensor,
+    offset_px: float,
+    pixel_weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``[M]``: each sample's closest pass (px) of the commanded fingertip to the push points.
+
+    Args:
+        commanded_pixels: ``[M, H, V, 2]`` the fingertip pixel (row, col) after each action.
+        designated_pixels: ``[V, Q, 2]`` where each designated pixel is now; ``Q = P``, or
+            ``Q = S * P`` source-major (the registration tracker's estimates from ``S`` sources),
+            averaged per pixel with ``pixel_weights [V, Q]`` (equal weights if ``None``).
+        goal_pixels: ``[V, P, 2]``.
+        offset_px: how far behind the pixel, away from its goal, the push point is.
+
+    Returns the mean over views and pixels of the distance's minimum over the horizon.
+    """
+    if commanded_pixels.dim() != 4 or commanded_pixels.shape[-1] != 2:
+        raise ValueError(f"commanded_pixels must be [M, H, V, 2]; got {tuple(commanded_pixels.shape)}")
+    v = commanded_pixels.shape[2]
+    if goal_pixels.dim() != 3 or goal_pixels.shape[0] != v or goal_pixels.shape[-1] != 2:
+        raise ValueError(f"goal.goal_pixels must be [V={v}, P, 2]; got {tuple(goal_pixels.shape)}")
+    p = goal_pixels.shape[1]
+    if designated_pixels.dim() != 3 or designated_pixels.shape[0] != v or designated_pixels.shape[1] % p:
+        raise ValueError(
+            f"goal.designated_pixels must be [V={v}, S*P, 2] with P={p} goal pixels; got {tuple(designated_pixels.shape)}"
+        )
+    s = designated_pixels.shape[1] // p
+    d = designated_pixels.float().reshape(v, s, p, 2)
+    if pixel_weights is None:
+        w = torch.ones(v, s, p, dtype=d.dtype, device=d.device)
+    else:
+        w = pixel_weights.to(d).reshape(v, s, p)
+    w = w / w.sum(1, keepdim=True).clamp_min(1e-12)  # over the sources of each pixel
+    now = (w.unsqueeze(-1) * d).sum(1)  # [V, P, 2]
+    toward = goal_pixels.to(now) - now
+    norm = toward.norm(dim=-1, keepdim=True)
+    unit = torch.where(norm > 1e-6, toward / norm.clamp_min(1e-6), torch.zeros_like(toward))
+    push = now - float(offset_px) * unit  # [V, P, 2]
+    gap = (commanded_pixels.float()[:, :, :, None, :] - push[None, None]).norm(dim=-1)  # [M, H, V, P]
+    return gap.min(dim=1).values.mean(dim=(1, 2))
+
+
+class ApproachCost(Cost):
+    """``base`` plus ``weight`` times the fingertip's closest pass to each block's push point.
+
+    Args:
+        base: the pixel cost it adds to: a plugin name or spec (``pixel_distance``,
+            ``{name: registration, final_step_weight: 10}``) or a built :class:`Cost`.
+        weight: cost units per pixel of the closest pass; ``0`` is the base cost exactly. The
+            base cost of a 13-step horizon moves by about ``H + final_step_weight - 1`` (22) per
+            pixel of predicted progress, so at ``weight 1`` a predicted push outranks a pass
+            that is 22 px closer.
+        offset_px: the push point's distance behind the designated pixel (px; about the block's
+            half size plus the fingertip's at 48x64).
+    """
+
+    uses_designated_pixels: ClassVar[bool] = True
+
+    def __init__(self, base: Any = "pixel_distance", weight: float = 1.0, offset_px: float = 4.0) -> None:
+        if not weight >= 0:
+            raise ValueError(f"weight must be >= 0; got {weight!r}")
+        if not offset_px >= 0:
+            raise ValueError(f"offset_px must be >= 0; got {offset_px!r}")
+        from vf_lightning import registry
+
+        self.base = registry.build("costs", base)  # a name, a spec or a built Cost
+        if not getattr(self.base, "uses_designated_pixels", True):
+            raise ValueError(f"base must be a designated-pixel cost; {type(self.base).__name__} scores images only")
+        self.weight = float(weight)
+        self.offset_px = float(offset_px)
+
+    def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
+        """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
+        ``rollout.extras["commanded_pixels"]`` (a predictor that draws action maps)."""
+        cost = self.base(rollout, goal)
+        if self.weight == 0:
+            return cost
+        commanded = rollout.extras.get("commanded_pixels")
+        if commanded is None:
+            raise ValueError(
+                "ApproachCost needs rollout.extras['commanded_pixels'] [M, H, V, 2]: a predictor that draws action "
+                "maps (SNAPredictor action_map_sigma > 0, with states and camera matrices); got extras "
+                f"{sorted(rollout.extras)}"
+            )
+        if goal.designated_pixels is None or goal.goal_pixels is None:
+            raise ValueError("ApproachCost needs goal.designated_pixels and goal.goal_pixels [V, P, 2]")
+        term = push_point_distance(commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
+        return cost + self.weight * term.to(cost)
