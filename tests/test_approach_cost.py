@@ -124,6 +124,10 @@ def test_the_action_map_predictor_returns_where_each_sample_commands_the_fingert
     # an ensemble keeps the members' common commanded pixels
     both = EnsemblePredictor([VideoPredictor(net), VideoPredictor(net)]).rollout(ctx, actions, torch.full((1, 1, 48, 64), 1 / (48 * 64)))
     torch.testing.assert_close(both.extras["commanded_pixels"], got)
+    # with a member that draws no maps there is nothing common to keep, and no error
+    plain = SNAPredictor(action_dim=2, ngf=4, num_transformed_images=1, lstm_kernel_size=3).eval()
+    mixed = EnsemblePredictor([VideoPredictor(net), VideoPredictor(plain)]).rollout(ctx, actions, torch.full((1, 1, 48, 64), 1 / (48 * 64)))
+    assert mixed.extras == {} and mixed.pixel_distributions.shape == (2, 3, 1, 1, 48, 64)
 
 
 def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():

@@ -326,7 +326,8 @@ class EnsemblePredictor(Predictor):
     distribution, and its ``images`` the members' mean frames. The expected distance of a
     mixture is the mean of the members' expected distances, so the ``pixel_distance`` and
     ``registration`` costs of an ensemble rollout are the members' costs averaged, as in
-    PETS-style ensemble planning; planning time is the members' times summed.
+    PETS-style ensemble planning; planning time is the members' times summed. Its ``extras``
+    are those every member returns alike (``commanded_pixels``); others are left out.
 
     Args:
         members: two or more predictors with the same ``context_frames``.
@@ -345,17 +346,14 @@ class EnsemblePredictor(Predictor):
     def rollout(self, context: PlanningContext, actions: torch.Tensor, pixel_distributions: torch.Tensor | None) -> Rollout:
         """Every member's rollout of the same ``M`` sequences, averaged."""
         outs = [m.rollout(context, actions, pixel_distributions) for m in self.members]
-        # extras are kept where every member returns the same (the commanded fingertip pixels of
-        # the same actions); anything else cannot be averaged
+        # an extra is kept where every member returns the same (the commanded fingertip pixels of
+        # the same actions); one that differs or that some member lacks cannot be averaged and is
+        # left out, so a cost that needs it says so by name
         extras: dict[str, torch.Tensor] = {}
         for key in sorted({k for o in outs for k in o.extras}):
             values = [o.extras.get(key) for o in outs]
-            if any(v is None for v in values) or not all(torch.equal(values[0], v) for v in values[1:]):
-                raise ValueError(
-                    f"an ensemble averages images and pixel distributions only; its members returned extras "
-                    f"{key!r} that differ (or that not every member returns)"
-                )
-            extras[key] = values[0]
+            if all(v is not None for v in values) and all(torch.equal(values[0], v) for v in values[1:]):
+                extras[key] = values[0]
         if pixel_distributions is not None and any(o.pixel_distributions is None for o in outs):
             missing = [type(m).__name__ for m, o in zip(self.members, outs) if o.pixel_distributions is None]
             raise ValueError(f"ensemble members {missing} returned no pixel distributions")
