@@ -81,6 +81,7 @@ class _Client:
         self._proc: subprocess.Popen | None = None
         self._lock = threading.Lock()
         self._log = None
+        atexit.register(self.close)  # the worker ends with the test session
 
     def run(self, argv: list[str], env: dict[str, str], cwd: Path | str, timeout: float, script: str | None = None) -> subprocess.CompletedProcess:
         with self._lock:
@@ -92,7 +93,6 @@ class _Client:
                     [sys.executable, str(Path(__file__).resolve())], cwd=REPO, text=True, stdin=subprocess.PIPE,
                     stdout=subprocess.PIPE, stderr=self._log, env=dict(os.environ, PYTHONPATH=str(REPO)),
                 )
-                atexit.register(self.close)
             self._proc.stdin.write(json.dumps({"argv": list(argv), "env": dict(env), "cwd": str(cwd), "script": script}) + "\n")
             self._proc.stdin.flush()
             timer = threading.Timer(timeout, self._proc.kill)
@@ -103,7 +103,8 @@ class _Client:
                 timer.cancel()
             if not line:
                 self._log.seek(0)
-                raise RuntimeError(f"the config worker died (rc {self._proc.wait()}) on {argv}:\n{self._log.read()[-4000:]}")
+                raise RuntimeError(f"the config worker died or passed the {timeout} s timeout (rc {self._proc.wait()}) "
+                                   f"on {argv}:\n{self._log.read()[-4000:]}")
             reply = json.loads(line)
             return subprocess.CompletedProcess(argv, reply["rc"], reply["stdout"], reply["stderr"])
 
