@@ -307,15 +307,15 @@ class VideoPredictor(Predictor):
         """``[M, H, V, 2]``: the commanded fingertip pixel (row, col) after each planned action in
         every view: the current state plus the running sum of the actions, clipped to the
         workspace as the network's action maps are
-        (:func:`~vf_lightning.models.action_maps.commanded_positions`), through the calibration."""
-        from vf_lightning.models.action_maps import commanded_positions, project_points
+        (:func:`~vf_lightning.models.action_maps.commanded_pixels`), through the calibration."""
+        from vf_lightning.models.action_maps import commanded_pixels
 
         m = actions.shape[0]
         now = context.states[-1:].to(actions.device, torch.float32).unsqueeze(0).expand(m, 1, -1)
-        low, high = getattr(self.network, "action_map_bounds", (None, None))
-        _, after = commanded_positions(now, actions, 0, low, high, getattr(self.network, "action_map_z_limits", None))
         cams = context.camera_matrices.to(actions.device, torch.float32).unsqueeze(0).expand(m, -1, -1, -1)
-        return project_points(after, cams)
+        low, high = getattr(self.network, "action_map_bounds", (None, None))
+        z_limits = getattr(self.network, "action_map_z_limits", None)
+        return commanded_pixels(now, actions, cams, 0, low, high, z_limits)[..., 1, :]  # after each action
 
 
 class EnsemblePredictor(Predictor):
