@@ -9,7 +9,11 @@ import torch
 
 from vf_lightning import registry
 from vf_lightning.base import Goal, Rollout
-from vf_lightning.planning.approach_cost import ApproachCost, push_point_distance
+from vf_lightning.planning.approach_cost import (
+    ApproachCost,
+    overshoot_distance,
+    push_point_distance,
+)
 from vf_lightning.planning.costs import PixelDistanceCost, RegistrationCost
 from vf_lightning.planning.pixels import points_to_distributions
 
@@ -45,6 +49,26 @@ def test_views_and_pixels_are_averaged_and_source_estimates_weighted():
         push_point_distance(torch.zeros(1, 2, 2), designated, goal, 4.0)
 
 
+def test_the_overshoot_is_the_fingertips_farthest_progress_past_the_stop_line():
+    # the pixel at (10, 10), its goal at (10, 20): the stop line is col 16 (4 px short of the goal)
+    designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 20.0]]])
+    path = torch.zeros(4, 3, 1, 2)
+    path[0] = torch.tensor([[[10.0, 6.0]], [[10.0, 12.0]], [[10.0, 15.0]]])  # pushes and stops short
+    path[1] = torch.tensor([[[10.0, 6.0]], [[10.0, 19.0]], [[10.0, 17.0]]])  # 3 px past at step 1, back at 2
+    path[2] = torch.tensor([[[30.0, 19.0]], [[30.0, 19.0]], [[30.0, 19.0]]])  # 20 px to the side, 3 px past: counts
+    path[3] = torch.tensor([[[10.0, 16.0]], [[10.0, 16.0]], [[10.0, 16.0]]])  # on the line: 0
+    d = overshoot_distance(path, designated, goal, offset_px=4.0)
+    torch.testing.assert_close(d, torch.tensor([0.0, 3.0, 3.0, 0.0]))
+    # the line turns with the push direction: goal above the pixel at row 0, stop line at row 4
+    up = overshoot_distance(torch.tensor([[[[1.0, 10.0]]]]), designated, torch.tensor([[[0.0, 10.0]]]), offset_px=4.0)
+    assert up.item() == pytest.approx(3.0)
+    # at its goal there is no direction, so nothing overshoots
+    assert overshoot_distance(path, goal, goal, offset_px=4.0).abs().sum().item() == 0.0
+    # two views averaged
+    two = overshoot_distance(torch.tensor([[[[10.0, 19.0], [10.0, 16.0]]]]), designated.expand(2, 1, 2), goal.expand(2, 1, 2), 4.0)
+    assert two.item() == pytest.approx(1.5)
+
+
 def _rollout(pixels: torch.Tensor, commanded: torch.Tensor | None) -> Rollout:
     """A rollout whose designated pixel sits at ``pixels [M, H, 2]`` (one view, one pixel)."""
     m, h = pixels.shape[:2]
@@ -75,6 +99,22 @@ def test_it_breaks_the_tie_of_a_flat_base_cost_and_leaves_a_predicted_push_first
     torch.testing.assert_close(ApproachCost(weight=0.0)(_rollout(pushed, None), goal), PixelDistanceCost()(_rollout(pushed, None), goal))
 
 
+def test_the_overshoot_term_ranks_a_push_that_stops_at_the_goal_above_one_that_goes_on():
+    goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
+    still = torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone()  # the model predicts no push in either
+    commanded = torch.zeros(2, 3, 1, 2)
+    commanded[0] = torch.tensor([[[12.0, 6.0]], [[12.0, 11.0]], [[12.0, 16.0]]])  # to the stop line
+    commanded[1] = torch.tensor([[[12.0, 6.0]], [[12.0, 14.0]], [[12.0, 24.0]]])  # 8 px past it
+    rollout = _rollout(still, commanded)
+    plain = ApproachCost(weight=1.0, offset_px=4.0)(rollout, goal)
+    assert plain[0] == plain[1]  # both pass the push point: session 48's cost ties them
+    cost = ApproachCost(weight=1.0, offset_px=4.0, overshoot_weight=2.0)(rollout, goal)
+    torch.testing.assert_close(cost - plain, torch.tensor([0.0, 16.0]))
+    # the overshoot term alone (weight 0) still charges, on top of the base cost
+    alone = ApproachCost(weight=0.0, overshoot_weight=1.0)(rollout, goal)
+    torch.testing.assert_close(alone - PixelDistanceCost()(rollout, goal), torch.tensor([0.0, 8.0]))
+
+
 def test_bad_settings_and_missing_inputs_are_named():
     goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
     rollout = _rollout(torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone(), None)
@@ -86,6 +126,10 @@ def test_bad_settings_and_missing_inputs_are_named():
         ApproachCost(weight=-1)
     with pytest.raises(ValueError, match=r"offset_px must be >= 0; got -2"):
         ApproachCost(offset_px=-2)
+    with pytest.raises(ValueError, match=r"overshoot_weight must be >= 0; got -0.5"):
+        ApproachCost(overshoot_weight=-0.5)
+    with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\]"):
+        ApproachCost(weight=0.0, overshoot_weight=1.0)(rollout, goal)
     with pytest.raises(ValueError, match="base must be a designated-pixel cost; ImageMSECost scores images only"):
         ApproachCost(base="image_mse")
 
@@ -93,7 +137,9 @@ def test_bad_settings_and_missing_inputs_are_named():
 def test_builds_through_the_registry_around_any_pixel_cost():
     cost = registry.build("costs", {"name": "approach", "base": {"name": "registration", "final_step_weight": 5.0}, "weight": 0.5})
     assert isinstance(cost, ApproachCost) and isinstance(cost.base, RegistrationCost)
-    assert (cost.base.final_step_weight, cost.weight, cost.offset_px) == (5.0, 0.5, 4.0)
+    assert (cost.base.final_step_weight, cost.weight, cost.offset_px, cost.overshoot_weight) == (5.0, 0.5, 4.0, 0.0)
+    stop = registry.build("costs", {"name": "approach", "overshoot_weight": 2.0})
+    assert stop.overshoot_weight == 2.0
     assert isinstance(ApproachCost().base, PixelDistanceCost)
 
 
@@ -143,8 +189,11 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     cfg, _ = parse_config([*stack, "--config", str(configs / "overlays" / "approach.yaml")])
     assert cfg.suite == base.suite and cfg.planner == base.planner and cfg.registration == base.registration
     plain = {r.name: r for r in base.rows}
-    for name, ref in (("ground_truth_approach", "ground_truth_registration"), ("registration_approach", "registration")):
-        (row,) = [r for r in cfg.rows if r.name == name]
-        assert row.tracker == plain[ref].tracker and row.cost["base"] == plain[ref].cost
-        cost = registry.build("costs", row.cost)
-        assert isinstance(cost, ApproachCost) and (cost.weight, cost.offset_px) == (1.0, 4.0)
+    rows = {r.name: r for r in cfg.rows}
+    assert set(rows) == {"ground_truth_approach", "registration_approach", "ground_truth_approach_stop", "registration_approach_stop"}
+    for ref, tracker in (("ground_truth_registration", "ground_truth"), ("registration", "registration")):
+        for suffix, overshoot in (("_approach", 0.0), ("_approach_stop", 4.0)):
+            row = rows[tracker + suffix]
+            assert row.tracker == plain[ref].tracker and row.cost["base"] == plain[ref].cost
+            cost = registry.build("costs", row.cost)
+            assert isinstance(cost, ApproachCost) and (cost.weight, cost.offset_px, cost.overshoot_weight) == (1.0, 4.0, overshoot)

@@ -11,13 +11,19 @@ side away from the goal, so a sample that brings the fingertip to that side is t
 two samples that the model says leave the block where it is.
 
 ``c = base(rollout, goal) + weight * mean_{v,p} min_t || f_t^v - (d_{v,p} - offset_px * u_{v,p}) ||``
+``      + overshoot_weight * mean_{v,p} max_t max(0, (f_t^v - (g_{v,p} - offset_px * u_{v,p})) . u_{v,p})``
 
 with ``f_t^v`` the commanded fingertip pixel after action ``t`` in view ``v``, ``d`` the
 designated pixel now (``goal.designated_pixels``), ``u`` the unit vector from ``d`` to its goal
-pixel: the push point sits ``offset_px`` behind the block on the goal line. The minimum over the
-horizon counts the closest pass; the base cost (``pixel_distance`` or ``registration``) still
-decides among samples the model predicts to push. Not in the paper: an option for predictors
-whose costs are flat, off unless a row names it.
+pixel ``g``: the push point sits ``offset_px`` behind the block on the goal line. The minimum
+over the horizon counts the closest pass; the base cost (``pixel_distance`` or ``registration``)
+still decides among samples the model predicts to push. The optional second term charges a
+fingertip that goes past the stop line, ``offset_px`` short of the goal: pushed that far the
+block reaches its goal, and further it overshoots. In session 49's replays, each of the 5 push
+tasks (of 20) that the approach row failed with ground-truth tracking was an overshoot: the
+block was pushed past its goal, and from there the push point was at or beyond the workspace
+edge, or the return push overshot as well. Not in the paper: options for predictors whose
+costs are flat, off unless a row names them.
 """
 
 from __future__ import annotations
@@ -28,28 +34,17 @@ import torch
 
 from vf_lightning.base import Cost, Goal, Rollout
 
-__all__ = ["ApproachCost", "push_point_distance"]
+__all__ = ["ApproachCost", "overshoot_distance", "push_point_distance"]
 
 
-def push_point_distance(
+def _push_lines(
     commanded_pixels: torch.Tensor,
     designated_pixels: torch.Tensor,
     goal_pixels: torch.Tensor,
-    offset_px: float,
-    pixel_weights: torch.Tensor | None = None,
-) -> torch.Tensor:
-    """``[M]``: each sample's closest pass (px) of the commanded fingertip to the push points.
-
-    Args:
-        commanded_pixels: ``[M, H, V, 2]`` the fingertip pixel (row, col) after each action.
-        designated_pixels: ``[V, Q, 2]`` where each designated pixel is now; ``Q = P``, or
-            ``Q = S * P`` source-major (the registration tracker's estimates from ``S`` sources),
-            averaged per pixel with ``pixel_weights [V, Q]`` (equal weights if ``None``).
-        goal_pixels: ``[V, P, 2]``.
-        offset_px: how far behind the pixel, away from its goal, the push point is.
-
-    Returns the mean over views and pixels of the distance's minimum over the horizon.
-    """
+    pixel_weights: torch.Tensor | None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(now [V, P, 2], unit [V, P, 2])``: where each designated pixel is now (its sources'
+    weighted mean) and the unit vector from there to its goal (zero at the goal). Checks shapes."""
     if commanded_pixels.dim() != 4 or commanded_pixels.shape[-1] != 2:
         raise ValueError(f"commanded_pixels must be [M, H, V, 2]; got {tuple(commanded_pixels.shape)}")
     v = commanded_pixels.shape[2]
@@ -71,9 +66,54 @@ def push_point_distance(
     toward = goal_pixels.to(now) - now
     norm = toward.norm(dim=-1, keepdim=True)
     unit = torch.where(norm > 1e-6, toward / norm.clamp_min(1e-6), torch.zeros_like(toward))
+    return now, unit
+
+
+def push_point_distance(
+    commanded_pixels: torch.Tensor,
+    designated_pixels: torch.Tensor,
+    goal_pixels: torch.Tensor,
+    offset_px: float,
+    pixel_weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``[M]``: each sample's closest pass (px) of the commanded fingertip to the push points.
+
+    Args:
+        commanded_pixels: ``[M, H, V, 2]`` the fingertip pixel (row, col) after each action.
+        designated_pixels: ``[V, Q, 2]`` where each designated pixel is now; ``Q = P``, or
+            ``Q = S * P`` source-major (the registration tracker's estimates from ``S`` sources),
+            averaged per pixel with ``pixel_weights [V, Q]`` (equal weights if ``None``).
+        goal_pixels: ``[V, P, 2]``.
+        offset_px: how far behind the pixel, away from its goal, the push point is.
+
+    Returns the mean over views and pixels of the distance's minimum over the horizon.
+    """
+    now, unit = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     push = now - float(offset_px) * unit  # [V, P, 2]
     gap = (commanded_pixels.float()[:, :, :, None, :] - push[None, None]).norm(dim=-1)  # [M, H, V, P]
     return gap.min(dim=1).values.mean(dim=(1, 2))
+
+
+def overshoot_distance(
+    commanded_pixels: torch.Tensor,
+    designated_pixels: torch.Tensor,
+    goal_pixels: torch.Tensor,
+    offset_px: float,
+    pixel_weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``[M]``: how far (px) each sample's commanded fingertip goes past the stop line.
+
+    The stop line of a pixel crosses its push line (from the pixel now to its goal) at right
+    angles, ``offset_px`` short of the goal: a fingertip that pushes the block from behind and
+    stops there leaves the block at its goal; one that goes on pushes it past. The distance is
+    the fingertip's largest signed progress beyond that line along the push direction over the
+    horizon (0 if it never crosses), averaged over views and pixels; it ignores how far to the
+    side the fingertip is. Arguments as :func:`push_point_distance`.
+    """
+    now, unit = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
+    stop = goal_pixels.to(now) - float(offset_px) * unit  # [V, P, 2]
+    beyond = ((commanded_pixels.float()[:, :, :, None, :] - stop[None, None]) * unit[None, None]).sum(-1)  # [M, H, V, P]
+    return beyond.clamp_min(0.0).max(dim=1).values.mean(dim=(1, 2))
 
 
 class ApproachCost(Cost):
@@ -87,16 +127,23 @@ class ApproachCost(Cost):
             pixel of predicted progress, so at ``weight 1`` a predicted push outranks a pass
             that is 22 px closer.
         offset_px: the push point's distance behind the designated pixel (px; about the block's
-            half size plus the fingertip's at 48x64).
+            half size plus the fingertip's at 48x64); the stop line sits as far short of the goal.
+        overshoot_weight: cost units per pixel that the commanded fingertip goes past the stop
+            line (:func:`overshoot_distance`); ``0`` (the default, session 48's cost) leaves
+            overshooting to the model's predictions.
     """
 
     uses_designated_pixels: ClassVar[bool] = True
 
-    def __init__(self, base: Any = "pixel_distance", weight: float = 1.0, offset_px: float = 4.0) -> None:
+    def __init__(
+        self, base: Any = "pixel_distance", weight: float = 1.0, offset_px: float = 4.0, overshoot_weight: float = 0.0
+    ) -> None:
         if not weight >= 0:
             raise ValueError(f"weight must be >= 0; got {weight!r}")
         if not offset_px >= 0:
             raise ValueError(f"offset_px must be >= 0; got {offset_px!r}")
+        if not overshoot_weight >= 0:
+            raise ValueError(f"overshoot_weight must be >= 0; got {overshoot_weight!r}")
         from vf_lightning import registry
 
         self.base = registry.build("costs", base)  # a name, a spec or a built Cost
@@ -104,12 +151,13 @@ class ApproachCost(Cost):
             raise ValueError(f"base must be a designated-pixel cost; {type(self.base).__name__} scores images only")
         self.weight = float(weight)
         self.offset_px = float(offset_px)
+        self.overshoot_weight = float(overshoot_weight)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
         ``rollout.extras["commanded_pixels"]`` (a predictor that draws action maps)."""
         cost = self.base(rollout, goal)
-        if self.weight == 0:
+        if self.weight == 0 and self.overshoot_weight == 0:
             return cost
         commanded = rollout.extras.get("commanded_pixels")
         if commanded is None:
@@ -120,5 +168,9 @@ class ApproachCost(Cost):
             )
         if goal.designated_pixels is None or goal.goal_pixels is None:
             raise ValueError("ApproachCost needs goal.designated_pixels and goal.goal_pixels [V, P, 2]")
-        term = push_point_distance(commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
-        return cost + self.weight * term.to(cost)
+        args = (commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
+        if self.weight:
+            cost = cost + self.weight * push_point_distance(*args).to(cost)
+        if self.overshoot_weight:
+            cost = cost + self.overshoot_weight * overshoot_distance(*args).to(cost)
+        return cost

@@ -7,7 +7,11 @@
 #       --config configs/benchmark/overlays/search_both.yaml --config configs/benchmark/overlays/approach.yaml \
 #       --planner.seed_offset 2 --predictor.checkpoint CKPT --only '[ground_truth_approach]' ...
 #   python benchmarks/compare_rows.py --a OUT:ground_truth_registration --b OUT_APPROACH:ground_truth_approach
-# This file replaces the rows. Result: benchmarks/planning_results.md, session 48.
+# The *_stop rows also charge the fingertip for going past the stop line, offset_px short of
+# the goal (overshoot_weight: cost per px; session 49: every ground-truth approach failure was
+# an overshoot). 4 per px: a fingertip 5 px past outweighs a predicted progress of about 1 px
+# (about 22 cost units per px at H = 13, final-step weight 10).
+# This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
     tracker: ground_truth
@@ -15,3 +19,9 @@ rows:
   - name: registration_approach
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
+  - name: ground_truth_approach_stop
+    tracker: ground_truth
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, overshoot_weight: 4.0}
+  - name: registration_approach_stop
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, overshoot_weight: 4.0}
