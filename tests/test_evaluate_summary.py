@@ -237,6 +237,36 @@ def test_cem_overlay_restores_the_papers_optimizer_on_push_cpu():
     assert cem.warm_start_std_factor == icem.warm_start_std_factor and cem.action_repeat == icem.action_repeat
 
 
+def test_slow_overlay_bounds_the_planned_actions_and_changes_nothing_else():
+    """overlays/slow.yaml: push_cpu.yaml's iCEM and Gaussian sampler with actions bounded to
+    0.03 m per step and the stds at 0.03; the planner's plans stay inside the bound."""
+    import torch
+
+    from vf_lightning import registry
+    from vf_lightning.evaluation.benchmark import parse_config
+
+    base, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml")])
+    cfg, _ = parse_config(["--config", str(BENCHMARK_CONFIGS / "push_cpu.yaml"), "--config", str(BENCHMARK_CONFIGS / "overlays" / "slow.yaml")])
+    changed = {"initial_std", "action_low", "action_high"}
+    assert {k: v for k, v in cfg.planner.optimizer.items() if k not in changed} == {
+        k: v for k, v in base.planner.optimizer.items() if k not in changed}
+    assert (cfg.planner.optimizer["action_low"], cfg.planner.optimizer["action_high"]) == ([-0.03, -0.03], [0.03, 0.03])
+    assert {k: v for k, v in cfg.planner.sampler.items() if k not in {"std", "low", "high"}} == {
+        k: v for k, v in base.planner.sampler.items() if k not in {"std", "low", "high"}}
+    assert cfg.rows == base.rows and cfg.suite == base.suite and cfg.planner.horizon == base.planner.horizon
+    optimizer = registry.build("optimizers", cfg.planner.optimizer)
+    sampler = registry.build("samplers", cfg.planner.sampler)
+    seen = []
+
+    def objective(actions):  # the optimum, 0.05 everywhere, lies outside the bound
+        seen.append(actions.abs().max().item())
+        return (actions - 0.05).pow(2).sum((1, 2))
+
+    plan = optimizer.optimize(objective, horizon=13, action_dim=2, sampler=sampler, generator=torch.Generator().manual_seed(0))
+    assert max(seen) <= 0.03 + 1e-6  # every evaluated sample inside, none clipped to it
+    assert plan.best_actions.abs().max() <= 0.03 + 1e-6 and plan.best_actions.mean() > 0.015
+
+
 def test_yaw_overlay_gives_the_registration_tracker_its_hypotheses_on_top_of_search_both():
     """overlays/search_both_yaw.yaml, layered after search_both.yaml: the registration tracker
     built for a push_cpu row gets the yaw hypotheses and the prior; everything else is search_both's."""
