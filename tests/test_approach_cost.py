@@ -99,6 +99,28 @@ def test_it_breaks_the_tie_of_a_flat_base_cost_and_leaves_a_predicted_push_first
     torch.testing.assert_close(ApproachCost(weight=0.0)(_rollout(pushed, None), goal), PixelDistanceCost()(_rollout(pushed, None), goal))
 
 
+def test_the_pull_fades_out_near_the_goal():
+    # the pixel 2 px from its goal (10, 12): with fade_px 4 its pull counts half
+    designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 12.0]]])
+    path = torch.tensor([[[[10.0, 30.0]]]])  # one sample, one step, 24 px from the push point (10, 6)
+    full = push_point_distance(path, designated, goal, offset_px=4.0)
+    assert full.item() == pytest.approx(24.0)
+    assert push_point_distance(path, designated, goal, offset_px=4.0, fade_px=4.0).item() == pytest.approx(12.0)
+    assert push_point_distance(path, designated, goal, offset_px=4.0, fade_px=2.0).item() == pytest.approx(24.0)  # at the edge: full
+    assert push_point_distance(path, goal, goal, offset_px=4.0, fade_px=4.0).item() == 0.0  # at the goal: no pull
+    # per pixel: a far pixel keeps its pull beside a near one
+    two_d = torch.tensor([[[10.0, 10.0], [30.0, 10.0]]])
+    two_g = torch.tensor([[[10.0, 12.0], [30.0, 40.0]]])
+    both = push_point_distance(torch.tensor([[[[20.0, 10.0]]]]), two_d, two_g, offset_px=0.0, fade_px=4.0)
+    assert both.item() == pytest.approx((10.0 * 0.5 + 10.0) / 2)
+    # through the cost: the fade changes only the pull
+    rollout = _rollout(torch.tensor([10.0, 10.0]).expand(1, 1, 2).clone(), path)
+    g = Goal(goal_pixels=goal, designated_pixels=designated)
+    plain = ApproachCost(offset_px=4.0)(rollout, g)
+    faded = ApproachCost(offset_px=4.0, fade_px=4.0)(rollout, g)
+    torch.testing.assert_close(plain - faded, torch.tensor([12.0]))
+
+
 def test_the_overshoot_term_ranks_a_push_that_stops_at_the_goal_above_one_that_goes_on():
     goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
     still = torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone()  # the model predicts no push in either
@@ -128,6 +150,8 @@ def test_bad_settings_and_missing_inputs_are_named():
         ApproachCost(offset_px=-2)
     with pytest.raises(ValueError, match=r"overshoot_weight must be >= 0; got -0.5"):
         ApproachCost(overshoot_weight=-0.5)
+    with pytest.raises(ValueError, match=r"fade_px must be >= 0; got -1"):
+        ApproachCost(fade_px=-1)
     with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\]"):
         ApproachCost(weight=0.0, overshoot_weight=1.0)(rollout, goal)
     with pytest.raises(ValueError, match="base must be a designated-pixel cost; ImageMSECost scores images only"):
@@ -138,8 +162,8 @@ def test_builds_through_the_registry_around_any_pixel_cost():
     cost = registry.build("costs", {"name": "approach", "base": {"name": "registration", "final_step_weight": 5.0}, "weight": 0.5})
     assert isinstance(cost, ApproachCost) and isinstance(cost.base, RegistrationCost)
     assert (cost.base.final_step_weight, cost.weight, cost.offset_px, cost.overshoot_weight) == (5.0, 0.5, 4.0, 0.0)
-    stop = registry.build("costs", {"name": "approach", "overshoot_weight": 2.0})
-    assert stop.overshoot_weight == 2.0
+    stop = registry.build("costs", {"name": "approach", "overshoot_weight": 2.0, "fade_px": 3.0})
+    assert (stop.overshoot_weight, stop.fade_px) == (2.0, 3.0)
     assert isinstance(ApproachCost().base, PixelDistanceCost)
 
 
@@ -190,10 +214,12 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     assert cfg.suite == base.suite and cfg.planner == base.planner and cfg.registration == base.registration
     plain = {r.name: r for r in base.rows}
     rows = {r.name: r for r in cfg.rows}
-    assert set(rows) == {"ground_truth_approach", "registration_approach", "ground_truth_approach_stop", "registration_approach_stop"}
+    variants = {"_approach": (0.0, 0.0), "_approach_stop": (4.0, 0.0), "_approach_fade": (0.0, 4.0)}  # overshoot, fade
+    assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants}
     for ref, tracker in (("ground_truth_registration", "ground_truth"), ("registration", "registration")):
-        for suffix, overshoot in (("_approach", 0.0), ("_approach_stop", 4.0)):
+        for suffix, (overshoot, fade) in variants.items():
             row = rows[tracker + suffix]
             assert row.tracker == plain[ref].tracker and row.cost["base"] == plain[ref].cost
             cost = registry.build("costs", row.cost)
-            assert isinstance(cost, ApproachCost) and (cost.weight, cost.offset_px, cost.overshoot_weight) == (1.0, 4.0, overshoot)
+            assert isinstance(cost, ApproachCost)
+            assert (cost.weight, cost.offset_px, cost.overshoot_weight, cost.fade_px) == (1.0, 4.0, overshoot, fade)

@@ -19,11 +19,14 @@ pixel ``g``: the push point sits ``offset_px`` behind the block on the goal line
 over the horizon counts the closest pass; the base cost (``pixel_distance`` or ``registration``)
 still decides among samples the model predicts to push. The optional second term charges a
 fingertip that goes past the stop line, ``offset_px`` short of the goal: pushed that far the
-block reaches its goal, and further it overshoots. In session 49's replays, each of the 5 push
-tasks (of 20) that the approach row failed with ground-truth tracking was an overshoot: the
-block was pushed past its goal, and from there the push point was at or beyond the workspace
-edge, or the return push overshot as well. Not in the paper: options for predictors whose
-costs are flat, off unless a row names them.
+block reaches its goal, and further it overshoots. In session 49's replays, in each of the 5
+push tasks (of 20) that the approach row failed with ground-truth tracking the block went past
+its goal (task 1's slid 20 cm on after the gripper had stopped: ``benchmarks/push_slide.py``); from
+there the push point was at or beyond the workspace edge, or the return push overshot too. In
+two of them the block had been inside the success radius, and the fingertip, drawn to a push
+point whose direction is noise near the goal, pushed it out again: ``fade_px`` lets the pull
+fade out near the goal. Not in the paper: options for predictors whose costs are flat, off
+unless a row names them.
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ def push_point_distance(
     goal_pixels: torch.Tensor,
     offset_px: float,
     pixel_weights: torch.Tensor | None = None,
+    fade_px: float = 0.0,
 ) -> torch.Tensor:
     """``[M]``: each sample's closest pass (px) of the commanded fingertip to the push points.
 
@@ -85,13 +89,19 @@ def push_point_distance(
             averaged per pixel with ``pixel_weights [V, Q]`` (equal weights if ``None``).
         goal_pixels: ``[V, P, 2]``.
         offset_px: how far behind the pixel, away from its goal, the push point is.
+        fade_px: a pixel closer than this to its goal counts in proportion to its distance
+            (``min(1, |d - g| / fade_px)``), so a block at its goal stops drawing the fingertip
+            to it; ``0``: every pixel counts fully.
 
-    Returns the mean over views and pixels of the distance's minimum over the horizon.
+    Returns the mean over views and pixels of the (faded) distance's minimum over the horizon.
     """
     now, unit = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     push = now - float(offset_px) * unit  # [V, P, 2]
     gap = (commanded_pixels.float()[:, :, :, None, :] - push[None, None]).norm(dim=-1)  # [M, H, V, P]
-    return gap.min(dim=1).values.mean(dim=(1, 2))
+    closest = gap.min(dim=1).values  # [M, V, P]
+    if fade_px > 0:
+        closest = closest * ((goal_pixels.to(now) - now).norm(dim=-1) / float(fade_px)).clamp(max=1.0)
+    return closest.mean(dim=(1, 2))
 
 
 def overshoot_distance(
@@ -128,6 +138,9 @@ class ApproachCost(Cost):
             that is 22 px closer.
         offset_px: the push point's distance behind the designated pixel (px; about the block's
             half size plus the fingertip's at 48x64); the stop line sits as far short of the goal.
+        fade_px: within this distance (px) of its goal a pixel's pull fades linearly to 0 at
+            the goal (:func:`push_point_distance`); ``0`` (the default, session 48's cost) keeps
+            the pull at a block already at its goal, where the push direction is noise.
         overshoot_weight: cost units per pixel that the commanded fingertip goes past the stop
             line (:func:`overshoot_distance`); ``0`` (the default, session 48's cost) leaves
             overshooting to the model's predictions.
@@ -136,7 +149,12 @@ class ApproachCost(Cost):
     uses_designated_pixels: ClassVar[bool] = True
 
     def __init__(
-        self, base: Any = "pixel_distance", weight: float = 1.0, offset_px: float = 4.0, overshoot_weight: float = 0.0
+        self,
+        base: Any = "pixel_distance",
+        weight: float = 1.0,
+        offset_px: float = 4.0,
+        overshoot_weight: float = 0.0,
+        fade_px: float = 0.0,
     ) -> None:
         if not weight >= 0:
             raise ValueError(f"weight must be >= 0; got {weight!r}")
@@ -144,6 +162,8 @@ class ApproachCost(Cost):
             raise ValueError(f"offset_px must be >= 0; got {offset_px!r}")
         if not overshoot_weight >= 0:
             raise ValueError(f"overshoot_weight must be >= 0; got {overshoot_weight!r}")
+        if not fade_px >= 0:
+            raise ValueError(f"fade_px must be >= 0; got {fade_px!r}")
         from vf_lightning import registry
 
         self.base = registry.build("costs", base)  # a name, a spec or a built Cost
@@ -152,6 +172,7 @@ class ApproachCost(Cost):
         self.weight = float(weight)
         self.offset_px = float(offset_px)
         self.overshoot_weight = float(overshoot_weight)
+        self.fade_px = float(fade_px)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
@@ -170,7 +191,7 @@ class ApproachCost(Cost):
             raise ValueError("ApproachCost needs goal.designated_pixels and goal.goal_pixels [V, P, 2]")
         args = (commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
         if self.weight:
-            cost = cost + self.weight * push_point_distance(*args).to(cost)
+            cost = cost + self.weight * push_point_distance(*args, fade_px=self.fade_px).to(cost)
         if self.overshoot_weight:
             cost = cost + self.overshoot_weight * overshoot_distance(*args).to(cost)
         return cost

@@ -11,6 +11,10 @@
 # the goal (overshoot_weight: cost per px; session 49: every ground-truth approach failure was
 # an overshoot). 4 per px: a fingertip 5 px past outweighs a predicted progress of about 1 px
 # (about 22 cost units per px at H = 13, final-step weight 10).
+# The *_fade rows let each pixel's pull fade out linearly within fade_px of its goal (4 px, about
+# the tasks' 5 cm success radius at 64-px width, 3.1-4.9 px): session 49's replays found blocks
+# that had reached the goal pushed off it again, the fingertip drawn to a push point whose
+# direction is noise there.
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -25,3 +29,9 @@ rows:
   - name: registration_approach_stop
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, overshoot_weight: 4.0}
+  - name: ground_truth_approach_fade
+    tracker: ground_truth
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, fade_px: 4.0}
+  - name: registration_approach_fade
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, fade_px: 4.0}
