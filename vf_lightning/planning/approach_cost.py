@@ -23,9 +23,9 @@ block reaches its goal, and further it overshoots. In session 49's replays, in e
 push tasks (of 20) that the approach row failed with ground-truth tracking the block went past
 its goal (task 1's, replayed with the rest action after the push, slides 20 cm on as the
 gripper stops: ``benchmarks/push_slide.py``); from there the push point was at or beyond
-the workspace edge, or the return push overshot too. In two of them the block had been inside the success radius, and the fingertip, drawn to a push
-point whose direction is noise near the goal, pushed it out again: ``fade_px`` lets the pull
-fade out near the goal. Not in the paper: options for predictors whose costs are flat, off
+the workspace edge, or the return push overshot too. In two of them the block had been
+inside the success radius, and the fingertip, drawn to a push point whose direction is noise
+near the goal, pushed it out again: ``fade_px`` lets the pull fade out near the goal. Not in the paper: options for predictors whose costs are flat, off
 unless a row names them.
 """
 
