@@ -25,8 +25,8 @@ its goal (task 1's, replayed with the rest action after the push, slides 20 cm o
 gripper stops: ``benchmarks/push_slide.py``); from there the push point was at or beyond
 the workspace edge, or the return push overshot too. In two of them the block had been
 inside the success radius, and the fingertip, drawn to a push point whose direction is noise
-near the goal, pushed it out again: ``fade_px`` lets the pull fade out near the goal. Not in the paper: options for predictors whose costs are flat, off
-unless a row names them.
+near the goal, pushed it out again: ``fade_px`` lets the pull fade out near the goal. Not in
+the paper: options for predictors whose costs are flat, off unless a row names them.
 """
 
 from __future__ import annotations
