@@ -13,7 +13,8 @@ two samples that the model says leave the block where it is.
 ``c = base(rollout, goal) + weight * mean_{v,p} min_t || f_t^v - (d_{v,p} - offset_px * u_{v,p}) ||``
 ``      + overshoot_weight * mean_{v,p} max_t max(0, (f_t^v - (g_{v,p} - offset_px * u_{v,p})) . u_{v,p})``
 
-with ``f_t^v`` the commanded fingertip pixel after action ``t`` in view ``v``, ``d`` the
+(with ``fade_px`` each pixel's first term is scaled by ``min(1, ||d - g|| / fade_px)``), with
+``f_t^v`` the commanded fingertip pixel after action ``t`` in view ``v``, ``d`` the
 designated pixel now (``goal.designated_pixels``), ``u`` the unit vector from ``d`` to its goal
 pixel ``g``: the push point sits ``offset_px`` behind the block on the goal line. The minimum
 over the horizon counts the closest pass; the base cost (``pixel_distance`` or ``registration``)
@@ -138,12 +139,12 @@ class ApproachCost(Cost):
             that is 22 px closer.
         offset_px: the push point's distance behind the designated pixel (px; about the block's
             half size plus the fingertip's at 48x64); the stop line sits as far short of the goal.
-        fade_px: within this distance (px) of its goal a pixel's pull fades linearly to 0 at
-            the goal (:func:`push_point_distance`); ``0`` (the default, session 48's cost) keeps
-            the pull at a block already at its goal, where the push direction is noise.
         overshoot_weight: cost units per pixel that the commanded fingertip goes past the stop
             line (:func:`overshoot_distance`); ``0`` (the default, session 48's cost) leaves
             overshooting to the model's predictions.
+        fade_px: within this distance (px) of its goal a pixel's pull fades linearly to 0 at
+            the goal (:func:`push_point_distance`); ``0`` (the default, session 48's cost) keeps
+            the pull at a block already at its goal, where the push direction is noise.
     """
 
     uses_designated_pixels: ClassVar[bool] = True
