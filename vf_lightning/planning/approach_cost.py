@@ -46,9 +46,10 @@ def _push_lines(
     designated_pixels: torch.Tensor,
     goal_pixels: torch.Tensor,
     pixel_weights: torch.Tensor | None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(now [V, P, 2], unit [V, P, 2])``: where each designated pixel is now (its sources'
-    weighted mean) and the unit vector from there to its goal (zero at the goal). Checks shapes."""
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(now [V, P, 2], unit [V, P, 2], distance [V, P])``: where each designated pixel is now
+    (its sources' weighted mean), the unit vector from there to its goal (zero at the goal) and
+    the distance to it. Checks shapes."""
     if commanded_pixels.dim() != 4 or commanded_pixels.shape[-1] != 2:
         raise ValueError(f"commanded_pixels must be [M, H, V, 2]; got {tuple(commanded_pixels.shape)}")
     v = commanded_pixels.shape[2]
@@ -70,7 +71,7 @@ def _push_lines(
     toward = goal_pixels.to(now) - now
     norm = toward.norm(dim=-1, keepdim=True)
     unit = torch.where(norm > 1e-6, toward / norm.clamp_min(1e-6), torch.zeros_like(toward))
-    return now, unit
+    return now, unit, norm.squeeze(-1)
 
 
 def push_point_distance(
@@ -96,12 +97,12 @@ def push_point_distance(
 
     Returns the mean over views and pixels of the (faded) distance's minimum over the horizon.
     """
-    now, unit = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
+    now, unit, distance = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     push = now - float(offset_px) * unit  # [V, P, 2]
     gap = (commanded_pixels.float()[:, :, :, None, :] - push[None, None]).norm(dim=-1)  # [M, H, V, P]
     closest = gap.min(dim=1).values  # [M, V, P]
     if fade_px > 0:
-        closest = closest * ((goal_pixels.to(now) - now).norm(dim=-1) / float(fade_px)).clamp(max=1.0)
+        closest = closest * (distance / float(fade_px)).clamp(max=1.0)
     return closest.mean(dim=(1, 2))
 
 
@@ -121,7 +122,7 @@ def overshoot_distance(
     horizon (0 if it never crosses), averaged over views and pixels; it ignores how far to the
     side the fingertip is. Arguments as :func:`push_point_distance`.
     """
-    now, unit = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
+    now, unit, _ = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     stop = goal_pixels.to(now) - float(offset_px) * unit  # [V, P, 2]
     beyond = ((commanded_pixels.float()[:, :, :, None, :] - stop[None, None]) * unit[None, None]).sum(-1)  # [M, H, V, P]
     return beyond.clamp_min(0.0).max(dim=1).values.mean(dim=(1, 2))
@@ -157,14 +158,9 @@ class ApproachCost(Cost):
         overshoot_weight: float = 0.0,
         fade_px: float = 0.0,
     ) -> None:
-        if not weight >= 0:
-            raise ValueError(f"weight must be >= 0; got {weight!r}")
-        if not offset_px >= 0:
-            raise ValueError(f"offset_px must be >= 0; got {offset_px!r}")
-        if not overshoot_weight >= 0:
-            raise ValueError(f"overshoot_weight must be >= 0; got {overshoot_weight!r}")
-        if not fade_px >= 0:
-            raise ValueError(f"fade_px must be >= 0; got {fade_px!r}")
+        for name, value in (("weight", weight), ("offset_px", offset_px), ("overshoot_weight", overshoot_weight), ("fade_px", fade_px)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0; got {value!r}")
         from vf_lightning import registry
 
         self.base = registry.build("costs", base)  # a name, a spec or a built Cost
