@@ -215,7 +215,11 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     plain = {r.name: r for r in base.rows}
     rows = {r.name: r for r in cfg.rows}
     variants = {"_approach": (0.0, 0.0), "_approach_stop": (4.0, 0.0), "_approach_fade": (0.0, 4.0)}  # overshoot, fade
-    assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants}
+    assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants} | {"registration_approach_half"}
+    half = registry.build("costs", rows["registration_approach_half"].cost)
+    assert rows["registration_approach_half"].tracker == plain["registration"].tracker
+    assert rows["registration_approach_half"].cost["base"] == plain["registration"].cost
+    assert (half.weight, half.offset_px, half.overshoot_weight, half.fade_px) == (0.5, 4.0, 0.0, 0.0)
     for ref, tracker in (("ground_truth_registration", "ground_truth"), ("registration", "registration")):
         for suffix, (overshoot, fade) in variants.items():
             row = rows[tracker + suffix]
@@ -223,3 +227,27 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
             cost = registry.build("costs", row.cost)
             assert isinstance(cost, ApproachCost)
             assert (cost.weight, cost.offset_px, cost.overshoot_weight, cost.fade_px) == (1.0, 4.0, overshoot, fade)
+
+
+def test_half_the_weight_on_the_registration_base_is_the_ground_truth_rows_balance():
+    """With two views the registration base (lambdas normalised over views, sources and pixels)
+    is half the pixel-distance base (weight 1 per view) for the same pixels, while the pull is a
+    mean over views in both: so ``registration`` at weight 0.5 ranks samples as
+    ``pixel_distance`` at weight 1 (configs/benchmark/overlays/approach.yaml's
+    ``registration_approach_half``); at weight 1 it does not."""
+    g = torch.Generator().manual_seed(0)
+    m, h = 6, 3
+    pixels = torch.rand(m, h, 2, 2, generator=g) * torch.tensor([24.0, 32.0])  # [M, H, V=2, 2]
+    pd = points_to_distributions(pixels.reshape(m * h * 2, 1, 2), 24, 32, sigma=1.0).reshape(m, h, 2, 1, 24, 32)
+    commanded = torch.rand(m, h, 2, 2, generator=g) * torch.tensor([24.0, 32.0])
+    rollout = Rollout(actions=torch.zeros(m, h, 2), pixel_distributions=pd, extras={"commanded_pixels": commanded})
+    now, target = torch.tensor([[[12.0, 10.0]], [[11.0, 14.0]]]), torch.tensor([[[12.0, 22.0]], [[9.0, 25.0]]])
+    truth = Goal(designated_pixels=now, goal_pixels=target)
+    tracked = Goal(designated_pixels=now, goal_pixels=target, pixel_weights=torch.ones(2, 1))  # one source per view
+    base = {"name": "pixel_distance", "final_step_weight": 10.0}
+    reg = {"name": "registration", "final_step_weight": 10.0}
+    torch.testing.assert_close(RegistrationCost()(rollout, tracked), PixelDistanceCost()(rollout, truth) / 2)
+    gt = ApproachCost(base=base, weight=1.0)(rollout, truth)
+    torch.testing.assert_close(ApproachCost(base=reg, weight=0.5)(rollout, tracked), gt / 2)
+    full = ApproachCost(base=reg, weight=1.0)(rollout, tracked)
+    assert not torch.allclose(full, gt / 2)

@@ -137,7 +137,10 @@ class ApproachCost(Cost):
         weight: cost units per pixel of the closest pass; ``0`` is the base cost exactly. The
             base cost of a 13-step horizon moves by about ``H + final_step_weight - 1`` (22) per
             pixel of predicted progress, so at ``weight 1`` a predicted push outranks a pass
-            that is 22 px closer.
+            that is 22 px closer. That is per view for ``pixel_distance`` (weight 1 each);
+            ``registration`` normalises its lambdas over views, sources and pixels, so with two
+            views the same weight pulls twice as hard against it, and ``weight / V`` gives the
+            ground-truth row's balance (tests/test_approach_cost.py).
         offset_px: the push point's distance behind the designated pixel (px; about the block's
             half size plus the fingertip's at 48x64); the stop line sits as far short of the goal.
         overshoot_weight: cost units per pixel that the commanded fingertip goes past the stop

@@ -15,6 +15,11 @@
 # the tasks' 5 cm success radius at 64-px width, 3.1-4.9 px): session 49's replays found blocks
 # that had reached the goal pushed off it again, the fingertip drawn to a push point whose
 # direction is noise there.
+# registration_approach_half: the registration row with weight 0.5. The registration cost
+# normalises its lambdas to sum to 1 over views, sources and pixels, while pixel_distance (the
+# ground-truth rows' base) sums over the views with weight 1 each, so with two views the same
+# weight pulls twice as hard against the registration base as against the ground-truth one
+# (session 50). Half the weight gives the registration row the ground-truth row's balance.
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -35,3 +40,6 @@ rows:
   - name: registration_approach_fade
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, fade_px: 4.0}
+  - name: registration_approach_half
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0}
