@@ -215,7 +215,13 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     plain = {r.name: r for r in base.rows}
     rows = {r.name: r for r in cfg.rows}
     variants = {"_approach": (0.0, 0.0), "_approach_stop": (4.0, 0.0), "_approach_fade": (0.0, 4.0)}  # overshoot, fade
-    assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants} | {"registration_approach_half"}
+    assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants} | {
+        "registration_approach_half",
+        "propagation_approach",
+    }
+    prop = rows["propagation_approach"]
+    assert prop.tracker == plain["predictor_propagation"].tracker == "predictor"
+    assert prop.cost["base"] == plain["predictor_propagation"].cost and prop.cost["weight"] == 1.0
     half = registry.build("costs", rows["registration_approach_half"].cost)
     assert rows["registration_approach_half"].tracker == plain["registration"].tracker
     assert rows["registration_approach_half"].cost["base"] == plain["registration"].cost

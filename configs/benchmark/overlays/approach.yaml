@@ -20,6 +20,9 @@
 # ground-truth rows' base) sums over the views with weight 1 each, so with two views the same
 # weight pulls twice as hard against the registration base as against the ground-truth one
 # (session 50). Half the weight gives the registration row the ground-truth row's balance.
+# propagation_approach: predictor propagation (push_cpu.yaml's predictor_propagation row, whose
+# pixel_distance base has the ground-truth row's scale) with the same pull, so issue 7's
+# registration - propagation target can be read with the approach cost on both sides.
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -43,3 +46,6 @@ rows:
   - name: registration_approach_half
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0}
+  - name: propagation_approach
+    tracker: predictor
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
