@@ -218,7 +218,11 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     assert set(rows) == {t + v for t in ("ground_truth", "registration") for v in variants} | {
         "registration_approach_half",
         "propagation_approach",
+        "ground_truth_approach_noise_1px",
     }
+    noisy = rows["ground_truth_approach_noise_1px"]
+    assert noisy.tracker == "ground_truth" and noisy.tracker_options == {"noise_px": 1.0}
+    assert noisy.cost == rows["ground_truth_approach"].cost
     prop = rows["propagation_approach"]
     assert prop.tracker == plain["predictor_propagation"].tracker == "predictor"
     assert prop.cost["base"] == plain["predictor_propagation"].cost and prop.cost["weight"] == 1.0

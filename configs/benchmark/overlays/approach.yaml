@@ -23,6 +23,11 @@
 # propagation_approach: predictor propagation (push_cpu.yaml's predictor_propagation row, whose
 # pixel_distance base has the ground-truth row's scale) with the same pull, so issue 7's
 # registration - propagation target can be read with the approach cost on both sides.
+# ground_truth_approach_noise_1px: ground_truth_approach with 1 px of Gaussian noise per
+# coordinate on every estimate (GroundTruthTracker noise_px; mean error about 1.25 px, the
+# registration tracker's size on these rows): how much of the registration row's gap to the
+# ground-truth row an error of that size explains, with this cost (session 27 did it for the
+# plain pixel distance: about half).
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -48,4 +53,8 @@ rows:
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0}
   - name: propagation_approach
     tracker: predictor
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
+  - name: ground_truth_approach_noise_1px
+    tracker: ground_truth
+    tracker_options: {noise_px: 1.0}
     cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
