@@ -219,7 +219,11 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
         "registration_approach_half",
         "propagation_approach",
         "ground_truth_approach_noise_1px",
+        "registration_approach_half_plane",
     }
+    plane = rows["registration_approach_half_plane"]
+    assert plane.tracker == "registration" and plane.tracker_options == {"plane_fusion": True}
+    assert plane.cost == rows["registration_approach_half"].cost
     noisy = rows["ground_truth_approach_noise_1px"]
     assert noisy.tracker == "ground_truth" and noisy.tracker_options == {"noise_px": 1.0}
     assert noisy.cost == rows["ground_truth_approach"].cost

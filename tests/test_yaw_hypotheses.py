@@ -67,6 +67,15 @@ def test_plane_point_fit_recovers_a_plane_point_and_reports_the_views_disagreeme
     assert residual.shape == (2,) and residual.max() < 1e-6
     off = pixels + np.array([[2.0, 0.0], [0.0, 0.0]])  # the front view 2 px off: no plane point explains both
     assert cams.plane_point_fit(off, matrices, 0.02)[1].mean() > 0.3
+    # weighted: the trusted side view pulls the point to its own pixel, the front view's error
+    # shows in the front view only; equal weights are the unweighted fit
+    trusted, err = cams.plane_point_fit(off, matrices, 0.02, weights=np.array([1e-9, 1.0]))
+    assert err[1] < 1e-3 and err[0] == pytest.approx(2.0, abs=0.05) and np.linalg.norm(trusted - point) < 1e-3
+    np.testing.assert_allclose(cams.plane_point_fit(off, matrices, 0.02, weights=np.array([3.0, 3.0]))[0],
+                               cams.plane_point_fit(off, matrices, 0.02)[0], atol=1e-12)
+    for bad in ([1.0], [-1.0, 1.0], [0.0, 0.0], [np.nan, 1.0]):
+        with pytest.raises(ValueError, match=r"weights must be \[V=2\] finite, >= 0 and not all 0"):
+            cams.plane_point_fit(off, matrices, 0.02, weights=np.array(bad))
 
 
 def test_warp_by_homography_is_the_identity_and_a_whole_pixel_translation():
@@ -243,3 +252,48 @@ def test_yaw_hypotheses_name_bad_values_and_what_they_need():
     tracker = RegistrationTracker(BlockMatcher(), use_goal=False, yaw_hypotheses=[0.0, 10.0])
     with pytest.raises(ValueError, match=r"need the calibrated cameras of two or more views; the observation has 1 view\(s\)"):
         tracker.reset(one_view, torch.tensor([[[10.0, 8.0]]]), torch.tensor([[[10.0, 8.0]]]))
+
+
+@render
+@needs_gl
+def test_plane_fusion_moves_each_views_sources_onto_one_plane_point(scene):
+    """``plane_fusion``: each view's sources shift together (weights kept) so that their
+    lambda-mean is the reprojection of one point of the designated point's plane, the one
+    :func:`plane_point_fit` finds from the plain tracker's per-view means weighted by each
+    view's summed lambda; the views then agree exactly. One view cannot be fused."""
+    from vf_lightning.planning.trackers import fused_pixels
+
+    start, gt0 = observe(scene)
+    position, yaw = gt0.object_positions[0].copy(), float(gt0.object_yaws[0])
+    designated = torch.as_tensor(gt0.object_pixels[0], dtype=torch.float32).unsqueeze(1)
+    matrices = np.asarray(gt0.camera_matrices)
+    try:
+        scene.task.set_object_pose(scene.physics, 0, position + [0.05, 0.0, 0.0], yaw=yaw + 0.3)
+        goal_images, gt_goal = observe(scene)
+        goal = torch.as_tensor(gt_goal.object_pixels[0], dtype=torch.float32).unsqueeze(1)
+        scene.task.set_object_pose(scene.physics, 0, position + [0.02, 0.01, 0.0], yaw=yaw + 0.4)
+        now, _ = observe(scene)
+        estimates = {}
+        for fused in (False, True):
+            tracker = RegistrationTracker(BlockMatcher(radius=6), search_centre="both", centre_step=4, plane_fusion=fused)
+            tracker.reset(start, designated, goal, goal_images.images)
+            estimates[fused] = tracker.update(now, None, None)
+        plain, fused = estimates[False], estimates[True]
+        assert fused.pixels.shape == plain.pixels.shape == (2, 4, 2) and torch.equal(fused.weights, plain.weights)
+        shift = fused.pixels - plain.pixels
+        assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4)  # one shift per view
+        means = fused_pixels(plain, 1)[:, 0].double().numpy()
+        per_view = plain.weights.reshape(2, 4).sum(1).double().numpy()
+        z = cams.triangulate(designated[:, 0].numpy(), matrices)[2]
+        point, residual = cams.plane_point_fit(means, matrices, z, per_view)
+        assert residual.max() > 0.1  # the plain views disagree
+        expected = np.stack([cams.project(point, m)[0] for m in matrices])
+        np.testing.assert_allclose(fused_pixels(fused, 1)[:, 0].numpy(), expected, atol=1e-3)
+        assert cams.plane_point_fit(fused_pixels(fused, 1)[:, 0].double().numpy(), matrices, z)[1].max() < 1e-3
+    finally:
+        scene.task.set_object_pose(scene.physics, 0, position, yaw=yaw)
+    one_view = Observation(start.images[:1], None, None, start.camera_matrices[:1])
+    with pytest.raises(ValueError, match=r"plane_fusion needs the calibrated cameras of two or more views; the observation has 1 view"):
+        RegistrationTracker(BlockMatcher(radius=6), use_goal=False, plane_fusion=True).reset(one_view, designated[:1], designated[:1])
+    with pytest.raises(ValueError, match=r"plane_fusion must be true or false, got 'yes'"):
+        RegistrationTracker(BlockMatcher(radius=6), plane_fusion="yes")

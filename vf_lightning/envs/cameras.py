@@ -93,19 +93,28 @@ def deproject_to_plane(pixel: np.ndarray, matrix: np.ndarray, z: float) -> np.nd
     return np.array([xy[0], xy[1], z])
 
 
-def plane_point_fit(pixels: np.ndarray, matrices: np.ndarray, z: float) -> tuple[np.ndarray, np.ndarray]:
+def plane_point_fit(
+    pixels: np.ndarray, matrices: np.ndarray, z: float, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """The world point on the horizontal plane at height ``z`` that best explains ``pixels [V, 2]``
     seen by ``matrices [V, 3, 4]`` (linear least squares on the projection equations, as
     :func:`deproject_to_plane` for one view), and each view's reprojection error (px, ``[V]``).
 
-    With two or more views the errors say how well the views agree on one point of the plane:
-    near zero when every pixel shows the same point at that height.
+    ``weights [V]`` (non-negative, not all 0; ``None``: equal) weigh each view's two equations,
+    so a view trusted more pulls the point toward its own pixel. With two or more views the
+    errors say how well the views agree on one point of the plane: near zero when every pixel
+    shows the same point at that height.
     """
+    if weights is None:
+        weights = np.ones(len(matrices))
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (len(matrices),) or not np.isfinite(weights).all() or (weights < 0).any() or weights.sum() <= 0:
+        raise ValueError(f"weights must be [V={len(matrices)}] finite, >= 0 and not all 0; got {weights.tolist()}")
     rows, rhs = [], []
-    for (row, col), p in zip(np.asarray(pixels, dtype=np.float64), matrices):
+    for (row, col), p, w in zip(np.asarray(pixels, dtype=np.float64), matrices, np.sqrt(weights)):
         for a in (p[0] - col * p[2], p[1] - row * p[2]):
-            rows.append(a[:2])
-            rhs.append(-(a[2] * z + a[3]))
+            rows.append(w * a[:2])
+            rhs.append(-w * (a[2] * z + a[3]))
     xy, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(rhs), rcond=None)
     point = np.array([xy[0], xy[1], z])
     seen = np.array([project(point, m)[0] for m in matrices])  # [V, 2] (row, col)

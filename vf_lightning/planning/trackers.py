@@ -252,6 +252,17 @@ class RegistrationTracker(Tracker):
             registers all of them at every step. A window of 20 over hypotheses 10 degrees
             apart registers at most 5 instead of 13; a block that turns farther than the
             window between two updates is followed one window per update.
+        plane_fusion: make each designated pixel's views agree on one point of its horizontal
+            plane (the height triangulated from its designated pixels at the start with the
+            calibrated cameras; needs two or more views and ``Observation.camera_matrices``):
+            every view's lambda-weighted mean over its sources, weighted per view by its
+            summed lambda, is fitted as one plane point
+            (:func:`~vf_lightning.envs.cameras.plane_point_fit`) and reprojected, and each
+            view's sources are moved by the same shift, so their lambda-mean becomes that
+            reprojection and the cost still sees every source. ``False``: the paper's
+            tracker, the views independent. Session 50 scored it offline on a registration
+            row's real frames (``benchmarks/view_fusion_offline.py``): the fused error per
+            episode fell by 0.20 +- 0.07 px (median 1.06 -> 0.73 px).
     """
 
     def __init__(
@@ -265,7 +276,11 @@ class RegistrationTracker(Tracker):
         yaw_hypotheses: list[float] | None = None,
         yaw_prior_px: float = 0.2,
         yaw_window_deg: float | None = None,
+        plane_fusion: bool = False,
     ) -> None:
+        if not isinstance(plane_fusion, bool):
+            raise ValueError(f"plane_fusion must be true or false, got {plane_fusion!r}")
+        self.plane_fusion = plane_fusion
         if yaw_hypotheses is not None:
             hyps = list(yaw_hypotheses) if isinstance(yaw_hypotheses, (list, tuple)) else None
             if not hyps or any(isinstance(a, bool) or not isinstance(a, (int, float)) or not np.isfinite(a) for a in hyps) \
@@ -329,9 +344,40 @@ class RegistrationTracker(Tracker):
         pts = torch.stack(pts)  # [R, V, P, 2]; a goal may project just outside the frame
         self.reference_points = clamp_to_image(pts, h, w)
         self.centre = clamp_to_image(designated_pixels.float(), h, w)
+        if self.plane_fusion:
+            self._calibrate_planes(observation)
         if self.yaw_hypotheses is not None:
             self._turn_references(observation)
         return self._estimate(observation)
+
+    def _calibrate_planes(self, observation: Observation) -> None:
+        """``plane_fusion``: the cameras ``plane_matrices [V, 3, 4]`` and each designated point's
+        height ``plane_heights [P]``, triangulated from its start pixels."""
+        from vf_lightning.envs.cameras import triangulate
+
+        v, p = self.reference_points.shape[1:3]
+        if observation.camera_matrices is None or v < 2:
+            raise ValueError(f"plane_fusion needs the calibrated cameras of two or more views; the observation has "
+                             f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
+        self.plane_matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
+        self.plane_heights = np.array([triangulate(self.reference_points[0, :, k].numpy(), self.plane_matrices)[2] for k in range(p)])
+
+    def _onto_planes(self, estimate: TrackEstimate, num_pixels: int, h: int, w: int) -> TrackEstimate:
+        """``plane_fusion``: every view's sources shifted so that their lambda-mean is the
+        reprojection of the one plane point the views' means (weighted by their summed lambda)
+        agree on best."""
+        from vf_lightning.envs.cameras import plane_point_fit, project
+
+        v, n, _ = estimate.pixels.shape
+        means = fused_pixels(estimate, num_pixels)  # [V, P, 2]
+        per_view = estimate.weights.reshape(v, n // num_pixels, num_pixels).sum(1)  # [V, P]
+        target = torch.empty_like(means)
+        for k in range(num_pixels):
+            point, _ = plane_point_fit(means[:, k].double().numpy(), self.plane_matrices, float(self.plane_heights[k]),
+                                       per_view[:, k].double().numpy())
+            target[:, k] = torch.as_tensor(np.stack([project(point, m)[0] for m in self.plane_matrices]), dtype=means.dtype)
+        shift = (target - means).repeat(1, n // num_pixels, 1)  # source-major along the pixel axis
+        return TrackEstimate(clamp_to_image(estimate.pixels + shift, h, w), None, estimate.weights)
 
     def _turn_references(self, observation: Observation) -> None:
         """Every reference image (start, goal) warped for every yaw hypothesis about each of its
@@ -440,6 +486,8 @@ class RegistrationTracker(Tracker):
         pixels = points.permute(1, 0, 2, 3).reshape(v, n * p, 2)  # source-major along the pixel axis
         inverse = errors.clamp_min(1e-6).reciprocal().permute(1, 0, 2).reshape(v, n * p)
         estimate = TrackEstimate(pixels, None, inverse / inverse.sum())
+        if self.plane_fusion:
+            estimate = self._onto_planes(estimate, p, h, w)
         self.centre = fused_pixels(estimate, p)
         return TrackEstimate(self.centre.clone()) if self.fuse else estimate
 

@@ -28,6 +28,9 @@
 # registration tracker's size on these rows): how much of the registration row's gap to the
 # ground-truth row an error of that size explains, with this cost (session 27 did it for the
 # plain pixel distance: about half).
+# registration_approach_half_plane: registration_approach_half with the tracker's views fused
+# on the block's plane (RegistrationTracker plane_fusion, session 50: offline on that row's
+# frames, -0.20 +- 0.07 px per episode).
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -58,3 +61,7 @@ rows:
     tracker: ground_truth
     tracker_options: {noise_px: 1.0}
     cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0}
+  - name: registration_approach_half_plane
+    tracker: registration
+    tracker_options: {plane_fusion: true}
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0}
