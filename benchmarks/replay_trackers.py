@@ -48,16 +48,19 @@ from vf_lightning.evaluation import benchmark as bm
 from vf_lightning.planning.trackers import SEARCH_CENTRES, fused_pixels
 
 
-def parse_variant(spec: str) -> tuple[str, int | None, bool]:
-    """``"both/1"`` -> ``("both", 1, False)``; ``"tracked"`` -> ``("tracked", None, False)`` (the
-    config's step); a ``+yaw`` suffix (``"both+yaw"``) turns the references by the
-    ``--yaw_hypotheses`` (``RegistrationTracker(yaw_hypotheses=...)``): ``("both", None, True)``."""
-    base, plus, suffix = spec.partition("+")
+def parse_variant(spec: str) -> tuple[str, int | None, bool, bool]:
+    """``"both/1"`` -> ``("both", 1, False, False)``; ``"tracked"`` -> ``("tracked", None, False,
+    False)`` (the config's step); a ``+yaw`` suffix (``"both+yaw"``) turns the references by the
+    ``--yaw_hypotheses`` (``RegistrationTracker(yaw_hypotheses=...)``): ``("both", None, True,
+    False)``; a ``+plane`` suffix fuses the views on the block's plane
+    (``RegistrationTracker(plane_fusion=True)``): ``"both+plane"`` -> ``("both", None, False, True)``."""
+    base, *suffixes = spec.split("+")
     centre, sep, step = base.partition("/")
-    if centre not in SEARCH_CENTRES or (sep and not (step.isdigit() and int(step) >= 1)) or (plus and suffix != "yaw"):
+    if centre not in SEARCH_CENTRES or (sep and not (step.isdigit() and int(step) >= 1)) \
+            or not set(suffixes) <= {"yaw", "plane"} or len(set(suffixes)) != len(suffixes):
         raise ValueError(f"--variants {spec!r}: expected one of {SEARCH_CENTRES}, optionally with /STEP (a whole number of "
-                         "pixels >= 1), optionally with +yaw")
-    return centre, int(step) if sep else None, bool(plus)
+                         "pixels >= 1), optionally with +yaw and/or +plane")
+    return centre, int(step) if sep else None, "yaw" in suffixes, "plane" in suffixes
 
 
 def errors_of(estimate, true_pixels: torch.Tensor) -> dict[str, float]:
@@ -103,10 +106,10 @@ def replay_task(cfg: bm.BenchmarkConfig, result: dict, registration, variants: l
     reg = cfg.registration
     trackers = {}
     for name in variants:
-        centre, step, turned = parse_variant(name)
+        centre, step, turned, plane = parse_variant(name)
         trackers[name] = RegistrationTracker(registration, reg.use_start, reg.use_goal, search_centre=centre, centre_step=step or reg.centre_step,
                                              yaw_hypotheses=yaw_hypotheses if turned else None, yaw_prior_px=yaw_prior_px,
-                                             yaw_window_deg=yaw_window_deg if turned else None)
+                                             yaw_window_deg=yaw_window_deg if turned else None, plane_fusion=plane)
     estimates = {name: t.reset(obs, designated, goal_pixels, goal_images) for name, t in trackers.items()}
     truth = GroundTruthTracker(objects)
     true_pixels = truth.reset(obs, designated, goal_pixels).pixels
@@ -207,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
     p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES),
-                   help=f"search_centre values, of {SEARCH_CENTRES}, each optionally with /STEP for its centre_step (e.g. both/1)")
+                   help=f"search_centre values, of {SEARCH_CENTRES}, each optionally with /STEP for its centre_step (e.g. both/1), +yaw "
+                        "(the references turned) and +plane (the views fused on the plane: both+plane)")
     p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
     p.add_argument("--outcome_tolerance", type=float, default=0.01,
                    help="m: the outcome classes' tolerance (evaluation.benchmark.task_outcome), also the turn's")

@@ -315,6 +315,11 @@ def test_replay_trackers_splits_the_error_by_outcome_and_finds_the_turn():
 
     wrong = [point(0.100, 0.0), point(0.105, 0.5), point(0.108, 4.0, 20.0), point(0.125, 9.0, 40.0), point(0.15, 2.0, 40.0)]
     assert rt.first_turn(wrong, 0.01) == 3 and rt.first_turn(wrong, 0.1) is None
+    assert rt.parse_variant("both+plane") == ("both", None, False, True)
+    assert rt.parse_variant("tracked/4+yaw+plane") == ("tracked", 4, True, True)
+    for bad in ("both+plane+plane", "both+roll", "both+"):
+        with pytest.raises(ValueError, match=r"optionally with \+yaw and/or \+plane"):
+            rt.parse_variant(bad)
     tasks = [{"task_index": 3, "outcome": "wrong_way", "turn": 3, "points": wrong},
              {"task_index": 4, "outcome": "success", "turn": None, "points": [point(0.1, 0.0), point(0.05, 1.0)]}]
     s = rt.summarize(tasks, ["v"])["v"]
