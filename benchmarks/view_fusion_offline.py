@@ -38,8 +38,9 @@ import sys
 import numpy as np
 import torch
 
-from vf_lightning.envs.cameras import plane_point_fit, project, triangulate
+from vf_lightning.envs.cameras import triangulate
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.planning.trackers import TrackEstimate, fused_pixels, plane_reprojection
 
 VARIANTS = ("view", "plane", "plane_weighted", "best_source", "start_reference", "goal_reference")
 #: true goal distance bins (m): inside the success radius, near it, farther
@@ -57,19 +58,20 @@ def split_sources(pixels: np.ndarray, weights: np.ndarray, num_pixels: int) -> t
 
 
 def view_fused(sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``[V, P, 2]``: each view's lambda-weighted mean over its sources (the tracker's estimate)."""
-    return (weights[..., None] * sources).sum(1) / weights.sum(1)[..., None]
+    """``[V, P, 2]``: each view's lambda-weighted mean over its sources (the tracker's estimate,
+    :func:`~vf_lightning.planning.trackers.fused_pixels`)."""
+    v, r, p, _ = sources.shape
+    estimate = TrackEstimate(torch.as_tensor(sources).reshape(v, r * p, 2), None, torch.as_tensor(weights).reshape(v, r * p))
+    return fused_pixels(estimate, p).double().numpy()
 
 
 def plane_fused(per_view: np.ndarray, matrices: np.ndarray, heights: np.ndarray, view_weights: np.ndarray | None = None) -> np.ndarray:
-    """``[V, P, 2]``: for each designated pixel the one point of its horizontal plane (height
-    ``heights [P]``) that best explains its per-view estimates ``per_view [V, P, 2]``, weighted by
-    ``view_weights [V, P]`` (``None``: equally), reprojected into every view."""
-    out = np.empty_like(per_view, dtype=np.float64)
-    for k in range(per_view.shape[1]):
-        point, _ = plane_point_fit(per_view[:, k], matrices, float(heights[k]), None if view_weights is None else view_weights[:, k])
-        out[:, k] = [project(point, m)[0] for m in matrices]
-    return out
+    """``[V, P, 2]``: the per-view estimates ``per_view [V, P, 2]`` made one point of each
+    designated pixel's plane and reprojected, as ``RegistrationTracker(plane_fusion=True)`` does
+    (:func:`~vf_lightning.planning.trackers.plane_reprojection`; ``view_weights [V, P]``, ``None``:
+    equally)."""
+    weights = None if view_weights is None else torch.as_tensor(view_weights, dtype=torch.float64)
+    return plane_reprojection(torch.as_tensor(per_view, dtype=torch.float64), matrices, heights, weights).numpy()
 
 
 def best_source(sources: np.ndarray, true: np.ndarray) -> np.ndarray:

@@ -44,6 +44,7 @@ __all__ = [
     "Tracker",
     "build_tracker",
     "fused_pixels",
+    "plane_reprojection",
     "tracker_option_names",
     "turn_about_points",
     "warp_by_homography",
@@ -149,13 +150,32 @@ SEARCH_CENTRES = ("reference", "tracked", "both")
 
 def fused_pixels(estimate: TrackEstimate, num_pixels: int) -> torch.Tensor:
     """``[V, P, 2]``: each designated pixel's estimates (``[V, R * P, 2]``, source-major) averaged
-    over the ``R`` sources, weighted by ``estimate.weights`` (eq. 4's lambda) where given."""
+    over the ``R`` sources, weighted by ``estimate.weights`` (eq. 4's lambda) where given; in the
+    pixels' floating dtype (float32 for whole-number pixels)."""
     v, n, _ = estimate.pixels.shape
-    pixels = estimate.pixels.float().reshape(v, n // num_pixels, num_pixels, 2)
+    pixels = estimate.pixels if estimate.pixels.is_floating_point() else estimate.pixels.float()
+    pixels = pixels.reshape(v, n // num_pixels, num_pixels, 2)
     if estimate.weights is None:
         return pixels.mean(dim=1)
-    w = estimate.weights.float().reshape(v, n // num_pixels, num_pixels)
+    w = estimate.weights.to(pixels).reshape(v, n // num_pixels, num_pixels)
     return (w.unsqueeze(-1) * pixels).sum(1) / w.sum(1).clamp_min(1e-12).unsqueeze(-1)
+
+
+def plane_reprojection(
+    pixels: torch.Tensor, matrices: np.ndarray, heights: np.ndarray, view_weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """``[V, P, 2]``: for each designated pixel the one point of its horizontal plane (height
+    ``heights [P]``, world) that best explains its estimates ``pixels [V, P, 2]`` in the views
+    of ``matrices [V, 3, 4]``, each view weighted by ``view_weights [V, P]`` (``None``:
+    equally; :func:`~vf_lightning.envs.cameras.plane_point_fit`), reprojected into every view."""
+    from vf_lightning.envs.cameras import plane_point_fit, project
+
+    out = torch.empty_like(pixels)
+    for k in range(pixels.shape[1]):
+        weights = None if view_weights is None else view_weights[:, k].double().numpy()
+        point, _ = plane_point_fit(pixels[:, k].double().numpy(), matrices, float(heights[k]), weights)
+        out[:, k] = torch.as_tensor(np.stack([project(point, m)[0] for m in matrices]), dtype=pixels.dtype)
+    return out
 
 
 def translate_images(images: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
@@ -365,17 +385,11 @@ class RegistrationTracker(Tracker):
     def _onto_planes(self, estimate: TrackEstimate, num_pixels: int, h: int, w: int) -> TrackEstimate:
         """``plane_fusion``: every view's sources shifted so that their lambda-mean is the
         reprojection of the one plane point the views' means (weighted by their summed lambda)
-        agree on best."""
-        from vf_lightning.envs.cameras import plane_point_fit, project
-
+        agree on best (:func:`plane_reprojection`)."""
         v, n, _ = estimate.pixels.shape
         means = fused_pixels(estimate, num_pixels)  # [V, P, 2]
         per_view = estimate.weights.reshape(v, n // num_pixels, num_pixels).sum(1)  # [V, P]
-        target = torch.empty_like(means)
-        for k in range(num_pixels):
-            point, _ = plane_point_fit(means[:, k].double().numpy(), self.plane_matrices, float(self.plane_heights[k]),
-                                       per_view[:, k].double().numpy())
-            target[:, k] = torch.as_tensor(np.stack([project(point, m)[0] for m in self.plane_matrices]), dtype=means.dtype)
+        target = plane_reprojection(means, self.plane_matrices, self.plane_heights, per_view)
         shift = (target - means).repeat(1, n // num_pixels, 1)  # source-major along the pixel axis
         return TrackEstimate(clamp_to_image(estimate.pixels + shift, h, w), None, estimate.weights)
 
