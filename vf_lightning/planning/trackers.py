@@ -365,22 +365,24 @@ class RegistrationTracker(Tracker):
         self.reference_points = clamp_to_image(pts, h, w)
         self.centre = clamp_to_image(designated_pixels.float(), h, w)
         if self.plane_fusion:
-            self._calibrate_planes(observation)
+            self._calibrate(observation, "plane_fusion needs")
         if self.yaw_hypotheses is not None:
-            self._turn_references(observation)
+            self._calibrate(observation, "yaw_hypotheses need")
+            self._turn_references()
         return self._estimate(observation)
 
-    def _calibrate_planes(self, observation: Observation) -> None:
-        """``plane_fusion``: the cameras ``plane_matrices [V, 3, 4]`` and each designated point's
-        height ``plane_heights [P]``, triangulated from its start pixels."""
+    def _calibrate(self, observation: Observation, who: str) -> None:
+        """The cameras ``matrices [V, 3, 4]`` and the start's designated points in the world
+        ``points_3d [P, 3]`` (triangulated from their start pixels; their heights are the planes
+        that the yaw pick and the plane fusion use). ``who`` names the option in the error."""
         from vf_lightning.envs.cameras import triangulate
 
         v, p = self.reference_points.shape[1:3]
         if observation.camera_matrices is None or v < 2:
-            raise ValueError(f"plane_fusion needs the calibrated cameras of two or more views; the observation has "
+            raise ValueError(f"{who} the calibrated cameras of two or more views; the observation has "
                              f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
-        self.plane_matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
-        self.plane_heights = np.array([triangulate(self.reference_points[0, :, k].numpy(), self.plane_matrices)[2] for k in range(p)])
+        self.matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
+        self.points_3d = np.array([triangulate(self.reference_points[0, :, k].numpy(), self.matrices) for k in range(p)])
 
     def _onto_planes(self, estimate: TrackEstimate, num_pixels: int, h: int, w: int) -> TrackEstimate:
         """``plane_fusion``: every view's sources shifted so that their lambda-mean is the
@@ -389,25 +391,17 @@ class RegistrationTracker(Tracker):
         v, n, _ = estimate.pixels.shape
         means = fused_pixels(estimate, num_pixels)  # [V, P, 2]
         per_view = estimate.weights.reshape(v, n // num_pixels, num_pixels).sum(1)  # [V, P]
-        target = plane_reprojection(means, self.plane_matrices, self.plane_heights, per_view)
+        target = plane_reprojection(means, self.matrices, self.points_3d[:, 2], per_view)
         shift = (target - means).repeat(1, n // num_pixels, 1)  # source-major along the pixel axis
         return TrackEstimate(clamp_to_image(estimate.pixels + shift, h, w), None, estimate.weights)
 
-    def _turn_references(self, observation: Observation) -> None:
+    def _turn_references(self) -> None:
         """Every reference image (start, goal) warped for every yaw hypothesis about each of its
         designated points (:func:`turn_about_points`): ``turned [A, R, P, V, C, H, W]`` and the
         points moved with it, ``turned_points [A, R, P, V, 2]``. Both references show the object
-        at its start yaw."""
-        from vf_lightning.envs.cameras import triangulate
-
+        at its start yaw. Needs :meth:`_calibrate` first."""
         r, v, p, _ = self.reference_points.shape
-        if observation.camera_matrices is None or v < 2:
-            raise ValueError(f"yaw_hypotheses need the calibrated cameras of two or more views; the observation has "
-                             f"{v} view(s) and camera_matrices={'None' if observation.camera_matrices is None else 'given'}")
         h, w = self.references.shape[-2:]
-        self.matrices = np.asarray(observation.camera_matrices, dtype=np.float64)
-        # the start's designated points in the world [P, 3]: their heights are the planes of the pick
-        self.points_3d = np.array([triangulate(self.reference_points[0, :, k].numpy(), self.matrices) for k in range(p)])
         images, points = [], []
         for angle in self.yaw_hypotheses:
             turned = [turn_about_points(self.references[i], self.reference_points[i], self.matrices, angle) for i in range(r)]
