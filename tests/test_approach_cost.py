@@ -11,6 +11,7 @@ from vf_lightning import registry
 from vf_lightning.base import Goal, Rollout
 from vf_lightning.planning.approach_cost import (
     ApproachCost,
+    front_incursion,
     overshoot_distance,
     push_point_distance,
 )
@@ -67,6 +68,52 @@ def test_the_overshoot_is_the_fingertips_farthest_progress_past_the_stop_line():
     # two views averaged
     two = overshoot_distance(torch.tensor([[[[10.0, 19.0], [10.0, 16.0]]]]), designated.expand(2, 1, 2), goal.expand(2, 1, 2), 4.0)
     assert two.item() == pytest.approx(1.5)
+
+
+def test_the_front_incursion_charges_the_way_through_the_block_and_not_the_push_after_it():
+    # the pixel at (10, 10), its goal at (10, 20): the push point 4 px behind is (10, 6), radius 4
+    designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 20.0]]])
+    path = torch.zeros(5, 3, 1, 2)
+    path[0] = torch.tensor([[[10.0, 13.0]], [[10.0, 10.0]], [[10.0, 6.0]]])  # from the goal side through the pixel
+    path[1] = torch.tensor([[[10.0, 13.0]], [[14.0, 10.0]], [[10.0, 6.0]]])  # from the goal side around it, 4 px away
+    path[2] = torch.tensor([[[12.0, 10.0]], [[10.0, 6.0]], [[10.0, 6.0]]])  # from the side, 2 px off the pixel
+    path[3] = torch.tensor([[[10.0, 3.0]], [[10.0, 6.0]], [[10.0, 12.0]]])  # from behind, then pushes through
+    path[4] = torch.tensor([[[10.0, 8.0]], [[10.0, 30.0]], [[10.0, 30.0]]])  # behind, 2 px from the pixel; never nearer the push point
+    d = front_incursion(path, designated, goal, offset_px=4.0, radius_px=4.0)
+    # 0: at (10, 13) 1 px inside, straight ahead (cos 1): 1; on the pixel: 4 * 1/2 = 2 -> 2
+    # 1: 1 px inside ahead, then on the radius: 1.  2: 2 px inside, beside (cos 0): 1.
+    # 3: behind, and the push through the pixel comes after the closest pass: 0.
+    # 4: the closest pass is step 0 ((10, 8) is 2 px from (10, 6)), 2 px inside behind (cos -1): 0
+    torch.testing.assert_close(d, torch.tensor([2.0, 1.0, 1.0, 0.0, 0.0]))
+    # a wider radius reaches the way around as well
+    assert front_incursion(path[1:2], designated, goal, 4.0, radius_px=6.0).item() == pytest.approx(3.0)  # (10, 13): 3 * 1
+    # turned with the goal: the goal above the pixel, a fingertip 1 px above it is ahead
+    up = front_incursion(torch.tensor([[[[9.0, 10.0]], [[14.0, 10.0]]]]), designated, torch.tensor([[[0.0, 10.0]]]), 4.0, 4.0)
+    assert up.item() == pytest.approx(3.0)
+    # two views averaged
+    two = front_incursion(path[:1].expand(1, 3, 2, 2).clone(), designated.expand(2, 1, 2), goal.expand(2, 1, 2), 4.0, 4.0)
+    assert two.item() == pytest.approx(2.0)
+
+
+def test_the_front_term_ranks_the_way_around_the_block_above_the_way_through_it():
+    goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
+    still = torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone()  # the model predicts no push in either
+    commanded = torch.zeros(2, 3, 1, 2)
+    commanded[0] = torch.tensor([[[12.0, 12.0]], [[12.0, 9.0]], [[12.0, 6.0]]])  # through the block
+    commanded[1] = torch.tensor([[[12.0, 14.0]], [[17.0, 10.0]], [[12.0, 6.0]]])  # around it
+    rollout = _rollout(still, commanded)
+    plain = ApproachCost(weight=1.0, offset_px=4.0)(rollout, goal)
+    assert plain[0] == plain[1]  # both reach the push point: session 48's cost ties them
+    cost = ApproachCost(weight=1.0, offset_px=4.0, front_weight=2.0)(rollout, goal)
+    assert cost[1] < cost[0]
+    expected = 2.0 * front_incursion(commanded, goal.designated_pixels, goal.goal_pixels, 4.0, 4.0)
+    torch.testing.assert_close(cost - plain, expected)
+    # the radius defaults to offset_px and can be set apart from it
+    assert ApproachCost(offset_px=3.0).front_radius_px == 3.0
+    assert ApproachCost(offset_px=3.0, front_radius_px=5.0).front_radius_px == 5.0
+    # the front term alone (weight 0) still charges
+    alone = ApproachCost(weight=0.0, front_weight=1.0)(rollout, goal)
+    torch.testing.assert_close(alone - PixelDistanceCost()(rollout, goal), expected / 2.0)
 
 
 def _rollout(pixels: torch.Tensor, commanded: torch.Tensor | None) -> Rollout:
@@ -154,6 +201,12 @@ def test_bad_settings_and_missing_inputs_are_named():
         ApproachCost(fade_px=-1)
     with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\]"):
         ApproachCost(weight=0.0, overshoot_weight=1.0)(rollout, goal)
+    with pytest.raises(ValueError, match=r"front_weight must be >= 0; got -1"):
+        ApproachCost(front_weight=-1)
+    with pytest.raises(ValueError, match=r"front_radius_px must be >= 0; got -3"):
+        ApproachCost(front_radius_px=-3)
+    with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\]"):
+        ApproachCost(weight=0.0, front_weight=1.0)(rollout, goal)
     with pytest.raises(ValueError, match="base must be a designated-pixel cost; ImageMSECost scores images only"):
         ApproachCost(base="image_mse")
 
@@ -220,7 +273,14 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
         "propagation_approach",
         "ground_truth_approach_noise_1px",
         "registration_approach_half_plane",
+        "ground_truth_approach_front",
+        "registration_approach_half_front",
     }
+    for name, like, front in (("ground_truth_approach_front", "ground_truth_approach", 4.0), ("registration_approach_half_front", "registration_approach_half", 2.0)):
+        assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
+        assert {k: v for k, v in rows[name].cost.items() if k != "front_weight"} == rows[like].cost
+        built = registry.build("costs", rows[name].cost)
+        assert (built.front_weight, built.front_radius_px) == (front, 4.0)
     plane = rows["registration_approach_half_plane"]
     assert plane.tracker == "registration" and plane.tracker_options == {"plane_fusion": True}
     assert plane.cost == rows["registration_approach_half"].cost

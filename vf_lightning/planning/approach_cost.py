@@ -38,7 +38,7 @@ import torch
 
 from vf_lightning.base import Cost, Goal, Rollout
 
-__all__ = ["ApproachCost", "overshoot_distance", "push_point_distance"]
+__all__ = ["ApproachCost", "front_incursion", "overshoot_distance", "push_point_distance"]
 
 
 def _push_lines(
@@ -128,6 +128,39 @@ def overshoot_distance(
     return beyond.clamp_min(0.0).max(dim=1).values.mean(dim=(1, 2))
 
 
+def front_incursion(
+    commanded_pixels: torch.Tensor,
+    designated_pixels: torch.Tensor,
+    goal_pixels: torch.Tensor,
+    offset_px: float,
+    radius_px: float,
+    pixel_weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """``[M]``: how deep (px) each sample's fingertip cuts into the block on its way to the push point.
+
+    For each view and pixel the way is the commanded path up to and including its closest
+    pass to the push point (``offset_px`` behind the pixel, as :func:`push_point_distance`;
+    the first step at the minimum). Each point of it within ``radius_px`` of the designated
+    pixel counts ``radius_px - distance``, scaled by ``(1 + cos a) / 2`` with ``a`` the angle at
+    the pixel between the fingertip and the direction to the goal: 1 straight ahead of the
+    block, 1/2 beside it, 0 behind it (where pushing moves it toward the goal); a fingertip on
+    the pixel itself counts ``radius_px / 2``, and at its goal (no direction) every side counts
+    1/2. The largest over the way, averaged over views and pixels. The push after the closest
+    pass is not charged: it goes through where the block is now because the block moves.
+    Arguments as :func:`push_point_distance`; ``radius_px`` about the block's half size plus
+    the fingertip's.
+    """
+    now, unit, _ = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
+    path = commanded_pixels.float()[:, :, :, None, :]  # [M, H, V, 1, 2]
+    gap = (path - (now - float(offset_px) * unit)[None, None]).norm(dim=-1)  # [M, H, V, P] to the push point
+    way = torch.arange(gap.shape[1], device=gap.device)[None, :, None, None] <= gap.argmin(dim=1, keepdim=True)
+    rel = path - now[None, None]  # [M, H, V, P, 2] fingertip relative to the pixel
+    dist = rel.norm(dim=-1)
+    cos = torch.where(dist > 1e-6, (rel * unit[None, None]).sum(-1) / dist.clamp_min(1e-6), torch.zeros_like(dist))
+    depth = (float(radius_px) - dist).clamp_min(0.0) * (1.0 + cos) / 2.0
+    return (depth * way).max(dim=1).values.mean(dim=(1, 2))
+
+
 class ApproachCost(Cost):
     """``base`` plus ``weight`` times the fingertip's closest pass to each block's push point.
 
@@ -149,6 +182,11 @@ class ApproachCost(Cost):
         fade_px: within this distance (px) of its goal a pixel's pull fades linearly to 0 at
             the goal (:func:`push_point_distance`); ``0`` (the default, session 48's cost) keeps
             the pull at a block already at its goal, where the push direction is noise.
+        front_weight: cost units per pixel that the fingertip, on its way to the push point,
+            cuts into the block from its goal side or its sides (:func:`front_incursion`);
+            ``0`` (the default, session 48's cost) leaves the way to the model.
+        front_radius_px: the block's reach around the designated pixel for ``front_weight``
+            (px; ``None``: ``offset_px``, where the push point sits).
     """
 
     uses_designated_pixels: ClassVar[bool] = True
@@ -160,8 +198,13 @@ class ApproachCost(Cost):
         offset_px: float = 4.0,
         overshoot_weight: float = 0.0,
         fade_px: float = 0.0,
+        front_weight: float = 0.0,
+        front_radius_px: float | None = None,
     ) -> None:
-        for name, value in (("weight", weight), ("offset_px", offset_px), ("overshoot_weight", overshoot_weight), ("fade_px", fade_px)):
+        if front_radius_px is None:
+            front_radius_px = offset_px
+        for name, value in (("weight", weight), ("offset_px", offset_px), ("overshoot_weight", overshoot_weight), ("fade_px", fade_px),
+                            ("front_weight", front_weight), ("front_radius_px", front_radius_px)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0; got {value!r}")
         from vf_lightning import registry
@@ -173,12 +216,14 @@ class ApproachCost(Cost):
         self.offset_px = float(offset_px)
         self.overshoot_weight = float(overshoot_weight)
         self.fade_px = float(fade_px)
+        self.front_weight = float(front_weight)
+        self.front_radius_px = float(front_radius_px)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
         ``rollout.extras["commanded_pixels"]`` (a predictor that draws action maps)."""
         cost = self.base(rollout, goal)
-        if self.weight == 0 and self.overshoot_weight == 0:
+        if self.weight == 0 and self.overshoot_weight == 0 and self.front_weight == 0:
             return cost
         commanded = rollout.extras.get("commanded_pixels")
         if commanded is None:
@@ -194,4 +239,6 @@ class ApproachCost(Cost):
             cost = cost + self.weight * push_point_distance(*args, fade_px=self.fade_px).to(cost)
         if self.overshoot_weight:
             cost = cost + self.overshoot_weight * overshoot_distance(*args).to(cost)
+        if self.front_weight:
+            cost = cost + self.front_weight * front_incursion(*args[:4], self.front_radius_px, goal.pixel_weights).to(cost)
         return cost
