@@ -26,8 +26,21 @@ its goal (task 1's, replayed with the rest action after the push, slides 20 cm o
 gripper stops: ``benchmarks/push_slide.py``); from there the push point was at or beyond
 the workspace edge, or the return push overshot too. In two of them the block had been
 inside the success radius, and the fingertip, drawn to a push point whose direction is noise
-near the goal, pushed it out again: ``fade_px`` lets the pull fade out near the goal. Not in
-the paper: options for predictors whose costs are flat, off unless a row names them.
+near the goal, pushed it out again: ``fade_px`` lets the pull fade out near the goal.
+
+``+ front_weight * mean_{v,p} max_{t <= t*} (1 + cos a_t) / 2 * max(0, r - ||f_t^v - d_{v,p}||)``
+
+charges the way to the push point (``t*``: the step of the closest pass) for going through the
+block instead of around it: ``r`` is ``front_radius_px`` and ``a_t`` the angle at ``d`` between
+the fingertip and the goal direction, so an incursion on the goal side counts fully, one from
+the side half and one from behind not at all. In session 51's replays of seed 3's
+registration row with this cost (``benchmarks/push_sides.py``), 15 of the 18 replanning
+windows that moved a block more than 1 cm away from its goal began with the gripper on the
+block's goal side, against 8 of the 47 that moved it toward: the wrong-way moves are pushes
+from the front by a fingertip carried past the block (or started there) and drawn back to
+the push point through it, not slides, and the model predicted too little of them for the
+base cost to stop them. Not in the paper: options for predictors whose costs are flat, off
+unless a row names them.
 """
 
 from __future__ import annotations

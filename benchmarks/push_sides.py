@@ -1,0 +1,115 @@
+r"""Which side of the block the gripper was on when a push moved the block, in a finished row.
+
+Replays each recorded episode (the task results' ``actions``) in the simulator, nothing learned,
+and cuts it into the row's replanning windows (``planner.replan_every`` steps). For each window
+it records how far the designated object's distance to its goal changed (m; positive: away from
+the goal) and where the gripper was at the window's start along the line from the object to
+its goal (m; positive: on the goal side, between the block and its goal or past it). A block
+pushed from its goal side moves away from the goal, so this separates the wrong-way pushes a
+tracker or a cost could prevent from those the model predicted wrong.
+
+It reports, for the windows in which the object moved more than ``--min_move`` away from its
+goal and for those in which it moved as far toward it, how many there were and how many began
+with the gripper on the goal side (``side > 0``), per row and per task.
+
+    python benchmarks/push_sides.py --config configs/benchmark/push_cpu.yaml configs/benchmark/overlays/search_both.yaml \
+        --row outputs/benchmark/push_cpu_seed3_half:registration_approach_half --output benchmarks/results/push_sides_s51.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from vf_lightning.evaluation import benchmark as bm
+
+
+def window_moves(blocks: np.ndarray, grippers: np.ndarray, goal: np.ndarray, every: int) -> list[dict]:
+    """``blocks`` and ``grippers`` ``[T + 1, 2]`` (x, y before each step and after the last),
+    ``goal`` ``[2]``: per window of ``every`` steps, its first step, the change of the block's
+    distance to the goal (m, + away) and the gripper's position along the block-to-goal unit
+    vector at the window's start (m, + on the goal side; 0 with the block at its goal)."""
+    if every < 1:
+        raise ValueError(f"every must be a whole number of steps >= 1, got {every!r}")
+    out = []
+    for s in range(0, len(blocks) - 1, every):
+        e = min(s + every, len(blocks) - 1)
+        toward = goal - blocks[s]
+        d0, d1 = float(np.linalg.norm(toward)), float(np.linalg.norm(goal - blocks[e]))
+        side = float(np.dot(grippers[s] - blocks[s], toward / d0)) if d0 > 1e-9 else 0.0
+        out.append({"step": s, "change": d1 - d0, "side": side})
+    return out
+
+
+def replay_task(cfg: bm.BenchmarkConfig, result: dict) -> dict:
+    """One recorded episode: its windows (:func:`window_moves`) for the first designated point
+    (the one whose goal the task scores), and its distance at the start (m)."""
+    env, task, _ = bm.replay_start(cfg, result)
+    try:
+        goal = np.asarray(task.goal_positions, dtype=np.float64)[0, :2]
+        blocks, grippers = [], []
+
+        def record():
+            blocks.append(np.asarray(env.ground_truth().point_positions, dtype=np.float64)[0, :2].copy())
+            grippers.append(np.asarray(env.physics.gripper_state(), dtype=np.float64)[:2].copy())
+
+        record()
+        for action in np.asarray(result["actions"], dtype=np.float64):
+            env.step(action)
+            record()
+    finally:
+        env.close()
+    return {"task_index": int(result["task_index"]), "success": bool(result["success"]), "outcome": bm.task_outcome(result),
+            "initial_distance": float(np.linalg.norm(goal - blocks[0])),
+            "windows": window_moves(np.stack(blocks), np.stack(grippers), goal, cfg.planner.replan_every)}
+
+
+def summarize(tasks: list[dict], min_move: float) -> dict:
+    """Counts over every task's windows that moved the block more than ``min_move`` (m) away
+    from / toward its goal: how many, and how many began with the gripper on the goal side."""
+    def count(sign: float) -> dict:
+        moved = [(t["task_index"], w) for t in tasks for w in t["windows"] if sign * w["change"] > min_move]
+        front = [(i, w) for i, w in moved if w["side"] > 0]
+        return {"windows": len(moved), "goal_side": len(front), "tasks": sorted({i for i, _ in moved}),
+                "goal_side_tasks": sorted({i for i, _ in front})}
+
+    return {"episodes": len(tasks), "min_move": min_move, "away": count(1.0), "toward": count(-1.0),
+            "outcomes": {o: sum(t["outcome"] == o for t in tasks) for o in bm.OUTCOMES}}
+
+
+def markdown(summary: dict) -> str:
+    lines = ["| the block moved | windows | begun with the gripper on its goal side | tasks | of them on the goal side |", "|---|---|---|---|---|"]
+    for key, label in (("away", "away from its goal"), ("toward", "toward its goal")):
+        c = summary[key]
+        lines.append(f"| {label} (> {100 * summary['min_move']:g} cm) | {c['windows']} | {c['goal_side']} | {len(c['tasks'])} | {len(c['goal_side_tasks'])} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
+                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
+    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
+    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:20' (default: every finished task)")
+    p.add_argument("--min_move", type=float, default=0.01, help="m: a window counts as a push when the block's distance to its goal changed by more")
+    p.add_argument("--output", default=None, help="write the per-task windows and the summary as JSON here")
+    args = p.parse_args(argv)
+    try:
+        if not (np.isfinite(args.min_move) and args.min_move > 0):
+            raise ValueError(f"--min_move must be a positive distance (m), got {args.min_move}")
+        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
+        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+    except (ValueError, FileNotFoundError) as exc:
+        p.error(str(exc))
+    tasks = [replay_task(cfg, results[i]) for i in sorted(results)]
+    summary = summarize(tasks, args.min_move)
+    print(markdown(summary))
+    if args.output:
+        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], summary, tasks)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

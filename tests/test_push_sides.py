@@ -1,0 +1,71 @@
+"""benchmarks/push_sides.py: the gripper's side of the block in each replanning window of a row."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from config_worker import run_python
+from evaluate_helpers import write_config
+
+from vf_lightning.evaluation.benchmark import main
+
+SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "push_sides.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("push_sides", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_windows_measure_the_change_and_the_grippers_side_along_the_goal_line():
+    ps = _module()
+    goal = np.array([0.2, 0.0])
+    # the block at the origin, pushed 5 cm toward the goal in steps 0-1, then 3 cm back in steps 2-3
+    blocks = np.array([[0.0, 0.0], [0.02, 0.0], [0.05, 0.0], [0.04, 0.0], [0.02, 0.0]])
+    grippers = np.array([[-0.03, 0.1], [0.0, 0.0], [0.1, 0.3], [0.08, 0.0], [0.06, 0.0]])
+    w = ps.window_moves(blocks, grippers, goal, every=2)
+    assert [x["step"] for x in w] == [0, 2]
+    assert w[0]["change"] == pytest.approx(-0.05) and w[0]["side"] == pytest.approx(-0.03)  # behind: 3 cm
+    assert w[1]["change"] == pytest.approx(0.03) and w[1]["side"] == pytest.approx(0.05)  # 5 cm on the goal side
+    # a last, shorter window; a block at its goal has no side
+    tail = ps.window_moves(blocks, grippers, goal, every=3)
+    assert [x["step"] for x in tail] == [0, 3] and tail[1]["change"] == pytest.approx(0.02)
+    assert ps.window_moves(np.array([goal, goal]), np.zeros((2, 2)), goal, 1)[0]["side"] == 0.0
+    with pytest.raises(ValueError, match="every must be a whole number of steps >= 1, got 0"):
+        ps.window_moves(blocks, grippers, goal, 0)
+    tasks = [
+        {"task_index": 3, "outcome": "wrong_way", "windows": w},
+        {"task_index": 5, "outcome": "success", "windows": [{"step": 0, "change": -0.02, "side": 0.01}, {"step": 2, "change": 0.005, "side": 0.1}]},
+    ]
+    s = ps.summarize(tasks, min_move=0.01)
+    assert s["away"] == {"windows": 1, "goal_side": 1, "tasks": [3], "goal_side_tasks": [3]}
+    assert s["toward"] == {"windows": 2, "goal_side": 1, "tasks": [3, 5], "goal_side_tasks": [5]}
+    assert s["outcomes"]["wrong_way"] == 1 and s["outcomes"]["success"] == 1
+    assert "| away from its goal (> 1 cm) | 1 | 1 | 1 | 1 |" in ps.markdown(s)
+
+
+def test_the_script_replays_a_row_in_the_simulator(tmp_path):
+    config = write_config(tmp_path / "c.yaml", tmp_path / "out", [{"name": "random", "mode": "random"}], num_tasks=2, max_steps=4)
+    assert main(["--config", str(config), "--num_gifs", "0"]) == 0
+    out = tmp_path / "sides.json"
+    cmd = [sys.executable, str(SCRIPT), "--config", str(config), "--row", f"{tmp_path / 'out'}:random", "--output", str(out)]
+    run = run_python(cmd, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert "| away from its goal (> 1 cm) |" in run.stdout
+    data = json.loads(out.read_text())
+    recorded = {int(p.stem): json.loads(p.read_text()) for p in (tmp_path / "out" / "tasks" / "random").glob("*.json")}
+    assert [t["task_index"] for t in data["tasks"]] == sorted(recorded)
+    for t in data["tasks"]:
+        r = recorded[t["task_index"]]
+        assert t["initial_distance"] == pytest.approx(r["initial_distance"], abs=1e-9)
+        # the windows' changes add up to the recorded final distance: the replay is the episode
+        assert t["initial_distance"] + sum(w["change"] for w in t["windows"]) == pytest.approx(r["final_distance"], abs=1e-9)
+    bad = run_python([*cmd[:-2], "--min_move", "0"], timeout=120)
+    assert bad.returncode == 2 and "--min_move must be a positive distance (m), got 0.0" in bad.stderr
