@@ -278,9 +278,9 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
     }
     for name, like, front in (("ground_truth_approach_front", "ground_truth_approach", 4.0), ("registration_approach_half_front", "registration_approach_half", 2.0)):
         assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
-        assert {k: v for k, v in rows[name].cost.items() if k != "front_weight"} == rows[like].cost
+        assert {k: v for k, v in rows[name].cost.items() if k not in ("front_weight", "front_radius_px")} == rows[like].cost
         built = registry.build("costs", rows[name].cost)
-        assert (built.front_weight, built.front_radius_px) == (front, 4.0)
+        assert (built.front_weight, built.front_radius_px) == (front, 10.0)
     plane = rows["registration_approach_half_plane"]
     assert plane.tracker == "registration" and plane.tracker_options == {"plane_fusion": True}
     assert plane.cost == rows["registration_approach_half"].cost

@@ -32,12 +32,16 @@
 # on the block's plane (RegistrationTracker plane_fusion, session 50: offline on that row's
 # frames, -0.20 +- 0.07 px per episode).
 # The *_front rows charge the fingertip for cutting into the block from its goal side or its
-# sides on the way to the push point (front_weight per px inside front_radius_px, which defaults
-# to offset_px; approach_cost.front_incursion). Session 51: in the registration rows' replays,
-# every push that took a block away from its goal came with the gripper on the block's goal
-# side. 4 per px on the pixel-distance base (a full cut, 4 px deep straight ahead, costs 16,
-# less than a predicted progress of 1 px, about 22), half that on the registration base (whose
-# scale is half, session 50).
+# sides on the way to the push point (front_weight per px inside front_radius_px of the
+# designated pixel; approach_cost.front_incursion). Session 51 (benchmarks/push_sides.py): in
+# seed 3's registration rows most windows that moved a block away from its goal began with the
+# gripper on the block's goal side. The radius is the block's reach, not the push point's
+# offset: the designated point is the middle of an L-block's long arm, and the block (arms of
+# 9-13.5 and 4.5-9 cm at object_scale 1.5) reaches 5-11 cm (px) from it; in task 0 the gripper
+# pushed the block the wrong way from 8-11 cm off the point, and with a 4-px radius the term
+# left that plan unchanged. 4 per px on the pixel-distance base (a cut 4 px deep straight
+# ahead costs 16, less than a predicted progress of 1 px, about 22), half that on the
+# registration base (whose scale is half, session 50).
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -74,7 +78,7 @@ rows:
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0}
   - name: ground_truth_approach_front
     tracker: ground_truth
-    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, front_weight: 4.0}
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, front_weight: 4.0, front_radius_px: 10.0}
   - name: registration_approach_half_front
     tracker: registration
-    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0, front_weight: 2.0}
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0, front_weight: 2.0, front_radius_px: 10.0}
