@@ -160,8 +160,9 @@ def front_incursion(
     the pixel itself counts ``radius_px / 2``, and at its goal (no direction) every side counts
     1/2. The largest over the way, averaged over views and pixels. The push after the closest
     pass is not charged: it goes through where the block is now because the block moves.
-    Arguments as :func:`push_point_distance`; ``radius_px`` about the block's half size plus
-    the fingertip's.
+    Arguments as :func:`push_point_distance`; ``radius_px`` the block's reach from its
+    designated pixel (an L-block's reaches 5-11 px from the middle of its long arm in the push
+    suite, where the gripper pushes it from).
     """
     now, unit, _ = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     path = commanded_pixels.float()[:, :, :, None, :]  # [M, H, V, 1, 2]
