@@ -37,8 +37,9 @@
 # seed 3's registration rows most windows that moved a block away from its goal began with the
 # gripper on the block's goal side. The radius is the block's reach, not the push point's
 # offset: the designated point is the middle of an L-block's long arm, and the block (arms of
-# 9-13.5 and 4.5-9 cm at object_scale 1.5) reaches 5-11 cm (px) from it; in task 0 the gripper
-# pushed the block the wrong way from 8-11 cm off the point, and with a 4-px radius the term
+# 9-13.5 and 4.5-9 cm at object_scale 1.5) reaches up to 5-11 cm (about as many px) from it
+# along its long arm, a median 3.2 cm toward its goal; in task 0 the gripper pushed the block the
+# wrong way from 8-11 cm off the point, on the long arm's side, and with a 4-px radius the term
 # left that plan unchanged. 4 per px on the pixel-distance base (a cut 4 px deep straight
 # ahead costs 16, less than a predicted progress of 1 px, about 22), half that on the
 # registration base (whose scale is half, session 50).
