@@ -30,7 +30,6 @@ controller gave it.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import sys
 
@@ -38,6 +37,7 @@ import numpy as np
 import torch
 
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import replay_cli
 
 TRACKERS = ("ground_truth", "registration", "predictor")
 
@@ -205,27 +205,19 @@ def markdown(rows: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
-                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row to replay: an evaluate output folder and a row name, or a row archive (FILE.json:LABEL)")
+    p = replay_cli.replay_parser(__doc__.split("\n\n")[0], output_help="write per-task points and the summary as JSON here", num_threads=True)
     p.add_argument("--tracker", choices=TRACKERS, required=True, help="the tracker whose estimate decides the hold (the row's own)")
     p.add_argument("--registration_checkpoint", default=None, help="registration .ckpt (--tracker registration)")
     p.add_argument("--checkpoint", default=None, help="the row's predictor .ckpt (--tracker predictor; default: the config's predictor.checkpoint)")
     p.add_argument("--hold_px", type=float, nargs="+", default=[1.0, 2.0, 3.0, 4.0], help="tolerances (px at the images' size)")
     p.add_argument("--release_ratio", type=float, default=2.0, help="as planner.hold_release_ratio: a hold ends beyond this times the tolerance")
-    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
-    p.add_argument("--num_threads", type=int, default=1)
-    p.add_argument("--output", default=None, help="write per-task points and the summary as JSON here")
     args = p.parse_args(argv)
-    torch.set_num_threads(args.num_threads)
     try:
         if any(not t > 0 for t in args.hold_px):
             raise ValueError(f"--hold_px must all be > 0; got {args.hold_px}")
         if not args.release_ratio >= 1.0:
             raise ValueError(f"--release_ratio must be >= 1; got {args.release_ratio}")
-        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
-        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        cfg, results = replay_cli.load_row(args)
         registration = None
         if args.tracker == "registration":
             if args.registration_checkpoint is None:
@@ -245,8 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     tasks = [replay_task(cfg, results[i], args.tracker, registration, args.hold_px, predictor, args.release_ratio) for i in sorted(results)]
     rows = summarize(tasks, args.hold_px)
     print(markdown(rows))
-    if args.output:
-        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], rows, tasks)
+    replay_cli.write_output(args, argv, rows, tasks)
     return 0
 
 

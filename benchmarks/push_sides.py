@@ -18,12 +18,12 @@ with the gripper on the goal side (``side > 0``), per row and per task.
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import replay_cli
 
 
 def window_moves(blocks: np.ndarray, grippers: np.ndarray, goal: np.ndarray, every: int) -> list[dict]:
@@ -88,26 +88,19 @@ def markdown(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
-                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
-    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:20' (default: every finished task)")
+    p = replay_cli.replay_parser(__doc__.split("\n\n")[0], output_help="write the per-task windows and the summary as JSON here")
     p.add_argument("--min_move", type=float, default=0.01, help="m: a window counts as a push when the block's distance to its goal changed by more")
-    p.add_argument("--output", default=None, help="write the per-task windows and the summary as JSON here")
     args = p.parse_args(argv)
     try:
         if not (np.isfinite(args.min_move) and args.min_move > 0):
             raise ValueError(f"--min_move must be a positive distance (m), got {args.min_move}")
-        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
-        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        cfg, results = replay_cli.load_row(args)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     tasks = [replay_task(cfg, results[i]) for i in sorted(results)]
     summary = summarize(tasks, args.min_move)
     print(markdown(summary))
-    if args.output:
-        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], summary, tasks)
+    replay_cli.write_output(args, argv, summary, tasks)
     return 0
 
 

@@ -92,8 +92,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--gap and --travel must be > 0, --settle and --repeats >= 1; got {args.gap}, {args.travel}, {args.settle}, {args.repeats}")
 
     from vf_lightning.evaluation import benchmark as bm
+    from vf_lightning.evaluation import replay_cli
 
-    cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
+    cfg = replay_cli.config_from(args.config)
     family, _ = bm.family_of(cfg.suite, 0)
     if family.name != "push":
         p.error(f"the config's first task family must be push; got {family.name!r}")

@@ -37,7 +37,6 @@ render), the tracking cost a closed-loop row pays at every step.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
@@ -45,6 +44,7 @@ import numpy as np
 import torch
 
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import replay_cli
 from vf_lightning.planning.trackers import SEARCH_CENTRES, fused_pixels
 
 
@@ -204,15 +204,11 @@ def markdown(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
-                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
+    p = replay_cli.replay_parser(__doc__.split("\n\n")[0], output_help="write per-task errors and the summary as JSON here", num_threads=True)
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
     p.add_argument("--variants", nargs="+", default=list(SEARCH_CENTRES),
                    help=f"search_centre values, of {SEARCH_CENTRES}, each optionally with /STEP for its centre_step (e.g. both/1), +yaw "
                         "(the references turned) and +plane (the views fused on the plane: both+plane)")
-    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:25' (default: every finished task)")
     p.add_argument("--outcome_tolerance", type=float, default=0.01,
                    help="m: the outcome classes' tolerance (evaluation.benchmark.task_outcome), also the turn's")
     p.add_argument("--yaw_hypotheses", type=float, nargs="+", default=[float(a) for a in range(-60, 61, 10)],
@@ -220,17 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--yaw_prior_px", type=float, default=0.2, help="px per 10 degrees: the +yaw variants' prior on a change of pick")
     p.add_argument("--yaw_window_deg", type=float, default=None,
                    help="degrees: the +yaw variants register only the hypotheses this close to their previous pick (default: all)")
-    p.add_argument("--num_threads", type=int, default=1)
-    p.add_argument("--output", default=None, help="write per-task errors and the summary as JSON here")
     args = p.parse_args(argv)
-    torch.set_num_threads(args.num_threads)
     try:
         for v in args.variants:
             parse_variant(v)
-        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
         if not (np.isfinite(args.outcome_tolerance) and args.outcome_tolerance > 0):
             raise ValueError(f"--outcome_tolerance must be a positive distance (m), got {args.outcome_tolerance}")
-        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        cfg, results = replay_cli.load_row(args)
         registration = bm.registration_model(cfg, args.registration_checkpoint)
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
@@ -242,8 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(str(exc))
     summary = summarize(tasks, args.variants)
     print(markdown(summary))
-    if args.output:
-        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], summary, tasks)
+    replay_cli.write_output(args, argv, summary, tasks)
     return 0
 
 

@@ -33,14 +33,13 @@ chosen for the controller.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import replay_cli
 
 
 def rotate_about(images: torch.Tensor, centres: torch.Tensor, degrees: float) -> torch.Tensor:
@@ -65,12 +64,10 @@ def two_view_gaps(points: np.ndarray, matrices: np.ndarray, z: float) -> np.ndar
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml", "configs/benchmark/overlays/search_both.yaml"],
-                   help="the benchmark YAML(s) the row ran with, layered in order")
-    p.add_argument("--row", required=True, metavar="SPEC", help="OUTPUT_DIR:ROW or FILE.json:LABEL")
+    p = replay_cli.replay_parser(__doc__, output_help="write the per-step errors as JSON here",
+                                 default_config=("configs/benchmark/push_cpu.yaml", "configs/benchmark/overlays/search_both.yaml"),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
-    p.add_argument("--tasks", default=None, help="task subset, e.g. '5:6' or '0:50' (default: every finished task)")
     p.add_argument("--steps", type=int, nargs="+", default=None,
                    help="environment steps at which to probe (0 = the start; default: every replanning step)")
     p.add_argument("--quiet", action="store_true", help="print only the summary, not every probed step")
@@ -80,13 +77,11 @@ def main(argv: list[str] | None = None) -> int:
                    help="image: turn the start image in the image plane about the designated pixel, by the same "
                         "angle in every view; yaw: turn the table plane through the designated point about the "
                         "vertical, mapped into each view by its calibrated camera (a homography)")
-    p.add_argument("--output", default=None, help="write the per-step errors as JSON here")
     args = p.parse_args(argv)
     try:
         if 0.0 not in args.angles:
             raise ValueError(f"--angles must include 0 (the paper's unrotated reference), got {args.angles}")
-        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
-        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        cfg, results = replay_cli.load_row(args)
         if args.steps is not None:
             last = min(len(r["actions"]) for r in results.values())
             bad = [s for s in args.steps if not 0 <= s < last]
@@ -105,10 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         tasks.append({"task_index": index, "success": bool(results[index]["success"]), **records})
     summary = summarize(tasks)
     print(markdown(summary))
-    if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.output).write_text(json.dumps({"argv": argv if argv is not None else sys.argv[1:], "angles": args.angles,
-                                                 "summary": summary, "tasks": tasks}, indent=1) + "\n")
+    replay_cli.write_output(args, argv, summary, tasks, angles=args.angles)
     return 0
 
 

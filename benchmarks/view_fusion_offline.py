@@ -32,7 +32,6 @@ so this measures tracking, not what a better tracker would have made the robot d
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
@@ -40,6 +39,7 @@ import torch
 
 from vf_lightning.envs.cameras import triangulate
 from vf_lightning.evaluation import benchmark as bm
+from vf_lightning.evaluation import replay_cli
 from vf_lightning.planning.trackers import TrackEstimate, fused_pixels, plane_reprojection
 
 VARIANTS = ("view", "plane", "plane_weighted", "best_source", "start_reference", "goal_reference")
@@ -184,27 +184,18 @@ def markdown(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", nargs="+", default=["configs/benchmark/push_cpu.yaml"],
-                   help="the benchmark YAML(s) the row ran with, layered in order as evaluate's repeated --config")
-    p.add_argument("--row", required=True, metavar="DIR:ROW", help="the finished row whose episodes are replayed (DIR:ROW, or a row archive FILE.json:LABEL)")
+    p = replay_cli.replay_parser(__doc__.split("\n\n")[0], output_help="write per-task scores and the summary as JSON here", num_threads=True)
     p.add_argument("--registration_checkpoint", required=True, help="registration .ckpt")
-    p.add_argument("--tasks", default=None, help="task subset, e.g. '0:10' (default: every finished task)")
-    p.add_argument("--num_threads", type=int, default=1)
-    p.add_argument("--output", default=None, help="write per-task scores and the summary as JSON here")
     args = p.parse_args(argv)
-    torch.set_num_threads(args.num_threads)
     try:
-        cfg, _ = bm.parse_config([a for c in args.config for a in ("--config", c)])
-        results = bm.recorded_episodes(cfg, args.row, args.tasks)
+        cfg, results = replay_cli.load_row(args)
         registration = bm.registration_model(cfg, args.registration_checkpoint)
         tasks = [replay_task(cfg, results[i], registration) for i in sorted(results)]
     except (ValueError, FileNotFoundError) as exc:
         p.error(str(exc))
     summary = summarize(tasks)
     print(markdown(summary))
-    if args.output:
-        bm.write_replay(args.output, argv if argv is not None else sys.argv[1:], summary, tasks)
+    replay_cli.write_output(args, argv, summary, tasks)
     return 0
 
 

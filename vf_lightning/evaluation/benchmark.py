@@ -1161,10 +1161,10 @@ def registration_model(cfg: BenchmarkConfig, checkpoint: str | os.PathLike | Non
     return RegistrationModel.from_checkpoint(checkpoint or rc.checkpoint, rc.class_path, rc.window, rc.error_window, rc.device)
 
 
-def write_replay(path: str | os.PathLike, argv: Sequence[str], summary: Any, tasks: list[dict[str, Any]]) -> None:
-    """A replay script's JSON: its command line, summary and per-task records."""
+def write_replay(path: str | os.PathLike, argv: Sequence[str], summary: Any, tasks: list[dict[str, Any]], **extra: Any) -> None:
+    """A replay script's JSON: its command line, any ``extra`` fields, summary and per-task records."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps({"argv": list(argv), "summary": summary, "tasks": tasks}, indent=1) + "\n")
+    Path(path).write_text(json.dumps({"argv": list(argv), **extra, "summary": summary, "tasks": tasks}, indent=1) + "\n")
 
 
 def recorded_episodes(cfg: BenchmarkConfig, spec: str, tasks: str | None = None) -> dict[int, dict[str, Any]]:
