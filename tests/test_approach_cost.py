@@ -168,6 +168,28 @@ def test_the_pull_fades_out_near_the_goal():
     torch.testing.assert_close(plain - faded, torch.tensor([12.0]))
 
 
+def test_the_delay_makes_the_quicker_way_to_the_push_point_rank_first():
+    # the pixel at (10, 10), its goal at (10, 20): the push point is (10, 6)
+    designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 20.0]]])
+    path = torch.zeros(2, 4, 1, 2)
+    path[0] = torch.tensor([[[10.0, 26.0]], [[10.0, 6.0]], [[10.0, 6.0]], [[10.0, 6.0]]])  # there after 2 actions
+    path[1] = torch.tensor([[[10.0, 26.0]], [[10.0, 26.0]], [[10.0, 26.0]], [[10.0, 6.0]]])  # there after 4
+    torch.testing.assert_close(push_point_distance(path, designated, goal, offset_px=4.0), torch.tensor([0.0, 0.0]))  # a tie
+    late = push_point_distance(path, designated, goal, offset_px=4.0, delay_px=1.5)
+    torch.testing.assert_close(late, torch.tensor([1.5, 4.5]))  # 1 and 3 actions before the pass
+    # the minimum is over the delayed distances: 2 px off at once beats on the point 3 actions later
+    near_now = torch.tensor([[[[10.0, 8.0]], [[10.0, 26.0]], [[10.0, 26.0]], [[10.0, 6.0]]]])
+    assert push_point_distance(near_now, designated, goal, offset_px=4.0, delay_px=1.0).item() == pytest.approx(2.0)
+    # with a fade the delayed distance fades too; through the cost only the pull changes
+    faded = push_point_distance(path, designated, torch.tensor([[[10.0, 12.0]]]), offset_px=4.0, fade_px=4.0, delay_px=1.5)
+    torch.testing.assert_close(faded, torch.tensor([0.75, 2.25]))
+    rollout = _rollout(torch.tensor([10.0, 10.0]).expand(2, 4, 2).clone(), path)
+    g = Goal(goal_pixels=goal, designated_pixels=designated)
+    plain, delayed = ApproachCost(offset_px=4.0)(rollout, g), ApproachCost(offset_px=4.0, delay_px=1.5)(rollout, g)
+    assert plain[0] == plain[1] and delayed[0] < delayed[1]
+    torch.testing.assert_close(delayed - plain, torch.tensor([1.5, 4.5]))
+
+
 def test_the_overshoot_term_ranks_a_push_that_stops_at_the_goal_above_one_that_goes_on():
     goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
     still = torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone()  # the model predicts no push in either
@@ -207,6 +229,10 @@ def test_bad_settings_and_missing_inputs_are_named():
         ApproachCost(front_radius_px=-3)
     with pytest.raises(ValueError, match=r"needs rollout.extras\['commanded_pixels'\]"):
         ApproachCost(weight=0.0, front_weight=1.0)(rollout, goal)
+    with pytest.raises(ValueError, match=r"delay_px must be >= 0; got -1.0"):
+        ApproachCost(delay_px=-1.0)
+    with pytest.raises(ValueError, match=r"delay_px must be >= 0; got nan"):
+        ApproachCost(delay_px=float("nan"))
     with pytest.raises(ValueError, match="base must be a designated-pixel cost; ImageMSECost scores images only"):
         ApproachCost(base="image_mse")
 
@@ -275,7 +301,13 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
         "registration_approach_half_plane",
         "ground_truth_approach_front",
         "registration_approach_half_front",
+        "ground_truth_approach_delay",
+        "registration_approach_half_delay",
     }
+    for name, like in (("ground_truth_approach_delay", "ground_truth_approach"), ("registration_approach_half_delay", "registration_approach_half")):
+        assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
+        assert {k: v for k, v in rows[name].cost.items() if k != "delay_px"} == rows[like].cost
+        assert registry.build("costs", rows[name].cost).delay_px == 1.0
     for name, like, front in (("ground_truth_approach_front", "ground_truth_approach", 4.0), ("registration_approach_half_front", "registration_approach_half", 2.0)):
         assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
         assert {k: v for k, v in rows[name].cost.items() if k not in ("front_weight", "front_radius_px")} == rows[like].cost

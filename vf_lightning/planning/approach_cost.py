@@ -94,6 +94,7 @@ def push_point_distance(
     offset_px: float,
     pixel_weights: torch.Tensor | None = None,
     fade_px: float = 0.0,
+    delay_px: float = 0.0,
 ) -> torch.Tensor:
     """``[M]``: each sample's closest pass (px) of the commanded fingertip to the push points.
 
@@ -107,12 +108,18 @@ def push_point_distance(
         fade_px: a pixel closer than this to its goal counts in proportion to its distance
             (``min(1, |d - g| / fade_px)``), so a block at its goal stops drawing the fingertip
             to it; ``0``: every pixel counts fully.
+        delay_px: px added to the distance after each action for every action before it
+            (``min_t (gap_t + delay_px * t)``, ``t = 0`` after the first): a pass that comes
+            later counts as farther, so of two ways to the push point the quicker ranks first;
+            ``0``: the closest pass, whenever it comes.
 
     Returns the mean over views and pixels of the (faded) distance's minimum over the horizon.
     """
     now, unit, distance = _push_lines(commanded_pixels, designated_pixels, goal_pixels, pixel_weights)
     push = now - float(offset_px) * unit  # [V, P, 2]
     gap = (commanded_pixels.float()[:, :, :, None, :] - push[None, None]).norm(dim=-1)  # [M, H, V, P]
+    if delay_px > 0:
+        gap = gap + float(delay_px) * torch.arange(gap.shape[1], dtype=gap.dtype, device=gap.device)[None, :, None, None]
     closest = gap.min(dim=1).values  # [M, V, P]
     if fade_px > 0:
         closest = closest * (distance / float(fade_px)).clamp(max=1.0)
@@ -201,6 +208,10 @@ class ApproachCost(Cost):
             ``0`` (the default, session 48's cost) leaves the way to the model.
         front_radius_px: the block's reach around the designated pixel for ``front_weight``
             (px; ``None``: ``offset_px``, where the push point sits).
+        delay_px: px of closest pass added per action before it (:func:`push_point_distance`),
+            so the pull prefers the quicker way to the push point; ``0`` (the default, session
+            48's cost) counts a pass at the horizon's last step as one at its first, and a
+            receding horizon can then put the approach off from replan to replan.
     """
 
     uses_designated_pixels: ClassVar[bool] = True
@@ -214,11 +225,12 @@ class ApproachCost(Cost):
         fade_px: float = 0.0,
         front_weight: float = 0.0,
         front_radius_px: float | None = None,
+        delay_px: float = 0.0,
     ) -> None:
         if front_radius_px is None:
             front_radius_px = offset_px
         for name, value in (("weight", weight), ("offset_px", offset_px), ("overshoot_weight", overshoot_weight), ("fade_px", fade_px),
-                            ("front_weight", front_weight), ("front_radius_px", front_radius_px)):
+                            ("front_weight", front_weight), ("front_radius_px", front_radius_px), ("delay_px", delay_px)):
             if not value >= 0:
                 raise ValueError(f"{name} must be >= 0; got {value!r}")
         from vf_lightning import registry
@@ -232,6 +244,7 @@ class ApproachCost(Cost):
         self.fade_px = float(fade_px)
         self.front_weight = float(front_weight)
         self.front_radius_px = float(front_radius_px)
+        self.delay_px = float(delay_px)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
@@ -250,7 +263,7 @@ class ApproachCost(Cost):
             raise ValueError("ApproachCost needs goal.designated_pixels and goal.goal_pixels [V, P, 2]")
         args = (commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
         if self.weight:
-            cost = cost + self.weight * push_point_distance(*args, fade_px=self.fade_px).to(cost)
+            cost = cost + self.weight * push_point_distance(*args, fade_px=self.fade_px, delay_px=self.delay_px).to(cost)
         if self.overshoot_weight:
             cost = cost + self.overshoot_weight * overshoot_distance(*args).to(cost)
         if self.front_weight:

@@ -43,6 +43,13 @@
 # left that plan unchanged. 4 per px on the pixel-distance base (a cut 4 px deep straight
 # ahead costs 16, less than a predicted progress of 1 px, about 22), half that on the
 # registration base (whose scale is half, session 50).
+# The *_delay rows add delay_px (1 px per action) to the closest pass for each action before it
+# (approach_cost.push_point_distance): session 52's replays of seed 3's rows (tasks 0-19) found
+# the block still in 61-72 % of the replanning windows that began away from its goal, with the
+# gripper on average 18 cm from the push point, travelling 9 cm per window and gaining 3.4 cm
+# on it (ground truth; 3.0 registration, 1.6 propagation). The closest pass counts a pass at the
+# horizon's end as one at its start, so each replan can put the approach off. 1 px per action
+# is a quarter of the fingertip's top speed (0.05 m per action, about 4 px).
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -83,3 +90,9 @@ rows:
   - name: registration_approach_half_front
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0, front_weight: 2.0, front_radius_px: 10.0}
+  - name: ground_truth_approach_delay
+    tracker: ground_truth
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0}, weight: 1.0, offset_px: 4.0, delay_px: 1.0}
+  - name: registration_approach_half_delay
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0, delay_px: 1.0}
