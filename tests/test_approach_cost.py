@@ -168,6 +168,28 @@ def test_the_pull_fades_out_near_the_goal():
     torch.testing.assert_close(plain - faded, torch.tensor([12.0]))
 
 
+def test_the_terms_it_reports_sum_to_its_cost():
+    goal = Goal(goal_pixels=torch.tensor([[[12.0, 20.0]]]), designated_pixels=torch.tensor([[[12.0, 10.0]]]))
+    predicted = torch.tensor([12.0, 10.0]).expand(2, 3, 2).clone()
+    predicted[1, -1] = torch.tensor([12.0, 12.0])  # sample 1 predicts a 2 px push
+    commanded = torch.zeros(2, 3, 1, 2)
+    commanded[0] = torch.tensor([[[12.0, 6.0]], [[12.0, 11.0]], [[12.0, 26.0]]])  # through the push point and 2 px past the stop line
+    commanded[1] = torch.tensor([[[30.0, 30.0]], [[30.0, 30.0]], [[12.0, 13.0]]])
+    rollout = _rollout(predicted, commanded)
+    cost = ApproachCost(weight=0.5, offset_px=4.0, overshoot_weight=2.0, front_weight=1.0, front_radius_px=10.0)
+    total = cost(rollout, goal)
+    assert sorted(cost.last_terms) == ["base", "front", "overshoot", "pull"]
+    torch.testing.assert_close(sum(cost.last_terms.values()), total)
+    torch.testing.assert_close(cost.last_terms["base"], PixelDistanceCost()(rollout, goal))
+    torch.testing.assert_close(cost.last_terms["overshoot"], 2.0 * overshoot_distance(commanded, goal.designated_pixels, goal.goal_pixels, 4.0))
+    # the terms whose weight is 0 are not reported; a second call replaces the first's
+    plain = ApproachCost(weight=0.0)
+    plain(rollout, goal)
+    assert sorted(plain.last_terms) == ["base"]
+    cost(_rollout(predicted[:1], commanded[:1]), goal)
+    assert all(v.shape == (1,) for v in cost.last_terms.values())
+
+
 def test_the_delay_makes_the_quicker_way_to_the_push_point_rank_first():
     # the pixel at (10, 10), its goal at (10, 20): the push point is (10, 6)
     designated, goal = torch.tensor([[[10.0, 10.0]]]), torch.tensor([[[10.0, 20.0]]])

@@ -413,6 +413,32 @@ def test_objective_reports_the_largest_predicted_designated_pixel_motion():
     none: dict = {}
     objective(Shifting(), lambda r, g: torch.zeros(r.actions.shape[0]), context, None, None, none)(torch.zeros(2, 4, 2))
     assert none == {}
+    # a cost that reports its terms: each term's spread over the samples, per call
+    class Terms:
+        def __call__(self, rollout, goal):
+            m = rollout.actions.shape[0]
+            self.last_terms = {"base": torch.arange(m, dtype=torch.float32), "pull": torch.zeros(m)}
+            return self.last_terms["base"] + self.last_terms["pull"]
+
+    spread: dict = {}
+    objective(Shifting(), Terms(), context, start, goal, spread)(torch.zeros(3, 4, 2))
+    objective(Shifting(), Terms(), context, start, goal, spread)(torch.zeros(1, 4, 2))  # one sample: no spread
+    assert spread["cost_terms"] == [{"std_base": pytest.approx(1.0), "rho_base": pytest.approx(1.0), "std_pull": 0.0, "rho_pull": 0.0},
+                                    {"std_base": 0.0, "rho_base": 0.0, "std_pull": 0.0, "rho_pull": 0.0}]
+    assert "cost_terms" not in diagnostics  # PixelDistanceCost reports no terms
+
+
+def test_term_statistics_tell_which_term_ranks_the_samples():
+    from vf_lightning.planning.predictor import term_statistics
+
+    base = torch.tensor([10.0, 0.0, 30.0, 20.0])  # a wide term
+    pull = torch.tensor([0.4, 0.3, 0.1, 0.2])  # a narrow one that runs against it
+    stats = term_statistics({"base": base, "pull": pull}, base + pull)
+    assert stats["rho_base"] == pytest.approx(1.0) and stats["rho_pull"] == pytest.approx(-0.8)
+    assert stats["std_base"] == pytest.approx(float(base.std())) and stats["std_pull"] == pytest.approx(float(pull.std()))
+    # where the base is flat the pull ranks alone
+    flat = term_statistics({"base": torch.full((4,), 5.0), "pull": pull}, 5.0 + pull)
+    assert (flat["std_base"], flat["rho_base"], flat["rho_pull"]) == (0.0, 0.0, pytest.approx(1.0))
 
 
 def test_action_map_predictor_plans_with_the_observed_calibration():
@@ -851,3 +877,17 @@ def test_simulator_predictor_keeps_each_registration_sources_offset_with_several
     torch.testing.assert_close(distribution_mean(one.pixel_distributions)[1, 1], designated + moves[:, :2] * torch.tensor([2.0, 4.0]), atol=1e-4, rtol=0)
     with pytest.raises(ValueError, match=r"3 pixel distributions per view is not a multiple of the 2 designated objects \[0, 1\]"):
         predictor.rollout(ctx, actions, points_to_distributions(sources[:, :3], 48, 64))
+
+
+def test_the_benchmark_trace_keeps_the_first_iterations_term_spreads():
+    """evaluate's per-replan trace: ``std_<term>``, ``rho_<term>`` from the first objective call, none without terms."""
+    from vf_lightning.evaluation.benchmark import _trace_entry
+    from vf_lightning.planning.mpc import PlanInfo
+
+    info = PlanInfo(replanned=True, planning_seconds=1.0, best_cost=3.0, plan=torch.zeros(2, 2), estimate=None,
+                    cost_terms=[{"std_base": 4.0, "rho_base": 0.9, "std_pull": 0.5, "rho_pull": 0.1}, {"std_base": 1.0, "rho_base": 0.2}])
+    entry = _trace_entry(0, {"distance": 0.1}, info, {"median_cost": 5.0}, None)
+    assert (entry["std_base"], entry["rho_base"], entry["std_pull"], entry["rho_pull"]) == (4.0, 0.9, 0.5, 0.1)
+    assert (entry["best_cost"], entry["median_cost"]) == (3.0, 5.0)
+    plain = _trace_entry(0, {"distance": 0.1}, PlanInfo(replanned=True, planning_seconds=1.0, best_cost=3.0, plan=torch.zeros(2, 2), estimate=None), {}, None)
+    assert not any(k.startswith(("std_", "rho_")) for k in plain)

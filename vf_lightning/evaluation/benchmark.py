@@ -1285,7 +1285,10 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
     before the step's action); ``best_cost`` of the plan and ``median_cost`` of the first
     iteration; ``max_pixel_motion`` (px, first iteration); ``tracker_error`` (px, mean over
     views and points of the row's tracker against the simulator's pixel, 0 at step 0 where
-    both are the task's pixel; NaN where the row has no ground truth to compare with)."""
+    both are the task's pixel; NaN where the row has no ground truth to compare with); and for
+    a cost that reports its terms, over the first iteration's samples, ``std_<term>`` (each
+    term's standard deviation) and ``rho_<term>`` (its rank correlation with the total cost):
+    ``std_base``, ``rho_base``, ``std_pull``, ... (:func:`~vf_lightning.planning.predictor.term_statistics`)."""
     error = float("nan")
     if step == 0:
         error = 0.0
@@ -1298,6 +1301,7 @@ def _trace_entry(step: int, scores: dict[str, Any], info: Any, first: dict[str, 
         "median_cost": float(first.get("median_cost", float("nan"))),
         "max_pixel_motion": float(info.max_pixel_motion[0]) if info.max_pixel_motion else float("nan"),
         "tracker_error": error,
+        **{k: float(v) for k, v in (info.cost_terms[0] if info.cost_terms else {}).items()},
         **{f"adapt_{k}": float(v) for k, v in info.adaptation.items()},
     }
 

@@ -216,6 +216,11 @@ class ApproachCost(Cost):
 
     uses_designated_pixels: ClassVar[bool] = True
 
+    #: after each call, its weighted terms (``base``, and ``pull``, ``overshoot``, ``front``
+    #: where their weights are not 0), each ``[M]``, summing to the returned cost: what the
+    #: planner's diagnostics read to tell which term ranks the samples
+    last_terms: dict[str, torch.Tensor]
+
     def __init__(
         self,
         base: Any = "pixel_distance",
@@ -245,11 +250,13 @@ class ApproachCost(Cost):
         self.front_weight = float(front_weight)
         self.front_radius_px = float(front_radius_px)
         self.delay_px = float(delay_px)
+        self.last_terms = {}
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs what ``base`` needs, ``goal.designated_pixels`` and
         ``rollout.extras["commanded_pixels"]`` (a predictor that draws action maps)."""
         cost = self.base(rollout, goal)
+        self.last_terms = {"base": cost.detach()}
         if self.weight == 0 and self.overshoot_weight == 0 and self.front_weight == 0:
             return cost
         commanded = rollout.extras.get("commanded_pixels")
@@ -262,10 +269,14 @@ class ApproachCost(Cost):
         if goal.designated_pixels is None or goal.goal_pixels is None:
             raise ValueError("ApproachCost needs goal.designated_pixels and goal.goal_pixels [V, P, 2]")
         args = (commanded, goal.designated_pixels, goal.goal_pixels, self.offset_px, goal.pixel_weights)
+        terms = {}
         if self.weight:
-            cost = cost + self.weight * push_point_distance(*args, fade_px=self.fade_px, delay_px=self.delay_px).to(cost)
+            terms["pull"] = self.weight * push_point_distance(*args, fade_px=self.fade_px, delay_px=self.delay_px).to(cost)
         if self.overshoot_weight:
-            cost = cost + self.overshoot_weight * overshoot_distance(*args).to(cost)
+            terms["overshoot"] = self.overshoot_weight * overshoot_distance(*args).to(cost)
         if self.front_weight:
-            cost = cost + self.front_weight * front_incursion(*args[:4], self.front_radius_px, goal.pixel_weights).to(cost)
+            terms["front"] = self.front_weight * front_incursion(*args[:4], self.front_radius_px, goal.pixel_weights).to(cost)
+        for term in terms.values():
+            cost = cost + term
+        self.last_terms.update({k: v.detach() for k, v in terms.items()})
         return cost

@@ -53,6 +53,10 @@ class PlanInfo:
         max_pixel_motion: per objective call of this replan (one per CEM iteration), the largest
             predicted displacement (px) of a designated pixel over the samples (see
             :func:`vf_lightning.planning.predictor.objective`); empty without designated pixels.
+        cost_terms: per objective call of this replan, for a cost that reports its terms
+            (``ApproachCost``: ``base``, ``pull``, ...), each term's spread over the samples and
+            rank correlation with the total (:func:`~vf_lightning.planning.predictor.term_statistics`);
+            empty otherwise.
         held: the controller held still instead of planning, because the tracker put every
             designated pixel within ``hold_within_px`` of its goal (see :class:`VisualMPC`).
         adaptation: what the predictor's online adaptation did before this replan (losses at
@@ -69,6 +73,7 @@ class PlanInfo:
     predicted: Rollout | None = None
     history: list[dict[str, float]] = field(default_factory=list)
     max_pixel_motion: list[float] = field(default_factory=list)
+    cost_terms: list[dict[str, float]] = field(default_factory=list)
     held: bool = False
     adaptation: dict[str, float] = field(default_factory=dict)
     planning_cpu_seconds: float = 0.0
@@ -320,7 +325,7 @@ class VisualMPC:
             return self._hold(context)
         self.holding = False
         seconds = cpu_seconds = 0.0
-        diagnostics: dict[str, list[float]] = {}
+        diagnostics: dict[str, list] = {}
         adaptation: dict[str, float] = {}
         if replan and hasattr(self.predictor, "adapt"):  # learn from the episode so far, then plan
             adaptation = self.predictor.adapt(self._history())
@@ -370,6 +375,7 @@ class VisualMPC:
             predicted=predicted,
             history=list(self.result.history) if replan else [],
             max_pixel_motion=list(diagnostics.get("max_pixel_motion", [])),
+            cost_terms=list(diagnostics.get("cost_terms", [])),
             adaptation=adaptation,
         )
         return action.numpy(), info

@@ -505,6 +505,24 @@ class RegistrationModel:
         return reg.points[0].cpu(), reg.errors[0].cpu()
 
 
+def _ranks(x: torch.Tensor) -> torch.Tensor:
+    return torch.argsort(torch.argsort(x)).double()
+
+
+def term_statistics(terms: dict[str, torch.Tensor], total: torch.Tensor) -> dict[str, float]:
+    """Which of a cost's terms ranks the samples: per term ``std_<term>``, its standard deviation
+    over the samples, and ``rho_<term>``, the rank correlation (Spearman, ties broken by order)
+    of the term with the total cost; 0 for a term or a total that does not vary (or one sample)."""
+    total = total.detach().flatten().double()
+    out: dict[str, float] = {}
+    for name, value in terms.items():
+        v = value.detach().flatten().double()
+        varies = v.numel() > 1 and bool(v.std() > 0) and bool(total.std() > 0)
+        out[f"std_{name}"] = float(v.std()) if v.numel() > 1 else 0.0
+        out[f"rho_{name}"] = float(torch.corrcoef(torch.stack((_ranks(v), _ranks(total))))[0, 1]) if varies else 0.0
+    return out
+
+
 def objective(
     predictor: Predictor,
     cost: Callable,
@@ -520,6 +538,8 @@ def objective(
     (px) of a designated pixel's expected position, from the start to the last predicted
     frame, over the samples, views and pixels. 0 for every sample means that the model
     predicted no sample moving the designated object, e.g. no contact within the horizon.
+    A cost with ``last_terms`` (:class:`~vf_lightning.planning.approach_cost.ApproachCost`)
+    also appends to ``diagnostics["cost_terms"]`` :func:`term_statistics` of its terms.
     """
     start = distribution_mean(pixel_distributions.float()) if pixel_distributions is not None else None  # [V, P, 2]
 
@@ -529,6 +549,10 @@ def objective(
             final = distribution_mean(rollout.pixel_distributions[:, -1].float())  # [M, V, P, 2]
             motion = (final - start.to(final.device)).norm(dim=-1)
             diagnostics.setdefault("max_pixel_motion", []).append(float(motion.max()))
-        return cost(rollout, goal)
+        costs = cost(rollout, goal)
+        terms = getattr(cost, "last_terms", None)
+        if diagnostics is not None and terms:
+            diagnostics.setdefault("cost_terms", []).append(term_statistics(terms, costs))
+        return costs
 
     return evaluate
