@@ -325,7 +325,13 @@ def test_the_overlay_rows_pair_with_push_cpu_rows_of_the_same_tracker():
         "registration_approach_half_front",
         "ground_truth_approach_delay",
         "registration_approach_half_delay",
+        "ground_truth_approach_mean",
+        "registration_approach_half_mean",
     }
+    for name, like in (("ground_truth_approach_mean", "ground_truth_approach"), ("registration_approach_half_mean", "registration_approach_half")):
+        assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
+        assert {**rows[name].cost, "base": {k: v for k, v in rows[name].cost["base"].items() if k != "of_mean"}} == rows[like].cost
+        assert registry.build("costs", rows[name].cost).base.of_mean is True
     for name, like in (("ground_truth_approach_delay", "ground_truth_approach"), ("registration_approach_half_delay", "registration_approach_half")):
         assert rows[name].tracker == rows[like].tracker and rows[name].tracker_options == rows[like].tracker_options
         assert {k: v for k, v in rows[name].cost.items() if k != "delay_px"} == rows[like].cost

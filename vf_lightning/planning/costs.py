@@ -28,12 +28,14 @@ from typing import Any, ClassVar, Literal
 import torch
 
 from vf_lightning.base import Cost, Goal, Rollout
+from vf_lightning.planning.pixels import distribution_mean
 
 __all__ = [
     "ImageMSECost",
     "PixelDistanceCost",
     "RegistrationCost",
     "distance_quantile",
+    "mean_distance",
     "expected_distance",
     "step_weights",
     "uses_designated_pixels",
@@ -53,14 +55,19 @@ def step_weights(horizon: int, final_step_weight: float, device=None, dtype=torc
     return w
 
 
-def _distance_maps(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
-    """``[V, P, Hh, Ww]``: each pixel's Euclidean distance to its map's goal pixel."""
-    *_, v, p, h, w = pixel_distributions.shape
+def _check_goal_pixels(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> None:
+    *_, v, p, _, _ = pixel_distributions.shape
     if goal_pixels.shape != (v, p, 2):
         raise ValueError(
             f"goal_pixels must be [V={v}, P={p}, 2] to match pixel_distributions "
             f"{tuple(pixel_distributions.shape)}; got {tuple(goal_pixels.shape)}"
         )
+
+
+def _distance_maps(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
+    """``[V, P, Hh, Ww]``: each pixel's Euclidean distance to its map's goal pixel."""
+    _check_goal_pixels(pixel_distributions, goal_pixels)
+    h, w = pixel_distributions.shape[-2:]
     dev, dt = pixel_distributions.device, pixel_distributions.dtype
     rows = torch.arange(h, device=dev, dtype=dt).view(h, 1)
     cols = torch.arange(w, device=dev, dtype=dt).view(1, w)
@@ -107,7 +114,21 @@ def distance_quantile(pixel_distributions: torch.Tensor, goal_pixels: torch.Tens
     return sorted_dist.expand(mass.shape).gather(-1, k).squeeze(-1)
 
 
-def _map_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor, quantile: float | None) -> torch.Tensor:
+def mean_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor) -> torch.Tensor:
+    """``||E_{d ~ P}[d] - d_g||_2`` for every distribution map: the distance of the map's mean.
+
+    Unlike :func:`expected_distance` (which it never exceeds, by Jensen's inequality) it does
+    not grow as a map spreads out around the same mean, so a blurred prediction costs no more
+    than a sharp one. Args and returns as :func:`expected_distance`.
+    """
+    _check_goal_pixels(pixel_distributions, goal_pixels)
+    mean = distribution_mean(pixel_distributions)  # [..., V, P, 2]
+    return (mean - goal_pixels.to(mean)).norm(dim=-1)
+
+
+def _map_distance(pixel_distributions: torch.Tensor, goal_pixels: torch.Tensor, quantile: float | None, of_mean: bool = False) -> torch.Tensor:
+    if of_mean:
+        return mean_distance(pixel_distributions, goal_pixels)
     if quantile is None:
         return expected_distance(pixel_distributions, goal_pixels)
     return distance_quantile(pixel_distributions, goal_pixels, quantile)
@@ -119,6 +140,14 @@ def _check_quantile(name: str, quantile: float | None) -> float | None:
     if not 0.0 < float(quantile) <= 1.0:
         raise ValueError(f"{name}: quantile must be in (0, 1] or null (the expected distance); got {quantile}")
     return float(quantile)
+
+
+def _check_of_mean(name: str, of_mean: bool, quantile: float | None) -> bool:
+    if not isinstance(of_mean, bool):
+        raise ValueError(f"{name}: of_mean must be true or false; got {of_mean!r}")
+    if of_mean and quantile is not None:
+        raise ValueError(f"{name}: of_mean scores each map's mean, so quantile must be null; got quantile {quantile}")
+    return of_mean
 
 
 def _check_distributions(rollout: Rollout, cost_name: str) -> torch.Tensor:
@@ -143,23 +172,27 @@ class PixelDistanceCost(Cost):
             (0, 1] scores it by that quantile of the distance instead (:func:`distance_quantile`;
             0.5: the median), a risk-averse cost that a prediction moving only part of the
             object's mass toward the goal cannot lower.
+        of_mean: score each map by its mean's distance to the goal (:func:`mean_distance`)
+            instead: a prediction that spreads the mass out costs no more than a sharp one
+            at the same mean. Not the paper's cost; exclusive with ``quantile``.
     """
 
     #: reads ``rollout.pixel_distributions`` and ``goal.goal_pixels``
     uses_designated_pixels: ClassVar[bool] = True
 
-    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
+    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None, of_mean: bool = False) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         self.final_step_weight = final_step_weight
         self.quantile = _check_quantile(type(self).__name__, quantile)
+        self.of_mean = _check_of_mean(type(self).__name__, of_mean, self.quantile)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs ``rollout.pixel_distributions`` and ``goal.goal_pixels``."""
         pd = _check_distributions(rollout, type(self).__name__)
         if goal.goal_pixels is None:
             raise ValueError(f"{type(self).__name__} needs goal.goal_pixels [V, P, 2]; got None")
-        dist = _map_distance(pd, goal.goal_pixels, self.quantile)  # [M, H, V, P]
+        dist = _map_distance(pd, goal.goal_pixels, self.quantile, self.of_mean)  # [M, H, V, P]
         weights = goal.pixel_weights
         if weights is None:
             weights = torch.ones(dist.shape[-2:], device=dist.device, dtype=dist.dtype)
@@ -183,16 +216,18 @@ class RegistrationCost(Cost):
     Args:
         final_step_weight: weight of the last predicted step.
         quantile: as :class:`PixelDistanceCost` (``None``: the expected distance).
+        of_mean: as :class:`PixelDistanceCost` (each map's mean's distance).
     """
 
     #: reads the pixel distributions, goal pixels and registration weights
     uses_designated_pixels: ClassVar[bool] = True
 
-    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None) -> None:
+    def __init__(self, final_step_weight: float = 10.0, quantile: float | None = None, of_mean: bool = False) -> None:
         if final_step_weight < 0:
             raise ValueError(f"final_step_weight must be >= 0; got {final_step_weight}")
         self.final_step_weight = final_step_weight
         self.quantile = _check_quantile(type(self).__name__, quantile)
+        self.of_mean = _check_of_mean(type(self).__name__, of_mean, self.quantile)
 
     def __call__(self, rollout: Rollout, goal: Goal) -> torch.Tensor:
         """``[M]`` costs. Needs pixel distributions ``[M,H,V,S*P,Hh,Ww]``, goal pixels and λ."""
@@ -218,7 +253,7 @@ class RegistrationCost(Cost):
             raise ValueError(f"{name}: registration weights must be >= 0 with a positive sum; got {lam.tolist()}")
         lam = lam / lam.sum()
         goals = goal.goal_pixels.repeat(1, sp // p, 1)  # [V, S*P, 2], source-major
-        dist = _map_distance(pd, goals, self.quantile)  # [M, H, V, S*P]
+        dist = _map_distance(pd, goals, self.quantile, self.of_mean)  # [M, H, V, S*P]
         w_t = step_weights(dist.shape[1], self.final_step_weight, dist.device, dist.dtype)
         return torch.einsum("mhvp,h,vp->m", dist, w_t, lam)
 

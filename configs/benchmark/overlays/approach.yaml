@@ -50,6 +50,12 @@
 # on it (ground truth; 3.0 registration, 1.6 propagation). The closest pass counts a pass at the
 # horizon's end as one at its start, so each replan can put the approach off. 1 px per action
 # is a quarter of the fingertip's top speed (0.05 m per action, about 4 px).
+# The *_approach_mean rows score each predicted designated-pixel map by its mean's distance to
+# the goal (PixelDistanceCost / RegistrationCost of_mean) instead of the expected distance
+# (eq. 2), which grows as a map spreads out. Session 52's trace of the ground-truth approach
+# row (seed 3, task 0) found the samples that come nearer the push point predicted to cost
+# more (the pull's rank correlation with the total cost -0.27 and -0.47 in the first two
+# replans); a model unsure of contact spreads the map, and the expected distance charges that.
 # This file replaces the rows. Results: benchmarks/planning_results.md, sessions 48 and 49.
 rows:
   - name: ground_truth_approach
@@ -96,3 +102,9 @@ rows:
   - name: registration_approach_half_delay
     tracker: registration
     cost: {name: approach, base: {name: registration, final_step_weight: 10.0}, weight: 0.5, offset_px: 4.0, delay_px: 1.0}
+  - name: ground_truth_approach_mean
+    tracker: ground_truth
+    cost: {name: approach, base: {name: pixel_distance, final_step_weight: 10.0, of_mean: true}, weight: 1.0, offset_px: 4.0}
+  - name: registration_approach_half_mean
+    tracker: registration
+    cost: {name: approach, base: {name: registration, final_step_weight: 10.0, of_mean: true}, weight: 0.5, offset_px: 4.0}
