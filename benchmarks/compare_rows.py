@@ -67,11 +67,11 @@ def main(argv: list[str]) -> int:
             stats = paired.compare_streams(rows, args.outcome_tolerance)
     except (ValueError, FileNotFoundError) as exc:
         ap.error(str(exc))
-    print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels, pair_labels))
-    if args.output:
+    if args.output:  # before the table, so that a closed pipe (| head) cannot cost the file
         Path(args.output).parent.mkdir(parents=True, exist_ok=True)
         sides = {"a": args.a[0], "b": args.b[0]} if single else {"a": args.a, "b": args.b, "pair_labels": pair_labels}
         Path(args.output).write_text(json.dumps({**sides, **stats}, indent=1) + "\n")
+    print(paired.markdown(stats, *labels) if single else paired.markdown_streams(stats, *labels, pair_labels))
     return 0
 
 

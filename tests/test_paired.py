@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -99,6 +101,12 @@ def test_compare_rows_cli_on_two_output_folders(tmp_path):
     bad = run_python([*cmd[:3], "registration", *cmd[4:]], cwd=REPO, timeout=120)
     assert bad.returncode == 2 and "OUTPUT_DIR:ROW" in bad.stderr and "'registration'" in bad.stderr
     assert "Traceback" not in bad.stderr
+    # a reader that closes the pipe at once (| head -0) cannot cost the file: it is written first
+    out.unlink()
+    reader = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    reader.stdout.close()  # nobody reads the table: the unbuffered print fails at once
+    reader.wait(timeout=120)
+    assert json.loads(out.read_text())["tasks"] == [0, 1]
 
 
 def _row(solved: set[int], n: int) -> dict[int, dict]:
