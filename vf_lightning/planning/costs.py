@@ -35,8 +35,8 @@ __all__ = [
     "PixelDistanceCost",
     "RegistrationCost",
     "distance_quantile",
-    "mean_distance",
     "expected_distance",
+    "mean_distance",
     "step_weights",
     "uses_designated_pixels",
 ]
